@@ -1,0 +1,110 @@
+# lyapgraph parameters: every number the pipeline uses. Validated on load (src/lyapgraph/params.py
+# documents each field and its range). "paper" marks the paper's value; the rest are ours
+# (the paper leaves them open) and README.md/DESIGN notes give the reasoning.
+seed: 0
+
+system:
+  gaussians:            # (a_i, mu_i1, mu_i2, sigma_i), paper Table of Gaussian parameters
+    - [-0.1, -1.4, 2.5, 1.8]
+    - [0.2, 1.3, 2.2, 1.5]
+    - [0.3, -3.4, -2.5, 2.0]
+  u_max: 0.5            # paper
+  bound: 5.0            # paper: R_bound = [-5, 5]^2
+  dt: 0.01              # ours: with 600-step episodes this gives the paper's -15 -> -5 curves
+
+node:
+  env:
+    episode_steps: 600  # ours (6 s of system time)
+    init_radius: 2.0    # ours: >= eta_ub, so the policy is trained where it will be certified
+    state_weight: 0.01  # paper
+    control_weight: 0.01  # paper
+  ppo:
+    total_timesteps: 1000000  # paper
+    n_envs: 8           # paper
+    n_steps: 2048       # SB3 default (paper silent)
+    batch_size: 256     # paper
+    n_epochs: 10        # paper
+    learning_rate: 0.0003  # paper
+    gamma: 0.99         # paper
+    gae_lambda: 0.95    # SB3 default
+    clip_range: 0.2     # paper
+    vf_coef: 0.5        # paper
+    ent_coef: 0.0       # SB3 default
+    max_grad_norm: 0.5  # SB3 default
+    pi_arch: [128, 64]  # paper
+    vf_arch: [128, 64]  # paper
+    activation: leaky_relu  # paper
+    vec_env: numpy      # ours: all 8 envs in one numpy step ('dummy' = SB3 reference)
+    torch_threads: 1    # measured fastest here (tiny matrices)
+    early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
+    eval_starts: 64
+    eval_every: 1
+    patience: 3
+    rel_tol: 0.01
+    min_timesteps: 100000
+  lyapunov:
+    hidden: [100, 100]  # paper (ReLU, ReLU, GELU output)
+    learning_rate: 0.01 # paper
+    batch_size: 32      # paper
+    epochs: 50          # paper
+    n_samples: 1000     # paper
+    sampling: radius    # ours: uniform in distance; by area leaves the equilibrium's
+                        # neighbourhood almost empty and V < 0 there (measured: eta 0.05 vs 2.0)
+    sample_radius: 2.2  # ours: covers the whole radius search (eta_ub) and a margin
+    margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
+    exclude_radius: 0.05  # ours: V and dV vanish at the equilibrium
+    derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
+    fd_step: 0.001      # paper
+  roa:
+    eta_ub: 2.0         # ours
+    eta_lb: 1.2         # ours
+    d_eta: 0.05         # ours
+    n_check: 1000       # paper
+    region: ball        # paper ('sublevel' = the sound region)
+    n_level: 64
+  equilibrium:
+    settle_steps: 3000
+    tol: 0.001
+
+planner:
+  rho: 1.1              # ours, inside the paper's eta_ub/2 < rho < eta_lb
+  max_samples: 20000    # K
+  max_nodes: 80
+  batch: 2
+  coverage_grid: 101
+  stall_samples: 5000
+  edge_weight: distance
+
+execution:
+  switch_tol: 0.01      # paper
+  max_steps_per_node: 5000
+
+executor:
+  kind: process
+  workers: 2
+
+scenarios:
+  tpc:
+    kind: tree
+    seed: 1
+    obstacles: []
+    queries: [{goal: [4, 4], starts: [[-4, -4]]}]
+  tpc_obstacle:
+    kind: tree
+    seed: 2
+    obstacles: [{center: [2, 0], radius: 1.0, clearance: 2.5}]
+    queries: [{goal: [4, 4], starts: [[-4, -4]]}]
+  gpc:
+    kind: graph
+    seed: 3
+    obstacles: []
+    queries:
+      - {goal: [4, 4], starts: [[-4, -4], [-3.5, 2.25], [4.5, -3]]}
+      - {goal: [-0.75, -1], starts: [[3.75, 4], [3, -3.75], [-4, -3.5]]}
+  gpc_obstacle:
+    kind: graph
+    seed: 4
+    obstacles: [{center: [2, 0], radius: 1.0, clearance: 2.5}]
+    queries:
+      - {goal: [4, 4], starts: [[-4, -4], [-3.5, 2.25], [4.5, -3]]}
+      - {goal: [-0.75, -1], starts: [[3.75, 4], [3, -3.75], [-4, -3.5]]}

@@ -1,0 +1,241 @@
+"""The ``lyapgraph`` command: thin entry points that read params.yaml, call the library, write.
+
+    lyapgraph node --center X Y --out DIR            one certified node (Algorithm 1)
+    lyapgraph build SCENARIO --out DIR               TPC / GPC of a scenario in params.yaml
+    lyapgraph query DIR --start X Y --goal X Y       plan, simulate, print (graph: new goals ok)
+
+Every command takes ``--params FILE`` (default ``params.yaml``). Bad input ends with one line
+``lyapgraph: error: ...`` and exit status 2, and leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .params import ParamsError, Params, check_point_free, load_params
+from .planner import PlanError
+from .store import StoreError
+
+
+class UsageError(ValueError):
+    pass
+
+
+def read_params(path: str | Path) -> Params:
+    """Parse and validate a params file (the only place YAML is read)."""
+    import yaml
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ParamsError(f"{p}: params file not found") from None
+    except OSError as err:
+        raise ParamsError(f"{p}: cannot read ({err.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ParamsError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
+    try:
+        return load_params(data)
+    except ParamsError as err:
+        raise ParamsError(f"{p}: {err}") from None
+
+
+def _progress_bar(total: int, desc: str) -> Any:
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, mininterval=2.0,
+                file=sys.stderr, dynamic_ncols=True)
+
+
+def cmd_node(a: argparse.Namespace) -> int:
+    from .node import node_seed, save_node, synthesize_node
+    p = read_params(a.params)
+    center = (a.center[0], a.center[1])
+    check_point_free(center, p.system.bound, (), "--center")
+    out = Path(a.out)
+    bar = _progress_bar(p.node.ppo.total_timesteps, "ppo")
+
+    def progress(t: int, r: float) -> None:
+        bar.update(t - bar.n)
+        bar.set_postfix(reward=f"{r:.2f}")
+
+    seed = a.seed if a.seed is not None else node_seed(center, p.seed)
+    node, model = synthesize_node(center, p.system, p.node, seed, progress)
+    bar.close()
+    save_node(node, model, out)
+    print(f"node {list(center)}: equilibrium {np.round(node.equilibrium, 4).tolist()} "
+          f"(offset {node.offset:.4f}), eta {node.radius:.3f}, sublevel ball "
+          f"{node.sublevel_radius:.3f}, accepted {node.accepted}, final reward "
+          f"{node.curve.episode_reward[-1]:.2f}, {sum(node.seconds.values()):.0f} s -> {out}")
+    return 0
+
+
+def run_queries(ctrl: Any, p: Params, queries: Sequence[tuple[Sequence[float], Sequence[float]]]
+                ) -> list[dict[str, Any]]:
+    """Plan and simulate (start, goal) pairs on a built controller; one dict per query."""
+    from .artifacts import trajectory_dict
+    from .execute import simulate
+    from .planner import plan
+    out = []
+    for start, goal in queries:
+        t0 = time.perf_counter()
+        path = plan(ctrl, start, goal, p.planner.edge_weight)
+        t_plan = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        tr = simulate(path, ctrl.nodes, start, goal, p.system, p.execution, ctrl.obstacles)
+        d = trajectory_dict(tr, start, goal)
+        d.update(plan_seconds=t_plan, simulate_seconds=time.perf_counter() - t0)
+        out.append(d)
+    return out
+
+
+def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    import networkx as nx
+    dg = ctrl.digraph()
+    base = [i for i in range(len(ctrl.nodes)) if i not in ctrl.goals.values()] \
+        if ctrl.kind == "graph" else list(range(len(ctrl.nodes)))
+    return {
+        "kind": ctrl.kind, "nodes": len(ctrl.nodes),
+        "nodes_before_goals": len(base), "rejected": len(ctrl.rejected),
+        "synthesized": ctrl.info.get("synthesized"), "draws": ctrl.info.get("draws"),
+        "coverage": ctrl.info.get("coverage"), "stopped_by": ctrl.info.get("stopped_by"),
+        "build_seconds": ctrl.info.get("build_seconds"),
+        "edges": len(ctrl.edges()),
+        "strongly_connected": bool(nx.is_strongly_connected(dg)) if len(dg) else False,
+        "queries": [{"start": r["start"], "goal": r["goal"], "path_nodes": len(r["path"]),
+                     "reached": r["reached"], "collided": r["collided"],
+                     "goal_error": r["goal_error"], "plan_ms": 1e3 * r["plan_seconds"],
+                     "simulate_ms": 1e3 * r["simulate_seconds"]} for r in runs],
+        "all_reached": all(r["reached"] for r in runs),
+        "any_collided": any(r["collided"] for r in runs),
+    }
+
+
+def cmd_build(a: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .artifacts import save_controller
+    from .planner import grow
+    from .store import write_json
+    from .synth import Synthesizer
+    p = read_params(a.params)
+    if a.scenario not in p.scenarios:
+        raise UsageError(f"unknown scenario {a.scenario!r} (params has: "
+                         f"{', '.join(p.scenarios)})")
+    sc = p.scenarios[a.scenario]
+    out = Path(a.out)
+    bar = tqdm(desc=f"build {sc.name}", unit="node", file=sys.stderr, mininterval=1.0)
+    synth = Synthesizer(p.system, p.node, p.seed, out / "nodes", p.executor,
+                        on_done=lambda n: bar.update(1))
+
+    def on_round(c: Any) -> None:
+        bar.set_postfix(accepted=len(c.nodes), rejected=len(c.rejected))
+
+    t0 = time.perf_counter()
+    try:
+        ctrl = grow(sc, p.system.bound, p.node.roa.region, p.planner, synth,
+                    np.random.default_rng(sc.seed), synth.key, on_round)
+    finally:
+        synth.close()
+        bar.close()
+    ctrl.info["build_seconds"] = time.perf_counter() - t0
+    ctrl.info["computed_nodes"] = synth.computed
+    runs = run_queries(ctrl, p, [(s, q.goal) for q in sc.queries for s in q.starts])
+    save_controller(ctrl, out)
+    write_json(out / "trajectories.json", runs)
+    m = metrics_of(ctrl, runs)
+    write_json(out / "metrics.json", m)
+    print(f"{sc.name}: {m['nodes']} nodes ({m['rejected']} rejected, {synth.computed} trained "
+          f"now), coverage {m['coverage']:.3f}, {m['build_seconds']:.0f} s")
+    for q in m["queries"]:
+        print(f"  {q['start']} -> {q['goal']}: {q['path_nodes']} nodes, reached "
+              f"{q['reached']}, collided {q['collided']}, goal error {q['goal_error']:.3f}")
+    return 0
+
+
+def cmd_query(a: argparse.Namespace) -> int:
+    from .artifacts import load_controller, save_controller
+    from .planner import add_goal
+    from .store import write_json
+    from .synth import Synthesizer
+    p = read_params(a.params)
+    folder = Path(a.dir)
+    ctrl = load_controller(folder, p.system, p.node)
+    start, goal = tuple(a.start), tuple(a.goal)
+    check_point_free(start, ctrl.bound, ctrl.obstacles, "--start")
+    check_point_free(goal, ctrl.bound, ctrl.obstacles, "--goal")
+    if goal not in ctrl.goals:
+        if ctrl.kind == "tree":
+            raise UsageError(f"a tree serves only its goal {list(next(iter(ctrl.goals)))}; "
+                             f"build a new tree for {list(goal)}")
+        synth = Synthesizer(p.system, p.node, p.seed, folder / "nodes", p.executor)
+        print(f"new goal {list(goal)}: training its node", file=sys.stderr)
+        add_goal(ctrl, goal, synth, synth.key)
+        save_controller(ctrl, folder)
+    (r,) = run_queries(ctrl, p, [(start, goal)])
+    print(f"path {r['path']} ({len(r['path'])} nodes), reached {r['reached']}, collided "
+          f"{r['collided']}, goal error {r['goal_error']:.4f}, plan {1e3 * r['plan_seconds']:.1f}"
+          f" ms, simulate {1e3 * r['simulate_seconds']:.0f} ms")
+    if a.json:
+        write_json(Path(a.json), r)
+    return 0
+
+
+def _point(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
+    if not np.isfinite(v):
+        raise argparse.ArgumentTypeError(f"not finite: {s!r}")
+    return v
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="lyapgraph", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--params", default="params.yaml", help="params file (params.yaml)")
+
+    n = sub.add_parser("node", parents=[common], help="synthesize one certified node")
+    n.add_argument("--center", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
+    n.add_argument("--out", required=True, help="node folder to write")
+    n.add_argument("--seed", type=int, default=None, help="override the node seed")
+    n.set_defaults(func=cmd_node)
+
+    b = sub.add_parser("build", parents=[common], help="build a scenario's TPC or GPC")
+    b.add_argument("scenario", help="tpc | tpc_obstacle | gpc | gpc_obstacle | ...")
+    b.add_argument("--out", required=True, help="controller folder (resumable)")
+    b.set_defaults(func=cmd_build)
+
+    q = sub.add_parser("query", parents=[common], help="plan and simulate on a controller")
+    q.add_argument("dir", help="controller folder written by build")
+    q.add_argument("--start", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
+    q.add_argument("--goal", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
+    q.add_argument("--json", default=None, help="also write the run here")
+    q.set_defaults(func=cmd_query)
+
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ParamsError, StoreError, PlanError, UsageError) as err:
+        print(f"lyapgraph: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("lyapgraph: interrupted; finished nodes are kept, rerun to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

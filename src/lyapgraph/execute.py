@@ -1,0 +1,61 @@
+"""Closed-loop execution with switching: the system driven from funnel to funnel.
+
+The active node's deterministic policy runs on the true system (:func:`lyapgraph.system.step`);
+when |x - x_eq| < switch_tol for the active node (paper: 0.01), the next node on the path takes
+over. The switch is measured from the node's closed-loop equilibrium, which the policy really
+converges to, not from its nominal center (the two differ by a few hundredths, see DESIGN.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from . import system
+from .node import Node
+from .params import ExecutionParams, Obstacle, SystemParams
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A closed-loop run. t: (T,) s; x: (T, 2); u: (T, 2) applied at x[k] (last row 0);
+    active: (T,) id of the node in control at each sample."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    active: np.ndarray
+    path: tuple[int, ...]
+    reached: bool        # every hop converged, ending within switch_tol of the goal node's x_eq
+    collided: bool       # some sample lies inside an obstacle
+    goal_error: float    # |x_final - goal| in raw units (goal = nominal goal point)
+
+
+def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
+             goal: Sequence[float], sys: SystemParams, cfg: ExecutionParams,
+             obstacles: Sequence[Obstacle] = ()) -> Trajectory:
+    """Run the switching controller along ``path`` (node ids into ``nodes``) from ``start``."""
+    x = np.asarray(start, dtype=np.float64)[None].copy()
+    xs, us, act = [x[0].copy()], [], []
+    reached = True
+    for k in path:
+        node = nodes[k]
+        for _ in range(cfg.max_steps_per_node):
+            if np.linalg.norm(x[0] - node.equilibrium) < cfg.switch_tol:
+                break
+            u = node.controller(x)
+            x = system.step(x, u, sys)
+            us.append(u[0])
+            act.append(k)
+            xs.append(x[0].copy())
+        else:
+            reached = False
+            break
+    X = np.array(xs)
+    U = np.vstack(us + [np.zeros(2)]) if us else np.zeros((1, 2))
+    A = np.array(act + [act[-1] if act else (path[0] if path else -1)])
+    collided = bool(np.any(system.obstacle_distance(X, obstacles) < 0)) if obstacles else False
+    return Trajectory(np.arange(len(X)) * sys.dt, X, U, A, tuple(int(p) for p in path), reached,
+                      collided, float(np.linalg.norm(X[-1] - np.asarray(goal))))

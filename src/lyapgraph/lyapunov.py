@@ -1,0 +1,169 @@
+"""Lyapunov network, Lyapunov risk, and the region-of-attraction search (Algorithm 1, steps 2-3).
+
+The network is the paper's n-100-100-1 with ReLU, ReLU, GELU, fed the offset e = x - x_eq from
+the closed-loop equilibrium (stored in the state dict). The loss is the Lyapunov risk of Chang
+et al. (eq. lyapunov_loss) with an optional margin m (``margin = 0`` is the paper's loss):
+
+    mean( relu(m |e|^2 - V(x)) + relu(dV(x) + m |e|^2) ) + V(x_eq)^2
+
+The margin rules out the trivial minimizer V = 0, and the checks ask for strict inequalities, so a
+V that vanishes is never certified. V and dV both vanish at x_eq, so a small ball around it is
+left out of the fit and of the checks (``exclude_radius``). dV is the Lie derivative along the
+closed-loop velocity estimated from simulator transitions, (x_next - x) / dt: model-free in the
+paper's sense. The gradient of V is exact (autograd) unless ``derivative: finite_difference``
+asks for the paper's forward differences with step h.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from .params import LyapunovParams, RoAParams
+from .system import sample_disc
+
+
+class LyapunovNet(nn.Module):
+    """V(x) = net(x - x_eq).  forward: (batch, 2) -> (batch,)."""
+
+    def __init__(self, hidden: tuple[int, ...], equilibrium: np.ndarray) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = 2
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers += [nn.Linear(width, 1), nn.GELU()]
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("equilibrium", torch.as_tensor(equilibrium, dtype=torch.float32))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x - self.equilibrium).squeeze(-1)
+
+
+def lie_derivative(V: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor,
+                   xdot: torch.Tensor, method: str = "autograd", h: float = 1e-3,
+                   create_graph: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """(V(x), grad V(x) . xdot), both (batch,). ``method`` 'autograd' or 'finite_difference'."""
+    if method == "finite_difference":
+        v = V(x)
+        dv = torch.zeros_like(v)
+        for i in range(x.shape[1]):
+            step = torch.zeros_like(x)
+            step[:, i] = h
+            dv = dv + (V(x + step) - v) / h * xdot[:, i]
+        return v, dv
+    x = x.detach().requires_grad_(True)
+    with torch.enable_grad():
+        v = V(x)
+        (g,) = torch.autograd.grad(v.sum(), x, create_graph=create_graph)
+    return v, (g * xdot).sum(-1)
+
+
+def lyapunov_risk(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, cfg: LyapunovParams
+                  ) -> torch.Tensor:
+    """The (margin) Lyapunov risk on a batch; scalar tensor."""
+    v, dv = lie_derivative(V, x, xdot, cfg.derivative, cfg.fd_step, create_graph=True)
+    e2 = ((x - V.equilibrium) ** 2).sum(-1)
+    v0 = V(V.equilibrium[None])[0]
+    return (torch.relu(cfg.margin * e2 - v) + torch.relu(dv + cfg.margin * e2)).mean() + v0 ** 2
+
+
+def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: LyapunovParams,
+                 seed: int) -> tuple[LyapunovNet, np.ndarray]:
+    """Train V on states x (N, 2) with closed-loop velocities xdot (N, 2).
+
+    Returns the net and the mean risk of each epoch, (epochs,). Deterministic for a seed.
+    """
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    V = LyapunovNet(cfg.hidden, equilibrium)
+    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
+    X = torch.as_tensor(x, dtype=torch.float32)
+    Xd = torch.as_tensor(xdot, dtype=torch.float32)
+    losses = np.zeros(cfg.epochs)
+    for epoch in range(cfg.epochs):
+        perm = torch.randperm(len(X), generator=gen)
+        total, count = 0.0, 0
+        for start in range(0, len(X), cfg.batch_size):
+            idx = perm[start:start + cfg.batch_size]
+            loss = lyapunov_risk(V, X[idx], Xd[idx], cfg)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            loss = loss.detach()
+            total += loss.item() * len(idx)
+            count += len(idx)
+        losses[epoch] = total / count
+    return V.eval(), losses
+
+
+Check = Callable[[np.ndarray], np.ndarray]
+"""states (batch, 2) -> (batch,) bool: the Lyapunov conditions V > 0 and dV < 0 hold there."""
+
+
+def lyapunov_check(V: Callable[[torch.Tensor], torch.Tensor],
+                   closed_loop: Callable[[np.ndarray], np.ndarray], method: str = "autograd",
+                   h: float = 1e-3) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Values (V, dV) at states (batch, 2) along the closed-loop velocity ``closed_loop(x)``."""
+    def values(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = torch.as_tensor(x, dtype=torch.float32)
+        Xd = torch.as_tensor(closed_loop(x), dtype=torch.float32)
+        v, dv = lie_derivative(V, X, Xd, method, h)
+        return v.detach().numpy().astype(np.float64), dv.detach().numpy().astype(np.float64)
+    return values
+
+
+def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                   center: np.ndarray, cfg: RoAParams, exclude_radius: float,
+                   rng: np.random.Generator) -> float:
+    """Algorithm 1's annulus search: the largest eta (multiple of d_eta, <= eta_ub) such that
+    every sampled state in every annulus [r, r + d_eta] up to eta (outside the excluded ball)
+    has V > 0 and dV < 0. Returns 0 when the first annulus already fails."""
+    eta = 0.0
+    while eta < cfg.eta_ub - 1e-12:
+        r_out = min(eta + cfg.d_eta, cfg.eta_ub)
+        r_in = max(eta, exclude_radius)
+        if r_out > r_in:
+            v, dv = values(sample_disc(rng, center, r_in, r_out, cfg.n_check))
+            if not (np.all(v > 0) and np.all(dv < 0)):
+                break
+        eta = r_out
+    return float(eta)
+
+
+@dataclass(frozen=True)
+class Sublevel:
+    """The sound region inside a certified ball: {V < level}, and the largest ball in it."""
+
+    level: float    # c = min of V on the ball's boundary circle
+    radius: float   # largest r with {|x - x_eq| < r} inside {V < c}
+
+
+def sublevel_region(V: Callable[[np.ndarray], np.ndarray], center: np.ndarray, eta: float,
+                    n: int, exclude_radius: float) -> Sublevel:
+    """Largest sublevel set of V inside the ball of radius eta around ``center``.
+
+    The component of {V < c} containing the equilibrium, with c below the minimum of V on the
+    circle |x - x_eq| = eta, cannot reach the circle, so it lies in the ball where dV < 0 was
+    checked and is forward invariant there (up to the sampling). ``V`` maps (batch, 2) states to
+    (batch,) values; ``n`` sets the boundary sampling (n points) and the polar grid (n x n).
+    """
+    if eta <= 0:
+        return Sublevel(0.0, 0.0)
+    th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    circle = center + eta * np.stack([np.cos(th), np.sin(th)], -1)
+    level = float(np.min(V(circle)))
+    radii = np.linspace(0.0, eta, n + 1)[1:]
+    rr, tt = np.meshgrid(radii, th, indexing="ij")
+    pts = center + np.stack([rr * np.cos(tt), rr * np.sin(tt)], -1).reshape(-1, 2)
+    outside = V(pts).reshape(len(radii), len(th)) >= level
+    bad = outside.any(axis=1) & (radii > exclude_radius)
+    if not bad.any():
+        return Sublevel(level, float(eta))
+    first = int(np.argmax(bad))
+    return Sublevel(level, float(radii[first - 1]) if first > 0 else 0.0)

@@ -1,0 +1,415 @@
+"""Typed, validated parameters.
+
+Every number the library uses lives in one of these frozen dataclasses. They are built once from
+a plain mapping (the parsed ``params.yaml``) by :func:`load_params`, which checks every key and
+range and raises :class:`ParamsError` naming the offending key. The library itself never reads
+YAML; the stage entry points in :mod:`lyapgraph.cli` do.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+
+class ParamsError(ValueError):
+    """A parameter is missing, unknown, malformed or out of range. The message names the key."""
+
+
+def _f(doc: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False,
+       choices: tuple[str, ...] | None = None, **kw: Any) -> Any:
+    """A dataclass field carrying its doc, its allowed range and, for strings, its choices."""
+    return field(metadata={"doc": doc, "lo": lo, "hi": hi, "open_lo": open_lo,
+                           "choices": choices}, **kw)
+
+
+@dataclass(frozen=True)
+class SystemParams:
+    """The paper's system (eq. system, eq. h, Table of Gaussian parameters)."""
+
+    gaussians: tuple[tuple[float, float, float, float], ...] = _f(
+        "Gaussian bumps (a_i, mu_i1, mu_i2, sigma_i) of the potential h")
+    u_max: float = _f("control saturation |u_i| <= u_max", 0.0, None, open_lo=True)
+    bound: float = _f("half-width of the region of interest [-bound, bound]^2", 0.0, None,
+                      open_lo=True)
+    dt: float = _f("explicit Euler integration step [s] (not in the paper)", 0.0, 1.0,
+                   open_lo=True)
+
+
+@dataclass(frozen=True)
+class EnvParams:
+    """The 'stabilize x*' task used to train each node's PPO policy."""
+
+    episode_steps: int = _f("steps per training episode (not in the paper)", 1)
+    init_radius: float = _f("initial states uniform in a disc of this radius around x*", 0.0,
+                            None, open_lo=True)
+    state_weight: float = _f("reward weight on e^T e, e = x - x* in raw units (paper 0.01)", 0.0)
+    control_weight: float = _f("reward weight on u^T u (paper 0.01)", 0.0)
+
+
+@dataclass(frozen=True)
+class PPOParams:
+    """PPO hyperparameters (paper, Table of PPO hyperparameters) and our speed switches."""
+
+    total_timesteps: int = _f("training budget per node (paper 1e6)", 1)
+    n_envs: int = _f("parallel environments (paper 8)", 1)
+    n_steps: int = _f("rollout steps per env per update (SB3 default 2048)", 2)
+    batch_size: int = _f("minibatch size (paper 256)", 2)
+    n_epochs: int = _f("epochs per update (paper 10)", 1)
+    learning_rate: float = _f("Adam learning rate (paper 3e-4)", 0.0, 1.0, open_lo=True)
+    gamma: float = _f("discount factor (paper 0.99)", 0.0, 1.0)
+    gae_lambda: float = _f("GAE lambda (SB3 default 0.95)", 0.0, 1.0)
+    clip_range: float = _f("PPO clip epsilon (paper 0.2)", 0.0, 1.0, open_lo=True)
+    vf_coef: float = _f("value loss coefficient (paper 0.5)", 0.0)
+    ent_coef: float = _f("entropy coefficient (SB3 default 0)", 0.0)
+    max_grad_norm: float = _f("gradient clipping (SB3 default 0.5)", 0.0, None, open_lo=True)
+    pi_arch: tuple[int, ...] = _f("policy hidden layers (paper 128-64)")
+    vf_arch: tuple[int, ...] = _f("value hidden layers (paper 128-64)")
+    activation: str = _f("hidden activation (paper LeakyReLU)",
+                         choices=("leaky_relu", "relu", "tanh"))
+    vec_env: str = _f("'numpy': one vectorized step for all envs (ours); 'dummy': SB3 "
+                      "DummyVecEnv over gymnasium envs (the reference)",
+                      choices=("numpy", "dummy"))
+    torch_threads: int = _f("torch intra-op threads while training (1 is fastest here)", 1)
+    early_stop: bool = _f("stop once the deterministic policy's reward has saturated "
+                          "(ours; the paper trains the full budget)")
+    eval_starts: int = _f("starts used to score the deterministic policy", 1)
+    eval_every: int = _f("score the deterministic policy every this many updates", 1)
+    patience: int = _f("saturation: this many scores in a row without relative gain", 1)
+    rel_tol: float = _f("saturation: a score within this fraction of the best is no gain", 0.0)
+    min_timesteps: int = _f("never stop before this many steps", 0)
+
+
+@dataclass(frozen=True)
+class LyapunovParams:
+    """Lyapunov network and its fit (paper, Table of Lyapunov hyperparameters)."""
+
+    hidden: tuple[int, ...] = _f("hidden layers (paper 100-100; ReLU, ReLU, GELU output)")
+    learning_rate: float = _f("Adam learning rate (paper 1e-2)", 0.0, 1.0, open_lo=True)
+    batch_size: int = _f("minibatch size (paper 32)", 1)
+    epochs: int = _f("training epochs (paper 50)", 1)
+    n_samples: int = _f("training states, uniform in a disc around the equilibrium (paper 1e3)",
+                        1)
+    sampling: str = _f("training states uniform by 'area' in the disc, or uniform in 'radius' "
+                       "(denser near the equilibrium, where V must rise from 0)",
+                       choices=("area", "radius"))
+    sample_radius: float = _f("radius of that disc; at least eta_ub so the check is in-sample",
+                              0.0, None, open_lo=True)
+    margin: float = _f("risk margin m: relu(m|e|^2 - V) + relu(dV + m|e|^2); 0 is the plain "
+                       "risk of the paper, >0 rules out the trivial V = 0", 0.0)
+    exclude_radius: float = _f("ball around the equilibrium left out of fit and checks, where "
+                               "V and dV both vanish", 0.0)
+    derivative: str = _f("Lie derivative: exact 'autograd' gradient or the paper's "
+                         "'finite_difference'", choices=("autograd", "finite_difference"))
+    fd_step: float = _f("finite-difference step h (paper 1e-3)", 0.0, None, open_lo=True)
+
+
+@dataclass(frozen=True)
+class RoAParams:
+    """Radius search (Algorithm 1) and region choice."""
+
+    eta_ub: float = _f("upper bound of the radius search", 0.0, None, open_lo=True)
+    eta_lb: float = _f("a node with eta <= eta_lb is rejected", 0.0)
+    d_eta: float = _f("annulus width of the radius search", 0.0, None, open_lo=True)
+    n_check: int = _f("states checked per annulus (paper 1e3)", 1)
+    region: str = _f("region the planner uses: the paper's 'ball' or the sound 'sublevel' ball",
+                     choices=("ball", "sublevel"))
+    n_level: int = _f("boundary/grid samples for the sublevel-set computation", 8)
+
+
+@dataclass(frozen=True)
+class EquilibriumParams:
+    """Finding the closed-loop rest point of a trained policy."""
+
+    settle_steps: int = _f("simulation steps from x* to rest", 1)
+    tol: float = _f("largest closed-loop speed accepted as 'at rest'", 0.0, None, open_lo=True)
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """Everything that decides one node (Algorithm 1). Its hash keys the node cache."""
+
+    env: EnvParams
+    ppo: PPOParams
+    lyapunov: LyapunovParams
+    roa: RoAParams
+    equilibrium: EquilibriumParams
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Tree and graph growth (Algorithms 2 and 3, eq. pcond)."""
+
+    rho: float = _f("minimum distance between node centers (paper: eta_ub/2 < rho < eta_lb)",
+                    0.0, None, open_lo=True)
+    max_samples: int = _f("K: candidate draws before giving up", 1)
+    max_nodes: int = _f("hard cap on synthesized nodes per build", 1)
+    batch: int = _f("candidates synthesized per round; results do not depend on workers", 1)
+    coverage_grid: int = _f("coverage test grid points per axis", 2)
+    stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
+                            "candidate", 1)
+    edge_weight: str = _f("Dijkstra edge weight", choices=("distance", "hops"))
+
+
+@dataclass(frozen=True)
+class ExecutionParams:
+    """Closed-loop execution of a node path."""
+
+    switch_tol: float = _f("switch when |x - x_eq| < switch_tol (paper 0.01)", 0.0, None,
+                           open_lo=True)
+    max_steps_per_node: int = _f("give up a hop after this many steps", 1)
+
+
+@dataclass(frozen=True)
+class ExecutorParams:
+    """Where node syntheses run."""
+
+    kind: str = _f("'serial', local 'process' pool, or 'ray'", choices=("serial", "process",
+                                                                         "ray"))
+    workers: int = _f("parallel workers", 1)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    center: tuple[float, float]
+    radius: float
+    clearance: float
+
+
+@dataclass(frozen=True)
+class Query:
+    goal: tuple[float, float]
+    starts: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One of the paper's experiments: a tree (one start, one goal) or a graph (queries)."""
+
+    name: str
+    kind: str
+    seed: int
+    obstacles: tuple[Obstacle, ...]
+    queries: tuple[Query, ...]
+
+
+@dataclass(frozen=True)
+class Params:
+    seed: int
+    system: SystemParams
+    node: NodeParams
+    planner: PlannerParams
+    execution: ExecutionParams
+    executor: ExecutorParams
+    scenarios: Mapping[str, Scenario]
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _check_number(key: str, value: Any, tp: type, meta: Mapping[str, Any]) -> Any:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParamsError(f"{key}: expected a number, got {value!r}")
+    if tp is int:
+        if float(value) != int(value):
+            raise ParamsError(f"{key}: expected an integer, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value):
+        raise ParamsError(f"{key}: must be finite, got {value!r}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("open_lo") and value == lo)):
+        op = ">" if meta.get("open_lo") else ">="
+        raise ParamsError(f"{key}: must be {op} {lo}, got {value!r}")
+    if hi is not None and value > hi:
+        raise ParamsError(f"{key}: must be <= {hi}, got {value!r}")
+    return value
+
+
+def _build(cls: type, data: Any, prefix: str) -> Any:
+    """Build dataclass ``cls`` from ``data``, checking every field; errors name the key."""
+    if not isinstance(data, Mapping):
+        raise ParamsError(f"{prefix}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ParamsError(f"{prefix}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(names))})")
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}"
+        if f.name not in data:
+            raise ParamsError(f"{key}: missing")
+        value, tp = data[f.name], hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            out[f.name] = _build(tp, value, key)
+        elif tp is bool:
+            if not isinstance(value, bool):
+                raise ParamsError(f"{key}: expected true or false, got {value!r}")
+            out[f.name] = value
+        elif tp in (int, float):
+            out[f.name] = _check_number(key, value, tp, f.metadata)
+        elif tp is str:
+            choices = f.metadata.get("choices")
+            if not isinstance(value, str) or (choices and value not in choices):
+                raise ParamsError(f"{key}: expected one of {choices}, got {value!r}")
+            out[f.name] = value
+        elif f.name in ("pi_arch", "vf_arch", "hidden"):
+            if not isinstance(value, list) or not value:
+                raise ParamsError(f"{key}: expected a non-empty list of layer widths")
+            out[f.name] = tuple(_check_number(f"{key}[{i}]", v, int, {"lo": 1})
+                                for i, v in enumerate(value))
+        elif f.name == "gaussians":
+            if not isinstance(value, list) or not value:
+                raise ParamsError(f"{key}: expected a list of [a, mu1, mu2, sigma]")
+            rows = []
+            for i, row in enumerate(value):
+                if not isinstance(row, list) or len(row) != 4:
+                    raise ParamsError(f"{key}[{i}]: expected [a, mu1, mu2, sigma]")
+                a, m1, m2 = (_check_number(f"{key}[{i}]", v, float, {}) for v in row[:3])
+                s = _check_number(f"{key}[{i}].sigma", row[3], float, {"lo": 0, "open_lo": True})
+                rows.append((a, m1, m2, s))
+            out[f.name] = tuple(rows)
+        else:  # pragma: no cover - a field type this loader does not know is a bug here
+            raise TypeError(f"no loader for {key} of type {tp}")
+    return cls(**out)
+
+
+def _point(key: str, value: Any) -> tuple[float, float]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise ParamsError(f"{key}: expected a point [x1, x2], got {value!r}")
+    x = tuple(_check_number(f"{key}[{i}]", v, float, {}) for i, v in enumerate(value))
+    return (x[0], x[1])
+
+
+def _scenario(name: str, data: Any, bound: float) -> Scenario:
+    key = f"scenarios.{name}"
+    if not isinstance(data, Mapping):
+        raise ParamsError(f"{key}: expected a mapping")
+    allowed = {"kind", "seed", "obstacles", "queries"}
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ParamsError(f"{key}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+    for k in allowed:
+        if k not in data:
+            raise ParamsError(f"{key}.{k}: missing")
+    kind = data["kind"]
+    if kind not in ("tree", "graph"):
+        raise ParamsError(f"{key}.kind: expected 'tree' or 'graph', got {kind!r}")
+    seed = _check_number(f"{key}.seed", data["seed"], int, {"lo": 0})
+    obstacles = []
+    for i, ob in enumerate(data["obstacles"] or []):
+        ok = f"{key}.obstacles[{i}]"
+        if not isinstance(ob, Mapping) or set(ob) != {"center", "radius", "clearance"}:
+            raise ParamsError(f"{ok}: expected keys center, radius, clearance")
+        obstacles.append(Obstacle(
+            _point(f"{ok}.center", ob["center"]),
+            _check_number(f"{ok}.radius", ob["radius"], float, {"lo": 0, "open_lo": True}),
+            _check_number(f"{ok}.clearance", ob["clearance"], float, {"lo": 0})))
+    queries = []
+    if not isinstance(data["queries"], list) or not data["queries"]:
+        raise ParamsError(f"{key}.queries: expected a non-empty list of {{goal, starts}}")
+    for i, q in enumerate(data["queries"]):
+        qk = f"{key}.queries[{i}]"
+        if not isinstance(q, Mapping) or set(q) != {"goal", "starts"}:
+            raise ParamsError(f"{qk}: expected keys goal, starts")
+        if not isinstance(q["starts"], list) or not q["starts"]:
+            raise ParamsError(f"{qk}.starts: expected a non-empty list of points")
+        goal = _point(f"{qk}.goal", q["goal"])
+        starts = tuple(_point(f"{qk}.starts[{j}]", s) for j, s in enumerate(q["starts"]))
+        for pk, p in [(f"{qk}.goal", goal)] + [(f"{qk}.starts[{j}]", s)
+                                               for j, s in enumerate(starts)]:
+            check_point_free(p, bound, obstacles, pk)
+        queries.append(Query(goal, starts))
+    if kind == "tree" and (len(queries) != 1 or len(queries[0].starts) != 1):
+        raise ParamsError(f"{key}.queries: a tree has exactly one goal and one start")
+    return Scenario(name, kind, seed, tuple(obstacles), tuple(queries))
+
+
+def check_point_free(p: tuple[float, float], bound: float, obstacles: typing.Sequence[Obstacle],
+                     key: str) -> None:
+    """Raise ParamsError unless ``p`` is in the box and outside every obstacle."""
+    if max(abs(p[0]), abs(p[1])) > bound:
+        raise ParamsError(f"{key}: {list(p)} is outside the box [-{bound}, {bound}]^2")
+    for ob in obstacles:
+        if math.dist(p, ob.center) <= ob.radius:
+            raise ParamsError(f"{key}: {list(p)} is inside the obstacle at {list(ob.center)}")
+
+
+def load_params(data: Any) -> Params:
+    """Build and validate :class:`Params` from the parsed params.yaml mapping."""
+    if not isinstance(data, Mapping):
+        raise ParamsError("params: expected a mapping at the top level")
+    top = {"seed", "system", "node", "planner", "execution", "executor", "scenarios"}
+    unknown = sorted(set(data) - top)
+    if unknown:
+        raise ParamsError(f"{unknown[0]}: unknown top-level key (allowed: {', '.join(sorted(top))})")
+    for k in sorted(top):
+        if k not in data:
+            raise ParamsError(f"{k}: missing")
+    seed = _check_number("seed", data["seed"], int, {"lo": 0})
+    system = _build(SystemParams, data["system"], "system")
+    node = _build(NodeParams, data["node"], "node")
+    planner = _build(PlannerParams, data["planner"], "planner")
+    execution = _build(ExecutionParams, data["execution"], "execution")
+    executor = _build(ExecutorParams, data["executor"], "executor")
+    if not isinstance(data["scenarios"], Mapping) or not data["scenarios"]:
+        raise ParamsError("scenarios: expected a mapping of scenario name to scenario")
+    scenarios = {name: _scenario(str(name), s, system.bound)
+                 for name, s in data["scenarios"].items()}
+    params = Params(seed, system, node, planner, execution, executor, scenarios)
+    _check_paper_constraints(params)
+    return params
+
+
+def _check_paper_constraints(p: Params) -> None:
+    """The inequalities the paper states between parameters (eq. pcond and its text)."""
+    roa, lyap, ppo = p.node.roa, p.node.lyapunov, p.node.ppo
+    if not roa.eta_lb < roa.eta_ub:
+        raise ParamsError(f"node.roa.eta_lb: must be < eta_ub ({roa.eta_ub}), got {roa.eta_lb}")
+    if not roa.eta_ub / 2 < p.planner.rho < roa.eta_lb:
+        raise ParamsError(f"planner.rho: the paper requires eta_ub/2 < rho < eta_lb, i.e. "
+                          f"{roa.eta_ub / 2} < rho < {roa.eta_lb}; got {p.planner.rho}")
+    if lyap.sample_radius < roa.eta_ub:
+        raise ParamsError(f"node.lyapunov.sample_radius: must be >= node.roa.eta_ub "
+                          f"({roa.eta_ub}) so every checked state is in the training disc")
+    if lyap.exclude_radius >= roa.eta_lb:
+        raise ParamsError("node.lyapunov.exclude_radius: must be < node.roa.eta_lb")
+    if ppo.batch_size > ppo.n_steps * ppo.n_envs:
+        raise ParamsError(f"node.ppo.batch_size: must be <= n_steps * n_envs "
+                          f"({ppo.n_steps * ppo.n_envs})")
+    for s in p.scenarios.values():
+        for i, ob in enumerate(s.obstacles):
+            need = roa.eta_ub / 2 + ob.radius
+            if not ob.clearance > need:
+                raise ParamsError(f"scenarios.{s.name}.obstacles[{i}].clearance: the paper "
+                                  f"requires alpha > eta_ub/2 + r_obs = {need}; got "
+                                  f"{ob.clearance}")
+
+
+def digest(*objs: Any) -> str:
+    """A short stable hash of dataclasses / plain values (keys the node cache)."""
+    def plain(o: Any) -> Any:
+        if dataclasses.is_dataclass(o) and not isinstance(o, type):
+            return {k: plain(v) for k, v in dataclasses.asdict(o).items()}
+        if isinstance(o, (list, tuple)):
+            return [plain(v) for v in o]
+        if isinstance(o, dict):
+            return {str(k): plain(v) for k, v in o.items()}
+        if isinstance(o, float):
+            return repr(o)
+        return o
+    blob = json.dumps([plain(o) for o in objs], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def params_table(p: Any) -> list[tuple[str, Any, str]]:
+    """(field, value, doc) rows of a params dataclass, for the report's tables."""
+    return [(f.name, getattr(p, f.name), f.metadata.get("doc", ""))
+            for f in dataclasses.fields(p)]

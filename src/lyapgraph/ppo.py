@@ -1,0 +1,169 @@
+"""One node's PPO policy (Algorithm 1, step 1) and its deterministic batched controller.
+
+Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
+:class:`~lyapgraph.params.PPOParams`. Two switches are ours and documented there: the
+vectorized env (``vec_env: numpy``) and a saturation stop (``early_stop``) that ends training
+once the *deterministic* policy's episode return has stopped improving. The per-update mean
+episode reward (the stochastic policy SB3 trains, as the paper plots) and the deterministic score
+are both kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from . import system
+from .envs import NodeEnv, NodeVecEnv, control_from_action, reward
+from .params import EnvParams, PPOParams, SystemParams
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU,
+                                           "tanh": nn.Tanh}
+
+
+class Controller(Protocol):
+    """Anything mapping states (batch, 2) to controls (batch, 2)."""
+
+    def __call__(self, x: np.ndarray) -> np.ndarray: ...
+
+
+def make_actor(arch: Sequence[int], activation: str) -> nn.Sequential:
+    """The policy mean network n-arch-m, laid out as SB3's MlpExtractor + action_net."""
+    layers: list[nn.Module] = []
+    width = 2
+    for h in arch:
+        layers += [nn.Linear(width, h), ACTIVATIONS[activation]()]
+        width = h
+    layers.append(nn.Linear(width, 2))
+    return nn.Sequential(*layers)
+
+
+class PolicyController:
+    """Deterministic PPO policy as a batched controller u(x) = u_max * clip(mean(x / bound)).
+
+    Equal to ``PPO.predict(obs, deterministic=True)`` mapped through the env's saturation, but
+    runs on a whole batch in one call with no SB3 machinery.
+    """
+
+    def __init__(self, actor: nn.Sequential, sys: SystemParams) -> None:
+        self.actor = actor.eval()
+        self.sys = sys
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        obs = torch.as_tensor(system.normalize(np.asarray(x), self.sys), dtype=torch.float32)
+        with torch.no_grad():
+            a = self.actor(obs).numpy()
+        return control_from_action(a, self.sys)
+
+
+def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.Sequential:  # noqa: F821
+    """Copy the mean network out of an SB3 PPO model."""
+    actor = make_actor(arch, activation)
+    src = list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
+    for dst_layer, src_layer in zip(actor, src):
+        dst_layer.load_state_dict(src_layer.state_dict())
+    return actor
+
+
+@dataclass(frozen=True)
+class TrainingCurve:
+    """What training left to plot. Timesteps are environment steps summed over all envs."""
+
+    timesteps: np.ndarray        # (U,) at the end of each rollout
+    episode_reward: np.ndarray   # (U,) mean return of the episodes that ended in that rollout
+    eval_timesteps: np.ndarray   # (E,)
+    eval_reward: np.ndarray      # (E,) mean return of the deterministic policy, fixed starts
+    stopped_early: bool
+
+
+def rollout_return(ctrl: Controller, starts: np.ndarray, target: np.ndarray, sys: SystemParams,
+                   env: EnvParams) -> np.ndarray:
+    """Undiscounted episode return of ``ctrl`` from each start, as the env scores it. -> (B,)"""
+    x = starts.copy()
+    total = np.zeros(len(x))
+    for _ in range(env.episode_steps):
+        u = ctrl(x)
+        total += reward(x, u, target, env)
+        x = system.step(x, u, sys)
+    return total
+
+
+def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
+                 seed: int, progress: Callable[[int, float], None] | None = None
+                 ) -> tuple["PPO", PolicyController, TrainingCurve]:  # noqa: F821
+    """Train a PPO policy that stabilizes ``target``; deterministic for a given seed."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    torch.set_num_threads(cfg.torch_threads)
+    tgt = np.asarray(target, dtype=np.float64)
+    if cfg.vec_env == "numpy":
+        venv = NodeVecEnv(tgt, sys, env, cfg.n_envs)
+    else:
+        venv = DummyVecEnv([lambda: NodeEnv(tgt, sys, env) for _ in range(cfg.n_envs)])
+    venv = VecMonitor(venv)
+    model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+                batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
+                gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
+                vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",
+                policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_arch), vf=list(cfg.vf_arch)),
+                                   activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
+    eval_starts = system.sample_disc(np.random.default_rng(seed), tgt, 0.0, env.init_radius,
+                                     cfg.eval_starts)
+
+    class _Curve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.t: list[int] = []
+            self.r: list[float] = []
+            self.et: list[int] = []
+            self.er: list[float] = []
+            self.ep: list[float] = []
+            self.updates = 0
+            self.best = -np.inf
+            self.stale = 0
+            self.stop = False
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    self.ep.append(float(info["episode"]["r"]))
+            return not self.stop
+
+        def _on_rollout_start(self) -> None:
+            # The policy here is the one the last update produced: score it, maybe stop.
+            if self.updates % cfg.eval_every:
+                return
+            ctrl = PolicyController(actor_from_model(self.model, cfg.pi_arch, cfg.activation),
+                                    sys)
+            score = float(rollout_return(ctrl, eval_starts, tgt, sys, env).mean())
+            self.et.append(self.num_timesteps)
+            self.er.append(score)
+            gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(
+                self.best) else True
+            self.best = max(self.best, score)
+            self.stale = 0 if gain else self.stale + 1
+            if (cfg.early_stop and self.stale >= cfg.patience
+                    and self.num_timesteps >= cfg.min_timesteps):
+                self.stop = True
+
+        def _on_rollout_end(self) -> None:
+            self.updates += 1
+            self.t.append(self.num_timesteps)
+            self.r.append(float(np.mean(self.ep)) if self.ep else np.nan)
+            self.ep = []
+            if progress is not None:
+                progress(self.num_timesteps, self.r[-1])
+
+    cb = _Curve()
+    model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
+    venv.close()
+    ctrl = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
+    curve = TrainingCurve(np.asarray(cb.t), np.asarray(cb.r), np.asarray(cb.et),
+                          np.asarray(cb.er), cb.stop)
+    return model, ctrl, curve
