@@ -39,9 +39,9 @@ node:
     early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
     eval_starts: 64
     eval_every: 1
-    patience: 3
-    rel_tol: 0.01
-    min_timesteps: 100000
+    patience: 2         # ours: two scores in a row within rel_tol of the best -> stop
+    rel_tol: 0.03
+    min_timesteps: 150000
   lyapunov:
     hidden: [100, 100]  # paper (ReLU, ReLU, GELU output)
     learning_rate: 0.01 # paper

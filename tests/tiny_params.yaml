@@ -1,4 +1,6 @@
-# Tiny budgets: every stage end to end in seconds (tests and CI smoke).
+# Smoke parameters: the paper's pipeline end to end on tiny budgets (tests, CI, `make smoke`).
+# Same structure as params.yaml; only budgets, radii and the scenarios shrink. Results are
+# meaningless as control; they exercise every stage in seconds per node.
 seed: 0
 system:
   gaussians:
@@ -9,14 +11,14 @@ system:
   bound: 5.0
   dt: 0.01
 node:
-  env: {episode_steps: 100, init_radius: 2.0, state_weight: 0.01, control_weight: 0.01}
+  env: {episode_steps: 200, init_radius: 1.0, state_weight: 0.01, control_weight: 0.01}
   ppo:
-    total_timesteps: 1024
+    total_timesteps: 32768
     n_envs: 8
-    n_steps: 64
-    batch_size: 64
-    n_epochs: 2
-    learning_rate: 0.0003
+    n_steps: 256
+    batch_size: 256
+    n_epochs: 5
+    learning_rate: 0.001
     gamma: 0.99
     gae_lambda: 0.95
     clip_range: 0.2
@@ -28,8 +30,8 @@ node:
     activation: leaky_relu
     vec_env: numpy
     torch_threads: 1
-    early_stop: true
-    eval_starts: 8
+    early_stop: false
+    eval_starts: 16
     eval_every: 1
     patience: 3
     rel_tol: 0.01
@@ -38,19 +40,19 @@ node:
     hidden: [100, 100]
     learning_rate: 0.01
     batch_size: 32
-    epochs: 2
-    n_samples: 128
+    epochs: 5
+    n_samples: 300
     sampling: radius
-    sample_radius: 2.2
+    sample_radius: 1.0
     margin: 0.1
     exclude_radius: 0.05
     derivative: autograd
     fd_step: 0.001
-  roa: {eta_ub: 2.0, eta_lb: 1.2, d_eta: 0.05, n_check: 100, region: ball, n_level: 16}
-  equilibrium: {settle_steps: 500, tol: 1.0}
-planner: {rho: 1.1, max_samples: 2000, max_nodes: 12, batch: 2, coverage_grid: 21,
-  stall_samples: 300, edge_weight: distance}
-execution: {switch_tol: 0.01, max_steps_per_node: 800}
+  roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, region: ball, n_level: 32}
+  equilibrium: {settle_steps: 1000, tol: 0.001}
+planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, batch: 2, coverage_grid: 21,
+  stall_samples: 500, edge_weight: distance}
+execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1}
 scenarios:
   tpc:
@@ -58,50 +60,37 @@ scenarios:
     seed: 1
     obstacles: []
     queries:
-    - goal: [4, 4]
+    - goal: [1.0, 1.0]
       starts:
-      - [-4, -4]
+      - [0.2, 0.3]
   tpc_obstacle:
     kind: tree
     seed: 2
     obstacles:
-    - center: [2, 0]
-      radius: 1.0
-      clearance: 2.5
+    - center: [2.5, 0.0]
+      radius: 0.3
+      clearance: 0.9
     queries:
-    - goal: [4, 4]
+    - goal: [1.0, 1.0]
       starts:
-      - [-4, -4]
+      - [0.2, 0.3]
   gpc:
     kind: graph
     seed: 3
     obstacles: []
     queries:
-    - goal: [4, 4]
+    - goal: [1.0, 1.0]
       starts:
-      - [-4, -4]
-      - [-3.5, 2.25]
-      - [4.5, -3]
-    - goal: [-0.75, -1]
-      starts:
-      - [3.75, 4]
-      - [3, -3.75]
-      - [-4, -3.5]
+      - [1.3, 1.2]
+      - [0.6, 0.9]
   gpc_obstacle:
     kind: graph
     seed: 4
     obstacles:
-    - center: [2, 0]
-      radius: 1.0
-      clearance: 2.5
+    - center: [2.5, 0.0]
+      radius: 0.3
+      clearance: 0.9
     queries:
-    - goal: [4, 4]
+    - goal: [1.0, 1.0]
       starts:
-      - [-4, -4]
-      - [-3.5, 2.25]
-      - [4.5, -3]
-    - goal: [-0.75, -1]
-      starts:
-      - [3.75, 4]
-      - [3, -3.75]
-      - [-4, -3.5]
+      - [1.3, 1.2]

@@ -85,7 +85,13 @@ def run_queries(ctrl: Any, p: Params, queries: Sequence[tuple[Sequence[float], S
     out = []
     for start, goal in queries:
         t0 = time.perf_counter()
-        path = plan(ctrl, start, goal, p.planner.edge_weight)
+        try:
+            path = plan(ctrl, start, goal, p.planner.edge_weight)
+        except PlanError as err:   # recorded, not fatal: a build reports every query
+            out.append({"start": list(start), "goal": list(goal), "path": [], "reached": False,
+                        "collided": False, "goal_error": float("nan"), "error": str(err),
+                        "plan_seconds": time.perf_counter() - t0, "simulate_seconds": 0.0})
+            continue
         t_plan = time.perf_counter() - t0
         t0 = time.perf_counter()
         tr = simulate(path, ctrl.nodes, start, goal, p.system, p.execution, ctrl.obstacles)
@@ -111,7 +117,8 @@ def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
         "queries": [{"start": r["start"], "goal": r["goal"], "path_nodes": len(r["path"]),
                      "reached": r["reached"], "collided": r["collided"],
                      "goal_error": r["goal_error"], "plan_ms": 1e3 * r["plan_seconds"],
-                     "simulate_ms": 1e3 * r["simulate_seconds"]} for r in runs],
+                     "simulate_ms": 1e3 * r["simulate_seconds"],
+                     **({"error": r["error"]} if "error" in r else {})} for r in runs],
         "all_reached": all(r["reached"] for r in runs),
         "any_collided": any(r["collided"] for r in runs),
     }
@@ -179,6 +186,8 @@ def cmd_query(a: argparse.Namespace) -> int:
         add_goal(ctrl, goal, synth, synth.key)
         save_controller(ctrl, folder)
     (r,) = run_queries(ctrl, p, [(start, goal)])
+    if "error" in r:
+        raise PlanError(r["error"])
     print(f"path {r['path']} ({len(r['path'])} nodes), reached {r['reached']}, collided "
           f"{r['collided']}, goal error {r['goal_error']:.4f}, plan {1e3 * r['plan_seconds']:.1f}"
           f" ms, simulate {1e3 * r['simulate_seconds']:.0f} ms")

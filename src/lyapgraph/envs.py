@@ -25,8 +25,13 @@ from . import system
 from .params import EnvParams, SystemParams
 
 
-def _spaces(sys: SystemParams) -> tuple[gym.spaces.Box, gym.spaces.Box]:
-    obs = gym.spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float32)
+def _spaces(sys: SystemParams, env: EnvParams) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    # A bound no state can pass within one episode: start within init_radius of a target in
+    # the box, speed at most sqrt(2) u_max + max|f| (max|f| < 0.11, checked by a test).
+    reach = sys.bound + env.init_radius + env.episode_steps * sys.dt * (np.sqrt(2) * sys.u_max
+                                                                        + 0.11)
+    lim = float(np.ceil(reach / sys.bound))
+    obs = gym.spaces.Box(-lim, lim, shape=(2,), dtype=np.float32)
     act = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
     return obs, act
 
@@ -54,7 +59,7 @@ class NodeEnv(gym.Env):
     def __init__(self, target: Sequence[float], sys: SystemParams, env: EnvParams) -> None:
         self.target = np.asarray(target, dtype=np.float64)
         self.sys, self.cfg = sys, env
-        self.observation_space, self.action_space = _spaces(sys)
+        self.observation_space, self.action_space = _spaces(sys, env)
         self.x = self.target.copy()
         self.t = 0
 
@@ -81,7 +86,7 @@ class NodeVecEnv(VecEnv):
 
     def __init__(self, target: Sequence[float], sys: SystemParams, env: EnvParams,
                  n_envs: int) -> None:
-        obs, act = _spaces(sys)
+        obs, act = _spaces(sys, env)
         self.render_mode = None
         super().__init__(n_envs, obs, act)
         self.target = np.asarray(target, dtype=np.float64)

@@ -158,7 +158,7 @@ def sublevel_region(V: Callable[[np.ndarray], np.ndarray], center: np.ndarray, e
     th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
     circle = center + eta * np.stack([np.cos(th), np.sin(th)], -1)
     level = float(np.min(V(circle)))
-    radii = np.linspace(0.0, eta, n + 1)[1:]
+    radii = np.linspace(0.0, eta, n + 1)[1:-1]   # strictly inside: the circle itself is c
     rr, tt = np.meshgrid(radii, th, indexing="ij")
     pts = center + np.stack([rr * np.cos(tt), rr * np.sin(tt)], -1).reshape(-1, 2)
     outside = V(pts).reshape(len(radii), len(th)) >= level

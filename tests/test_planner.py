@@ -1,0 +1,158 @@
+"""Candidate rule, parents, edges, Dijkstra and growth on hand-made nodes (no training)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lyapgraph.execute import simulate
+from lyapgraph.params import Obstacle, Query, Scenario
+from lyapgraph.planner import (ControllerGraph, PlanError, add_goal, candidate_ok, coverage,
+                               grow, plan, trusted_radius)
+
+OB = Obstacle((2.0, 0.0), 1.0, 2.5)
+
+
+def graph_of(nodes, kind="graph", parents=None, goals=None, obstacles=()):
+    return ControllerGraph(kind, 5.0, tuple(obstacles), "ball", list(nodes),
+                           parents or [None] * len(nodes), goals or {}, [],
+                           ["k%d" % i for i in range(len(nodes))])
+
+
+def test_candidate_rule():
+    centers = np.array([[0.0, 0.0], [2.0, 2.0]])
+    blocked = np.array([[-3.0, -3.0]])
+    ok = lambda x, obs=(): candidate_ok(np.array(x), centers, blocked, 1.1, 5.0, obs)  # noqa
+    assert ok([1.2, 0.0])
+    assert not ok([1.0, 0.0])            # within rho of a center (for ALL, not exists)
+    assert not ok([-3.5, -3.0])          # within rho of a rejected point
+    assert not ok([5.1, 0.0])            # outside the box
+    assert not ok([4.0, -0.5], [OB])     # within the clearance alpha of the obstacle
+    assert ok([4.6, -0.5], [OB])
+
+
+def test_edges_are_directed_by_radius(make_node):
+    big, small = make_node([0, 0], radius=2.0), make_node([1.5, 0], radius=1.0)
+    g = graph_of([big, small])
+    assert g.edges() == [(1, 0)]   # small's center lies in big's ball, not the reverse
+
+
+def test_dijkstra_prefers_the_shorter_chain(make_node):
+    # 0 -> 1 -> 3 is shorter than 0 -> 2 -> 3 in distance; both exist.
+    n = [make_node([0, 0], 1.6), make_node([1.5, 0], 1.6), make_node([0, 1.5], 1.6),
+         make_node([3.0, 0], 1.6)]
+    n[2] = make_node([0.0, 1.5], 1.6)
+    g = graph_of(n, goals={(3.0, 0.0): 3})
+    assert plan(g, [-0.5, 0.0], [3.0, 0.0]) == [0, 1, 3]
+    assert plan(g, [3.0, 0.2], [3.0, 0.0]) == [3]
+    with pytest.raises(PlanError, match="outside the covered region"):
+        plan(g, [-4.0, -4.0], [3.0, 0.0])
+    with pytest.raises(PlanError, match="has no node"):
+        plan(g, [0.0, 0.0], [1.0, 1.0])
+    lonely = graph_of(n + [make_node([-4, -4], 1.2)], goals={(3.0, 0.0): 3})
+    with pytest.raises(PlanError, match="no path"):
+        plan(lonely, [-4.0, -4.0], [3.0, 0.0])
+
+
+def test_tree_path_follows_parents(make_node):
+    n = [make_node([0, 0], 1.6), make_node([1.4, 0], 1.6), make_node([2.8, 0], 1.6)]
+    t = graph_of(n, "tree", parents=[None, 0, 1], goals={(0.0, 0.0): 0})
+    assert plan(t, [3.5, 0.0], [0.0, 0.0]) == [2, 1, 0]
+    assert t.edges() == [(1, 0), (2, 1)]
+
+
+def test_obstacle_shrinks_regions(make_node):
+    n = make_node([4.6, 0.0], radius=2.0)
+    assert trusted_radius(n, "ball", [OB]) == pytest.approx(1.6)
+    assert trusted_radius(n, "ball", []) == 2.0
+
+
+def fake_synth(make_node, radius=1.8, reject=lambda c: False):
+    calls = []
+
+    def synth(centers):
+        calls.append([tuple(map(float, c)) for c in centers])
+        return [make_node(c, radius=0.5 if reject(c) else radius, accepted=not reject(c))
+                for c in centers]
+    synth.calls = calls
+    return synth
+
+
+def synth_calls(ctrl):
+    return ctrl.info["calls"]
+
+
+def tree_scenario(obstacles=()):
+    return Scenario("t", "tree", 1, tuple(obstacles), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
+
+
+@pytest.mark.parametrize("obstacles", [(), (OB,)])
+def test_tree_growth_invariants(make_node, tiny, obstacles):
+    planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
+    ctrl = grow(tree_scenario(obstacles), 5.0, "ball", planner, fake_synth(make_node),
+                np.random.default_rng(0))
+    c, eq, r = ctrl.centers, ctrl.equilibria, ctrl.radii
+    d = np.linalg.norm(c[:, None] - c[None], axis=-1) + 1e9 * np.eye(len(c))
+    assert d.min() >= planner.rho
+    for i, p in enumerate(ctrl.parents):
+        if p is not None:
+            assert p < i and np.linalg.norm(eq[i] - eq[p]) < r[p]
+            holders = ctrl.containing(eq[i])
+            holders = holders[holders < i]
+            assert p == holders[np.argmin(np.linalg.norm(eq[holders] - eq[i], axis=1))]
+    for ob in obstacles:
+        assert np.all(np.linalg.norm(c - ob.center, axis=1) >= ob.clearance)
+    path = plan(ctrl, [-4.0, -4.0], [4.0, 4.0])
+    assert path[-1] == 0 and len(ctrl.containing([-4.0, -4.0])) > 0
+    # the start got covered by the last node added: the tree stops right there
+    assert len(graph_of(ctrl.nodes[:-1]).containing([-4.0, -4.0])) == 0
+
+
+def test_tree_growth_is_deterministic_and_blocks_rejected(make_node, tiny):
+    planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
+    reject = lambda c: c[0] > 2.5 and c[1] < 2.0  # noqa: E731
+    sa = fake_synth(make_node, reject=reject)
+    a = grow(tree_scenario(), 5.0, "ball", planner, sa, np.random.default_rng(3))
+    a.info["calls"] = sa.calls
+    b = grow(tree_scenario(), 5.0, "ball", planner, fake_synth(make_node, reject=reject),
+             np.random.default_rng(3))
+    np.testing.assert_array_equal(a.centers, b.centers)
+    assert a.rejected and all(not reject(c) for c in a.centers.tolist())
+    # no node is ever placed within rho of a point that was rejected before it
+    order = {tuple(c): i for i, c in enumerate(sum(synth_calls(a), []))}
+    for r in a.rejected:
+        t_rej = order[tuple(r["center"].tolist())]
+        for c in a.centers.tolist():
+            if order.get(tuple(c), -1) > t_rej:
+                assert np.linalg.norm(np.array(c) - r["center"]) >= planner.rho
+
+
+def test_graph_covers_the_box_and_adds_goals(make_node, tiny):
+    planner = dataclasses.replace(tiny.planner, max_nodes=300, max_samples=50000,
+                                  stall_samples=3000, coverage_grid=41, batch=3)
+    sc = Scenario("g", "graph", 3, (), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
+    synth = fake_synth(make_node)
+    g = grow(sc, 5.0, "ball", planner, synth, np.random.default_rng(0))
+    assert coverage(g, 41) == 1.0
+    assert len(synth.calls[0]) == 1 and max(len(c) for c in synth.calls) == 3
+    n = len(g.nodes)
+    assert g.goals == {(4.0, 4.0): n - 1}
+    assert add_goal(g, (4.0, 4.0), synth) == n - 1          # an existing goal costs nothing
+    new = add_goal(g, (-0.75, -1.0), synth)                 # a new goal costs one node
+    assert new == n and len(g.nodes) == n + 1
+    for start in ([-4.0, -4.0], [-3.5, 2.25], [4.5, -3.0]):
+        path = plan(g, start, (-0.75, -1.0))
+        assert path[-1] == new
+        tr = simulate(path, g.nodes, start, (-0.75, -1.0), tiny.system, tiny.execution)
+        assert tr.reached and tr.goal_error < tiny.execution.switch_tol
+        assert list(dict.fromkeys(tr.active.tolist())) == path
+
+
+def test_simulation_detects_collisions(make_node, tiny):
+    # a straight hop through the obstacle: the execution reports it
+    n = [make_node([0.0, 0.0], 3.0), make_node([4.0, 0.0], 5.0)]
+    ex = dataclasses.replace(tiny.execution, max_steps_per_node=3000)
+    tr = simulate([0, 1], n, [0.0, 0.0], [4.0, 0.0], tiny.system, ex, [OB])
+    assert tr.collided and tr.reached
+    clear = simulate([0, 1], n, [0.0, 0.0], [4.0, 0.0], tiny.system, ex, ())
+    assert not clear.collided
