@@ -53,6 +53,7 @@ node:
     sample_radius: 2.2  # ours: covers the whole radius search (eta_ub) and a margin
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
     exclude_radius: 0.05  # ours: V and dV vanish at the equilibrium
+    restarts: 2         # ours: a rejected node gets up to 2 fresh Lyapunov fits (0 = paper)
     derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
     fd_step: 0.001      # paper
   roa:
@@ -60,7 +61,6 @@ node:
     eta_lb: 1.2         # ours
     d_eta: 0.05         # ours
     n_check: 1000       # paper
-    region: ball        # paper ('sublevel' = the sound region)
     n_level: 64
   equilibrium:
     settle_steps: 3000
@@ -74,6 +74,7 @@ planner:
   coverage_grid: 101
   stall_samples: 5000
   edge_weight: distance
+  region: ball          # paper ('sublevel' = the sound region, see lyapgraph audit)
 
 execution:
   switch_tol: 0.01      # paper

@@ -17,8 +17,8 @@ node:
     n_envs: 8
     n_steps: 256
     batch_size: 256
-    n_epochs: 5
-    learning_rate: 0.001
+    n_epochs: 10
+    learning_rate: 0.003
     gamma: 0.99
     gae_lambda: 0.95
     clip_range: 0.2
@@ -40,15 +40,16 @@ node:
     hidden: [100, 100]
     learning_rate: 0.01
     batch_size: 32
-    epochs: 5
+    epochs: 20
     n_samples: 300
     sampling: radius
     sample_radius: 1.0
     margin: 0.1
     exclude_radius: 0.05
+    restarts: 2
     derivative: autograd
     fd_step: 0.001
-  roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, region: ball, n_level: 32}
+  roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, n_level: 32}
   equilibrium: {settle_steps: 1000, tol: 0.001}
 planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, batch: 2, coverage_grid: 21,
   stall_samples: 500, edge_weight: distance}

@@ -146,7 +146,7 @@ def cmd_build(a: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     try:
-        ctrl = grow(sc, p.system.bound, p.node.roa.region, p.planner, synth,
+        ctrl = grow(sc, p.system.bound, p.planner.region, p.planner, synth,
                     np.random.default_rng(sc.seed), synth.key, on_round)
     finally:
         synth.close()

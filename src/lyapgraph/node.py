@@ -100,22 +100,36 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
     eq, speed = find_equilibrium(ctrl, c, sys, cfg.equilibrium.settle_steps)
     secs["equilibrium"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
     lc = cfg.lyapunov
-    xs = system.sample_disc(rng, eq, lc.exclude_radius, lc.sample_radius, lc.n_samples,
-                            lc.sampling)
     vel = closed_loop_velocity(ctrl, sys)
-    V, losses = fit_lyapunov(xs, vel(xs), eq, lc, seed)
-    secs["lyapunov"] = time.perf_counter() - t0
-
+    secs["lyapunov"] = secs["radius"] = 0.0
+    best: tuple[float, Any, Any, Any] | None = None
+    for attempt in range(1 + lc.restarts):
+        # A fit is one draw of the training set and the initial weights; a fit that fails near
+        # the equilibrium says nothing about the policy, so a rejected node gets fresh draws.
+        s = seed + attempt
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(s)
+        xs = system.sample_disc(rng, eq, lc.exclude_radius, lc.sample_radius, lc.n_samples,
+                                lc.sampling)
+        V_k, losses_k = fit_lyapunov(xs, vel(xs), eq, lc, s)
+        secs["lyapunov"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        values_k = lyapunov_check(V_k, vel, lc.derivative, lc.fd_step)
+        eta_k = certify_radius(values_k, eq, cfg.roa, lc.exclude_radius, rng)
+        secs["radius"] += time.perf_counter() - t0
+        if best is None or eta_k > best[0]:
+            best = (eta_k, V_k, losses_k, values_k)
+        if eta_k > cfg.roa.eta_lb or speed > cfg.equilibrium.tol:
+            break
+    assert best is not None
+    eta, V, losses, values = best
     t0 = time.perf_counter()
-    values = lyapunov_check(V, vel, lc.derivative, lc.fd_step)
-    eta = certify_radius(values, eq, cfg.roa, lc.exclude_radius, rng)
     if speed > cfg.equilibrium.tol:
         eta = 0.0   # the policy does not come to rest: nothing to certify around
     sub = sublevel_region(lambda x: values(x)[0], eq, eta, cfg.roa.n_level, lc.exclude_radius)
-    secs["radius"] = time.perf_counter() - t0
+    secs["radius"] += time.perf_counter() - t0
+    secs["lyapunov_fits"] = attempt + 1
     node = Node(c, eq, eta, sub.level, sub.radius, eta > cfg.roa.eta_lb, seed, speed, curve,
                 losses, secs, ctrl, V)
     return node, model

@@ -104,6 +104,8 @@ class LyapunovParams:
                        "risk of the paper, >0 rules out the trivial V = 0", 0.0)
     exclude_radius: float = _f("ball around the equilibrium left out of fit and checks, where "
                                "V and dV both vanish", 0.0)
+    restarts: int = _f("extra fits (new seed) when a fit certifies eta <= eta_lb (ours; paper 0)",
+                       0)
     derivative: str = _f("Lie derivative: exact 'autograd' gradient or the paper's "
                          "'finite_difference'", choices=("autograd", "finite_difference"))
     fd_step: float = _f("finite-difference step h (paper 1e-3)", 0.0, None, open_lo=True)
@@ -117,8 +119,6 @@ class RoAParams:
     eta_lb: float = _f("a node with eta <= eta_lb is rejected", 0.0)
     d_eta: float = _f("annulus width of the radius search", 0.0, None, open_lo=True)
     n_check: int = _f("states checked per annulus (paper 1e3)", 1)
-    region: str = _f("region the planner uses: the paper's 'ball' or the sound 'sublevel' ball",
-                     choices=("ball", "sublevel"))
     n_level: int = _f("boundary/grid samples for the sublevel-set computation", 8)
 
 
@@ -154,6 +154,8 @@ class PlannerParams:
     stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
                             "candidate", 1)
     edge_weight: str = _f("Dijkstra edge weight", choices=("distance", "hops"))
+    region: str = _f("region the planner trusts: the paper's 'ball' or the sound 'sublevel' ball",
+                     choices=("ball", "sublevel"))
 
 
 @dataclass(frozen=True)
