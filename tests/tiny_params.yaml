@@ -52,7 +52,7 @@ node:
   roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, n_level: 32}
   equilibrium: {settle_steps: 1000, tol: 0.001}
 planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, batch: 2, coverage_grid: 21,
-  stall_samples: 500, edge_weight: distance}
+  stall_samples: 500, edge_weight: distance, region: ball}
 execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1}
 scenarios:
