@@ -27,3 +27,155 @@ stages:
       metrics:
         - data/${item}/metrics.json:
             cache: false
+      plots:
+        - data/${item}/reward.csv:
+            cache: false
+        - data/${item}/lyapunov.csv:
+            cache: false
+
+  audit:
+    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle]
+    do:
+      cmd: lyapgraph audit data/${item} --scenario ${item}
+      deps:
+        - src/lyapgraph
+        - data/${item}/controller.json
+        - data/${item}/nodes
+      params:
+        - audit
+        - execution
+        - planner.edge_weight
+      metrics:
+        - data/${item}/audit.json:
+            cache: false
+
+  # ---- notebooks: they only load the outputs above and call lyapgraph.plots / tables
+  system:
+    cmd: lyapgraph notebook notebooks/system.py --out data/notebooks/system.ipynb
+    deps:
+      - notebooks/system.py
+      - src/lyapgraph
+    params:
+      - system
+      - node
+      - planner.rho
+    outs:
+      - paper/figures/fig_system.png
+      - paper/tables/gaussians.tex
+      - paper/tables/ppo.tex
+      - paper/tables/lyapunov.tex
+      - data/notebooks/system.ipynb:
+          cache: false
+
+  training:
+    foreach:
+      tpc: fig_trv.png
+      gpc: fig_grv.png
+    do:
+      cmd: >-
+        lyapgraph notebook notebooks/training.py --out data/notebooks/training_${key}.ipynb
+        -p scenario=${key} -p figure=${item}
+      deps:
+        - notebooks/training.py
+        - src/lyapgraph
+        - data/${key}/controller.json
+        - data/${key}/nodes
+      outs:
+        - paper/figures/${item}
+        - data/notebooks/training_${key}.ipynb:
+            cache: false
+
+  tree:
+    foreach:
+      tpc: {figure: fig_t.png, snapshots: "[5,15]"}
+      tpc_obstacle: {figure: fig_to.png, snapshots: "[5,11]"}
+    do:
+      cmd: >-
+        lyapgraph notebook notebooks/tree.py --out data/notebooks/tree_${key}.ipynb
+        -p scenario=${key} -p figure=${item.figure} -p snapshots=${item.snapshots}
+      deps:
+        - notebooks/tree.py
+        - src/lyapgraph
+        - data/${key}/controller.json
+        - data/${key}/trajectories.json
+        - data/${key}/nodes
+      outs:
+        - paper/figures/${item.figure}
+        - data/notebooks/tree_${key}.ipynb:
+            cache: false
+
+  graph:
+    foreach:
+      gpc: fig_gf.png
+      gpc_obstacle: fig_gof.png
+    do:
+      cmd: >-
+        lyapgraph notebook notebooks/graph.py --out data/notebooks/graph_${key}.ipynb
+        -p scenario=${key} -p figure=${item}
+      deps:
+        - notebooks/graph.py
+        - src/lyapgraph
+        - data/${key}/controller.json
+        - data/${key}/trajectories.json
+        - data/${key}/nodes
+      outs:
+        - paper/figures/${item}
+        - data/notebooks/graph_${key}.ipynb:
+            cache: false
+
+  comparison:
+    cmd: lyapgraph notebook notebooks/comparison.py --out data/notebooks/comparison.ipynb
+    deps:
+      - notebooks/comparison.py
+      - src/lyapgraph
+      - data/tpc/metrics.json
+      - data/tpc_obstacle/metrics.json
+      - data/gpc/metrics.json
+      - data/gpc_obstacle/metrics.json
+    outs:
+      - paper/tables/comparison.tex
+      - data/notebooks/comparison.ipynb:
+          cache: false
+
+  audit_report:
+    cmd: lyapgraph notebook notebooks/audit.py --out data/notebooks/audit.ipynb
+    deps:
+      - notebooks/audit.py
+      - src/lyapgraph
+      - data/tpc/audit.json
+      - data/tpc_obstacle/audit.json
+      - data/gpc/audit.json
+      - data/gpc_obstacle/audit.json
+    outs:
+      - paper/figures/fig_audit.png
+      - paper/tables/audit.tex
+      - data/notebooks/audit.ipynb:
+          cache: false
+
+  report:
+    cmd: lyapgraph report paper/report.tex --out paper/build
+    deps:
+      - paper/report.tex
+      - paper/figures
+      - paper/tables
+    outs:
+      - paper/build:
+          cache: false
+
+plots:
+  - PPO episode reward, mean across nodes:
+      template: linear
+      x: timesteps
+      y:
+        data/tpc/reward.csv: reward_mean
+        data/tpc_obstacle/reward.csv: reward_mean
+        data/gpc/reward.csv: reward_mean
+        data/gpc_obstacle/reward.csv: reward_mean
+  - Lyapunov risk per epoch, mean across nodes:
+      template: linear
+      x: epoch
+      y:
+        data/tpc/lyapunov.csv: risk_mean
+        data/tpc_obstacle/lyapunov.csv: risk_mean
+        data/gpc/lyapunov.csv: risk_mean
+        data/gpc_obstacle/lyapunov.csv: risk_mean

@@ -84,6 +84,13 @@ executor:
   kind: process
   workers: 2
 
+audit:
+  rollouts: 200
+  steps: 2500
+  tol: 0.02
+  random_starts: 40
+  seed: 11
+
 scenarios:
   tpc:
     kind: tree

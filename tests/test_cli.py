@@ -131,7 +131,7 @@ def test_graph_build_and_query(built_graph, tiny, capsys, tmp_path):
     m = json.loads((built_graph / "metrics.json").read_text())
     assert m["kind"] == "graph" and m["nodes"] >= 2
     c = json.loads((built_graph / "controller.json").read_text())
-    assert {tuple(g["goal"]) for g in c["goals"]} == {(1.0, 1.0)}
+    assert {tuple(g["goal"]) for g in c["goals"]} == {(1.0, 1.0), (1.4, 0.7)}
     # a start inside the goal's region needs no training and reaches it
     assert run("query", built_graph, "--start", 1.2, 1.1, "--goal", 1.0, 1.0,
                "--params", TINY, "--json", tmp_path / "q.json") == 0

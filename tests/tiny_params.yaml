@@ -55,6 +55,7 @@ planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, batch: 2, coverage_grid: 2
   stall_samples: 500, edge_weight: distance, region: ball}
 execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1}
+audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11}
 scenarios:
   tpc:
     kind: tree
@@ -84,6 +85,9 @@ scenarios:
       starts:
       - [1.3, 1.2]
       - [0.6, 0.9]
+    - goal: [1.4, 0.7]
+      starts:
+      - [1.2, 1.2]
   gpc_obstacle:
     kind: graph
     seed: 4

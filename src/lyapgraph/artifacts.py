@@ -86,3 +86,13 @@ def trajectory_from_dict(d: dict[str, Any]) -> Trajectory:
                       np.asarray(d["u"]).reshape(-1, 2), np.asarray(d["active"], dtype=int),
                       tuple(d["path"]), bool(d["reached"]), bool(d["collided"]),
                       float(d["goal_error"]))
+
+
+def load_build(folder: Path, sys: SystemParams, cfg: NodeParams
+               ) -> tuple[ControllerGraph, list[Trajectory], list[dict[str, Any]], dict[str, Any]]:
+    """Everything a build stage wrote: controller, trajectories, their raw dicts, metrics."""
+    folder = Path(folder)
+    ctrl = load_controller(folder, sys, cfg)
+    runs = read_json(folder / "trajectories.json")
+    trajs = [trajectory_from_dict(r) for r in runs]
+    return ctrl, trajs, runs, read_json(folder / "metrics.json")

@@ -90,6 +90,7 @@ def run_queries(ctrl: Any, p: Params, queries: Sequence[tuple[Sequence[float], S
         except PlanError as err:   # recorded, not fatal: a build reports every query
             out.append({"start": list(start), "goal": list(goal), "path": [], "reached": False,
                         "collided": False, "goal_error": float("nan"), "error": str(err),
+                        "t": [0.0], "x": [list(start)], "u": [[0.0, 0.0]], "active": [-1],
                         "plan_seconds": time.perf_counter() - t0, "simulate_seconds": 0.0})
             continue
         t_plan = time.perf_counter() - t0
@@ -99,6 +100,11 @@ def run_queries(ctrl: Any, p: Params, queries: Sequence[tuple[Sequence[float], S
         d.update(plan_seconds=t_plan, simulate_seconds=time.perf_counter() - t0)
         out.append(d)
     return out
+
+
+def _synth_seconds(node: Any) -> float:
+    """Wall seconds one node's synthesis took when it was computed (from node.json)."""
+    return float(sum(v for k, v in node.seconds.items() if k != "lyapunov_fits"))
 
 
 def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -119,9 +125,28 @@ def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
                      "goal_error": r["goal_error"], "plan_ms": 1e3 * r["plan_seconds"],
                      "simulate_ms": 1e3 * r["simulate_seconds"],
                      **({"error": r["error"]} if "error" in r else {})} for r in runs],
+        "node_seconds_mean": float(np.mean([_synth_seconds(n) for n in ctrl.nodes])),
+        "new_goal_seconds": (float(np.mean([_synth_seconds(ctrl.nodes[i])
+                                            for i in ctrl.goals.values()]))
+                             if ctrl.kind == "graph" else None),
         "all_reached": all(r["reached"] for r in runs),
         "any_collided": any(r["collided"] for r in runs),
     }
+
+
+def write_curves(ctrl: Any, out: Path) -> None:
+    """reward.csv and lyapunov.csv: mean/min/max across nodes, for `dvc plots`."""
+    from .plots import reward_matrix
+    from .store import write_text
+    grid, R = reward_matrix(ctrl.nodes)
+    L = np.array([n.lyapunov_loss for n in ctrl.nodes])
+    rows = ["timesteps,reward_mean,reward_min,reward_max"] + [
+        f"{t:.0f},{np.nanmean(c):.6g},{np.nanmin(c):.6g},{np.nanmax(c):.6g}"
+        for t, c in zip(grid, R.T)]
+    write_text(out / "reward.csv", "\n".join(rows) + "\n")
+    rows = ["epoch,risk_mean,risk_min,risk_max"] + [
+        f"{e + 1},{c.mean():.6g},{c.min():.6g},{c.max():.6g}" for e, c in enumerate(L.T)]
+    write_text(out / "lyapunov.csv", "\n".join(rows) + "\n")
 
 
 def cmd_build(a: argparse.Namespace) -> int:
@@ -153,10 +178,12 @@ def cmd_build(a: argparse.Namespace) -> int:
         bar.close()
     ctrl.info["build_seconds"] = time.perf_counter() - t0
     ctrl.info["computed_nodes"] = synth.computed
+    ctrl.info["scenario"] = sc.name
     runs = run_queries(ctrl, p, [(s, q.goal) for q in sc.queries for s in q.starts])
     save_controller(ctrl, out)
     write_json(out / "trajectories.json", runs)
     m = metrics_of(ctrl, runs)
+    write_curves(ctrl, out)
     write_json(out / "metrics.json", m)
     print(f"{sc.name}: {m['nodes']} nodes ({m['rejected']} rejected, {synth.computed} trained "
           f"now), coverage {m['coverage']:.3f}, {m['build_seconds']:.0f} s")
@@ -196,6 +223,123 @@ def cmd_query(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_audit(a: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .artifacts import load_controller
+    from .audit import audit
+    from .store import write_json
+    p = read_params(a.params)
+    folder = Path(a.dir)
+    ctrl = load_controller(folder, p.system, p.node)
+    name = a.scenario or ctrl.info.get("scenario")
+    if name not in p.scenarios:
+        raise UsageError(f"scenario {name!r} not in params (use --scenario)")
+    bar = tqdm(total=len(ctrl.nodes), desc=f"audit {name}", unit="node", file=sys.stderr,
+               mininterval=1.0)
+    t0 = time.perf_counter()
+    result = audit(ctrl, p.scenarios[name], p.system, p.execution, p.audit,
+                   p.planner.edge_weight, progress=lambda i: bar.update(1))
+    bar.close()
+    result["summary"]["seconds"] = time.perf_counter() - t0
+    out = Path(a.out) if a.out else folder / "audit.json"
+    write_json(out, result)
+    sm = result["summary"]
+    print(f"{name}: ball pass {sm['ball_pass']:.3f} ({sm['ball_nodes_all_pass']}/{sm['nodes']} "
+          f"nodes all pass), sublevel pass {sm['sublevel_pass'] or float('nan'):.3f} "
+          f"({sm['sublevel_nodes_all_pass']}/{sm['nodes']}), edges verified "
+          f"{sm['edges_verified']}/{sm['edges']}, queries reached {sm['queries_reached']}/"
+          f"{sm['queries']}, random {sm['random_reached']}/{sm['random_starts']}, collisions "
+          f"{sm['collisions']} -> {out}")
+    return 0
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    from . import bench
+    from .store import write_json, write_text
+    p = read_params(a.params)
+    centers = [tuple(a.center[i:i + 2]) for i in range(0, len(a.center), 2)]
+    for i, c in enumerate(centers):
+        check_point_free(c, p.system.bound, (), f"--center[{i}]")
+    rows = bench.compare(centers, p.system, p.node, p.seed, p.audit)
+    text = bench.table(rows)
+    result: dict[str, Any] = {"rows": rows}
+    if a.workers_nodes:
+        extra = [(-3.0 + 1.5 * k, -1.0) for k in range(a.workers_nodes)]
+        sp = bench.workers_speedup(extra, p.system, p.node, p.seed + 1)
+        result["workers_seconds"] = sp
+        text += (f"\n\n{a.workers_nodes} nodes: 1 worker {sp[1]:.0f} s, 2 workers {sp[2]:.0f} s"
+                 f" (speed-up x{sp[1] / sp[2]:.2f})")
+    print(text)
+    out = Path(a.out)
+    write_json(out / "bench.json", result)
+    write_text(out / "bench.md", text + "\n")
+    return 0
+
+
+def cmd_notebook(a: argparse.Namespace) -> int:
+    """Execute a jupytext notebook with papermill (a DVC stage entry point)."""
+    import os
+
+    import jupytext
+    import papermill
+
+    from . import paths
+    src = Path(a.notebook)
+    if not src.is_file():
+        raise UsageError(f"{src}: notebook not found")
+    params: dict[str, Any] = {}
+    for kv in a.param or []:
+        if "=" not in kv:
+            raise UsageError(f"-p {kv!r}: expected NAME=VALUE (VALUE in YAML)")
+        import yaml
+        k, v = kv.split("=", 1)
+        params[k] = yaml.safe_load(v)
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.ipynb")
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    try:
+        papermill.execute_notebook(jupytext.read(src), str(tmp), parameters=params,
+                                   kernel_name="python3", language="python",
+                                   cwd=str(paths.root()), progress_bar=False)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(f"{src} -> {out}")
+    return 0
+
+
+def cmd_report(a: argparse.Namespace) -> int:
+    """Build the LaTeX report with latexmk when it is installed; say so clearly when not."""
+    import shutil
+    import subprocess
+
+    from .store import atomic_dir
+    tex = Path(a.tex)
+    if not tex.is_file():
+        raise UsageError(f"{tex}: report source not found")
+    out = Path(a.out)
+    latexmk = shutil.which("latexmk")
+    with atomic_dir(out) as tmp:
+        if latexmk is None:
+            msg = ("latexmk not found: the PDF was not built. Every figure and table is in "
+                   "paper/figures and paper/tables; install latexmk and a TeX distribution "
+                   "(e.g. apt-get install latexmk texlive-latex-extra) and rerun `dvc repro`.\n")
+            (tmp / "STATUS.txt").write_text(msg)
+            print(f"lyapgraph report: {msg.strip()}", file=sys.stderr)
+            return 0
+        r = subprocess.run([latexmk, "-pdf", "-interaction=nonstopmode", "-halt-on-error",
+                            f"-outdir={tmp.resolve()}", tex.name], cwd=tex.parent,
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            raise UsageError(f"latexmk failed on {tex} (log: {tmp}/report.log)\n"
+                             + r.stdout[-2000:])
+        (tmp / "STATUS.txt").write_text("built with latexmk\n")
+    print(f"{tex} -> {out / tex.with_suffix('.pdf').name}")
+    return 0
+
+
 def _point(s: str) -> float:
     try:
         v = float(s)
@@ -230,6 +374,32 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--json", default=None, help="also write the run here")
     q.set_defaults(func=cmd_query)
 
+    be = sub.add_parser("bench", parents=[common],
+                        help="reference SB3 setup vs ours, per stage, with quality")
+    be.add_argument("--center", nargs="+", type=_point, default=[4.0, 4.0, 0.0, 0.0],
+                    metavar="X", help="centers as X1 X2 [X1 X2 ...] (default 4 4 0 0)")
+    be.add_argument("--workers-nodes", type=int, default=0,
+                    help="also time this many nodes with 1 and with 2 workers")
+    be.add_argument("--out", default="benchmarks", help="folder for bench.json / bench.md")
+    be.set_defaults(func=cmd_bench)
+
+    au = sub.add_parser("audit", parents=[common], help="soundness audit by simulation")
+    au.add_argument("dir", help="controller folder written by build")
+    au.add_argument("--scenario", default=None, help="scenario (default: the one built)")
+    au.add_argument("--out", default=None, help="audit JSON (default DIR/audit.json)")
+    au.set_defaults(func=cmd_audit)
+
+    rp = sub.add_parser("report", help="build the LaTeX report (needs latexmk)")
+    rp.add_argument("tex", help="paper/report.tex")
+    rp.add_argument("--out", required=True, help="output folder (paper/build)")
+    rp.set_defaults(func=cmd_report)
+
+    nb = sub.add_parser("notebook", help="execute a jupytext notebook with papermill")
+    nb.add_argument("notebook", help="notebooks/NAME.py")
+    nb.add_argument("--out", required=True, help="executed .ipynb to write")
+    nb.add_argument("-p", "--param", action="append", metavar="NAME=VALUE",
+                    help="notebook parameter (VALUE parsed as YAML); repeatable")
+    nb.set_defaults(func=cmd_notebook)
     return ap
 
 

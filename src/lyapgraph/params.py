@@ -177,6 +177,18 @@ class ExecutorParams:
 
 
 @dataclass(frozen=True)
+class AuditParams:
+    """Soundness audit by closed-loop simulation (lyapgraph audit)."""
+
+    rollouts: int = _f("rollouts per node and region", 1)
+    steps: int = _f("simulation steps per rollout", 1)
+    tol: float = _f("a rollout converged if it ends this close to the equilibrium", 0.0, None,
+                    open_lo=True)
+    random_starts: int = _f("random (start, goal) executions in the covered region", 0)
+    seed: int = _f("audit sampling seed", 0)
+
+
+@dataclass(frozen=True)
 class Obstacle:
     center: tuple[float, float]
     radius: float
@@ -208,6 +220,7 @@ class Params:
     planner: PlannerParams
     execution: ExecutionParams
     executor: ExecutorParams
+    audit: AuditParams
     scenarios: Mapping[str, Scenario]
 
 
@@ -348,7 +361,7 @@ def load_params(data: Any) -> Params:
     """Build and validate :class:`Params` from the parsed params.yaml mapping."""
     if not isinstance(data, Mapping):
         raise ParamsError("params: expected a mapping at the top level")
-    top = {"seed", "system", "node", "planner", "execution", "executor", "scenarios"}
+    top = {"seed", "system", "node", "planner", "execution", "executor", "audit", "scenarios"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ParamsError(f"{unknown[0]}: unknown top-level key (allowed: {', '.join(sorted(top))})")
@@ -361,11 +374,12 @@ def load_params(data: Any) -> Params:
     planner = _build(PlannerParams, data["planner"], "planner")
     execution = _build(ExecutionParams, data["execution"], "execution")
     executor = _build(ExecutorParams, data["executor"], "executor")
+    audit = _build(AuditParams, data["audit"], "audit")
     if not isinstance(data["scenarios"], Mapping) or not data["scenarios"]:
         raise ParamsError("scenarios: expected a mapping of scenario name to scenario")
     scenarios = {name: _scenario(str(name), s, system.bound)
                  for name, s in data["scenarios"].items()}
-    params = Params(seed, system, node, planner, execution, executor, scenarios)
+    params = Params(seed, system, node, planner, execution, executor, audit, scenarios)
     _check_paper_constraints(params)
     return params
 

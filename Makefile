@@ -1,0 +1,33 @@
+# Two commands on a fresh machine:  `make repro` (the paper's results)  and  `make test`.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+export PATH := $(abspath $(VENV))/bin:$(PATH)
+export MPLBACKEND := Agg
+
+.PHONY: setup test unit smoke repro paper-strict bench clean-smoke
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "torch==2.13.0"   # CPU wheel; an unpinned torch pulls CUDA
+	$(PY) -m pip install -q -e ".[pipeline,test,ray]"
+	touch $@
+
+unit: setup                 ## fast tests, figure regression included (pytest-mpl)
+	$(VENV)/bin/pytest
+
+smoke: setup                ## the whole dvc pipeline on tiny budgets, every figure checked
+	scripts/smoke.sh
+
+test: unit smoke            ## what CI runs
+
+repro: setup                ## the default profile: all four scenarios, figures, report
+	dvc repro
+
+paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node, no early stop
+	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0
+
+bench: setup                ## reference SB3 setup vs ours, per stage (issue: fast synthesis)
+	$(PY) -m lyapgraph bench

@@ -1,0 +1,55 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Explore: plan and fly any query on a built controller
+# Set a scenario, a start and a goal below. On a graph, a goal that has no node yet gets one
+# (trained and cached in the scenario's folder, so only the first run pays for it); a new start
+# costs nothing. The node path comes from Dijkstra (graph) or the parents (tree).
+
+# %% tags=["parameters"]
+params_file = "params.yaml"
+scenario = "gpc"
+start = [-4.0, 4.0]
+goal = [4.0, 4.0]
+figure = ""          # e.g. "explore.png" to save the figure into paper/figures
+
+# %%
+import matplotlib.pyplot as plt
+
+from lyapgraph import paths, plots
+from lyapgraph.artifacts import load_controller
+from lyapgraph.cli import read_params
+from lyapgraph.execute import simulate
+from lyapgraph.planner import add_goal, plan
+from lyapgraph.synth import Synthesizer
+
+p = read_params(paths.root() / params_file)
+folder = paths.data(scenario)
+ctrl = load_controller(folder, p.system, p.node)
+if tuple(goal) not in ctrl.goals and ctrl.kind == "graph":
+    synth = Synthesizer(p.system, p.node, p.seed, folder / "nodes", p.executor)
+    add_goal(ctrl, goal, synth, synth.key)
+path = plan(ctrl, start, goal, p.planner.edge_weight)
+tr = simulate(path, ctrl.nodes, start, goal, p.system, p.execution, ctrl.obstacles)
+print(f"path {path}: reached {tr.reached}, collided {tr.collided}, "
+      f"goal error {tr.goal_error:.4f}, {tr.t[-1]:.1f} s of system time")
+
+# %%
+fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
+plots.plot_controller(ax, ctrl, arrows=ctrl.kind == "graph", goal=goal, starts=[start],
+                      path=path if ctrl.kind == "tree" else None,
+                      title=f"{scenario}: {len(path)} nodes")
+plots.plot_path(ax, ctrl, path, plots.START_COLORS[0])
+plots.plot_trajectory(ax, tr)
+if figure:
+    fig.savefig(paths.figures(figure), dpi=110)

@@ -1,0 +1,42 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Training curves (fig:trv, fig:grv)
+# Mean episode reward during PPO training across all nodes of a build (black line, min-max
+# band), and the Lyapunov risk per epoch across nodes.
+
+# %% tags=["parameters"]
+params_file = "params.yaml"
+scenario = "tpc"
+figure = "fig_trv.png"
+
+# %%
+import matplotlib.pyplot as plt
+
+from lyapgraph import paths, plots
+from lyapgraph.artifacts import load_controller
+from lyapgraph.cli import read_params
+
+p = read_params(paths.root() / params_file)
+ctrl = load_controller(paths.data(scenario), p.system, p.node)
+name = {"tree": "TPC", "graph": "GPC"}[ctrl.kind]
+
+# %%
+import numpy as np
+
+grid, rewards = plots.reward_matrix(ctrl.nodes)
+losses = np.array([n.lyapunov_loss for n in ctrl.nodes])
+fig, (a, b) = plt.subplots(2, 1, figsize=(6.4, 7.2), layout="constrained")
+plots.plot_rewards(a, grid, rewards, f"(a) PPO episode reward, {name} ({scenario})")
+plots.plot_losses(b, losses, f"(b) Lyapunov risk, {name} ({scenario})")
+fig.savefig(paths.figures(figure), dpi=120)

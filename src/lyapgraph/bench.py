@@ -1,0 +1,94 @@
+"""Benchmark: the reference node synthesis against the project's own path, in one run.
+
+(a) reference: SB3 PPO with the paper's hyperparameters on the plain gymnasium env in a
+    ``DummyVecEnv``, the full 1e6-step budget, one Lyapunov fit;
+(b) ours: whatever ``params.yaml`` selects (vectorized env, saturation stop, fit restarts).
+
+Both synthesize the same centers with the same seeds. Per stage (PPO, Lyapunov fit, radius
+search) the seconds and the ratio b/a are reported next to the quality of each (final episode
+reward, deterministic return, eta, and the share of audited rollouts from inside eta that
+converge), so speed is never bought with quality unseen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .audit import audit_node
+from .node import node_seed, synthesize_node
+from .params import AuditParams, ExecutorParams, NodeParams, SystemParams
+
+
+def reference_config(cfg: NodeParams) -> NodeParams:
+    """The paper's setup: DummyVecEnv, full budget, no saturation stop, one fit."""
+    return dataclasses.replace(
+        cfg, ppo=dataclasses.replace(cfg.ppo, vec_env="dummy", early_stop=False),
+        lyapunov=dataclasses.replace(cfg.lyapunov, restarts=0))
+
+
+def _quality(node: Any, sys: SystemParams, audit: AuditParams) -> dict[str, float]:
+    a = audit_node(node, node.radius, sys, audit, np.random.default_rng(audit.seed))
+    return {"final_episode_reward": float(node.curve.episode_reward[-1]),
+            "deterministic_return": float(node.curve.eval_reward[-1])
+            if len(node.curve.eval_reward) else float("nan"),
+            "eta": node.radius, "audit_pass": a.get("ball_pass", float("nan")),
+            "timesteps": float(node.curve.timesteps[-1])}
+
+
+def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+            base_seed: int, audit: AuditParams) -> list[dict[str, Any]]:
+    """Synthesize every center with the reference and with ours; one row per (center, setup)."""
+    rows = []
+    for c in centers:
+        seed = node_seed(c, base_seed)
+        for name, conf in (("reference", reference_config(cfg)), ("ours", cfg)):
+            t0 = time.perf_counter()
+            node, _ = synthesize_node(c, sys, conf, seed)
+            wall = time.perf_counter() - t0
+            s = node.seconds
+            rows.append({"center": list(map(float, c)), "setup": name, "wall": wall,
+                         "ppo": s["ppo"], "lyapunov": s["lyapunov"],
+                         "radius": s["radius"] + s["equilibrium"],
+                         **_quality(node, sys, audit)})
+    return rows
+
+
+def workers_speedup(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+                    base_seed: int, workers: Sequence[int] = (1, 2)) -> dict[int, float]:
+    """Wall seconds to synthesize ``centers`` with local process pools of each size."""
+    from .synth import synthesize_many
+    out = {}
+    for w in workers:
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            synthesize_many(centers, sys, cfg, base_seed, Path(d),
+                            ExecutorParams("process" if w > 1 else "serial", w))
+            out[w] = time.perf_counter() - t0
+    return out
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """A markdown table: per center, both setups, seconds per stage and ratio, quality."""
+    lines = ["| center | setup | PPO s | Lyapunov s | radius s | total s | steps | final "
+             "reward | det. return | eta | audit pass |", "|" + "---|" * 11]
+    by: dict[tuple[float, ...], dict[str, dict[str, Any]]] = {}
+    for r in rows:
+        by.setdefault(tuple(r["center"]), {})[r["setup"]] = r
+    for c, d in by.items():
+        for name in ("reference", "ours"):
+            r = d[name]
+            lines.append(f"| {list(c)} | {name} | {r['ppo']:.1f} | {r['lyapunov']:.1f} | "
+                         f"{r['radius']:.1f} | {r['wall']:.1f} | {r['timesteps']:.0f} | "
+                         f"{r['final_episode_reward']:.2f} | {r['deterministic_return']:.2f} | "
+                         f"{r['eta']:.2f} | {r['audit_pass']:.3f} |")
+        a, b = d["reference"], d["ours"]
+        lines.append(f"| {list(c)} | ratio b/a | {b['ppo'] / a['ppo']:.3f} | "
+                     f"{b['lyapunov'] / a['lyapunov']:.2f} | {b['radius'] / a['radius']:.2f} | "
+                     f"{b['wall'] / a['wall']:.3f} (x{a['wall'] / b['wall']:.1f}) | | | | | |")
+    return "\n".join(lines)

@@ -1,0 +1,33 @@
+"""Repo-relative locations, resolved from one place (never from a notebook's cwd).
+
+The root is ``$LYAPGRAPH_ROOT`` if set, else the nearest folder at or above the current
+directory holding both ``dvc.yaml`` and ``params.yaml``, else the checkout this package sits in.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def root() -> Path:
+    env = os.environ.get("LYAPGRAPH_ROOT")
+    if env:
+        return Path(env).resolve()
+    for d in [Path.cwd(), *Path.cwd().parents, *Path(__file__).resolve().parents]:
+        if (d / "dvc.yaml").is_file() and (d / "params.yaml").is_file():
+            return d
+    raise FileNotFoundError("cannot find the lyapgraph repo root (a folder with dvc.yaml and "
+                            "params.yaml); set LYAPGRAPH_ROOT")
+
+
+def data(*parts: str) -> Path:
+    return root().joinpath("data", *parts)
+
+
+def figures(name: str) -> Path:
+    return root() / "paper" / "figures" / name
+
+
+def tables(name: str) -> Path:
+    return root() / "paper" / "tables" / name

@@ -1,0 +1,141 @@
+"""The paper's tables as LaTeX, rendered from the parameters and metrics that actually ran."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from .params import Params
+
+
+def _tabular(caption: str, label: str, header: list[str], rows: list[list[Any]],
+             align: str) -> str:
+    body = "\n".join(" & ".join(str(c) for c in r) + r" \\" for r in rows)
+    return (f"\\begin{{table}}[h]\n\\centering\n\\caption{{{caption}}}\n\\label{{{label}}}\n"
+            f"\\begin{{tabular}}{{@{{}}{align}@{{}}}}\n\\toprule\n{' & '.join(header)} \\\\\n"
+            f"\\midrule\n{body}\n\\bottomrule\n\\end{{tabular}}\n\\end{{table}}\n")
+
+
+def _sci(x: float) -> str:
+    """3e-4 -> $3\\times10^{-4}$; plain numbers stay plain."""
+    if x == 0 or 1e-2 <= abs(x) < 1e5:
+        return f"{x:g}"
+    mant, exp = f"{x:.1e}".split("e")
+    mant = mant.rstrip("0").rstrip(".")
+    times = "" if mant == "1" else mant + r"\times"
+    return f"${times}10^{{{int(exp)}}}$"
+
+
+def parameter_tables(p: Params) -> dict[str, str]:
+    """tab:gaussianparams, tab:ppo_hyperparameters, tab:lyapunov_hyperparameters."""
+    g = [[i + 1, a, m1, m2, s] for i, (a, m1, m2, s) in enumerate(p.system.gaussians)]
+    ppo, ly, roa, env = p.node.ppo, p.node.lyapunov, p.node.roa, p.node.env
+    act = {"leaky_relu": "LeakyReLU", "relu": "ReLU", "tanh": "Tanh"}[ppo.activation]
+    ppo_rows = [
+        ["Policy network architecture", "n - " + " - ".join(map(str, ppo.pi_arch)) + " - m"],
+        ["Value network architecture", "n - " + " - ".join(map(str, ppo.vf_arch)) + " - 1"],
+        ["Activation function", act], ["Learning rate", _sci(ppo.learning_rate)],
+        ["Discount factor ($\\gamma$)", ppo.gamma], ["Number of epochs", ppo.n_epochs],
+        ["Batch size", ppo.batch_size], ["Clip parameter ($\\epsilon$)", ppo.clip_range],
+        ["Value function coefficient", ppo.vf_coef],
+        ["Number of parallel environments", ppo.n_envs],
+        ["Train timesteps (budget)", _sci(float(ppo.total_timesteps))],
+        ["Stop at saturation (ours)", "yes" if ppo.early_stop else "no (paper)"],
+        ["Rollout steps per env (SB3 default)", ppo.n_steps],
+        ["Episode length / $dt$ (ours)", f"{env.episode_steps} / {p.system.dt}"],
+        ["Initial-state radius (ours)", env.init_radius],
+    ]
+    ly_rows = [
+        ["Network architecture", "n - " + " - ".join(map(str, ly.hidden)) + " - 1"],
+        ["Activation functions", " - ".join(["ReLU"] * len(ly.hidden) + ["GELU"])],
+        ["Optimizer", "Adam"], ["Learning rate", _sci(ly.learning_rate)],
+        ["Batch size", ly.batch_size], ["Epochs", ly.epochs],
+        ["Training states", f"{ly.n_samples} (uniform in {ly.sampling}, $r \\le$ "
+                            f"{ly.sample_radius})"],
+        ["Risk margin $m$ (ours; paper 0)", ly.margin],
+        ["Lie derivative", ly.derivative.replace("_", " ")],
+        ["$\\eta_{ub}$ / $\\eta_{lb}$ / $\\delta\\eta$ (ours)",
+         f"{roa.eta_ub} / {roa.eta_lb} / {roa.d_eta}"],
+        ["States checked per annulus", roa.n_check], ["$\\rho$ (ours)", p.planner.rho],
+    ]
+    return {
+        "gaussians.tex": _tabular("Parameters of the potential function $h$", "tab:gaussians",
+                                  ["$i$", "$a_i$", "$\\mu_{i1}$", "$\\mu_{i2}$", "$\\sigma_i$"],
+                                  g, "rrrrr"),
+        "ppo.tex": _tabular("PPO hyperparameters (as run)", "tab:ppo",
+                            ["Hyperparameter", "Value"], ppo_rows, "ll"),
+        "lyapunov.tex": _tabular("Lyapunov network and region hyperparameters (as run)",
+                                 "tab:lyapunov", ["Hyperparameter", "Value"], ly_rows, "ll"),
+    }
+
+
+def comparison_table(metrics: Mapping[str, Mapping[str, Any]]) -> str:
+    """tab:comparison: the paper's qualitative rows with our measured numbers beside them.
+
+    ``metrics`` maps scenario name (tpc, tpc_obstacle, gpc, gpc_obstacle) to its metrics.json.
+    """
+    def m(s: str, key: str, fmt: str = "{}") -> str:
+        v = metrics.get(s, {}).get(key)
+        return "--" if v is None else fmt.format(v)
+
+    def paths(s: str) -> str:
+        q = metrics.get(s, {}).get("queries", [])
+        return ", ".join(str(x["path_nodes"]) for x in q) or "--"
+
+    def reached(s: str) -> str:
+        q = metrics.get(s, {}).get("queries", [])
+        return f"{sum(x['reached'] for x in q)}/{len(q)}" if q else "--"
+
+    def goal_cost(s: str) -> str:
+        v = metrics.get(s, {}).get("new_goal_seconds")
+        return "--" if v is None else f"1 node ({v:.0f} s)"
+
+    def start_ms(s: str) -> str:
+        q = metrics.get(s, {}).get("queries", [])
+        return f"{max(x['plan_ms'] for x in q):.1f} ms" if q else "--"
+
+    rows = [
+        ["Controller structure", "Tree", "Graph"],
+        ["Node controllers", "PPO", "PPO"],
+        ["Nodes: paper (no obstacle / obstacle)", "23 / 18", "37 / 37"],
+        ["Nodes: ours", f"{m('tpc', 'nodes')} / {m('tpc_obstacle', 'nodes')}",
+         f"{m('gpc', 'nodes')} / {m('gpc_obstacle', 'nodes')}"],
+        ["Path nodes: paper", "10 / 10", "--"],
+        ["Path nodes: ours", f"{paths('tpc')} / {paths('tpc_obstacle')}",
+         f"{paths('gpc')} / {paths('gpc_obstacle')}"],
+        ["Queries reached (ours)", f"{reached('tpc')} / {reached('tpc_obstacle')}",
+         f"{reached('gpc')} / {reached('gpc_obstacle')}"],
+        ["Strongly connected (ours)", "--",
+         f"{m('gpc', 'strongly_connected')} / {m('gpc_obstacle', 'strongly_connected')}"],
+        ["Build time, s (ours)",
+         f"{m('tpc', 'build_seconds', '{:.0f}')} / {m('tpc_obstacle', 'build_seconds', '{:.0f}')}",
+         f"{m('gpc', 'build_seconds', '{:.0f}')} / {m('gpc_obstacle', 'build_seconds', '{:.0f}')}"],
+        ["Directionality", "No", "Directed (not always both ways)"],
+        ["Obstacle avoidance", "Yes", "Yes"],
+        ["Upfront cost", "\\textbf{Low}", "High"],
+        ["Initial-goal states", "1 initial to 1 goal", "\\textbf{all initial to 1 goal}"],
+        ["Cost of changing goal", "rebuild the tree", f"\\textbf{{{goal_cost('gpc')}}}"],
+        ["Cost of changing start", "rebuild the tree",
+         f"\\textbf{{none}} (planning {start_ms('gpc')})"],
+        ["Pathfinding", "none (parents)", "Dijkstra (networkx)"],
+    ]
+    return _tabular("Comparison of TPC and GPC: the paper's rows and our measurements",
+                    "tab:comparison", ["Attribute", "TPC", "GPC"], rows, "lll")
+
+
+def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+    """The audit of each scenario: rollout shares per region, edges, queries, collisions."""
+    def pct(v: Any) -> str:
+        return "--" if v is None else f"{100 * v:.1f}\\%"
+
+    rows = []
+    for s, a in summaries.items():
+        rows.append([s.replace("_", "\\_"), a["nodes"],
+                     f"{pct(a['ball_pass'])} ({a['ball_nodes_all_pass']})",
+                     f"{pct(a['sublevel_pass'])} ({a['sublevel_nodes_all_pass']})",
+                     f"{a['edges_verified']}/{a['edges']}" if a["edges"] else "--",
+                     f"{a['queries_reached']}/{a['queries']}",
+                     f"{a['random_reached']}/{a['random_starts']}", a["collisions"]])
+    return _tabular("Soundness audit by closed-loop simulation: share of converging rollouts "
+                    "(nodes where all pass), edges verified, executions reached, collisions",
+                    "tab:audit", ["Scenario", "Nodes", "Ball", "Sublevel", "Edges", "Queries",
+                                  "Random", "Collisions"], rows, "lrrrrrrr")

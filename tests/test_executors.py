@@ -1,0 +1,43 @@
+"""Node syntheses give the same nodes whatever executor or number of workers runs them."""
+
+import json
+
+import pytest
+
+from lyapgraph.params import ExecutorParams
+from lyapgraph.synth import Synthesizer
+
+CENTERS = [(1.0, 1.0), (-2.0, 0.5)]
+
+
+def synthesize(tiny, folder, executor):
+    s = Synthesizer(tiny.system, tiny.node, tiny.seed, folder, executor)
+    try:
+        s(CENTERS)
+    finally:
+        s.close()
+    out = {}
+    for c in CENTERS:
+        d = json.loads((s.folder(c) / "node.json").read_text())
+        d.pop("seconds")
+        out[s.key(c)] = d
+    return out
+
+
+@pytest.fixture(scope="module")
+def serial(tiny, tmp_path_factory):
+    return synthesize(tiny, tmp_path_factory.mktemp("serial"), ExecutorParams("serial", 1))
+
+
+def test_process_pool_equals_serial(tiny, tmp_path, serial):
+    assert synthesize(tiny, tmp_path / "pool", ExecutorParams("process", 2)) == serial
+
+
+def test_ray_equals_serial(tiny, tmp_path, serial):
+    ray = pytest.importorskip("ray")
+    a = serial
+    try:
+        b = synthesize(tiny, tmp_path / "ray", ExecutorParams("ray", 2))
+    finally:
+        ray.shutdown()
+    assert a == b

@@ -1,0 +1,96 @@
+"""Figure regression: every plot function against a committed baseline image (pytest-mpl).
+
+The inputs are small fixture builds committed under tests/fixtures (made on the smoke
+parameters: controller.json, trajectories, node folders without the SB3 zip), so a change that
+alters a figure fails here. Regenerate baselines deliberately with
+``pytest tests/test_plots.py --mpl-generate-path=tests/baseline``.
+"""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from lyapgraph import plots  # noqa: E402
+from lyapgraph.artifacts import load_build  # noqa: E402
+from lyapgraph.store import read_json  # noqa: E402
+
+FIX = Path(__file__).parent / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def tree(tiny):
+    return load_build(FIX / "tpc", tiny.system, tiny.node)
+
+
+@pytest.fixture(scope="module")
+def graph(tiny):
+    return load_build(FIX / "gpc_obstacle", tiny.system, tiny.node)
+
+
+def fig_ax(w=5, h=5):
+    fig, ax = plt.subplots(figsize=(w, h), dpi=80)
+    return fig, ax
+
+
+@pytest.mark.mpl_image_compare
+def test_fig_system(params):
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4), dpi=80)
+    plots.plot_potential(a, params.system, n=41)
+    plots.plot_vector_field(b, params.system, n=11)
+    return fig
+
+
+@pytest.mark.mpl_image_compare
+def test_fig_training(tree):
+    ctrl = tree[0]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(5, 6), dpi=80)
+    grid, R = plots.reward_matrix(ctrl.nodes, n=50)
+    plots.plot_rewards(a, grid, R, "rewards")
+    plots.plot_losses(b, np.array([n.lyapunov_loss for n in ctrl.nodes]), "risk")
+    return fig
+
+
+@pytest.mark.mpl_image_compare
+def test_fig_tree_snapshot_and_trajectory(tree, tiny):
+    ctrl, trajs, *_ = tree
+    q = tiny.scenarios["tpc"].queries[0]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4.5), dpi=80)
+    plots.plot_controller(a, ctrl, upto=2, goal=q.goal, starts=q.starts, title="snapshot")
+    plots.plot_controller(b, ctrl, path=list(trajs[0].path), goal=q.goal, starts=q.starts)
+    plots.plot_trajectory(b, trajs[0])
+    return fig
+
+
+@pytest.mark.mpl_image_compare
+def test_fig_graph_with_obstacle(graph, tiny):
+    ctrl, trajs, *_ = graph
+    q = tiny.scenarios["gpc_obstacle"].queries[0]
+    fig, ax = fig_ax()
+    plots.plot_controller(ax, ctrl, arrows=True, goal=q.goal, starts=q.starts)
+    for i, tr in enumerate(trajs):
+        plots.plot_path(ax, ctrl, tr.path, plots.START_COLORS[i % 3])
+        plots.plot_trajectory(ax, tr, plots.START_COLORS[i % 3])
+    return fig
+
+
+@pytest.mark.mpl_image_compare
+def test_fig_audit():
+    audits = {s: read_json(FIX / s / "audit.json") for s in ("tpc", "gpc_obstacle")}
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=80)
+    plots.plot_audit(ax, audits)
+    return fig
+
+
+def test_plot_functions_return_their_artists(tree):
+    ctrl = tree[0]
+    fig, ax = fig_ax()
+    arts = plots.plot_controller(ax, ctrl)
+    assert arts and all(a is not None for a in arts)
+    # nodes, regions, union outline, bound: the figure holds what the function says it drew
+    assert len(ax.patches) >= len(ctrl.nodes) + 1
+    plt.close(fig)
