@@ -37,7 +37,7 @@ queries = p.scenarios[scenario].queries
 fig, axs = plt.subplots(2, 2, figsize=(10, 10), layout="constrained")
 a, b, c, d = axs.ravel()
 base = metrics["nodes_before_goals"]
-plots.plot_controller(a, ctrl, upto=snapshot, arrows=True,
+plots.plot_controller(a, ctrl, upto=min(snapshot, base), arrows=True,
                       title=f"(a) snapshot with {min(snapshot, base)} nodes")
 plots.plot_controller(b, ctrl, arrows=True,
                       title=f"(b) final graph: {len(ctrl.nodes)} nodes, {metrics['edges']} edges")

@@ -29,8 +29,8 @@ p = read_params(paths.root() / params_file)
 
 # %%
 fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.6), layout="constrained")
-plots.plot_potential(a, p.system)
-plots.plot_vector_field(b, p.system)
+fig.colorbar(plots.plot_potential(a, p.system)[0], ax=a, label="$h$")
+fig.colorbar(plots.plot_vector_field(b, p.system)[0], ax=b, label="$|f|$")
 paths.figures("fig_system.png").parent.mkdir(parents=True, exist_ok=True)
 fig.savefig(paths.figures("fig_system.png"), dpi=120)
 

@@ -69,6 +69,15 @@ def cmd_node(a: argparse.Namespace) -> int:
     node, model = synthesize_node(center, p.system, p.node, seed, progress)
     bar.close()
     save_node(node, model, out)
+    if a.check:
+        import dataclasses
+
+        from .audit import audit_node
+        cfg = dataclasses.replace(p.audit, rollouts=a.check)
+        res = audit_node(node, node.radius, p.system, cfg, np.random.default_rng(cfg.seed))
+        print(f"check: {res.get('ball_pass', 0.0):.3f} of {a.check} uniform starts inside eta "
+              f"converge to within {cfg.tol} of the equilibrium without leaving the ball; "
+              f"sublevel set: {res.get('sublevel_pass', float('nan')):.3f}")
     print(f"node {list(center)}: equilibrium {np.round(node.equilibrium, 4).tolist()} "
           f"(offset {node.offset:.4f}), eta {node.radius:.3f}, sublevel ball "
           f"{node.sublevel_radius:.3f}, accepted {node.accepted}, final reward "
@@ -258,6 +267,8 @@ def cmd_bench(a: argparse.Namespace) -> int:
     from . import bench
     from .store import write_json, write_text
     p = read_params(a.params)
+    if len(a.center) % 2:
+        raise UsageError("--center takes pairs X1 X2 [X1 X2 ...]")
     centers = [tuple(a.center[i:i + 2]) for i in range(0, len(a.center), 2)]
     for i, c in enumerate(centers):
         check_point_free(c, p.system.bound, (), f"--center[{i}]")
@@ -360,6 +371,8 @@ def parser() -> argparse.ArgumentParser:
     n.add_argument("--center", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
     n.add_argument("--out", required=True, help="node folder to write")
     n.add_argument("--seed", type=int, default=None, help="override the node seed")
+    n.add_argument("--check", type=int, default=0, metavar="N",
+                   help="then simulate N uniform starts inside eta (audit.* settings)")
     n.set_defaults(func=cmd_node)
 
     b = sub.add_parser("build", parents=[common], help="build a scenario's TPC or GPC")
