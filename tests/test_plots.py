@@ -29,7 +29,7 @@ def tree(tiny):
 
 @pytest.fixture(scope="module")
 def graph(tiny):
-    return load_build(FIX / "gpc_obstacle", tiny.system, tiny.node)
+    return load_build(FIX / "gpc", tiny.system, tiny.node)
 
 
 def fig_ax(w=5, h=5):
@@ -67,9 +67,9 @@ def test_fig_tree_snapshot_and_trajectory(tree, tiny):
 
 
 @pytest.mark.mpl_image_compare
-def test_fig_graph_with_obstacle(graph, tiny):
+def test_fig_graph_queries(graph, tiny):
     ctrl, trajs, *_ = graph
-    q = tiny.scenarios["gpc_obstacle"].queries[0]
+    q = tiny.scenarios["gpc"].queries[0]
     fig, ax = fig_ax()
     plots.plot_controller(ax, ctrl, arrows=True, goal=q.goal, starts=q.starts)
     for i, tr in enumerate(trajs):
@@ -80,7 +80,7 @@ def test_fig_graph_with_obstacle(graph, tiny):
 
 @pytest.mark.mpl_image_compare
 def test_fig_audit():
-    audits = {s: read_json(FIX / s / "audit.json") for s in ("tpc", "gpc_obstacle")}
+    audits = {s: read_json(FIX / s / "audit.json") for s in ("tpc", "gpc")}
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=80)
     plots.plot_audit(ax, audits)
     return fig
