@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==2.13.0"   # CPU wheel; an unpinned torch pulls CUDA
-	$(PY) -m pip install -q -e ".[pipeline,test,ray]"
+	$(PY) -m pip install -q -e ".[pipeline,test]"
 	touch $@
 
 unit: setup                 ## fast tests, figure regression included (pytest-mpl)

@@ -33,6 +33,7 @@ def test_process_pool_equals_serial(tiny, tmp_path, serial):
     assert synthesize(tiny, tmp_path / "pool", ExecutorParams("process", 2)) == serial
 
 
+@pytest.mark.slow   # starting Ray and its workers takes minutes on a 2-core machine
 def test_ray_equals_serial(tiny, tmp_path, serial):
     ray = pytest.importorskip("ray")
     a = serial
