@@ -19,7 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .params import ParamsError, Params, check_point_free, load_params
-from .planner import PlanError
+from .planner import PlanError, synthesis_seconds
 from .store import StoreError
 
 
@@ -111,11 +111,6 @@ def run_queries(ctrl: Any, p: Params, queries: Sequence[tuple[Sequence[float], S
     return out
 
 
-def _synth_seconds(node: Any) -> float:
-    """Wall seconds one node's synthesis took when it was computed (from node.json)."""
-    return float(sum(v for k, v in node.seconds.items() if k != "lyapunov_fits"))
-
-
 def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
     import networkx as nx
     dg = ctrl.digraph()
@@ -134,8 +129,11 @@ def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
                      "goal_error": r["goal_error"], "plan_ms": 1e3 * r["plan_seconds"],
                      "simulate_ms": 1e3 * r["simulate_seconds"],
                      **({"error": r["error"]} if "error" in r else {})} for r in runs],
-        "node_seconds_mean": float(np.mean([_synth_seconds(n) for n in ctrl.nodes])),
-        "new_goal_seconds": (float(np.mean([_synth_seconds(ctrl.nodes[i])
+        # compute cost of the controller, whether or not its nodes came from the cache:
+        "synthesis_seconds": float(sum(synthesis_seconds(n) for n in ctrl.nodes)
+                                   + sum(r.get("seconds", 0.0) for r in ctrl.rejected)),
+        "node_seconds_mean": float(np.mean([synthesis_seconds(n) for n in ctrl.nodes])),
+        "new_goal_seconds": (float(np.mean([synthesis_seconds(ctrl.nodes[i])
                                             for i in ctrl.goals.values()]))
                              if ctrl.kind == "graph" else None),
         "all_reached": all(r["reached"] for r in runs),

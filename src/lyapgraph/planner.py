@@ -83,6 +83,11 @@ class ControllerGraph:
         return g
 
 
+def synthesis_seconds(node: Node) -> float:
+    """Wall seconds the node's synthesis took when it was computed (kept in node.json)."""
+    return float(sum(v for k, v in node.seconds.items() if k != "lyapunov_fits"))
+
+
 def trusted_radius(node: Node, region: str, obstacles: Sequence[Obstacle]) -> float:
     """The region radius, shrunk so the ball never reaches into an obstacle."""
     r = node.region_radius(region)
@@ -171,12 +176,14 @@ def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, 
         for x, node in zip(batch, nodes):
             if not node.accepted:
                 ctrl.rejected.append({"center": node.center, "radius": node.radius,
-                                      "reason": "eta <= eta_lb"})
+                                      "reason": "eta <= eta_lb",
+                                      "seconds": synthesis_seconds(node)})
                 continue
             holders = ctrl.containing(node.equilibrium)
             if ctrl.nodes and len(holders) == 0:
                 ctrl.rejected.append({"center": node.center, "radius": node.radius,
-                                      "reason": "equilibrium outside R_k"})
+                                      "reason": "equilibrium outside R_k",
+                                      "seconds": synthesis_seconds(node)})
                 continue
             parent = None
             if tree:   # the closest node whose ball holds the new node (Algorithm 2)

@@ -106,9 +106,11 @@ def comparison_table(metrics: Mapping[str, Mapping[str, Any]]) -> str:
          f"{reached('gpc')} / {reached('gpc_obstacle')}"],
         ["Strongly connected (ours)", "--",
          f"{m('gpc', 'strongly_connected')} / {m('gpc_obstacle', 'strongly_connected')}"],
-        ["Build time, s (ours)",
-         f"{m('tpc', 'build_seconds', '{:.0f}')} / {m('tpc_obstacle', 'build_seconds', '{:.0f}')}",
-         f"{m('gpc', 'build_seconds', '{:.0f}')} / {m('gpc_obstacle', 'build_seconds', '{:.0f}')}"],
+        ["Synthesis time, node-seconds (ours)",
+         f"{m('tpc', 'synthesis_seconds', '{:.0f}')} / "
+         f"{m('tpc_obstacle', 'synthesis_seconds', '{:.0f}')}",
+         f"{m('gpc', 'synthesis_seconds', '{:.0f}')} / "
+         f"{m('gpc_obstacle', 'synthesis_seconds', '{:.0f}')}"],
         ["Directionality", "No", "Directed (not always both ways)"],
         ["Obstacle avoidance", "Yes", "Yes"],
         ["Upfront cost", "\\textbf{Low}", "High"],
