@@ -23,7 +23,7 @@ figure = "fig_trv.png"
 # %%
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots
+from lyapgraph import experiments, paths, plots
 from lyapgraph.artifacts import load_controller
 from lyapgraph.cli import read_params
 
@@ -34,7 +34,7 @@ name = {"tree": "TPC", "graph": "GPC"}[ctrl.kind]
 # %%
 import numpy as np
 
-grid, rewards = plots.reward_matrix(ctrl.nodes)
+grid, rewards = experiments.reward_matrix(ctrl.nodes)
 losses = np.array([n.lyapunov_loss for n in ctrl.nodes])
 fig, (a, b) = plt.subplots(2, 1, figsize=(6.4, 7.2), layout="constrained")
 plots.plot_rewards(a, grid, rewards, f"(a) PPO episode reward, {name} ({scenario})")

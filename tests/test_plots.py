@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from lyapgraph import plots  # noqa: E402
+from lyapgraph import experiments, plots  # noqa: E402
 from lyapgraph.artifacts import load_build  # noqa: E402
 from lyapgraph.store import read_json  # noqa: E402
 
@@ -49,7 +49,7 @@ def test_fig_system(params):
 def test_fig_training(tree):
     ctrl = tree[0]
     fig, (a, b) = plt.subplots(2, 1, figsize=(5, 6), dpi=80)
-    grid, R = plots.reward_matrix(ctrl.nodes, n=50)
+    grid, R = experiments.reward_matrix(ctrl.nodes, n=50)
     plots.plot_rewards(a, grid, R, "rewards")
     plots.plot_losses(b, np.array([n.lyapunov_loss for n in ctrl.nodes]), "risk")
     return fig

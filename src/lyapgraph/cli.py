@@ -19,7 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .params import ParamsError, Params, check_point_free, load_params
-from .planner import PlanError, synthesis_seconds
+from .planner import PlanError
 from .store import StoreError
 
 
@@ -85,83 +85,13 @@ def cmd_node(a: argparse.Namespace) -> int:
     return 0
 
 
-def run_queries(ctrl: Any, p: Params, queries: Sequence[tuple[Sequence[float], Sequence[float]]]
-                ) -> list[dict[str, Any]]:
-    """Plan and simulate (start, goal) pairs on a built controller; one dict per query."""
-    from .artifacts import trajectory_dict
-    from .execute import simulate
-    from .planner import plan
-    out = []
-    for start, goal in queries:
-        t0 = time.perf_counter()
-        try:
-            path = plan(ctrl, start, goal, p.planner.edge_weight)
-        except PlanError as err:   # recorded, not fatal: a build reports every query
-            out.append({"start": list(start), "goal": list(goal), "path": [], "reached": False,
-                        "collided": False, "goal_error": float("nan"), "error": str(err),
-                        "t": [0.0], "x": [list(start)], "u": [[0.0, 0.0]], "active": [-1],
-                        "plan_seconds": time.perf_counter() - t0, "simulate_seconds": 0.0})
-            continue
-        t_plan = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        tr = simulate(path, ctrl.nodes, start, goal, p.system, p.execution, ctrl.obstacles)
-        d = trajectory_dict(tr, start, goal)
-        d.update(plan_seconds=t_plan, simulate_seconds=time.perf_counter() - t0)
-        out.append(d)
-    return out
-
-
-def metrics_of(ctrl: Any, runs: list[dict[str, Any]]) -> dict[str, Any]:
-    import networkx as nx
-    dg = ctrl.digraph()
-    base = [i for i in range(len(ctrl.nodes)) if i not in ctrl.goals.values()] \
-        if ctrl.kind == "graph" else list(range(len(ctrl.nodes)))
-    return {
-        "kind": ctrl.kind, "nodes": len(ctrl.nodes),
-        "nodes_before_goals": len(base), "rejected": len(ctrl.rejected),
-        "synthesized": ctrl.info.get("synthesized"), "draws": ctrl.info.get("draws"),
-        "coverage": ctrl.info.get("coverage"), "stopped_by": ctrl.info.get("stopped_by"),
-        "build_seconds": ctrl.info.get("build_seconds"),
-        "edges": len(ctrl.edges()),
-        "strongly_connected": bool(nx.is_strongly_connected(dg)) if len(dg) else False,
-        "queries": [{"start": r["start"], "goal": r["goal"], "path_nodes": len(r["path"]),
-                     "reached": r["reached"], "collided": r["collided"],
-                     "goal_error": r["goal_error"], "plan_ms": 1e3 * r["plan_seconds"],
-                     "simulate_ms": 1e3 * r["simulate_seconds"],
-                     **({"error": r["error"]} if "error" in r else {})} for r in runs],
-        # compute cost of the controller, whether or not its nodes came from the cache:
-        "synthesis_seconds": float(sum(synthesis_seconds(n) for n in ctrl.nodes)
-                                   + sum(r.get("seconds", 0.0) for r in ctrl.rejected)),
-        "node_seconds_mean": float(np.mean([synthesis_seconds(n) for n in ctrl.nodes])),
-        "new_goal_seconds": (float(np.mean([synthesis_seconds(ctrl.nodes[i])
-                                            for i in ctrl.goals.values()]))
-                             if ctrl.kind == "graph" else None),
-        "all_reached": all(r["reached"] for r in runs),
-        "any_collided": any(r["collided"] for r in runs),
-    }
-
-
-def write_curves(ctrl: Any, out: Path) -> None:
-    """reward.csv and lyapunov.csv: mean/min/max across nodes, for `dvc plots`."""
-    from .plots import reward_matrix
-    from .store import write_text
-    grid, R = reward_matrix(ctrl.nodes)
-    L = np.array([n.lyapunov_loss for n in ctrl.nodes])
-    rows = ["timesteps,reward_mean,reward_min,reward_max"] + [
-        f"{t:.0f},{np.nanmean(c):.6g},{np.nanmin(c):.6g},{np.nanmax(c):.6g}"
-        for t, c in zip(grid, R.T)]
-    write_text(out / "reward.csv", "\n".join(rows) + "\n")
-    rows = ["epoch,risk_mean,risk_min,risk_max"] + [
-        f"{e + 1},{c.mean():.6g},{c.min():.6g},{c.max():.6g}" for e, c in enumerate(L.T)]
-    write_text(out / "lyapunov.csv", "\n".join(rows) + "\n")
-
-
 def cmd_build(a: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .artifacts import save_controller
+    from .experiments import curves_csv, metrics_of, run_queries
     from .planner import grow
-    from .store import write_json
+    from .store import write_json, write_text
     from .synth import Synthesizer
     p = read_params(a.params)
     if a.scenario not in p.scenarios:
@@ -186,11 +116,14 @@ def cmd_build(a: argparse.Namespace) -> int:
     ctrl.info["build_seconds"] = time.perf_counter() - t0
     ctrl.info["computed_nodes"] = synth.computed
     ctrl.info["scenario"] = sc.name
-    runs = run_queries(ctrl, p, [(s, q.goal) for q in sc.queries for s in q.starts])
+    runs = run_queries(ctrl, p.system, p.execution, p.planner.edge_weight,
+                       [(s, q.goal) for q in sc.queries for s in q.starts])
     save_controller(ctrl, out)
     write_json(out / "trajectories.json", runs)
     m = metrics_of(ctrl, runs)
-    write_curves(ctrl, out)
+    reward_csv, risk_csv = curves_csv(ctrl)
+    write_text(out / "reward.csv", reward_csv)
+    write_text(out / "lyapunov.csv", risk_csv)
     write_json(out / "metrics.json", m)
     print(f"{sc.name}: {m['nodes']} nodes ({m['rejected']} rejected, {synth.computed} trained "
           f"now), coverage {m['coverage']:.3f}, {m['build_seconds']:.0f} s")
@@ -202,6 +135,7 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 def cmd_query(a: argparse.Namespace) -> int:
     from .artifacts import load_controller, save_controller
+    from .experiments import run_queries
     from .planner import add_goal
     from .store import write_json
     from .synth import Synthesizer
@@ -219,7 +153,7 @@ def cmd_query(a: argparse.Namespace) -> int:
         print(f"new goal {list(goal)}: training its node", file=sys.stderr)
         add_goal(ctrl, goal, synth, synth.key)
         save_controller(ctrl, folder)
-    (r,) = run_queries(ctrl, p, [(start, goal)])
+    (r,) = run_queries(ctrl, p.system, p.execution, p.planner.edge_weight, [(start, goal)])
     if "error" in r:
         raise PlanError(r["error"])
     print(f"path {r['path']} ({len(r['path'])} nodes), reached {r['reached']}, collided "

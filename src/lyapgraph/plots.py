@@ -17,7 +17,6 @@ from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
 
 from . import system
 from .execute import Trajectory
-from .node import Node
 from .params import SystemParams
 from .planner import ControllerGraph
 
@@ -54,21 +53,6 @@ def _band(ax: Axes, x: np.ndarray, ys: np.ndarray, label: str) -> list[Any]:
     fill = ax.fill_between(x, lo, hi, color="0.6", alpha=0.5, lw=0, label="min-max")
     (line,) = ax.plot(x, mean, color="k", lw=1.5, label=label)
     return [fill, line]
-
-
-def reward_matrix(nodes: Sequence[Node], n: int = 200) -> tuple[np.ndarray, np.ndarray]:
-    """Episode-reward curves of all nodes on one timestep grid, (n,) and (nodes, n).
-
-    A node whose training stopped early (saturation) holds its last value: its policy is final.
-    """
-    t_max = max(float(nd.curve.timesteps[-1]) for nd in nodes)
-    grid = np.linspace(0.0, t_max, n)
-    rows = []
-    for nd in nodes:
-        t, r = nd.curve.timesteps.astype(float), nd.curve.episode_reward
-        ok = np.isfinite(r)
-        rows.append(np.interp(grid, t[ok], r[ok]) if ok.any() else np.full(n, np.nan))
-    return grid, np.array(rows)
 
 
 def plot_rewards(ax: Axes, grid: np.ndarray, rewards: np.ndarray, title: str = "") -> list[Any]:

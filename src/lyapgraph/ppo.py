@@ -11,7 +11,7 @@ are both kept.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 
 import numpy as np
 import torch
@@ -20,6 +20,9 @@ from torch import nn
 from . import system
 from .envs import NodeEnv, NodeVecEnv, control_from_action, reward
 from .params import EnvParams, PPOParams, SystemParams
+
+if TYPE_CHECKING:   # SB3 is imported lazily: importing the library stays cheap
+    from stable_baselines3 import PPO
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU,
                                            "tanh": nn.Tanh}
@@ -60,7 +63,7 @@ class PolicyController:
         return control_from_action(a, self.sys)
 
 
-def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.Sequential:  # noqa: F821
+def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.Sequential:
     """Copy the mean network out of an SB3 PPO model."""
     actor = make_actor(arch, activation)
     src = list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
@@ -94,7 +97,7 @@ def rollout_return(ctrl: Controller, starts: np.ndarray, target: np.ndarray, sys
 
 def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
                  seed: int, progress: Callable[[int, float], None] | None = None
-                 ) -> tuple["PPO", PolicyController, TrainingCurve]:  # noqa: F821
+                 ) -> tuple["PPO", PolicyController, TrainingCurve]:
     """Train a PPO policy that stabilizes ``target``; deterministic for a given seed."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
