@@ -55,6 +55,7 @@ def _progress_bar(total: int, desc: str) -> Any:
 
 def cmd_node(a: argparse.Namespace) -> int:
     from .node import node_seed, save_node, synthesize_node
+    from .planner import synthesis_seconds
     p = read_params(a.params)
     center = (a.center[0], a.center[1])
     check_point_free(center, p.system.bound, (), "--center")
@@ -81,7 +82,7 @@ def cmd_node(a: argparse.Namespace) -> int:
     print(f"node {list(center)}: equilibrium {np.round(node.equilibrium, 4).tolist()} "
           f"(offset {node.offset:.4f}), eta {node.radius:.3f}, sublevel ball "
           f"{node.sublevel_radius:.3f}, accepted {node.accepted}, final reward "
-          f"{node.curve.episode_reward[-1]:.2f}, {sum(node.seconds.values()):.0f} s -> {out}")
+          f"{node.curve.episode_reward[-1]:.2f}, {synthesis_seconds(node):.0f} s -> {out}")
     return 0
 
 
@@ -186,8 +187,9 @@ def cmd_audit(a: argparse.Namespace) -> int:
     out = Path(a.out) if a.out else folder / "audit.json"
     write_json(out, result)
     sm = result["summary"]
+    sub = float("nan") if sm["sublevel_pass"] is None else sm["sublevel_pass"]
     print(f"{name}: ball pass {sm['ball_pass']:.3f} ({sm['ball_nodes_all_pass']}/{sm['nodes']} "
-          f"nodes all pass), sublevel pass {sm['sublevel_pass'] or float('nan'):.3f} "
+          f"nodes all pass), sublevel pass {sub:.3f} "
           f"({sm['sublevel_nodes_all_pass']}/{sm['nodes']}), edges verified "
           f"{sm['edges_verified']}/{sm['edges']}, queries reached {sm['queries_reached']}/"
           f"{sm['queries']}, random {sm['random_reached']}/{sm['random_starts']}, collisions "
