@@ -9,6 +9,7 @@ mkdir -p "$work"
 (cd "$root" && git ls-files -z --cached --others --exclude-standard) |
   (cd "$root" && xargs -0 cp --parents -t "$work" 2>/dev/null || true)
 cp "$root/tests/tiny_params.yaml" "$work/params.yaml"
+rm -f "$work/dvc.lock"   # the repo's lock records the default profile; smoke starts clean
 cd "$work"
 git init -q && git add -A && git -c user.name=smoke -c user.email=smoke@localhost commit -qm smoke
 export MPLBACKEND=Agg LYAPGRAPH_ROOT="$work"
