@@ -202,10 +202,11 @@ def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, 
     if tree and not done:
         raise PlanError(f"the tree did not reach the start {list(start)} within "
                         f"{planner.max_samples} draws / {planner.max_nodes} nodes")
+    covered = coverage(ctrl, planner.coverage_grid)
     ctrl.info.update(draws=draws, synthesized=synthesized + (1 if tree else 0),
-                     coverage=coverage(ctrl, planner.coverage_grid),
+                     coverage=covered,
                      stopped_by=("start covered" if tree else
-                                 "full coverage" if coverage(ctrl, planner.coverage_grid) >= 1
+                                 "full coverage" if covered >= 1
                                  else "stall" if stall >= planner.stall_samples else "budget"))
     if not tree:
         for q in scenario.queries:
