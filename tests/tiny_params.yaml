@@ -29,6 +29,7 @@ node:
     vf_arch: [128, 64]
     activation: leaky_relu
     vec_env: numpy
+    update: lean
     torch_threads: 1
     early_stop: false
     eval_starts: 16

@@ -28,7 +28,8 @@ from .params import AuditParams, ExecutorParams, NodeParams, SystemParams
 def reference_config(cfg: NodeParams) -> NodeParams:
     """The paper's setup: DummyVecEnv, full budget, no saturation stop, one fit."""
     return dataclasses.replace(
-        cfg, ppo=dataclasses.replace(cfg.ppo, vec_env="dummy", early_stop=False),
+        cfg, ppo=dataclasses.replace(cfg.ppo, vec_env="dummy", update="sb3",
+                                                  early_stop=False),
         lyapunov=dataclasses.replace(cfg.lyapunov, restarts=0))
 
 
@@ -57,6 +58,47 @@ def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodePara
                          "radius": s["radius"] + s["equilibrium"],
                          **_quality(node, sys, audit)})
     return rows
+
+
+def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
+             timesteps: int) -> list[dict[str, Any]]:
+    """PPO alone, a fixed budget, each speed switch on its own: steps per second, and whether
+    the trained policy equals the reference's (``update`` must not change it; ``vec_env``
+    draws its initial states from another stream, so it trains a different, equally good
+    policy)."""
+    import torch
+
+    from .ppo import train_policy
+    warm = dataclasses.replace(cfg.ppo, early_stop=False,
+                               total_timesteps=cfg.ppo.n_steps * cfg.ppo.n_envs)
+    train_policy(center, sys, cfg.env, warm, seed)     # imports and first-call costs
+    rows = []
+    actors: dict[tuple[str, str], Any] = {}
+    for update, vec_env in (("sb3", "dummy"), ("lean", "dummy"), ("sb3", "numpy"),
+                            ("lean", "numpy")):
+        conf = dataclasses.replace(cfg.ppo, update=update, vec_env=vec_env, early_stop=False,
+                                   total_timesteps=timesteps)
+        t0 = time.perf_counter()
+        _, ctrl, _ = train_policy(center, sys, cfg.env, conf, seed)
+        wall = time.perf_counter() - t0
+        actors[update, vec_env] = torch.cat([p.detach().reshape(-1)
+                                             for p in ctrl.actor.parameters()])
+        same = (bool(torch.equal(actors[update, vec_env], actors["sb3", vec_env]))
+                if update == "lean" else None)
+        rows.append({"update": update, "vec_env": vec_env, "seconds": wall,
+                     "steps_per_second": timesteps / wall, "same_policy_as_sb3": same})
+    return rows
+
+
+def ablation_table(rows: list[dict[str, Any]]) -> str:
+    base = rows[0]["seconds"]
+    lines = ["| update | vec_env | PPO s | steps/s | speed-up | policy bit-identical to "
+             "update=sb3 |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        same = {True: "yes", False: "NO", None: "(reference)"}[r["same_policy_as_sb3"]]
+        lines.append(f"| {r['update']} | {r['vec_env']} | {r['seconds']:.1f} | "
+                     f"{r['steps_per_second']:.0f} | x{base / r['seconds']:.2f} | {same} |")
+    return "\n".join(lines)
 
 
 def workers_speedup(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,

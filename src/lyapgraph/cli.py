@@ -199,16 +199,28 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 def cmd_bench(a: argparse.Namespace) -> int:
     from . import bench
+    from .node import node_seed
     from .store import write_json, write_text
     p = read_params(a.params)
     if len(a.center) % 2:
         raise UsageError("--center takes pairs X1 X2 [X1 X2 ...]")
+    if a.ablation_steps < 0 or a.workers_nodes < 0:
+        raise UsageError("--ablation-steps and --workers-nodes must be >= 0")
     centers = [tuple(a.center[i:i + 2]) for i in range(0, len(a.center), 2)]
     for i, c in enumerate(centers):
         check_point_free(c, p.system.bound, (), f"--center[{i}]")
+    result: dict[str, Any] = {}
+    text = ""
+    if a.ablation_steps:
+        ab = bench.ablation(centers[0], p.system, p.node, node_seed(centers[0], p.seed),
+                            a.ablation_steps)
+        result["ablation"] = ab
+        text += (f"PPO speed switches, {a.ablation_steps} steps at {list(centers[0])}:\n\n"
+                 + bench.ablation_table(ab) + "\n\n")
+        print(text, flush=True)
     rows = bench.compare(centers, p.system, p.node, p.seed, p.audit)
-    text = bench.table(rows)
-    result: dict[str, Any] = {"rows": rows}
+    text += "Node synthesis, reference (a) vs ours (b):\n\n" + bench.table(rows)
+    result["rows"] = rows
     if a.workers_nodes:
         extra = [(-3.0 + 1.5 * k, -1.0) for k in range(a.workers_nodes)]
         sp = bench.workers_speedup(extra, p.system, p.node, p.seed + 1)
@@ -325,6 +337,8 @@ def parser() -> argparse.ArgumentParser:
                         help="reference SB3 setup vs ours, per stage, with quality")
     be.add_argument("--center", nargs="+", type=_point, default=[4.0, 4.0, 0.0, 0.0],
                     metavar="X", help="centers as X1 X2 [X1 X2 ...] (default 4 4 0 0)")
+    be.add_argument("--ablation-steps", type=int, default=49152,
+                    help="PPO steps for the per-switch timing (0: skip)")
     be.add_argument("--workers-nodes", type=int, default=0,
                     help="also time this many nodes with 1 and with 2 workers")
     be.add_argument("--out", default="benchmarks", help="folder for bench.json / bench.md")

@@ -13,6 +13,7 @@ with ``weights_only=True``), and ``node.json`` (every number and curve).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 from dataclasses import dataclass, field
@@ -66,8 +67,13 @@ def node_seed(center: Sequence[float], base_seed: int) -> int:
 
 
 def node_key(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int) -> str:
-    """The cache key: everything that decides the node."""
-    return digest([float(center[0]), float(center[1])], sys, cfg, seed, FORMAT)
+    """The cache key: everything that decides the node.
+
+    ``ppo.update`` is left out: 'lean' and 'sb3' give the same node bit for bit
+    (tests/test_fastppo.py), so a node trained either way serves both."""
+    ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items() if k != "update"}
+    return digest([float(center[0]), float(center[1])], sys,
+                  {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT)
 
 
 def closed_loop_velocity(ctrl: Callable[[np.ndarray], np.ndarray], sys: SystemParams

@@ -75,6 +75,9 @@ class PPOParams:
     vec_env: str = _f("'numpy': one vectorized step for all envs (ours); 'dummy': SB3 "
                       "DummyVecEnv over gymnasium envs (the reference)",
                       choices=("numpy", "dummy"))
+    update: str = _f("'lean': SB3's PPO update without its per-call overhead, bit for bit the "
+                     "same result (lyapgraph.fastppo); 'sb3': SB3's own PPO.train (reference)",
+                     choices=("lean", "sb3"))
     torch_threads: int = _f("torch intra-op threads while training (1 is fastest here)", 1)
     early_stop: bool = _f("stop once the deterministic policy's reward has saturated "
                           "(ours; the paper trains the full budget)")

@@ -2,7 +2,8 @@
 
 Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
 :class:`~lyapgraph.params.PPOParams`. Two switches are ours and documented there: the
-vectorized env (``vec_env: numpy``) and a saturation stop (``early_stop``) that ends training
+vectorized env (``vec_env: numpy``), the overhead-free update (``update: lean``, bit for bit
+SB3's) and a saturation stop (``early_stop``) that ends training
 once the *deterministic* policy's episode return has stopped improving. The per-update mean
 episode reward (the stochastic policy SB3 trains, as the paper plots) and the deterministic score
 are both kept.
@@ -110,7 +111,11 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     else:
         venv = DummyVecEnv([lambda: NodeEnv(tgt, sys, env) for _ in range(cfg.n_envs)])
     venv = VecMonitor(venv)
-    model = PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+    algo: type[PPO] = PPO
+    if cfg.update == "lean":
+        from .fastppo import LeanPPO
+        algo = LeanPPO
+    model = algo("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
                 batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
                 gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
                 vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",

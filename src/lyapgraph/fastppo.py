@@ -1,0 +1,186 @@
+"""SB3's PPO update with the framework overhead taken out: same algorithm, same minibatches.
+
+``PPO.train`` spends nearly all of its time here in per-call overhead, not arithmetic: for
+every minibatch of 256 it builds a ``torch.distributions.Normal``, copies six numpy slices into
+tensors, and runs Adam and the gradient-norm clip tensor by tensor over the policy's 13
+parameters (~2.4 ms per minibatch, 39,000 minibatches per 1e6 steps). :class:`LeanPPO`
+overrides ``train`` and the policy's per-step forward and computes the same thing:
+
+- the rollout buffer is flattened into one tensor once per update, and every epoch draws its
+  minibatch order with the same ``np.random.permutation`` call as ``RolloutBuffer.get``;
+- the diagonal Gaussian's log-probability and entropy are written out with the exact
+  expressions of ``torch.distributions.Normal`` (SB3's ``DiagGaussianDistribution``);
+- the clipped surrogate, the value MSE, the entropy bonus and their weights are SB3's;
+- all parameters live in one flat vector, so Adam (same betas, ``eps=1e-5``, same learning
+  rate schedule) and the global gradient-norm clip are a handful of tensor ops per minibatch.
+  The norm is taken per parameter and then over those norms, as ``clip_grad_norm_`` does.
+
+- rollouts call a forward without the ``Distribution`` objects that draws the same noise.
+
+After each update the flat vector is copied back into the policy, so ``predict``, ``save`` and
+``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's moments are not saved, as
+nothing here resumes training from a file). ``tests/test_fastppo.py`` checks one full update against
+``PPO.train`` from the same state. Used when ``node.ppo.update: lean``; ``sb3`` runs SB3's own.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.buffers import BaseBuffer
+from stable_baselines3.common.utils import explained_variance
+from torch import nn
+from torch.nn import functional as F
+
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+_BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
+_COLUMNS = ((0, 2), (2, 4), (4, 5), (5, 6), (6, 7))   # their columns in the update's table
+
+
+class LeanPPO(PPO):
+    """``stable_baselines3.PPO`` (MlpPolicy, Box actions, no SDE, no value clipping) whose
+    ``train`` runs on one flat parameter vector. Everything else is inherited."""
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if self.use_sde or self.clip_range_vf is not None or self.target_kl is not None:
+            raise ValueError("LeanPPO covers PPO without gSDE, value clipping or target_kl")
+        named = list(self.policy.named_parameters())
+        self._names = [n for n, _ in named]
+        self._shapes = [p.shape for _, p in named]
+        self._sizes = [p.numel() for _, p in named]
+        self._flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for _, p in named]))
+        # SB3 builds Adam(eps=1e-5) for PPO; the same optimizer over the flat vector.
+        opt = self.policy.optimizer
+        self._opt = type(opt)([self._flat], **opt.defaults)
+        # Rollouts call policy(obs) once per step; an instance attribute shadows the class's
+        # forward (SB3 saves the policy as a state dict, so policy.zip stays plain SB3).
+        self._params = dict(self.policy.named_parameters())
+        self.policy.forward = self._rollout_forward  # type: ignore[method-assign]
+
+    # -------------------------------------------------------------- the policy as a function
+    def _views(self) -> dict[str, torch.Tensor]:
+        parts = torch.split(self._flat, self._sizes)
+        return {n: v.view(s) for n, v, s in zip(self._names, parts, self._shapes)}
+
+    @staticmethod
+    def _mlp(seq: nn.Module, prefix: str, x: torch.Tensor, w: dict[str, torch.Tensor]
+             ) -> torch.Tensor:
+        for i, layer in enumerate(seq):
+            if isinstance(layer, nn.Linear):
+                x = F.linear(x, w[f"{prefix}.{i}.weight"], w[f"{prefix}.{i}.bias"])
+            else:
+                x = layer(x)
+        return x
+
+    def _evaluate(self, obs: torch.Tensor, actions: torch.Tensor, w: dict[str, torch.Tensor]
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """values (B,), log_prob (B,), entropy (B,): ActorCriticPolicy.evaluate_actions."""
+        ext = self.policy.mlp_extractor
+        latent_pi = self._mlp(ext.policy_net, "mlp_extractor.policy_net", obs, w)
+        latent_vf = self._mlp(ext.value_net, "mlp_extractor.value_net", obs, w)
+        mean = F.linear(latent_pi, w["action_net.weight"], w["action_net.bias"])
+        values = F.linear(latent_vf, w["value_net.weight"], w["value_net.bias"]).flatten()
+        scale = torch.ones_like(mean) * w["log_std"].exp()
+        log_scale = scale.log()
+        log_prob = (-((actions - mean) ** 2) / (2 * scale ** 2) - log_scale - _LOG_SQRT_2PI)
+        entropy = 0.5 + 0.5 * math.log(2 * math.pi) + log_scale
+        return values, log_prob.sum(dim=1), entropy.sum(dim=1)
+
+    def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """ActorCriticPolicy.forward: actions (B, 2), values (B, 1), log_prob (B,).
+
+        Draws the exploration noise as Normal.rsample does (``empty(shape).normal_()``), so the
+        torch RNG stream, and with it every rollout, is SB3's."""
+        w = self._params
+        ext = self.policy.mlp_extractor
+        x = obs.float().flatten(1)
+        latent_pi = self._mlp(ext.policy_net, "mlp_extractor.policy_net", x, w)
+        latent_vf = self._mlp(ext.value_net, "mlp_extractor.value_net", x, w)
+        values = F.linear(latent_vf, w["value_net.weight"], w["value_net.bias"])
+        mean = F.linear(latent_pi, w["action_net.weight"], w["action_net.bias"])
+        scale = torch.ones_like(mean) * w["log_std"].exp()
+        if deterministic:
+            actions = mean
+        else:
+            actions = mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
+        log_prob = (-((actions - mean) ** 2) / (2 * scale ** 2) - scale.log() - _LOG_SQRT_2PI)
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob.sum(dim=1)
+
+    def _clip_grad(self) -> None:
+        g = self._flat.grad
+        # clip_grad_norm_'s total: the 2-norm of the per-parameter 2-norms (same rounding)
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(g.split(self._sizes))))
+        g.mul_(torch.clamp(self.max_grad_norm / (total + 1e-6), max=1.0))
+
+    def _sync_policy(self) -> None:
+        with torch.no_grad():
+            for p, v in zip(self.policy.parameters(), torch.split(self._flat, self._sizes)):
+                p.copy_(v.view_as(p))
+
+    # ------------------------------------------------------------------------- the update
+    def train(self) -> None:
+        self.policy.set_training_mode(True)
+        with torch.no_grad():   # the policy is the truth (it may have been loaded or edited)
+            self._flat.copy_(torch.cat([p.reshape(-1) for p in self.policy.parameters()]))
+        self._update_learning_rate(self._opt)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        buf = self.rollout_buffer
+        # One (n, 7) table [obs 2 | action 2 | advantage | return | old log-prob]: one gather
+        # per minibatch instead of five.
+        table = torch.cat([torch.as_tensor(BaseBuffer.swap_and_flatten(getattr(buf, k))
+                                           ).reshape(buf.buffer_size * buf.n_envs, -1)
+                           for k in _BUFFER_FIELDS], dim=1).float()
+        n = len(table)
+        losses: list[torch.Tensor] = []
+        loss = torch.zeros(())
+        for _ in range(self.n_epochs):
+            order = torch.from_numpy(np.random.permutation(n))   # RolloutBuffer.get's draw
+            for start in range(0, n, self.batch_size):
+                mb = table[order[start:start + self.batch_size]]
+                # contiguous copies: strided inputs take other kernels and round differently
+                obs, act, adv, ret, old_lp = (mb[:, a:b].contiguous().squeeze(1) if b - a == 1
+                                              else mb[:, a:b].contiguous() for a, b in _COLUMNS)
+                values, log_prob, entropy = self._evaluate(obs, act, self._views())
+                if self.normalize_advantage and len(adv) > 1:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                ratio = torch.exp(log_prob - old_lp)
+                policy_loss = -torch.min(adv * ratio, adv * torch.clamp(
+                    ratio, 1 - clip_range, 1 + clip_range)).mean()
+                value_loss = F.mse_loss(ret, values)
+                entropy_loss = -torch.mean(entropy)
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+                losses.append(torch.stack([policy_loss, value_loss, entropy_loss]).detach())
+                self._opt.zero_grad()
+                loss.backward()
+                self._clip_grad()
+                self._opt.step()
+            self._n_updates += 1
+        self._sync_policy()
+        pg, vf, ent = torch.stack(losses).mean(0).tolist()
+        rb = self.rollout_buffer
+        # SB3's clip fraction and approx. KL are diagnostics only (no target_kl): not computed.
+        self.logger.record("train/entropy_loss", ent)
+        self.logger.record("train/policy_gradient_loss", pg)
+        self.logger.record("train/value_loss", vf)
+        self.logger.record("train/loss", float(loss.detach()))
+        self.logger.record("train/explained_variance",
+                           explained_variance(rb.values.flatten(), rb.returns.flatten()))
+        self.logger.record("train/std", float(torch.exp(self.policy.log_std.detach()).mean()))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+
+    def _excluded_save_params(self) -> list[str]:
+        # The flat copy and its optimizer are rebuilt from the policy on load.
+        return super()._excluded_save_params() + ["_flat", "_opt", "_names", "_shapes",
+                                                  "_sizes", "_params"]
+
+
+def flat_state(model: Any) -> torch.Tensor:
+    """All policy parameters of an SB3 model in one vector (for comparisons)."""
+    return torch.cat([p.detach().reshape(-1) for p in model.policy.parameters()])
