@@ -86,3 +86,34 @@ def test_node_key_and_seed_depend_on_inputs(tiny):
     assert k == node_key([1.0, 2.0], tiny.system, tiny.node, 3)
     assert k != node_key([1.0, 2.0000001], tiny.system, tiny.node, 3)
     assert k != node_key([1.0, 2.0], tiny.system, tiny.node, 4)
+
+
+def test_node_key_ignores_only_the_bit_identical_update_switch(tiny):
+    import dataclasses
+    k = node_key([1.0, 2.0], tiny.system, tiny.node, 3)
+    for update in ("lean", "sb3"):   # same node bit for bit (tests/test_fastppo.py)
+        cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(tiny.node.ppo, update=update))
+        assert node_key([1.0, 2.0], tiny.system, cfg, 3) == k
+    cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(tiny.node.ppo, n_epochs=7))
+    assert node_key([1.0, 2.0], tiny.system, cfg, 3) != k
+
+
+class _Payload:
+    """Unpickling this runs code: it is what weights_only=True must refuse."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import pathlib
+        return (pathlib.Path.touch, (pathlib.Path(self.marker),))
+
+
+def test_a_model_file_that_would_run_code_is_refused(tmp_path, tiny, synthesized):
+    node, _ = synthesized
+    save_node(node, None, tmp_path / "n")
+    marker = tmp_path / "pwned"
+    torch.save({"0.weight": _Payload(marker)}, tmp_path / "n" / "actor.pt")
+    with pytest.raises(StoreError, match="malformed node folder"):
+        load_node(tmp_path / "n", tiny.system, tiny.node)
+    assert not marker.exists()
