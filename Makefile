@@ -30,4 +30,4 @@ paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node,
 	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0
 
 bench: setup                ## reference SB3 setup vs ours, per stage (issue: fast synthesis)
-	$(PY) -m lyapgraph bench
+	$(PY) -m lyapgraph bench --center 0 0 4 4 --workers-nodes 4

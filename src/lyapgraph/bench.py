@@ -102,17 +102,22 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
 
 
 def workers_speedup(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
-                    base_seed: int, workers: Sequence[int] = (1, 2)) -> dict[int, float]:
-    """Wall seconds to synthesize ``centers`` with local process pools of each size."""
+                    base_seed: int, workers: Sequence[int] = (1, 2)
+                    ) -> tuple[dict[int, float], bool]:
+    """Wall seconds to synthesize ``centers`` with local process pools of each size, and
+    whether every pool size gave the same nodes (equilibria, radii, training curves)."""
     from .synth import synthesize_many
     out = {}
+    fingerprints = []
     for w in workers:
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            synthesize_many(centers, sys, cfg, base_seed, Path(d),
-                            ExecutorParams("process" if w > 1 else "serial", w))
+            nodes = synthesize_many(centers, sys, cfg, base_seed, Path(d),
+                                    ExecutorParams("process" if w > 1 else "serial", w))
             out[w] = time.perf_counter() - t0
-    return out
+        fingerprints.append([(n.equilibrium.tolist(), n.radius, n.curve.episode_reward.tolist(),
+                              n.lyapunov_loss.tolist()) for n in nodes])
+    return out, all(f == fingerprints[0] for f in fingerprints)
 
 
 def table(rows: list[dict[str, Any]]) -> str:

@@ -218,15 +218,18 @@ def cmd_bench(a: argparse.Namespace) -> int:
         text += (f"PPO speed switches, {a.ablation_steps} steps at {list(centers[0])}:\n\n"
                  + bench.ablation_table(ab) + "\n\n")
         print(text, flush=True)
-    rows = bench.compare(centers, p.system, p.node, p.seed, p.audit)
-    text += "Node synthesis, reference (a) vs ours (b):\n\n" + bench.table(rows)
-    result["rows"] = rows
+    if a.compare:
+        rows = bench.compare(centers, p.system, p.node, p.seed, p.audit)
+        text += "Node synthesis, reference (a) vs ours (b):\n\n" + bench.table(rows)
+        result["rows"] = rows
     if a.workers_nodes:
         extra = [(-3.0 + 1.5 * k, -1.0) for k in range(a.workers_nodes)]
-        sp = bench.workers_speedup(extra, p.system, p.node, p.seed + 1)
+        sp, same = bench.workers_speedup(extra, p.system, p.node, p.seed + 1)
         result["workers_seconds"] = sp
+        result["workers_same_nodes"] = same
         text += (f"\n\n{a.workers_nodes} nodes: 1 worker {sp[1]:.0f} s, 2 workers {sp[2]:.0f} s"
-                 f" (speed-up x{sp[1] / sp[2]:.2f})")
+                 f" (speed-up x{sp[1] / sp[2]:.2f}); identical nodes: {same}")
+    text = text.strip()
     print(text)
     out = Path(a.out)
     write_json(out / "bench.json", result)
@@ -339,6 +342,8 @@ def parser() -> argparse.ArgumentParser:
                     metavar="X", help="centers as X1 X2 [X1 X2 ...] (default 4 4 0 0)")
     be.add_argument("--ablation-steps", type=int, default=49152,
                     help="PPO steps for the per-switch timing (0: skip)")
+    be.add_argument("--no-compare", dest="compare", action="store_false",
+                    help="skip the reference-vs-ours synthesis (the long part)")
     be.add_argument("--workers-nodes", type=int, default=0,
                     help="also time this many nodes with 1 and with 2 workers")
     be.add_argument("--out", default="benchmarks", help="folder for bench.json / bench.md")
