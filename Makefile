@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MPLBACKEND := Agg
 
-.PHONY: setup test unit smoke repro paper-strict bench clean-smoke
+.PHONY: setup test unit smoke repro paper-strict bench gallery clean-smoke
 
 setup: $(VENV)/.installed
 
@@ -28,6 +28,9 @@ repro: setup                ## the default profile: all four scenarios, figures,
 
 paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node, no early stop
 	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0
+
+gallery:                    ## refresh the README's snapshot of the rendered figures
+	mkdir -p docs/gallery && cp paper/figures/*.png docs/gallery/
 
 bench: setup                ## reference SB3 setup vs ours, per stage (issue: fast synthesis)
 	$(PY) -m lyapgraph bench --center 0 0 4 4 --workers-nodes 4
