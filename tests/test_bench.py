@@ -1,0 +1,36 @@
+"""The benchmark: its reference is the paper's setup, and its bit-identity check is real."""
+
+import json
+
+from lyapgraph.bench import reference_config
+from lyapgraph.cli import main
+
+from conftest import TINY
+
+
+def test_reference_is_the_papers_setup(tiny):
+    ref = reference_config(tiny.node)
+    assert (ref.ppo.vec_env, ref.ppo.update, ref.ppo.early_stop) == ("dummy", "sb3", False)
+    assert ref.lyapunov.restarts == 0
+    # everything else is the same node configuration
+    assert ref.ppo.total_timesteps == tiny.node.ppo.total_timesteps
+    assert ref.lyapunov.hidden == tiny.node.lyapunov.hidden and ref.roa == tiny.node.roa
+
+
+def test_bench_runs_and_lean_policies_are_bit_identical(tmp_path, capsys):
+    out = tmp_path / "b"
+    assert main(["bench", "--params", str(TINY), "--center", "0.5", "0.5",
+                 "--ablation-steps", "1024", "--out", str(out)]) == 0
+    res = json.loads((out / "bench.json").read_text())
+    ab = {(r["update"], r["vec_env"]): r for r in res["ablation"]}
+    assert set(ab) == {("sb3", "dummy"), ("lean", "dummy"), ("sb3", "numpy"), ("lean", "numpy")}
+    assert ab["lean", "dummy"]["same_policy_as_sb3"] is True
+    assert ab["lean", "numpy"]["same_policy_as_sb3"] is True
+    assert ab["sb3", "dummy"]["same_policy_as_sb3"] is None
+    rows = {r["setup"]: r for r in res["rows"]}
+    assert set(rows) == {"reference", "ours"}
+    for r in rows.values():
+        assert r["wall"] > 0 and r["ppo"] > 0 and 0 <= r["audit_pass"] <= 1
+    md = (out / "bench.md").read_text()
+    assert "ratio b/a" in md and "bit-identical" in md
+    assert "ratio b/a" in capsys.readouterr().out
