@@ -42,7 +42,7 @@ def run_queries(ctrl: ControllerGraph, sys: SystemParams, ex: ExecutionParams, w
         t0 = time.perf_counter()
         try:
             path = plan(ctrl, start, goal, weight)
-        except PlanError as err:   # recorded, not fatal: a build reports every query
+        except PlanError as err:
             out.append({"start": list(start), "goal": list(goal), "path": [], "reached": False,
                         "collided": False, "goal_error": float("nan"), "error": str(err),
                         "t": [0.0], "x": [list(start)], "u": [[0.0, 0.0]], "active": [-1],
@@ -60,6 +60,7 @@ def run_queries(ctrl: ControllerGraph, sys: SystemParams, ex: ExecutionParams, w
 def metrics_of(ctrl: ControllerGraph, runs: list[dict[str, Any]]) -> dict[str, Any]:
     """The metrics.json of a build: sizes, coverage, costs, connectivity, per-query results."""
     dg = ctrl.digraph()
+    node_seconds = [synthesis_seconds(n) for n in ctrl.nodes]
     base = [i for i in range(len(ctrl.nodes)) if i not in ctrl.goals.values()] \
         if ctrl.kind == "graph" else list(range(len(ctrl.nodes)))
     return {
@@ -76,11 +77,10 @@ def metrics_of(ctrl: ControllerGraph, runs: list[dict[str, Any]]) -> dict[str, A
                      "simulate_ms": 1e3 * r["simulate_seconds"],
                      **({"error": r["error"]} if "error" in r else {})} for r in runs],
         # compute cost of the controller, whether or not its nodes came from the cache:
-        "synthesis_seconds": float(sum(synthesis_seconds(n) for n in ctrl.nodes)
+        "synthesis_seconds": float(sum(node_seconds)
                                    + sum(r.get("seconds", 0.0) for r in ctrl.rejected)),
-        "node_seconds_mean": float(np.mean([synthesis_seconds(n) for n in ctrl.nodes])),
-        "new_goal_seconds": (float(np.mean([synthesis_seconds(ctrl.nodes[i])
-                                            for i in ctrl.goals.values()]))
+        "node_seconds_mean": float(np.mean(node_seconds)),
+        "new_goal_seconds": (float(np.mean([node_seconds[i] for i in ctrl.goals.values()]))
                              if ctrl.kind == "graph" else None),
         "all_reached": all(r["reached"] for r in runs),
         "any_collided": any(r["collided"] for r in runs),

@@ -77,19 +77,31 @@ class LeanPPO(PPO):
                 x = layer(x)
         return x
 
+    def _heads(self, x: torch.Tensor, w: dict[str, torch.Tensor]
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Action mean (B, 2), value (B, 1) and the Gaussian's scale (B, 2), as SB3 builds them."""
+        ext = self.policy.mlp_extractor
+        latent_pi = self._mlp(ext.policy_net, "mlp_extractor.policy_net", x, w)
+        latent_vf = self._mlp(ext.value_net, "mlp_extractor.value_net", x, w)
+        mean = F.linear(latent_pi, w["action_net.weight"], w["action_net.bias"])
+        values = F.linear(latent_vf, w["value_net.weight"], w["value_net.bias"])
+        return mean, values, torch.ones_like(mean) * w["log_std"].exp()
+
+    @staticmethod
+    def _log_prob(actions: torch.Tensor, mean: torch.Tensor, scale: torch.Tensor,
+                  log_scale: torch.Tensor) -> torch.Tensor:
+        """Normal.log_prob summed over action dims, (B,): the same expression, same rounding."""
+        return (-((actions - mean) ** 2) / (2 * scale ** 2) - log_scale
+                - _LOG_SQRT_2PI).sum(dim=1)
+
     def _evaluate(self, obs: torch.Tensor, actions: torch.Tensor, w: dict[str, torch.Tensor]
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """values (B,), log_prob (B,), entropy (B,): ActorCriticPolicy.evaluate_actions."""
-        ext = self.policy.mlp_extractor
-        latent_pi = self._mlp(ext.policy_net, "mlp_extractor.policy_net", obs, w)
-        latent_vf = self._mlp(ext.value_net, "mlp_extractor.value_net", obs, w)
-        mean = F.linear(latent_pi, w["action_net.weight"], w["action_net.bias"])
-        values = F.linear(latent_vf, w["value_net.weight"], w["value_net.bias"]).flatten()
-        scale = torch.ones_like(mean) * w["log_std"].exp()
+        mean, values, scale = self._heads(obs, w)
         log_scale = scale.log()
-        log_prob = (-((actions - mean) ** 2) / (2 * scale ** 2) - log_scale - _LOG_SQRT_2PI)
         entropy = 0.5 + 0.5 * math.log(2 * math.pi) + log_scale
-        return values, log_prob.sum(dim=1), entropy.sum(dim=1)
+        return (values.flatten(), self._log_prob(actions, mean, scale, log_scale),
+                entropy.sum(dim=1))
 
     def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
                          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -97,20 +109,13 @@ class LeanPPO(PPO):
 
         Draws the exploration noise as Normal.rsample does (``empty(shape).normal_()``), so the
         torch RNG stream, and with it every rollout, is SB3's."""
-        w = self._params
-        ext = self.policy.mlp_extractor
-        x = obs.float().flatten(1)
-        latent_pi = self._mlp(ext.policy_net, "mlp_extractor.policy_net", x, w)
-        latent_vf = self._mlp(ext.value_net, "mlp_extractor.value_net", x, w)
-        values = F.linear(latent_vf, w["value_net.weight"], w["value_net.bias"])
-        mean = F.linear(latent_pi, w["action_net.weight"], w["action_net.bias"])
-        scale = torch.ones_like(mean) * w["log_std"].exp()
+        mean, values, scale = self._heads(obs.float().flatten(1), self._params)
         if deterministic:
             actions = mean
         else:
             actions = mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
-        log_prob = (-((actions - mean) ** 2) / (2 * scale ** 2) - scale.log() - _LOG_SQRT_2PI)
-        return actions.reshape((-1, *self.action_space.shape)), values, log_prob.sum(dim=1)
+        log_prob = self._log_prob(actions, mean, scale, scale.log())
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
 
     def _clip_grad(self) -> None:
         g = self._flat.grad
