@@ -91,6 +91,7 @@ audit:
   tol: 0.02
   random_starts: 40
   seed: 11
+  torch_threads: 1     # one per process: the audit's tasks run on the executor's workers
 
 scenarios:
   tpc:

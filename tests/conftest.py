@@ -48,13 +48,23 @@ class LinearController:
         return -self.k * (x - self.c) - system.drift(x, SYSTEM)
 
 
+class QuadraticV:
+    """V(x) = |x - eq|^2 on torch batches (a module-level class, so nodes pickle)."""
+
+    def __init__(self, eq):
+        self.eq = np.asarray(eq, dtype=float)
+
+    def __call__(self, x):
+        return ((x - torch.as_tensor(self.eq, dtype=x.dtype)) ** 2).sum(-1)
+
+
 def fake_node(center, radius=1.5, accepted=True, equilibrium=None):
     """A Node with an analytic controller and a quadratic V; no training."""
     c = np.asarray(center, dtype=float)
     eq = c if equilibrium is None else np.asarray(equilibrium, dtype=float)
     curve = TrainingCurve(np.array([0.0]), np.array([-1.0]), np.array([0.0]), np.array([-1.0]),
                           False)
-    V = lambda x: ((x - torch.as_tensor(eq, dtype=x.dtype)) ** 2).sum(-1)  # noqa: E731
+    V = QuadraticV(eq)
     return Node(c, eq, float(radius), float(radius) ** 2, float(radius), accepted, 0, 0.0, curve,
                 np.zeros(1), {}, LinearController(eq), V)
 

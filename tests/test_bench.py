@@ -23,10 +23,11 @@ def test_bench_runs_and_lean_policies_are_bit_identical(tmp_path, capsys):
                  "--ablation-steps", "1024", "--out", str(out)]) == 0
     res = json.loads((out / "bench.json").read_text())
     ab = {(r["update"], r["vec_env"]): r for r in res["ablation"]}
-    assert set(ab) == {("sb3", "dummy"), ("lean", "dummy"), ("sb3", "numpy"), ("lean", "numpy")}
+    assert set(ab) == {(u, v) for u in ("sb3", "lean", "fused") for v in ("dummy", "numpy")}
     assert ab["lean", "dummy"]["same_policy_as_sb3"] is True
     assert ab["lean", "numpy"]["same_policy_as_sb3"] is True
     assert ab["sb3", "dummy"]["same_policy_as_sb3"] is None
+    assert all(r["deterministic_return"] < 0 for r in ab.values())
     rows = {r["setup"]: r for r in res["rows"]}
     assert set(rows) == {"reference", "ours"}
     for r in rows.values():

@@ -1,21 +1,22 @@
-"""LeanPPO's update equals SB3's PPO.train from the same state (two paths, one result)."""
+"""LeanPPO's update equals SB3's PPO.train from the same state (two paths, one result);
+FusedPPO's hand-written gradient equals autograd's (an oracle), and its training tracks it."""
 
 import numpy as np
 import pytest
 import torch
 
 from lyapgraph.envs import NodeVecEnv
-from lyapgraph.fastppo import LeanPPO, flat_state
+from lyapgraph.fastppo import FusedPPO, LeanPPO, flat_state
 from lyapgraph.ppo import ACTIVATIONS
 
 
-def make(cls, tiny, max_grad_norm):
+def make(cls, tiny, max_grad_norm, activation="leaky_relu"):
     from stable_baselines3.common.vec_env import VecMonitor
     env = VecMonitor(NodeVecEnv(np.array([0.5, -0.5]), tiny.system, tiny.node.env, 2))
     return cls("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=3, learning_rate=3e-4,
                max_grad_norm=max_grad_norm, seed=5, device="cpu", verbose=0,
                policy_kwargs=dict(net_arch=dict(pi=[16, 8], vf=[16, 8]),
-                                  activation_fn=ACTIVATIONS["leaky_relu"]))
+                                  activation_fn=ACTIVATIONS[activation]))
 
 
 @pytest.mark.parametrize("max_grad_norm", [0.5, 0.01])   # 0.01: the clip is active
@@ -37,6 +38,63 @@ def test_lean_update_equals_sb3(tiny, max_grad_norm):
 def test_lean_model_saves_and_loads_as_plain_ppo(tiny, tmp_path):
     from stable_baselines3 import PPO
     model = make(LeanPPO, tiny, 0.5)
+    model.learn(64 * 2)
+    model.save(tmp_path / "p.zip")
+    back = PPO.load(tmp_path / "p.zip", device="cpu")
+    torch.testing.assert_close(flat_state(back), flat_state(model), atol=0, rtol=0)
+
+
+def autograd_loss(model, mb, clip_range):
+    """The minibatch loss as LeanPPO (and SB3) writes it, for autograd."""
+    obs, act, adv, ret, old_lp = (mb[:, 0:2], mb[:, 2:4], mb[:, 4], mb[:, 5], mb[:, 6])
+    values, log_prob, entropy = model._evaluate(obs.contiguous(), act.contiguous(),
+                                                model._views())
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    ratio = torch.exp(log_prob - old_lp)
+    pl = -torch.min(adv * ratio, adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)).mean()
+    vl = torch.nn.functional.mse_loss(ret, values)
+    return pl + model.ent_coef * (-entropy.mean()) + model.vf_coef * vl
+
+
+@pytest.mark.parametrize("activation", ["leaky_relu", "relu", "tanh"])
+@pytest.mark.parametrize("clip_range", [0.2, 0.02])   # 0.02: most ratios are clipped
+def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
+    model = make(FusedPPO, tiny, 0.5, activation)
+    model.ent_coef = 0.01                              # the entropy term has a gradient too
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        model._flat.add_(0.3 * torch.randn(model._flat.shape, generator=g))
+    B = 64
+    mb = torch.cat([torch.rand(B, 2, generator=g) * 2 - 1, torch.randn(B, 2, generator=g),
+                    torch.randn(B, 1, generator=g), torch.randn(B, 1, generator=g),
+                    torch.randn(B, 1, generator=g) - 1.5], dim=1)
+    model._grad.zero_()
+    loss, _ = model._gradient(mb, clip_range)
+    ref = autograd_loss(model, mb, clip_range)
+    (expected,) = torch.autograd.grad(ref, model._flat)
+    torch.testing.assert_close(loss, ref.detach(), rtol=1e-6, atol=1e-7)
+    assert expected.abs().max() > 1e-2
+    torch.testing.assert_close(model._grad, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_fused_training_tracks_lean_and_is_deterministic(tiny):
+    torch.set_num_threads(1)
+    runs = {}
+    for name, cls in (("lean", LeanPPO), ("fused", FusedPPO), ("fused again", FusedPPO)):
+        model = make(cls, tiny, 0.5)
+        start = flat_state(model)
+        model.set_random_seed(5)
+        model.learn(3 * 64 * 2)
+        runs[name] = flat_state(model)
+    assert (runs["lean"] - start).abs().max() > 1e-3
+    # the same updates up to float32 rounding: far closer than the distance travelled
+    assert (runs["fused"] - runs["lean"]).abs().max() < 1e-4
+    torch.testing.assert_close(runs["fused again"], runs["fused"], atol=0, rtol=0)
+
+
+def test_fused_model_saves_and_loads_as_plain_ppo(tiny, tmp_path):
+    from stable_baselines3 import PPO
+    model = make(FusedPPO, tiny, 0.5)
     model.learn(64 * 2)
     model.save(tmp_path / "p.zip")
     back = PPO.load(tmp_path / "p.zip", device="cpu")

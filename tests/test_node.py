@@ -90,10 +90,14 @@ def test_node_key_and_seed_depend_on_inputs(tiny):
 
 def test_node_key_ignores_only_the_bit_identical_update_switch(tiny):
     import dataclasses
-    k = node_key([1.0, 2.0], tiny.system, tiny.node, 3)
-    for update in ("lean", "sb3"):   # same node bit for bit (tests/test_fastppo.py)
+
+    def key(update):
         cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(tiny.node.ppo, update=update))
-        assert node_key([1.0, 2.0], tiny.system, cfg, 3) == k
+        return node_key([1.0, 2.0], tiny.system, cfg, 3)
+    # lean and sb3: the same node bit for bit (tests/test_fastppo.py); fused rounds differently
+    assert key("lean") == key("sb3")
+    assert key("fused") != key("lean")
+    k = key("lean")
     cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(tiny.node.ppo, n_epochs=7))
     assert node_key([1.0, 2.0], tiny.system, cfg, 3) != k
 

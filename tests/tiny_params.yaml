@@ -29,7 +29,7 @@ node:
     vf_arch: [128, 64]
     activation: leaky_relu
     vec_env: numpy
-    update: lean
+    update: fused
     torch_threads: 1
     early_stop: false
     eval_starts: 16
@@ -56,7 +56,7 @@ planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, batch: 2, coverage_grid: 2
   stall_samples: 500, edge_weight: distance, region: ball}
 execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1}
-audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11}
+audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11, torch_threads: 1}
 scenarios:
   tpc:
     kind: tree

@@ -14,7 +14,7 @@ claim is tested on the true system:
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import torch
@@ -44,49 +44,58 @@ def rollout_region(node: Node, starts: np.ndarray, sys: SystemParams, steps: int
 
 def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
                rng: np.random.Generator) -> dict[str, Any]:
-    """Pass shares for the trusted ball of ``radius`` and for the sublevel set."""
+    """Pass shares for the trusted ball of ``radius`` and for the sublevel set.
+
+    Both sets of starts are drawn first (ball, then sublevel candidates) and simulated as one
+    batch, each checked against its own region."""
     eq = node.equilibrium
     out: dict[str, Any] = {"radius": radius, "sublevel_radius": node.sublevel_radius}
-    if radius > 0:
-        pts = system.sample_disc(rng, eq, 0.0, radius, cfg.rollouts)
-        ok = rollout_region(node, pts, sys, cfg.steps, cfg.tol,
-                            lambda x: np.linalg.norm(x - eq, axis=1) <= radius + 1e-9)
-        out["ball_pass"] = float(ok.mean())
+    ball = system.sample_disc(rng, eq, 0.0, radius, cfg.rollouts) if radius > 0 \
+        else np.zeros((0, 2))
+    sub = np.zeros((0, 2))
     # The sublevel set {V < c} within the certified ball, sampled by rejection from the ball.
     if node.radius > 0 and np.isfinite(node.level):
         cand = system.sample_disc(rng, eq, 0.0, node.radius, 8 * cfg.rollouts)
-        cand = cand[_V(node, cand) < node.level][:cfg.rollouts]
-        if len(cand):
-            ok = rollout_region(node, cand, sys, cfg.steps, cfg.tol,
-                                lambda x: (_V(node, x) < node.level + 1e-6)
-                                | (np.linalg.norm(x - eq, axis=1) < cfg.tol))
-            out["sublevel_pass"] = float(ok.mean())
-            out["sublevel_samples"] = int(len(cand))
+        sub = cand[_V(node, cand) < node.level][:cfg.rollouts]
+    nb = len(ball)
+
+    def inside(x: np.ndarray) -> np.ndarray:
+        in_ball = np.linalg.norm(x[:nb] - eq, axis=1) <= radius + 1e-9
+        in_sub = (_V(node, x[nb:]) < node.level + 1e-6) | (
+            np.linalg.norm(x[nb:] - eq, axis=1) < cfg.tol)
+        return np.concatenate([in_ball, in_sub])
+
+    if nb + len(sub):
+        ok = rollout_region(node, np.vstack([ball, sub]), sys, cfg.steps, cfg.tol, inside)
+        if nb:
+            out["ball_pass"] = float(ok[:nb].mean())
+        if len(sub):
+            out["sublevel_pass"] = float(ok[nb:].mean())
+            out["sublevel_samples"] = int(len(sub))
     return out
 
 
-def audit_edges(ctrl: ControllerGraph, sys: SystemParams, cfg: AuditParams, switch_tol: float,
-                rng: np.random.Generator) -> list[dict[str, Any]]:
-    """Every edge j -> i: controller i from 16 states within switch_tol of x_eq,j."""
-    out = []
+def edge_starts(ctrl: ControllerGraph, switch_tol: float, rng: np.random.Generator
+                ) -> list[tuple[int, int, np.ndarray]]:
+    """Every edge j -> i with 16 states within switch_tol of x_eq,j, where i takes over."""
     eq = ctrl.equilibria
-    for j, i in ctrl.edges():
-        pts = system.sample_disc(rng, eq[j], 0.0, switch_tol, 16)
-        node = ctrl.nodes[i]
-        ok = rollout_region(node, pts, sys, cfg.steps, cfg.tol, lambda x: np.ones(len(x), bool))
-        out.append({"from": j, "to": i, "pass": float(ok.mean())})
-    return out
+    return [(j, i, system.sample_disc(rng, eq[j], 0.0, switch_tol, 16)) for j, i in ctrl.edges()]
 
 
-def audit_executions(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParams,
-                     ex: ExecutionParams, cfg: AuditParams, weight: str,
-                     rng: np.random.Generator) -> dict[str, Any]:
+def audit_edges_into(node: Node, starts: Sequence[np.ndarray], sys: SystemParams,
+                     cfg: AuditParams) -> list[float]:
+    """Pass share of each start set under ``node``'s controller (one batch for all of them)."""
+    ok = rollout_region(node, np.vstack(starts), sys, cfg.steps, cfg.tol,
+                        lambda x: np.ones(len(x), bool))
+    return [float(part.mean()) for part in np.split(ok, len(starts))]
+
+
+def execution_pairs(ctrl: ControllerGraph, scenario: Scenario, cfg: AuditParams,
+                    rng: np.random.Generator) -> list[tuple[list[float], list[float], str]]:
     """The scenario's queries plus random starts in the covered region (random known goal)."""
-    goals = [q.goal for q in scenario.queries]
-    pairs: list[tuple[Sequence[float], Sequence[float], str]] = [
-        (s, q.goal, "query") for q in scenario.queries for s in q.starts]
-    tries = 0
-    n_random = 0
+    goals = [list(q.goal) for q in scenario.queries]
+    pairs = [(list(s), list(q.goal), "query") for q in scenario.queries for s in q.starts]
+    tries = n_random = 0
     while n_random < cfg.random_starts and tries < 100 * cfg.random_starts:
         tries += 1
         s = rng.uniform(-ctrl.bound, ctrl.bound, 2)
@@ -95,33 +104,105 @@ def audit_executions(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParam
             continue
         pairs.append((s.tolist(), goals[int(rng.integers(len(goals)))], "random"))
         n_random += 1
-    rows = []
-    for s, g, kind in pairs:
-        try:
-            path = plan(ctrl, s, g, weight)
-        except PlanError as err:
-            rows.append({"kind": kind, "start": list(s), "goal": list(g), "reached": False,
-                         "collided": False, "error": str(err)})
-            continue
-        tr = simulate(path, ctrl.nodes, s, g, sys, ex, ctrl.obstacles)
-        clearance = float(system.obstacle_distance(tr.x, ctrl.obstacles).min()) \
-            if ctrl.obstacles else None
-        rows.append({"kind": kind, "start": list(s), "goal": list(g), "path": list(path),
-                     "reached": tr.reached, "collided": tr.collided, "clearance": clearance})
-    return {"runs": rows}
+    return pairs
+
+
+def audit_run(nodes: Sequence[Node], path: Sequence[int], start: Sequence[float],
+              goal: Sequence[float], sys: SystemParams, ex: ExecutionParams,
+              obstacles: Sequence[Any]) -> dict[str, Any]:
+    """Drive the system along ``path`` from ``start``: reached, collided, clearance."""
+    tr = simulate(path, nodes, start, goal, sys, ex, obstacles)
+    clearance = float(system.obstacle_distance(tr.x, obstacles).min()) if obstacles else None
+    return {"path": list(path), "reached": tr.reached, "collided": tr.collided,
+            "clearance": clearance}
+
+
+# --------------------------------------------------------------- tasks, serial or in a pool
+_STATE: dict[str, Any] = {}
+
+
+def _init(nodes: Sequence[Node], sys: SystemParams, ex: ExecutionParams, cfg: AuditParams,
+          obstacles: Sequence[Any], threads: int | None) -> None:
+    if threads is not None:
+        torch.set_num_threads(threads)
+    _STATE.update(nodes=nodes, sys=sys, ex=ex, cfg=cfg, obstacles=obstacles)
+
+
+def _task(task: tuple) -> Any:
+    kind, *args = task
+    st = _STATE
+    if kind == "node":
+        i, radius = args
+        # each node has its own stream: the result does not depend on the number of workers
+        rng = np.random.default_rng([st["cfg"].seed, 0, i])
+        return audit_node(st["nodes"][i], radius, st["sys"], st["cfg"], rng)
+    if kind == "edges":
+        i, starts = args
+        return audit_edges_into(st["nodes"][i], starts, st["sys"], st["cfg"])
+    path, start, goal = args
+    return audit_run(st["nodes"], path, start, goal, st["sys"], st["ex"], st["obstacles"])
+
+
+def _run_tasks(tasks: list[tuple], init: tuple, workers: int,
+               progress: Callable[[int, int], None] | None) -> list[Any]:
+    """Results of ``tasks`` in order, serially (workers 1) or on a spawned process pool."""
+    out = []
+    if workers <= 1:
+        _init(*init)
+        results: Iterable[Any] = map(_task, tasks)
+    else:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+        pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                      initializer=_init, initargs=init)
+        results = pool.map(_task, tasks)
+    try:
+        for k, r in enumerate(results):
+            out.append(r)
+            if progress:
+                progress(k + 1, len(tasks))
+    finally:
+        if workers > 1:
+            pool.shutdown(cancel_futures=True)
+    return out
 
 
 def audit(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: ExecutionParams,
-          cfg: AuditParams, weight: str, progress: Any = None) -> dict[str, Any]:
-    """The whole audit of one built controller; a JSON-ready dict."""
-    rng = np.random.default_rng(cfg.seed)
-    nodes = []
-    for i, (node, r) in enumerate(zip(ctrl.nodes, ctrl.radii)):
-        nodes.append({"id": i, **audit_node(node, float(r), sys, cfg, rng)})
-        if progress:
-            progress(i)
-    edges = audit_edges(ctrl, sys, cfg, ex.switch_tol, rng) if ctrl.kind == "graph" else []
-    runs = audit_executions(ctrl, scenario, sys, ex, cfg, weight, rng)["runs"]
+          cfg: AuditParams, weight: str, progress: Callable[[int, int], None] | None = None,
+          workers: int = 1) -> dict[str, Any]:
+    """The whole audit of one built controller; a JSON-ready dict.
+
+    Its parts (each node, the edges into each node, each execution) are independent tasks run
+    on ``workers`` local processes of ``audit.torch_threads`` torch threads each; all random
+    draws are made per task or up front, so the result does not depend on ``workers``.
+    ``progress(done, total)`` is called as each task finishes."""
+    edges = edge_starts(ctrl, ex.switch_tol, np.random.default_rng([cfg.seed, 1])) \
+        if ctrl.kind == "graph" else []
+    into: dict[int, list[int]] = {}
+    for k, (_, i, _) in enumerate(edges):
+        into.setdefault(i, []).append(k)
+    runs: list[dict[str, Any]] = []
+    run_tasks = []
+    for s, g, kind in execution_pairs(ctrl, scenario, cfg, np.random.default_rng([cfg.seed, 2])):
+        row = {"kind": kind, "start": list(s), "goal": list(g)}
+        try:
+            run_tasks.append(("run", plan(ctrl, s, g, weight), s, g))
+        except PlanError as err:
+            row.update(reached=False, collided=False, error=str(err))
+        runs.append(row)
+    tasks = ([("node", i, float(r)) for i, r in enumerate(ctrl.radii)]
+             + [("edges", i, [edges[k][2] for k in ks]) for i, ks in into.items()] + run_tasks)
+    results = iter(_run_tasks(tasks, (ctrl.nodes, sys, ex, cfg, ctrl.obstacles,
+                                       cfg.torch_threads),
+                              workers, progress))
+    nodes = [{"id": i, **next(results)} for i in range(len(ctrl.nodes))]
+    passed: dict[int, float] = {}
+    for i, ks in into.items():
+        passed.update(zip(ks, next(results)))
+    edge_rows = [{"from": j, "to": i, "pass": passed[k]} for k, (j, i, _) in enumerate(edges)]
+    for row in runs:
+        if "error" not in row:
+            row.update(next(results))
 
     def share(rows: list[dict[str, Any]], key: str) -> float | None:
         vals = [r[key] for r in rows if key in r]
@@ -135,7 +216,8 @@ def audit(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: Exec
         "ball_nodes_all_pass": int(sum(r.get("ball_pass", 0) == 1.0 for r in nodes)),
         "sublevel_pass": share(nodes, "sublevel_pass"),
         "sublevel_nodes_all_pass": int(sum(r.get("sublevel_pass", 0) == 1.0 for r in nodes)),
-        "edges": len(edges), "edges_verified": int(sum(e["pass"] == 1.0 for e in edges)),
+        "edges": len(edge_rows),
+        "edges_verified": int(sum(e["pass"] == 1.0 for e in edge_rows)),
         "queries": len(q), "queries_reached": int(sum(r["reached"] for r in q)),
         "random_starts": len(rnd), "random_reached": int(sum(r["reached"] for r in rnd)),
         "collisions": int(sum(r["collided"] for r in runs)),
@@ -143,4 +225,4 @@ def audit(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: Exec
                           if ctrl.obstacles and any(r.get("clearance") is not None
                                                     for r in runs) else None),
     }
-    return {"summary": summary, "nodes": nodes, "edges": edges, "runs": runs}
+    return {"summary": summary, "nodes": nodes, "edges": edge_rows, "runs": runs}

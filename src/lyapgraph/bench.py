@@ -63,19 +63,24 @@ def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodePara
 def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
              timesteps: int) -> list[dict[str, Any]]:
     """PPO alone, a fixed budget, each speed switch on its own: steps per second, and whether
-    the trained policy equals the reference's (``update`` must not change it; ``vec_env``
-    draws its initial states from another stream, so it trains a different, equally good
-    policy)."""
+    the trained policy equals the reference's (``lean`` must not change it; ``fused`` rounds
+    differently and ``vec_env`` draws its initial states from another stream, so they train a
+    different, equally good policy: the deterministic return on the node's 64 fixed starts
+    says how good)."""
     import torch
 
-    from .ppo import train_policy
+    from . import system
+    from .ppo import rollout_return, train_policy
+    target = np.asarray(center, dtype=np.float64)
+    starts = system.sample_disc(np.random.default_rng(seed), target, 0.0, cfg.env.init_radius,
+                                cfg.ppo.eval_starts)
     warm = dataclasses.replace(cfg.ppo, early_stop=False,
                                total_timesteps=cfg.ppo.n_steps * cfg.ppo.n_envs)
     train_policy(center, sys, cfg.env, warm, seed)     # imports and first-call costs
     rows = []
     actors: dict[tuple[str, str], Any] = {}
-    for update, vec_env in (("sb3", "dummy"), ("lean", "dummy"), ("sb3", "numpy"),
-                            ("lean", "numpy")):
+    for update, vec_env in (("sb3", "dummy"), ("lean", "dummy"), ("fused", "dummy"),
+                            ("sb3", "numpy"), ("lean", "numpy"), ("fused", "numpy")):
         conf = dataclasses.replace(cfg.ppo, update=update, vec_env=vec_env, early_stop=False,
                                    total_timesteps=timesteps)
         t0 = time.perf_counter()
@@ -84,20 +89,27 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
         actors[update, vec_env] = torch.cat([p.detach().reshape(-1)
                                              for p in ctrl.actor.parameters()])
         same = (bool(torch.equal(actors[update, vec_env], actors["sb3", vec_env]))
-                if update == "lean" else None)
+                if update != "sb3" else None)
+        ret = float(rollout_return(ctrl, starts, target, sys, cfg.env).mean())
         rows.append({"update": update, "vec_env": vec_env, "seconds": wall,
-                     "steps_per_second": timesteps / wall, "same_policy_as_sb3": same})
+                     "steps_per_second": timesteps / wall, "same_policy_as_sb3": same,
+                     "deterministic_return": ret})
     return rows
 
 
 def ablation_table(rows: list[dict[str, Any]]) -> str:
     base = rows[0]["seconds"]
-    lines = ["| update | vec_env | PPO s | steps/s | speed-up | policy bit-identical to "
-             "update=sb3 |", "|---|---|---|---|---|---|"]
+    lines = ["| update | vec_env | PPO s | steps/s | speed-up | det. return | policy "
+             "bit-identical to update=sb3 |", "|---|---|---|---|---|---|---|"]
     for r in rows:
-        same = {True: "yes", False: "NO", None: "(reference)"}[r["same_policy_as_sb3"]]
+        same = {True: "yes", False: "no", None: "(reference)"}[r["same_policy_as_sb3"]]
+        if r["update"] == "fused":
+            same += " (own rounding, by design)"
+        elif r["update"] == "lean" and not r["same_policy_as_sb3"]:
+            same = "NO (a bug: lean must equal sb3)"
         lines.append(f"| {r['update']} | {r['vec_env']} | {r['seconds']:.1f} | "
-                     f"{r['steps_per_second']:.0f} | x{base / r['seconds']:.2f} | {same} |")
+                     f"{r['steps_per_second']:.0f} | x{base / r['seconds']:.2f} | "
+                     f"{r['deterministic_return']:.2f} | {same} |")
     return "\n".join(lines)
 
 

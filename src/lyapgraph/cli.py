@@ -177,13 +177,19 @@ def cmd_audit(a: argparse.Namespace) -> int:
     name = a.scenario or ctrl.info.get("scenario")
     if name not in p.scenarios:
         raise UsageError(f"scenario {name!r} not in params (use --scenario)")
-    bar = tqdm(total=len(ctrl.nodes), desc=f"audit {name}", unit="node", file=sys.stderr,
-               mininterval=1.0)
+    bar = tqdm(desc=f"audit {name}", unit="task", file=sys.stderr, mininterval=1.0)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    workers = 1 if p.executor.kind == "serial" else p.executor.workers
     t0 = time.perf_counter()
     result = audit(ctrl, p.scenarios[name], p.system, p.execution, p.audit,
-                   p.planner.edge_weight, progress=lambda i: bar.update(1))
+                   p.planner.edge_weight, progress=progress, workers=workers)
     bar.close()
     result["summary"]["seconds"] = time.perf_counter() - t0
+    result["summary"]["workers"] = workers
     out = Path(a.out) if a.out else folder / "audit.json"
     write_json(out, result)
     sm = result["summary"]

@@ -36,6 +36,8 @@ from stable_baselines3.common.utils import explained_variance
 from torch import nn
 from torch.nn import functional as F
 
+from .ppo import activation_fn
+
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
 _COLUMNS = ((0, 2), (2, 4), (4, 5), (5, 6), (6, 7))   # their columns in the update's table
@@ -128,6 +130,27 @@ class LeanPPO(PPO):
             for p, v in zip(self.policy.parameters(), torch.split(self._flat, self._sizes)):
                 p.copy_(v.view_as(p))
 
+    def _minibatch_step(self, mb: torch.Tensor, clip_range: float
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One gradient step on a minibatch of the update's table; -> (loss, its 3 parts)."""
+        # contiguous copies: strided inputs take other kernels and round differently
+        obs, act, adv, ret, old_lp = (mb[:, a:b].contiguous().squeeze(1) if b - a == 1
+                                      else mb[:, a:b].contiguous() for a, b in _COLUMNS)
+        values, log_prob, entropy = self._evaluate(obs, act, self._views())
+        if self.normalize_advantage and len(adv) > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        ratio = torch.exp(log_prob - old_lp)
+        policy_loss = -torch.min(adv * ratio, adv * torch.clamp(
+            ratio, 1 - clip_range, 1 + clip_range)).mean()
+        value_loss = F.mse_loss(ret, values)
+        entropy_loss = -torch.mean(entropy)
+        loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+        self._opt.zero_grad()
+        loss.backward()
+        self._clip_grad()
+        self._opt.step()
+        return loss.detach(), torch.stack([policy_loss, value_loss, entropy_loss]).detach()
+
     # ------------------------------------------------------------------------- the update
     def train(self) -> None:
         self.policy.set_training_mode(True)
@@ -147,24 +170,9 @@ class LeanPPO(PPO):
         for _ in range(self.n_epochs):
             order = torch.from_numpy(np.random.permutation(n))   # RolloutBuffer.get's draw
             for start in range(0, n, self.batch_size):
-                mb = table[order[start:start + self.batch_size]]
-                # contiguous copies: strided inputs take other kernels and round differently
-                obs, act, adv, ret, old_lp = (mb[:, a:b].contiguous().squeeze(1) if b - a == 1
-                                              else mb[:, a:b].contiguous() for a, b in _COLUMNS)
-                values, log_prob, entropy = self._evaluate(obs, act, self._views())
-                if self.normalize_advantage and len(adv) > 1:
-                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                ratio = torch.exp(log_prob - old_lp)
-                policy_loss = -torch.min(adv * ratio, adv * torch.clamp(
-                    ratio, 1 - clip_range, 1 + clip_range)).mean()
-                value_loss = F.mse_loss(ret, values)
-                entropy_loss = -torch.mean(entropy)
-                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
-                losses.append(torch.stack([policy_loss, value_loss, entropy_loss]).detach())
-                self._opt.zero_grad()
-                loss.backward()
-                self._clip_grad()
-                self._opt.step()
+                loss, parts = self._minibatch_step(table[order[start:start + self.batch_size]],
+                                                   clip_range)
+                losses.append(parts)
             self._n_updates += 1
         self._sync_policy()
         pg, vf, ent = torch.stack(losses).mean(0).tolist()
@@ -184,6 +192,164 @@ class LeanPPO(PPO):
         # The flat copy and its optimizer are rebuilt from the policy on load.
         return super()._excluded_save_params() + ["_flat", "_opt", "_names", "_shapes",
                                                   "_sizes", "_params"]
+
+
+_ACT_BACKWARD = {   # d activation, from the pre-activation h and the output a
+    nn.LeakyReLU: lambda g, h, a, m: torch.ops.aten.leaky_relu_backward(
+        g, h, m.negative_slope, False),
+    nn.ReLU: lambda g, h, a, m: torch.ops.aten.threshold_backward(g, a, 0.0),
+    nn.Tanh: lambda g, h, a, m: torch.ops.aten.tanh_backward(g, a),
+}
+
+
+class FusedPPO(LeanPPO):
+    """The same PPO update with its gradient written out by hand (``node.ppo.update: fused``).
+
+    Same algorithm, data and minibatches as :class:`LeanPPO` (and so as SB3): the clipped
+    surrogate, the value MSE, the entropy bonus, the global norm clip and Adam, but the
+    backward pass is explicit matrix algebra instead of autograd's graph of ~100 small nodes,
+    and Adam is PyTorch's fused CPU kernel, called directly. About 60 tensor ops per minibatch
+    instead of ~250; rollouts use the same layer lists for their per-step forward.
+    The gradient equals autograd's to float32 rounding (``tests/test_fastppo.py``), not bit for
+    bit, so a node trained this way is another draw of the same method and has its own cache
+    key; ``lyapgraph bench`` compares its quality with the reference's.
+    """
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._grad = torch.zeros_like(self._flat)
+        # Adam's state for the flat vector, stepped by torch's fused CPU kernel directly
+        # (Optimizer.step's hooks and bookkeeping cost ~6x the kernel here).
+        d = self.policy.optimizer.defaults
+        if d.get("weight_decay") or d.get("amsgrad") or d.get("maximize"):
+            raise ValueError("FusedPPO covers plain Adam")
+        self._betas, self._eps = tuple(d["betas"]), float(d["eps"])
+        self._m, self._v = torch.zeros_like(self._flat), torch.zeros_like(self._flat)
+        self._t = torch.zeros(())
+        self._pi, self._vf, self._log_std = self._layers(self._views(), self._grad_views())
+        self._rollout_net = self._layers(self._params, None)
+        self._g_log_std = self._grad_views()["log_std"]
+
+    def _layers(self, w: dict[str, torch.Tensor], g: dict[str, torch.Tensor] | None
+                ) -> tuple[list[tuple], list[tuple], torch.Tensor]:
+        """Both MLPs as [(W, b, dW, db, activation)] per layer, and log_std."""
+        ext = self.policy.mlp_extractor
+
+        def net(seq: nn.Module, prefix: str, head: str) -> list[tuple]:
+            mods = list(seq)
+            names = [(f"{prefix}.{i}", mods[i + 1] if i + 1 < len(mods) else None)
+                     for i, m in enumerate(mods) if isinstance(m, nn.Linear)] + [(head, None)]
+            for _, act in names:
+                if act is not None and type(act) not in _ACT_BACKWARD:
+                    raise ValueError(f"FusedPPO: no backward for {type(act).__name__}")
+            return [(w[f"{n}.weight"], w[f"{n}.bias"],
+                     g[f"{n}.weight"] if g else None, g[f"{n}.bias"] if g else None, act,
+                     activation_fn(act) if act is not None else None)
+                    for n, act in names]
+
+        return (net(ext.policy_net, "mlp_extractor.policy_net", "action_net"),
+                net(ext.value_net, "mlp_extractor.value_net", "value_net"), w["log_std"])
+
+    def _grad_views(self) -> dict[str, torch.Tensor]:
+        parts = torch.split(self._grad, self._sizes)
+        return {n: v.view(s) for n, v, s in zip(self._names, parts, self._shapes)}
+
+    @staticmethod
+    def _forward(x: torch.Tensor, net: list[tuple]) -> list[tuple]:
+        """[(input, pre-activation, output)] per layer; the last output is the head's."""
+        cache = []
+        for W, b, _, _, _, fn in net:
+            h = torch.addmm(b, x, W.t())
+            a = fn(h) if fn is not None else h
+            cache.append((x, h, a))
+            x = a
+        return cache
+
+    @staticmethod
+    def _backward(g: torch.Tensor, net: list[tuple], cache: list[tuple]) -> None:
+        """Write d loss / d (W, b) of every layer into the flat gradient, from d loss / d out."""
+        for k in range(len(net) - 1, -1, -1):
+            W, _, gW, gb, act, _ = net[k]
+            x, h, a = cache[k]
+            if act is not None:
+                g = _ACT_BACKWARD[type(act)](g, h, a, act)
+            torch.mm(g.t(), x, out=gW)
+            torch.sum(g, 0, out=gb)
+            if k:
+                g = torch.mm(g, W)
+
+    def _gradient(self, mb: torch.Tensor, clip_range: float) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fill the flat gradient for one minibatch; -> (loss, [policy, value, entropy] loss)."""
+        obs, act, adv, ret, old_lp = mb[:, 0:2], mb[:, 2:4], mb[:, 4], mb[:, 5], mb[:, 6]
+        B = len(mb)
+        with torch.no_grad():
+            pi, vf = self._forward(obs, self._pi), self._forward(obs, self._vf)
+            mean, value = pi[-1][2], vf[-1][2][:, 0]
+            log_std = self._log_std
+            inv_std = torch.exp(-log_std)
+            z = (act - mean) * inv_std                      # standardized action (B, 2)
+            zz = z * z
+            log_prob = -0.5 * zz.sum(1) - (log_std.sum() + 2 * _LOG_SQRT_2PI)
+            if self.normalize_advantage and B > 1:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            ratio = torch.exp(log_prob - old_lp)
+            surr1 = adv * ratio
+            surr2 = adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)
+            # min(surr1, surr2) takes surr1's gradient where surr1 <= surr2; elsewhere the
+            # ratio is clipped and the gradient is zero
+            g_lp = torch.where(surr1 <= surr2, surr1, 0.0) * (-1.0 / B)
+            err = value - ret
+            policy_loss = -torch.minimum(surr1, surr2).mean()
+            value_loss = (err * err).mean()
+            entropy_loss = -(log_std.sum() + (1 + math.log(2 * math.pi)))
+            loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+            gl = g_lp[:, None]
+            # d log_prob / d mean = z / std;  d log_prob / d log_std = z^2 - 1;  entropy: +1
+            torch.sub((gl * (zz - 1)).sum(0), self.ent_coef, out=self._g_log_std)
+            self._backward(gl * z * inv_std, self._pi, pi)
+            self._backward((err * (2 * self.vf_coef / B))[:, None], self._vf, vf)
+        return loss, torch.stack([policy_loss, value_loss, entropy_loss])
+
+    def _clip_grad(self) -> None:
+        g = self._grad
+        total = torch.linalg.vector_norm(g)   # one norm over all parameters: same value
+        g.mul_(torch.clamp(self.max_grad_norm / (total + 1e-6), max=1.0))
+
+    def _minibatch_step(self, mb: torch.Tensor, clip_range: float
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+        loss, parts = self._gradient(mb, clip_range)
+        self._clip_grad()
+        self._t += 1
+        torch._fused_adam_([self._flat.data], [self._grad], [self._m], [self._v], [],
+                           [self._t], lr=self._lr, beta1=self._betas[0], beta2=self._betas[1],
+                           weight_decay=0.0, eps=self._eps, amsgrad=False, maximize=False)
+        return loss, parts
+
+    def train(self) -> None:
+        self._lr = float(self.lr_schedule(self._current_progress_remaining))
+        super().train()
+
+    def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """ActorCriticPolicy.forward, by the layer lists: same noise draw as LeanPPO's."""
+        pi, vf, log_std = self._rollout_net
+        with torch.no_grad():
+            x = obs.float().flatten(1)
+            mean, values = self._forward(x, pi)[-1][2], self._forward(x, vf)[-1][2]
+            if deterministic:
+                noise = torch.zeros_like(mean)
+                actions = mean
+            else:
+                noise = torch.empty(mean.shape, dtype=mean.dtype).normal_()
+                actions = mean + noise * log_std.exp()
+            # (actions - mean) / std is the noise itself
+            log_prob = -0.5 * (noise * noise).sum(1) - (log_std.sum() + 2 * _LOG_SQRT_2PI)
+        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + ["_grad", "_m", "_v", "_t", "_lr", "_betas",
+                                                  "_eps", "_pi", "_vf", "_log_std",
+                                                  "_rollout_net", "_g_log_std"]
 
 
 def flat_state(model: Any) -> torch.Tensor:

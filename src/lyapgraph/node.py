@@ -69,9 +69,11 @@ def node_seed(center: Sequence[float], base_seed: int) -> int:
 def node_key(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int) -> str:
     """The cache key: everything that decides the node.
 
-    ``ppo.update`` is left out: 'lean' and 'sb3' give the same node bit for bit
-    (tests/test_fastppo.py), so a node trained either way serves both."""
-    ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items() if k != "update"}
+    ``ppo.update`` 'lean' and 'sb3' give the same node bit for bit (tests/test_fastppo.py), so
+    a node trained either way serves both and the key leaves them out; 'fused' rounds
+    differently and keys its own nodes."""
+    ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items()
+           if k != "update" or v not in ("lean", "sb3")}
     return digest([float(center[0]), float(center[1])], sys,
                   {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT)
 

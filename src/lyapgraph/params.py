@@ -75,9 +75,10 @@ class PPOParams:
     vec_env: str = _f("'numpy': one vectorized step for all envs (ours); 'dummy': SB3 "
                       "DummyVecEnv over gymnasium envs (the reference)",
                       choices=("numpy", "dummy"))
-    update: str = _f("'lean': SB3's PPO update without its per-call overhead, bit for bit the "
-                     "same result (lyapgraph.fastppo); 'sb3': SB3's own PPO.train (reference)",
-                     choices=("lean", "sb3"))
+    update: str = _f("'fused': the same PPO update with a hand-written gradient (float32 "
+                     "rounding differs; lyapgraph.fastppo.FusedPPO); 'lean': SB3's update "
+                     "without its per-call overhead, bit for bit SB3's; 'sb3': SB3's own "
+                     "PPO.train (reference)", choices=("fused", "lean", "sb3"))
     torch_threads: int = _f("torch intra-op threads while training (1 is fastest here)", 1)
     early_stop: bool = _f("stop once the deterministic policy's reward has saturated "
                           "(ours; the paper trains the full budget)")
@@ -189,6 +190,8 @@ class AuditParams:
                     open_lo=True)
     random_starts: int = _f("random (start, goal) executions in the covered region", 0)
     seed: int = _f("audit sampling seed", 0)
+    torch_threads: int = _f("torch threads per audit process (1: two threads stall on a "
+                            "shared core)", 1)
 
 
 @dataclass(frozen=True)

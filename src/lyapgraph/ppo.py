@@ -3,7 +3,7 @@
 Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
 :class:`~lyapgraph.params.PPOParams`. Two switches are ours and documented there: the
 vectorized env (``vec_env: numpy``), the overhead-free update (``update: lean``, bit for bit
-SB3's) and a saturation stop (``early_stop``) that ends training
+SB3's; ``fused``, a hand-written gradient) and a saturation stop (``early_stop``) that ends training
 once the *deterministic* policy's episode return has stopped improving. The per-update mean
 episode reward (the stochastic policy SB3 trains, as the paper plots) and the deterministic score
 are both kept.
@@ -11,12 +11,14 @@ are both kept.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Protocol, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Protocol, Sequence
 
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from . import system
 from .envs import NodeEnv, NodeVecEnv, control_from_action, reward
@@ -46,21 +48,51 @@ def make_actor(arch: Sequence[int], activation: str) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def activation_fn(module: nn.Module) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The functional form of an activation module (the same kernel, no Module call)."""
+    if isinstance(module, nn.LeakyReLU):
+        return functools.partial(F.leaky_relu, negative_slope=module.negative_slope)
+    if isinstance(module, nn.ReLU):
+        return F.relu
+    if isinstance(module, nn.Tanh):
+        return torch.tanh
+    raise ValueError(f"no functional form for {type(module).__name__}")
+
+
+def linear_layers(seq: nn.Sequential) -> list[tuple[torch.Tensor, torch.Tensor, Any]]:
+    """[(W, b, activation or None)] of an MLP of Linear and activation modules."""
+    mods = list(seq)
+    return [(m.weight, m.bias, activation_fn(mods[i + 1]) if i + 1 < len(mods) else None)
+            for i, m in enumerate(mods) if isinstance(m, nn.Linear)]
+
+
+def mlp_forward(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor, Any]]
+                ) -> torch.Tensor:
+    """``seq(x)`` for a 2-D batch, bit for bit: ``F.linear`` is ``addmm(b, x, W.t())`` there."""
+    for W, b, act in layers:
+        x = torch.addmm(b, x, W.t())
+        if act is not None:
+            x = act(x)
+    return x
+
+
 class PolicyController:
     """Deterministic PPO policy as a batched controller u(x) = u_max * clip(mean(x / bound)).
 
     Equal to ``PPO.predict(obs, deterministic=True)`` mapped through the env's saturation, but
-    runs on a whole batch in one call with no SB3 machinery.
+    runs on a whole batch in one call with no SB3 machinery, and calls the actor's layers as
+    functions (the same kernels as ``actor(obs)``, without the per-module call overhead).
     """
 
     def __init__(self, actor: nn.Sequential, sys: SystemParams) -> None:
         self.actor = actor.eval()
         self.sys = sys
+        self._layers = linear_layers(actor)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(system.normalize(np.asarray(x), self.sys), dtype=torch.float32)
         with torch.no_grad():
-            a = self.actor(obs).numpy()
+            a = mlp_forward(obs, self._layers).numpy()
         return control_from_action(a, self.sys)
 
 
@@ -112,9 +144,9 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
         venv = DummyVecEnv([lambda: NodeEnv(tgt, sys, env) for _ in range(cfg.n_envs)])
     venv = VecMonitor(venv)
     algo: type[PPO] = PPO
-    if cfg.update == "lean":
-        from .fastppo import LeanPPO
-        algo = LeanPPO
+    if cfg.update != "sb3":
+        from .fastppo import FusedPPO, LeanPPO
+        algo = FusedPPO if cfg.update == "fused" else LeanPPO
     model = algo("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
                 batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
                 gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
