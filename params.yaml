@@ -35,7 +35,7 @@ node:
     vf_arch: [128, 64]  # paper
     activation: leaky_relu  # paper
     vec_env: numpy      # ours: all 8 envs in one numpy step ('dummy' = SB3 reference)
-    update: lean        # ours: SB3's update minus its overhead, bit-identical ('sb3' = SB3's own)
+    update: fused       # ours: hand-written gradient, own rounding ('lean' = SB3's update bit for bit, 'sb3' = SB3's own)
     torch_threads: 1    # measured fastest here (tiny matrices)
     early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
     eval_starts: 64
