@@ -35,9 +35,10 @@ def test_lean_update_equals_sb3(tiny, max_grad_norm):
     torch.testing.assert_close(end[1], end[0], atol=0, rtol=0)   # bit for bit
 
 
-def test_lean_model_saves_and_loads_as_plain_ppo(tiny, tmp_path):
+@pytest.mark.parametrize("cls", [LeanPPO, FusedPPO])
+def test_model_saves_and_loads_as_plain_ppo(tiny, tmp_path, cls):
     from stable_baselines3 import PPO
-    model = make(LeanPPO, tiny, 0.5)
+    model = make(cls, tiny, 0.5)
     model.learn(64 * 2)
     model.save(tmp_path / "p.zip")
     back = PPO.load(tmp_path / "p.zip", device="cpu")
@@ -91,11 +92,3 @@ def test_fused_training_tracks_lean_and_is_deterministic(tiny):
     assert (runs["fused"] - runs["lean"]).abs().max() < 1e-4
     torch.testing.assert_close(runs["fused again"], runs["fused"], atol=0, rtol=0)
 
-
-def test_fused_model_saves_and_loads_as_plain_ppo(tiny, tmp_path):
-    from stable_baselines3 import PPO
-    model = make(FusedPPO, tiny, 0.5)
-    model.learn(64 * 2)
-    model.save(tmp_path / "p.zip")
-    back = PPO.load(tmp_path / "p.zip", device="cpu")
-    torch.testing.assert_close(flat_state(back), flat_state(model), atol=0, rtol=0)
