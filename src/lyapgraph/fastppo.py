@@ -19,8 +19,13 @@ overrides ``train`` and the policy's per-step forward and computes the same thin
 
 After each update the flat vector is copied back into the policy, so ``predict``, ``save`` and
 ``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's moments are not saved, as
-nothing here resumes training from a file). ``tests/test_fastppo.py`` checks one full update against
-``PPO.train`` from the same state. Used when ``node.ppo.update: lean``; ``sb3`` runs SB3's own.
+nothing here resumes training from a file). ``tests/test_fastppo.py`` checks three collect +
+update rounds against ``PPO.train`` from the same state, bit for bit. Used when
+``node.ppo.update: lean``; ``sb3`` runs SB3's own.
+
+:class:`FusedPPO` (``update: fused``, the default) goes one step further and writes the
+gradient out by hand (and steps Adam with PyTorch's fused kernel directly): the same update up
+to float32 rounding, checked against autograd, at ~1.7x the speed of ``lean``.
 """
 
 from __future__ import annotations
