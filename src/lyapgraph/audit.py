@@ -122,9 +122,8 @@ _STATE: dict[str, Any] = {}
 
 
 def _init(nodes: Sequence[Node], sys: SystemParams, ex: ExecutionParams, cfg: AuditParams,
-          obstacles: Sequence[Any], threads: int | None) -> None:
-    if threads is not None:
-        torch.set_num_threads(threads)
+          obstacles: Sequence[Any], threads: int) -> None:
+    torch.set_num_threads(threads)
     _STATE.update(nodes=nodes, sys=sys, ex=ex, cfg=cfg, obstacles=obstacles)
 
 

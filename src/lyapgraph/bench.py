@@ -69,11 +69,9 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
     says how good)."""
     import torch
 
-    from . import system
-    from .ppo import rollout_return, train_policy
+    from .ppo import eval_starts, rollout_return, train_policy
     target = np.asarray(center, dtype=np.float64)
-    starts = system.sample_disc(np.random.default_rng(seed), target, 0.0, cfg.env.init_radius,
-                                cfg.ppo.eval_starts)
+    starts = eval_starts(target, cfg.env, cfg.ppo, seed)   # the ones training scores on
     warm = dataclasses.replace(cfg.ppo, early_stop=False,
                                total_timesteps=cfg.ppo.n_steps * cfg.ppo.n_envs)
     train_policy(center, sys, cfg.env, warm, seed)     # imports and first-call costs

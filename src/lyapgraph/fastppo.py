@@ -41,7 +41,7 @@ from stable_baselines3.common.utils import explained_variance
 from torch import nn
 from torch.nn import functional as F
 
-from .ppo import activation_fn
+from .ppo import activation_fn, linear_layers, mlp_forward
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
@@ -231,11 +231,16 @@ class FusedPPO(LeanPPO):
         self._betas, self._eps = tuple(d["betas"]), float(d["eps"])
         self._m, self._v = torch.zeros_like(self._flat), torch.zeros_like(self._flat)
         self._t = torch.zeros(())
-        self._pi, self._vf, self._log_std = self._layers(self._views(), self._grad_views())
-        self._rollout_net = self._layers(self._params, None)
-        self._g_log_std = self._grad_views()["log_std"]
+        grads = self._grad_views()
+        self._pi, self._vf, self._log_std = self._layers(self._views(), grads)
+        self._g_log_std = grads["log_std"]
+        # the per-step forward reads the policy's own parameters, as LeanPPO's does
+        ext, pol = self.policy.mlp_extractor, self.policy
+        self._rollout_net = tuple(
+            linear_layers(seq) + [(head.weight, head.bias, None)]
+            for seq, head in ((ext.policy_net, pol.action_net), (ext.value_net, pol.value_net)))
 
-    def _layers(self, w: dict[str, torch.Tensor], g: dict[str, torch.Tensor] | None
+    def _layers(self, w: dict[str, torch.Tensor], g: dict[str, torch.Tensor]
                 ) -> tuple[list[tuple], list[tuple], torch.Tensor]:
         """Both MLPs as [(W, b, dW, db, activation)] per layer, and log_std."""
         ext = self.policy.mlp_extractor
@@ -247,8 +252,7 @@ class FusedPPO(LeanPPO):
             for _, act in names:
                 if act is not None and type(act) not in _ACT_BACKWARD:
                     raise ValueError(f"FusedPPO: no backward for {type(act).__name__}")
-            return [(w[f"{n}.weight"], w[f"{n}.bias"],
-                     g[f"{n}.weight"] if g else None, g[f"{n}.bias"] if g else None, act,
+            return [(w[f"{n}.weight"], w[f"{n}.bias"], g[f"{n}.weight"], g[f"{n}.bias"], act,
                      activation_fn(act) if act is not None else None)
                     for n, act in names]
 
@@ -325,22 +329,20 @@ class FusedPPO(LeanPPO):
         loss, parts = self._gradient(mb, clip_range)
         self._clip_grad()
         self._t += 1
+        lr = self._opt.param_groups[0]["lr"]   # the schedule's value, set by train()
         torch._fused_adam_([self._flat.data], [self._grad], [self._m], [self._v], [],
-                           [self._t], lr=self._lr, beta1=self._betas[0], beta2=self._betas[1],
+                           [self._t], lr=lr, beta1=self._betas[0], beta2=self._betas[1],
                            weight_decay=0.0, eps=self._eps, amsgrad=False, maximize=False)
         return loss, parts
-
-    def train(self) -> None:
-        self._lr = float(self.lr_schedule(self._current_progress_remaining))
-        super().train()
 
     def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
                          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """ActorCriticPolicy.forward, by the layer lists: same noise draw as LeanPPO's."""
-        pi, vf, log_std = self._rollout_net
+        pi, vf = self._rollout_net
+        log_std = self._params["log_std"]
         with torch.no_grad():
             x = obs.float().flatten(1)
-            mean, values = self._forward(x, pi)[-1][2], self._forward(x, vf)[-1][2]
+            mean, values = mlp_forward(x, pi), mlp_forward(x, vf)
             if deterministic:
                 noise = torch.zeros_like(mean)
                 actions = mean
@@ -352,7 +354,7 @@ class FusedPPO(LeanPPO):
         return actions.reshape((-1, *self.action_space.shape)), values, log_prob
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["_grad", "_m", "_v", "_t", "_lr", "_betas",
+        return super()._excluded_save_params() + ["_grad", "_m", "_v", "_t", "_betas",
                                                   "_eps", "_pi", "_vf", "_log_std",
                                                   "_rollout_net", "_g_log_std"]
 

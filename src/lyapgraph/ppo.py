@@ -1,12 +1,12 @@
 """One node's PPO policy (Algorithm 1, step 1) and its deterministic batched controller.
 
 Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
-:class:`~lyapgraph.params.PPOParams`. Two switches are ours and documented there: the
-vectorized env (``vec_env: numpy``), the overhead-free update (``update: lean``, bit for bit
-SB3's; ``fused``, a hand-written gradient) and a saturation stop (``early_stop``) that ends training
-once the *deterministic* policy's episode return has stopped improving. The per-update mean
-episode reward (the stochastic policy SB3 trains, as the paper plots) and the deterministic score
-are both kept.
+:class:`~lyapgraph.params.PPOParams`. Three switches are ours and documented there: the
+vectorized env (``vec_env: numpy``), the PPO update (``update: lean``, SB3's bit for bit
+without its overhead; ``fused``, a hand-written gradient) and a saturation stop
+(``early_stop``) that ends training once the *deterministic* policy's episode return has
+stopped improving. The per-update mean episode reward (the stochastic policy SB3 trains, as
+the paper plots) and the deterministic score are both kept.
 """
 
 from __future__ import annotations
@@ -128,6 +128,12 @@ def rollout_return(ctrl: Controller, starts: np.ndarray, target: np.ndarray, sys
     return total
 
 
+def eval_starts(target: np.ndarray, env: EnvParams, cfg: PPOParams, seed: int) -> np.ndarray:
+    """The fixed starts the deterministic policy is scored on, (cfg.eval_starts, 2)."""
+    return system.sample_disc(np.random.default_rng(seed), target, 0.0, env.init_radius,
+                              cfg.eval_starts)
+
+
 def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
                  seed: int, progress: Callable[[int, float], None] | None = None
                  ) -> tuple["PPO", PolicyController, TrainingCurve]:
@@ -153,8 +159,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
                 vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",
                 policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_arch), vf=list(cfg.vf_arch)),
                                    activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
-    eval_starts = system.sample_disc(np.random.default_rng(seed), tgt, 0.0, env.init_radius,
-                                     cfg.eval_starts)
+    starts = eval_starts(tgt, env, cfg, seed)
 
     class _Curve(BaseCallback):
         def __init__(self) -> None:
@@ -181,7 +186,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
                 return
             ctrl = PolicyController(actor_from_model(self.model, cfg.pi_arch, cfg.activation),
                                     sys)
-            score = float(rollout_return(ctrl, eval_starts, tgt, sys, env).mean())
+            score = float(rollout_return(ctrl, starts, tgt, sys, env).mean())
             self.et.append(self.num_timesteps)
             self.er.append(score)
             gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(
