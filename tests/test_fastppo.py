@@ -7,13 +7,13 @@ import torch
 
 from lyapgraph.envs import NodeVecEnv
 from lyapgraph.fastppo import FusedPPO, LeanPPO, flat_state
-from lyapgraph.ppo import ACTIVATIONS
+from lyapgraph.ppo import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
 
 
-def make(cls, tiny, max_grad_norm, activation="leaky_relu"):
+def make(cls, tiny, max_grad_norm, activation="leaky_relu", n_steps=64):
     from stable_baselines3.common.vec_env import VecMonitor
     env = VecMonitor(NodeVecEnv(np.array([0.5, -0.5]), tiny.system, tiny.node.env, 2))
-    return cls("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=3, learning_rate=3e-4,
+    return cls("MlpPolicy", env, n_steps=n_steps, batch_size=32, n_epochs=3, learning_rate=3e-4,
                max_grad_norm=max_grad_norm, seed=5, device="cpu", verbose=0,
                policy_kwargs=dict(net_arch=dict(pi=[16, 8], vf=[16, 8]),
                                   activation_fn=ACTIVATIONS[activation]))
@@ -70,9 +70,13 @@ def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
                     torch.randn(B, 1, generator=g), torch.randn(B, 1, generator=g),
                     torch.randn(B, 1, generator=g) - 1.5], dim=1)
     model._grad.zero_()
-    loss, _ = model._gradient(mb, clip_range)
+    adv = mb[:, 4]
+    sums = model._gradient(mb[:, 0:2], mb[:, 2:4], (adv - adv.mean()) / (adv.std() + 1e-8),
+                           mb[:, 5], mb[:, 6], clip_range)
     ref = autograd_loss(model, mb, clip_range)
     (expected,) = torch.autograd.grad(ref, model._flat)
+    entropy_loss = -(sums[2] + 1 + np.log(2 * np.pi))
+    loss = -sums[0] / B + model.ent_coef * entropy_loss + model.vf_coef * sums[1] / B
     torch.testing.assert_close(loss, ref.detach(), rtol=1e-6, atol=1e-7)
     assert expected.abs().max() > 1e-2
     torch.testing.assert_close(model._grad, expected, rtol=1e-5, atol=1e-6)
@@ -92,3 +96,43 @@ def test_fused_training_tracks_lean_and_is_deterministic(tiny):
     assert (runs["fused"] - runs["lean"]).abs().max() < 1e-4
     torch.testing.assert_close(runs["fused again"], runs["fused"], atol=0, rtol=0)
 
+
+
+@pytest.mark.parametrize("activation", ["leaky_relu", "relu", "tanh"])
+def test_numpy_forward_equals_torch(activation):
+    torch.manual_seed(0)
+    seq = torch.nn.Sequential(torch.nn.Linear(2, 16), ACTIVATIONS[activation](),
+                              torch.nn.Linear(16, 8), ACTIVATIONS[activation](),
+                              torch.nn.Linear(8, 2))
+    x = torch.randn(300, 2) * 3
+    layers = linear_layers(seq)
+    views = numpy_layers(layers)
+    for _ in range(2):       # the views follow in-place updates of the parameters
+        out = numpy_mlp(x.numpy(), views)
+        assert out.dtype == np.float32
+        torch.testing.assert_close(torch.from_numpy(out), mlp_forward(x, layers).detach(),
+                                   rtol=1e-5, atol=1e-6)
+        with torch.no_grad():
+            for p in seq.parameters():
+                p.mul_(1.5)
+
+
+def test_fused_rollout_collects_what_sb3_collects(tiny):
+    """Same start, same seed: FusedPPO's numpy collect fills the buffer as SB3's does (one
+    timeout bootstrap included: 200-step episodes, 256 steps), up to float32 rounding."""
+    from stable_baselines3 import PPO
+    bufs = []
+    for cls in (PPO, FusedPPO):
+        model = make(cls, tiny, 0.5, n_steps=256)
+        model.set_random_seed(5)
+        _, callback = model._setup_learn(256 * 2, None)
+        assert model.collect_rollouts(model.env, callback, model.rollout_buffer, 256)
+        bufs.append(model.rollout_buffer)
+        assert model.num_timesteps == 512
+    sb3, fused = bufs
+    assert fused.full and fused.pos == 256
+    for k in ("observations", "actions", "rewards", "episode_starts", "values", "log_probs",
+              "advantages", "returns"):
+        np.testing.assert_allclose(getattr(fused, k), getattr(sb3, k), rtol=1e-4, atol=1e-5,
+                                   err_msg=k)
+    assert sb3.episode_starts[200].all() and not sb3.episode_starts[1:200].any()

@@ -84,3 +84,26 @@ def test_fit_learns_a_certifiable_V_for_a_linear_system(tiny, roa):
     assert eta >= 0.5
     V2, loss2 = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0)
     np.testing.assert_array_equal(loss, loss2)
+
+
+@pytest.mark.parametrize("hidden", [(100, 100), (8,), (8, 6, 4)])
+@pytest.mark.parametrize("margin", [0.0, 0.1])
+def test_written_out_risk_gradient_equals_autograd(tiny, hidden, margin):
+    """risk_gradient (the fit's path) against autograd's double backward of lyapunov_risk."""
+    from lyapgraph.lyapunov import LyapunovNet, lyapunov_risk, risk_gradient
+    cfg = dataclasses.replace(tiny.node.lyapunov, hidden=hidden, margin=margin,
+                              derivative="autograd")
+    torch.manual_seed(0)
+    V = LyapunovNet(hidden, np.array([0.3, -0.2]))
+    with torch.no_grad():
+        for p in V.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    x = torch.randn(32, 2) * 1.5
+    xd = -x * 0.3 + 0.2 * torch.randn(32, 2)
+    ref = lyapunov_risk(V, x, xd, cfg)
+    expected = torch.autograd.grad(ref, list(V.parameters()))
+    loss, grads = risk_gradient(V, x, xd, margin)
+    torch.testing.assert_close(loss, ref.detach(), rtol=1e-6, atol=1e-7)
+    assert max(float(g.abs().max()) for g in expected) > 1e-2
+    for g, e in zip(grads, expected):
+        torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-6)

@@ -36,12 +36,14 @@ from typing import Any
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.buffers import BaseBuffer
+from stable_baselines3.common.buffers import BaseBuffer, RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import explained_variance
+from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 from torch.nn import functional as F
 
-from .ppo import activation_fn, linear_layers, mlp_forward
+from .ppo import activation_fn, linear_layers, mlp_forward, numpy_layers, numpy_mlp
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
@@ -163,12 +165,7 @@ class LeanPPO(PPO):
             self._flat.copy_(torch.cat([p.reshape(-1) for p in self.policy.parameters()]))
         self._update_learning_rate(self._opt)
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
-        buf = self.rollout_buffer
-        # One (n, 7) table [obs 2 | action 2 | advantage | return | old log-prob]: one gather
-        # per minibatch instead of five.
-        table = torch.cat([torch.as_tensor(BaseBuffer.swap_and_flatten(getattr(buf, k))
-                                           ).reshape(buf.buffer_size * buf.n_envs, -1)
-                           for k in _BUFFER_FIELDS], dim=1).float()
+        table = self._table()
         n = len(table)
         losses: list[torch.Tensor] = []
         loss = torch.zeros(())
@@ -181,12 +178,24 @@ class LeanPPO(PPO):
             self._n_updates += 1
         self._sync_policy()
         pg, vf, ent = torch.stack(losses).mean(0).tolist()
+        self._log_update(pg, vf, ent, float(loss.detach()), clip_range)
+
+    def _table(self) -> torch.Tensor:
+        """The rollout as one (n, 7) table [obs 2 | action 2 | advantage | return | old
+        log-prob], in RolloutBuffer.get's flattening: one gather per minibatch, not five."""
+        buf = self.rollout_buffer
+        return torch.cat([torch.as_tensor(BaseBuffer.swap_and_flatten(getattr(buf, k))
+                                          ).reshape(buf.buffer_size * buf.n_envs, -1)
+                          for k in _BUFFER_FIELDS], dim=1).float()
+
+    def _log_update(self, pg: float, vf: float, ent: float, loss: float, clip_range: float
+                    ) -> None:
         rb = self.rollout_buffer
         # SB3's clip fraction and approx. KL are diagnostics only (no target_kl): not computed.
         self.logger.record("train/entropy_loss", ent)
         self.logger.record("train/policy_gradient_loss", pg)
         self.logger.record("train/value_loss", vf)
-        self.logger.record("train/loss", float(loss.detach()))
+        self.logger.record("train/loss", loss)
         self.logger.record("train/explained_variance",
                            explained_variance(rb.values.flatten(), rb.returns.flatten()))
         self.logger.record("train/std", float(torch.exp(self.policy.log_std.detach()).mean()))
@@ -239,10 +248,12 @@ class FusedPPO(LeanPPO):
         self._rollout_net = tuple(
             linear_layers(seq) + [(head.weight, head.bias, None)]
             for seq, head in ((ext.policy_net, pol.action_net), (ext.value_net, pol.value_net)))
+        self._numpy_net = tuple(numpy_layers(net) for net in self._rollout_net)
 
     def _layers(self, w: dict[str, torch.Tensor], g: dict[str, torch.Tensor]
                 ) -> tuple[list[tuple], list[tuple], torch.Tensor]:
-        """Both MLPs as [(W, b, dW, db, activation)] per layer, and log_std."""
+        """Both MLPs as [(W, W.T, b, dW, db, activation module, its function)] per layer (all
+        views of the flat vectors, so they stay current), and log_std."""
         ext = self.policy.mlp_extractor
 
         def net(seq: nn.Module, prefix: str, head: str) -> list[tuple]:
@@ -252,8 +263,8 @@ class FusedPPO(LeanPPO):
             for _, act in names:
                 if act is not None and type(act) not in _ACT_BACKWARD:
                     raise ValueError(f"FusedPPO: no backward for {type(act).__name__}")
-            return [(w[f"{n}.weight"], w[f"{n}.bias"], g[f"{n}.weight"], g[f"{n}.bias"], act,
-                     activation_fn(act) if act is not None else None)
+            return [(w[f"{n}.weight"], w[f"{n}.weight"].t(), w[f"{n}.bias"], g[f"{n}.weight"],
+                     g[f"{n}.bias"], act, activation_fn(act) if act is not None else None)
                     for n, act in names]
 
         return (net(ext.policy_net, "mlp_extractor.policy_net", "action_net"),
@@ -267,8 +278,8 @@ class FusedPPO(LeanPPO):
     def _forward(x: torch.Tensor, net: list[tuple]) -> list[tuple]:
         """[(input, pre-activation, output)] per layer; the last output is the head's."""
         cache = []
-        for W, b, _, _, _, fn in net:
-            h = torch.addmm(b, x, W.t())
+        for _, Wt, b, _, _, _, fn in net:
+            h = torch.addmm(b, x, Wt)
             a = fn(h) if fn is not None else h
             cache.append((x, h, a))
             x = a
@@ -278,7 +289,7 @@ class FusedPPO(LeanPPO):
     def _backward(g: torch.Tensor, net: list[tuple], cache: list[tuple]) -> None:
         """Write d loss / d (W, b) of every layer into the flat gradient, from d loss / d out."""
         for k in range(len(net) - 1, -1, -1):
-            W, _, gW, gb, act, _ = net[k]
+            W, _, _, gW, gb, act, _ = net[k]
             x, h, a = cache[k]
             if act is not None:
                 g = _ACT_BACKWARD[type(act)](g, h, a, act)
@@ -287,53 +298,92 @@ class FusedPPO(LeanPPO):
             if k:
                 g = torch.mm(g, W)
 
-    def _gradient(self, mb: torch.Tensor, clip_range: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fill the flat gradient for one minibatch; -> (loss, [policy, value, entropy] loss)."""
-        obs, act, adv, ret, old_lp = mb[:, 0:2], mb[:, 2:4], mb[:, 4], mb[:, 5], mb[:, 6]
-        B = len(mb)
+    def _gradient(self, obs: torch.Tensor, act: torch.Tensor, adv: torch.Tensor,
+                  ret: torch.Tensor, old_lp: torch.Tensor, clip_range: float) -> torch.Tensor:
+        """Fill the flat gradient for one minibatch (``adv`` already normalized as SB3 does per
+        minibatch). -> [sum of min(surrogates), sum of squared value errors, sum of log_std],
+        from which :meth:`train` forms SB3's three logged losses."""
+        B = len(obs)
         with torch.no_grad():
             pi, vf = self._forward(obs, self._pi), self._forward(obs, self._vf)
             mean, value = pi[-1][2], vf[-1][2][:, 0]
             log_std = self._log_std
+            ls = log_std.sum()
             inv_std = torch.exp(-log_std)
             z = (act - mean) * inv_std                      # standardized action (B, 2)
             zz = z * z
-            log_prob = -0.5 * zz.sum(1) - (log_std.sum() + 2 * _LOG_SQRT_2PI)
-            if self.normalize_advantage and B > 1:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            ratio = torch.exp(log_prob - old_lp)
+            # ratio = exp(log_prob - old_log_prob), log_prob = -|z|^2 / 2 - sum(log_std) - c
+            ratio = torch.exp(zz.sum(1).mul_(-0.5).sub_(old_lp).sub_(ls + 2 * _LOG_SQRT_2PI))
             surr1 = adv * ratio
             surr2 = adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)
             # min(surr1, surr2) takes surr1's gradient where surr1 <= surr2; elsewhere the
-            # ratio is clipped and the gradient is zero
-            g_lp = torch.where(surr1 <= surr2, surr1, 0.0) * (-1.0 / B)
+            # ratio is clipped and the gradient is zero. Loss = -mean(min) + ...
+            gl = torch.where(surr1 <= surr2, surr1, 0.0).mul_(-1.0 / B)[:, None]
             err = value - ret
-            policy_loss = -torch.minimum(surr1, surr2).mean()
-            value_loss = (err * err).mean()
-            entropy_loss = -(log_std.sum() + (1 + math.log(2 * math.pi)))
-            loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
-            gl = g_lp[:, None]
             # d log_prob / d mean = z / std;  d log_prob / d log_std = z^2 - 1;  entropy: +1
             torch.sub((gl * (zz - 1)).sum(0), self.ent_coef, out=self._g_log_std)
             self._backward(gl * z * inv_std, self._pi, pi)
             self._backward((err * (2 * self.vf_coef / B))[:, None], self._vf, vf)
-        return loss, torch.stack([policy_loss, value_loss, entropy_loss])
+            return torch.stack([torch.minimum(surr1, surr2).sum(), err.dot(err), ls])
 
     def _clip_grad(self) -> None:
         g = self._grad
         total = torch.linalg.vector_norm(g)   # one norm over all parameters: same value
         g.mul_(torch.clamp(self.max_grad_norm / (total + 1e-6), max=1.0))
 
-    def _minibatch_step(self, mb: torch.Tensor, clip_range: float
-                        ) -> tuple[torch.Tensor, torch.Tensor]:
-        loss, parts = self._gradient(mb, clip_range)
-        self._clip_grad()
+    def _adam(self, lr: float) -> None:
         self._t += 1
-        lr = self._opt.param_groups[0]["lr"]   # the schedule's value, set by train()
         torch._fused_adam_([self._flat.data], [self._grad], [self._m], [self._v], [],
                            [self._t], lr=lr, beta1=self._betas[0], beta2=self._betas[1],
                            weight_decay=0.0, eps=self._eps, amsgrad=False, maximize=False)
-        return loss, parts
+
+    def _minibatches(self, table: torch.Tensor) -> list[tuple[torch.Tensor, ...]]:
+        """One epoch's minibatches as (obs, action, normalized advantage, return, old log-prob),
+        in the order of ``RolloutBuffer.get``'s permutation: one gather per epoch, and the
+        advantages normalized per minibatch (SB3's rule) for all minibatches at once."""
+        order = torch.from_numpy(np.random.permutation(len(table)))
+        cols = [table[order, a:b].contiguous() for a, b in _COLUMNS]
+        obs, act, adv, ret, old_lp = (c.squeeze(1) if c.shape[1] == 1 else c for c in cols)
+        B = self.batch_size
+        advs = list(adv.split(B))
+        if self.normalize_advantage:
+            full = len(adv) // B * B       # SB3 leaves a minibatch of one as it is
+            if full and B > 1:
+                A = adv[:full].view(-1, B)
+                A = (A - A.mean(1, keepdim=True)) / (A.std(1, keepdim=True) + 1e-8)
+                advs[:full // B] = A.unbind(0)
+            if len(adv) - full > 1:
+                last = advs[-1]
+                advs[-1] = (last - last.mean()) / (last.std() + 1e-8)
+        return list(zip(obs.split(B), act.split(B), advs, ret.split(B), old_lp.split(B)))
+
+    def train(self) -> None:
+        self.policy.set_training_mode(True)
+        with torch.no_grad():   # the policy is the truth (it may have been loaded or edited)
+            self._flat.copy_(torch.cat([p.reshape(-1) for p in self.policy.parameters()]))
+        self._update_learning_rate(self._opt)
+        lr = self._opt.param_groups[0]["lr"]    # the schedule's value for this update
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        table = self._table()
+        sums, sizes = [], []
+        for _ in range(self.n_epochs):
+            for mb in self._minibatches(table):
+                sums.append(self._gradient(*mb, clip_range))
+                sizes.append(len(mb[0]))
+                self._clip_grad()
+                self._adam(lr)
+            self._n_updates += 1
+        self._sync_policy()
+        # SB3's per-minibatch losses: policy -mean(min surrogate), value MSE, entropy
+        # -(sum log_std + 1 + log 2 pi) for a diagonal Gaussian
+        S = torch.stack(sums).double()
+        n = torch.tensor(sizes, dtype=torch.float64)
+        parts = torch.stack([-S[:, 0] / n, S[:, 1] / n, -(S[:, 2] + 1 + math.log(2 * math.pi))],
+                            1)
+        pg, vf, ent = parts.mean(0).tolist()
+        p_last = parts[-1]
+        loss = float(p_last[0] + self.ent_coef * p_last[2] + self.vf_coef * p_last[1])
+        self._log_update(pg, vf, ent, loss, clip_range)
 
     def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
                          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -353,10 +403,79 @@ class FusedPPO(LeanPPO):
             log_prob = -0.5 * (noise * noise).sum(1) - (log_std.sum() + 2 * _LOG_SQRT_2PI)
         return actions.reshape((-1, *self.action_space.shape)), values, log_prob
 
+    # ------------------------------------------------------------------------ the rollout
+    def collect_rollouts(self, env: VecEnv, callback: BaseCallback,
+                         rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """``OnPolicyAlgorithm.collect_rollouts`` with the per-step forward in numpy.
+
+        Step for step what SB3 does: the same Gaussian noise from torch's generator, actions
+        clipped to the action space, ``env.step``, the callback's ``on_step`` (it may stop
+        training), SB3's episode-info buffer, the timeout bootstrap ``r += gamma V(s_T)`` and
+        GAE. What goes is the per-step tensor round trip (obs to tensor, ``Module.__call__``,
+        six small ``addmm`` and the Distribution-free heads at ~10 us of dispatch each, actions
+        back to numpy) and ``RolloutBuffer.add``'s copies: the steps are kept in arrays and
+        written into the buffer once. The two MLPs run as float32 numpy matmuls on views of the
+        policy's own parameters, so they round differently from torch's kernels (the reason
+        ``fused`` nodes have their own cache keys); ``tests/test_fastppo.py`` checks the forward
+        against the policy's and the collected rollout against SB3's."""
+        assert self._last_obs is not None, "No previous observation was provided"
+        self.policy.set_training_mode(False)
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+        pi, vf = self._numpy_net
+        log_std = self._params["log_std"].detach().numpy()
+        std = np.exp(log_std)
+        lp_const = np.float32(log_std.sum() + 2 * _LOG_SQRT_2PI)
+        low, high = self.action_space.low, self.action_space.high
+        n_envs = env.num_envs
+        shape = (n_rollout_steps, n_envs)
+        obs_buf = np.empty(shape + self.observation_space.shape, dtype=np.float32)
+        act_buf = np.empty(shape + self.action_space.shape, dtype=np.float32)
+        rew_buf = np.empty(shape, dtype=np.float32)
+        start_buf = np.empty(shape, dtype=np.float32)
+        val_buf = np.empty(shape, dtype=np.float32)
+        noise_buf = np.empty(shape + self.action_space.shape, dtype=np.float32)
+        obs = self._last_obs
+        new_obs, dones = obs, self._last_episode_starts
+        for n_steps in range(n_rollout_steps):
+            x = np.asarray(obs, dtype=np.float32).reshape(n_envs, -1)
+            mean, values = numpy_mlp(x, pi), numpy_mlp(x, vf)[:, 0]
+            noise = torch.empty(mean.shape).normal_().numpy()   # Normal.rsample's draw
+            actions = mean + noise * std
+            clipped_actions = np.minimum(np.maximum(actions, low), high)   # = np.clip
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += n_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            for idx in np.flatnonzero(dones):   # timeouts: bootstrap with V(terminal state)
+                info = infos[idx]
+                if info.get("terminal_observation") is not None and info.get(
+                        "TimeLimit.truncated", False):
+                    term = np.asarray(info["terminal_observation"], dtype=np.float32)
+                    rewards[idx] += self.gamma * numpy_mlp(term.reshape(1, -1), vf)[0, 0]
+            obs_buf[n_steps], act_buf[n_steps], rew_buf[n_steps] = x, actions, rewards
+            start_buf[n_steps], val_buf[n_steps] = self._last_episode_starts, values
+            noise_buf[n_steps] = noise
+            obs = self._last_obs = new_obs
+            self._last_episode_starts = dones
+        rb = rollout_buffer
+        rb.observations[:], rb.actions[:], rb.rewards[:] = obs_buf, act_buf, rew_buf
+        rb.episode_starts[:], rb.values[:] = start_buf, val_buf
+        # log N(a; mean, std) = -|noise|^2 / 2 - sum(log std) - log 2 pi, for the whole rollout
+        rb.log_probs[:] = -0.5 * (noise_buf * noise_buf).sum(-1) - lp_const
+        rb.pos, rb.full = n_rollout_steps, True
+        last = numpy_mlp(np.asarray(new_obs, dtype=np.float32).reshape(n_envs, -1), vf)
+        rb.compute_returns_and_advantage(last_values=torch.from_numpy(last), dones=dones)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["_grad", "_m", "_v", "_t", "_betas",
                                                   "_eps", "_pi", "_vf", "_log_std",
-                                                  "_rollout_net", "_g_log_std"]
+                                                  "_rollout_net", "_g_log_std", "_numpy_net"]
 
 
 def flat_state(model: Any) -> torch.Tensor:

@@ -16,6 +16,7 @@ asks for the paper's forward differences with step h.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -73,32 +74,103 @@ def lyapunov_risk(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, cfg: Lyap
     return (torch.relu(cfg.margin * e2 - v) + torch.relu(dv + cfg.margin * e2)).mean() + v0 ** 2
 
 
+_INV_SQRT2 = 1 / math.sqrt(2)
+_INV_SQRT_2PI = 1 / math.sqrt(2 * math.pi)
+
+
+def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: float
+                  ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The risk of :func:`lyapunov_risk` (exact Lie derivative) and its gradient in V's
+    parameters, written out: -> (loss, [dW, db per layer]), without autograd.
+
+    dV = grad V(x) . xdot is V's directional derivative, so it is carried as a tangent through
+    the ReLU layers (masks fixed, ReLU'' = 0) and GELU' of the output; its parameter gradient
+    then needs GELU'' = phi (2 - z^2) and the tangents' own matrix products. The equilibrium
+    row (e = 0, for the V(x_eq)^2 term) rides along as one more row of the batch. Equal to
+    autograd's double backward up to float32 rounding (``tests/test_lyapunov.py``), at a
+    fraction of its ~150 small graph nodes per step.
+    """
+    lin = [m for m in V.net if isinstance(m, nn.Linear)]
+    B = len(x)
+    with torch.no_grad():
+        e = x - V.equilibrium
+        a = torch.cat([e, e.new_zeros(1, e.shape[1])])        # (B + 1, n): the last row is x_eq
+        t = xdot                                              # the tangent, (B, n)
+        cache = []
+        for layer in lin[:-1]:                                # ReLU layers
+            z = torch.addmm(layer.bias, a, layer.weight.t())
+            mask = z > 0
+            cache.append((a, t, mask))
+            a = torch.relu(z)
+            t = torch.mm(t, layer.weight.t()).mul_(mask[:B])
+        head = lin[-1]
+        z = torch.addmm(head.bias, a, head.weight.t())        # (B + 1, 1)
+        phi = torch.exp(-0.5 * z * z) * _INV_SQRT_2PI
+        cdf = 0.5 * (1 + torch.erf(z * _INV_SQRT2))
+        v = z * cdf                                           # GELU
+        d1 = cdf + z * phi                                    # GELU'
+        t3 = torch.mm(t, head.weight.t())                     # (B, 1)
+        dv = d1[:B] * t3
+        e2 = margin * (e * e).sum(1, keepdim=True)
+        r1, r2 = e2 - v[:B], dv + e2
+        v0 = v[B]
+        loss = (torch.relu(r1) + torch.relu(r2)).mean() + v0[0] * v0[0]
+        gv = torch.cat([(r1 > 0).to(z.dtype) * (-1.0 / B), 2 * v0[None]])   # d loss / d V
+        gdv = (r2 > 0).to(z.dtype) * (1.0 / B)                              # d loss / d dV
+        gz = gv * d1
+        gz[:B] += gdv * (phi[:B] * (2 - z[:B] * z[:B])) * t3                  # GELU'' path
+        gt = gdv * d1[:B]                                                    # d loss / d t3
+        grads = [torch.mm(gz.t(), a) + torch.mm(gt.t(), t), gz.sum(0)]
+        ga, gt = torch.mm(gz, head.weight), torch.mm(gt, head.weight)
+        for k in range(len(lin) - 2, -1, -1):
+            a_in, t_in, mask = cache[k]
+            gz = ga.mul_(mask)
+            gt = gt.mul_(mask[:B])
+            W = lin[k].weight
+            grads[:0] = [torch.mm(gz.t(), a_in) + torch.mm(gt.t(), t_in), gz.sum(0)]
+            if k:
+                ga, gt = torch.mm(gz, W), torch.mm(gt, W)
+    return loss, grads
+
+
 def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: LyapunovParams,
                  seed: int) -> tuple[LyapunovNet, np.ndarray]:
     """Train V on states x (N, 2) with closed-loop velocities xdot (N, 2).
 
     Returns the net and the mean risk of each epoch, (epochs,). Deterministic for a seed.
+    The exact Lie derivative (``derivative: autograd``) takes :func:`risk_gradient`'s written-
+    out gradient; finite differences go through autograd. Adam is PyTorch's fused kernel (one
+    call per step for all six tensors; it rounds as ``torch.optim.Adam(fused=True)``).
     """
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     V = LyapunovNet(cfg.hidden, equilibrium)
-    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
+    params = list(V.parameters())
+    m = [torch.zeros_like(p) for p in params]
+    v2 = [torch.zeros_like(p) for p in params]
+    steps = [torch.zeros(()) for _ in params]
     X = torch.as_tensor(x, dtype=torch.float32)
     Xd = torch.as_tensor(xdot, dtype=torch.float32)
     losses = np.zeros(cfg.epochs)
     for epoch in range(cfg.epochs):
         perm = torch.randperm(len(X), generator=gen)
-        total, count = 0.0, 0
+        total = torch.zeros((), dtype=torch.float64)
         for start in range(0, len(X), cfg.batch_size):
             idx = perm[start:start + cfg.batch_size]
-            loss = lyapunov_risk(V, X[idx], Xd[idx], cfg)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            loss = loss.detach()
-            total += loss.item() * len(idx)
-            count += len(idx)
-        losses[epoch] = total / count
+            if cfg.derivative == "autograd":
+                loss, grads = risk_gradient(V, X[idx], Xd[idx], cfg.margin)
+            else:
+                loss = lyapunov_risk(V, X[idx], Xd[idx], cfg)
+                grads = list(torch.autograd.grad(loss, params))
+                loss = loss.detach()
+            for s in steps:
+                s += 1
+            with torch.no_grad():
+                torch._fused_adam_(params, grads, m, v2, [], steps, lr=cfg.learning_rate,
+                                   beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
+                                   amsgrad=False, maximize=False)
+            total += loss.double() * len(idx)
+        losses[epoch] = float(total) / len(X)
     return V.eval(), losses
 
 

@@ -26,10 +26,12 @@ import torch
 from . import system
 from .lyapunov import LyapunovNet, certify_radius, fit_lyapunov, lyapunov_check, sublevel_region
 from .params import NodeParams, SystemParams, digest
-from .ppo import PolicyController, TrainingCurve, make_actor, train_policy
+from .ppo import FUSED_REVISION, PolicyController, TrainingCurve, make_actor, train_policy
 from .store import StoreError, atomic_dir, read_json, write_json
 
-FORMAT = 1
+FORMAT = 1     # the folder's layout (node.json's fields)
+REVISION = 2   # the computation, part of every cache key; 2: the Lyapunov fit's gradient
+               # written out and fused Adam (rounds unlike 1's autograd + Adam)
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,11 +73,13 @@ def node_key(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
 
     ``ppo.update`` 'lean' and 'sb3' give the same node bit for bit (tests/test_fastppo.py), so
     a node trained either way serves both and the key leaves them out; 'fused' rounds
-    differently and keys its own nodes."""
+    differently and keys its own nodes, with its revision (``ppo.FUSED_REVISION``)."""
     ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items()
            if k != "update" or v not in ("lean", "sb3")}
+    if cfg.ppo.update == "fused":
+        ppo["update"] = f"fused/{FUSED_REVISION}"
     return digest([float(center[0]), float(center[1])], sys,
-                  {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT)
+                  {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT, REVISION)
 
 
 def closed_loop_velocity(ctrl: Callable[[np.ndarray], np.ndarray], sys: SystemParams
@@ -151,7 +155,8 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
         torch.save(node.controller.actor.state_dict(), tmp / "actor.pt")
         torch.save(node.lyapunov.state_dict(), tmp / "lyapunov.pt")
         write_json(tmp / "node.json", {
-            "format": FORMAT, "center": node.center, "equilibrium": node.equilibrium,
+            "format": FORMAT, "revision": REVISION, "center": node.center,
+            "equilibrium": node.equilibrium,
             "radius": node.radius, "level": node.level, "sublevel_radius": node.sublevel_radius,
             "accepted": node.accepted, "seed": node.seed, "rest_speed": node.rest_speed,
             "seconds": node.seconds, "lyapunov_loss": node.lyapunov_loss,

@@ -27,6 +27,8 @@ from .params import EnvParams, PPOParams, SystemParams
 if TYPE_CHECKING:   # SB3 is imported lazily: importing the library stays cheap
     from stable_baselines3 import PPO
 
+FUSED_REVISION = 2   # bump when ``update: fused`` rounds differently (2: numpy rollout forward)
+
 ACTIVATIONS: dict[str, type[nn.Module]] = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU,
                                            "tanh": nn.Tanh}
 
@@ -71,6 +73,37 @@ def mlp_forward(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor, 
     """``seq(x)`` for a 2-D batch, bit for bit: ``F.linear`` is ``addmm(b, x, W.t())`` there."""
     for W, b, act in layers:
         x = torch.addmm(b, x, W.t())
+        if act is not None:
+            x = act(x)
+    return x
+
+
+def _numpy_activation(fn: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The numpy form of one of :func:`activation_fn`'s activations (float32 stays float32)."""
+    if isinstance(fn, functools.partial) and fn.func is F.leaky_relu:
+        slope = np.float32(fn.keywords["negative_slope"])
+        if not 0 <= slope <= 1:
+            raise ValueError(f"leaky_relu slope {slope} outside [0, 1]")
+        return lambda h: np.maximum(h, slope * h)      # = leaky_relu for 0 <= slope <= 1
+    if fn is F.relu:
+        return lambda h: np.maximum(h, np.float32(0))
+    if fn is torch.tanh:
+        return np.tanh
+    raise ValueError(f"no numpy form for {fn}")
+
+
+def numpy_layers(layers: list[tuple[torch.Tensor, torch.Tensor, Any]]
+                 ) -> list[tuple[np.ndarray, np.ndarray, Any]]:
+    """:func:`linear_layers` as numpy views (W.T, b, activation) of the same parameters:
+    in-place updates of the tensors show through, so the views never go stale."""
+    return [(W.detach().numpy().T, b.detach().numpy(),
+             _numpy_activation(act) if act is not None else None) for W, b, act in layers]
+
+
+def numpy_mlp(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray, Any]]) -> np.ndarray:
+    """:func:`mlp_forward` in float32 numpy: the same function, numpy's rounding."""
+    for Wt, b, act in layers:
+        x = x @ Wt + b
         if act is not None:
             x = act(x)
     return x
@@ -161,6 +194,15 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
                                    activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
     starts = eval_starts(tgt, env, cfg, seed)
 
+    def scorer(model: "PPO") -> Controller:
+        """The deterministic policy being scored; 'fused' scores it with the numpy forward its
+        rollouts use (its own rounding already), the others with the policy's own layers."""
+        if cfg.update == "fused":
+            layers = model._numpy_net[0]    # type: ignore[attr-defined]
+            return lambda x: control_from_action(
+                numpy_mlp(system.normalize(x, sys).astype(np.float32), layers), sys)
+        return PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
+
     class _Curve(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
@@ -184,9 +226,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
             # The policy here is the one the last update produced: score it, maybe stop.
             if self.updates % cfg.eval_every:
                 return
-            ctrl = PolicyController(actor_from_model(self.model, cfg.pi_arch, cfg.activation),
-                                    sys)
-            score = float(rollout_return(ctrl, starts, tgt, sys, env).mean())
+            score = float(rollout_return(scorer(self.model), starts, tgt, sys, env).mean())
             self.et.append(self.num_timesteps)
             self.er.append(score)
             gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(

@@ -9,6 +9,7 @@ The paper prints the Gaussian exponent without its minus sign; a Gaussian needs 
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Sequence, TypeVar
 
 import numpy as np
@@ -26,29 +27,41 @@ def _ns(x: Any) -> Any:
     return np
 
 
-def _consts(sys: SystemParams, x: Any) -> tuple[Any, Any, Any]:
-    g = np.asarray(sys.gaussians, dtype=np.float64)
+@functools.lru_cache(maxsize=16)
+def _gaussians(gaussians: tuple[tuple[float, ...], ...]) -> tuple[np.ndarray, ...]:
+    """a, mu, sigma, 2 sigma^2 and sigma^2 of the bumps, computed once per parameter set."""
+    g = np.asarray(gaussians, dtype=np.float64)
     a, m, s = g[:, 0], g[:, 1:3], g[:, 3]
+    out = (a, m, s, 2 * s ** 2, s ** 2)
+    for v in out:
+        v.flags.writeable = False     # shared by every call
+    return out
+
+
+def _consts(sys: SystemParams, x: Any) -> tuple[Any, ...]:
+    """(a, mu, sigma, 2 sigma^2, sigma^2) in x's array kind (numpy: cached, read-only)."""
+    consts = _gaussians(sys.gaussians)
     if _ns(x) is np:
-        return a, m, s
+        return consts
     import torch
-    return tuple(torch.as_tensor(v, dtype=x.dtype, device=x.device) for v in (a, m, s))
+    a, m, s = (torch.tensor(v, dtype=x.dtype, device=x.device) for v in consts[:3])
+    return a, m, s, 2 * s ** 2, s ** 2      # in x's precision, as the formulas round
 
 
 def potential(x: Array, sys: SystemParams) -> Array:
     """h(x) = sum_i a_i exp(-|x - m_i|^2 / (2 s_i^2)).  x: (batch, 2) -> (batch,)."""
     xp = _ns(x)
-    a, m, s = _consts(sys, x)
+    a, m, _, two_s2, _ = _consts(sys, x)
     d = x[:, None, :] - m[None]
-    return (a * xp.exp(-(d ** 2).sum(-1) / (2 * s ** 2))).sum(-1)
+    return (a * xp.exp(-(d ** 2).sum(-1) / two_s2)).sum(-1)
 
 
 def drift(x: Array, sys: SystemParams) -> Array:
     """f(x) = grad h(x), analytic.  x: (batch, 2) -> (batch, 2), units of state per second."""
     xp = _ns(x)
-    a, m, s = _consts(sys, x)
+    a, m, _, two_s2, s2 = _consts(sys, x)
     d = x[:, None, :] - m[None]                                   # (batch, G, 2)
-    g = a * xp.exp(-(d ** 2).sum(-1) / (2 * s ** 2)) / s ** 2     # (batch, G)
+    g = a * xp.exp(-(d ** 2).sum(-1) / two_s2) / s2               # (batch, G)
     return -(g[..., None] * d).sum(1)
 
 
