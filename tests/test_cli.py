@@ -46,6 +46,7 @@ BAD_PARAMS = [
     ("node.roa.eta_lb", 2.0, "node.roa.eta_lb: must be < eta_ub"),
     ("system.dt", -0.1, "system.dt: must be > 0.0"),
     ("planner.max_nodes", 0, "planner.max_nodes: must be >= 1"),
+    ("node.ppo.vf_arch", [16], "node.ppo.vf_arch: update 'fused' runs both nets as one stack"),
     ("scenarios.tpc_obstacle.obstacles", [{"center": [2.5, 0], "radius": 0.3,
                                            "clearance": 0.6}],
      "clearance: the paper requires alpha > eta_ub/2 + r_obs"),

@@ -46,10 +46,10 @@ def test_model_saves_and_loads_as_plain_ppo(tiny, tmp_path, cls):
 
 
 def autograd_loss(model, mb, clip_range):
-    """The minibatch loss as LeanPPO (and SB3) writes it, for autograd."""
+    """The minibatch loss as LeanPPO (and SB3) writes it, on the policy's own parameters."""
     obs, act, adv, ret, old_lp = (mb[:, 0:2], mb[:, 2:4], mb[:, 4], mb[:, 5], mb[:, 6])
     values, log_prob, entropy = model._evaluate(obs.contiguous(), act.contiguous(),
-                                                model._views())
+                                                dict(model.policy.named_parameters()))
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     ratio = torch.exp(log_prob - old_lp)
     pl = -torch.min(adv * ratio, adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)).mean()
@@ -64,7 +64,9 @@ def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
     model.ent_coef = 0.01                              # the entropy term has a gradient too
     g = torch.Generator().manual_seed(3)
     with torch.no_grad():
-        model._flat.add_(0.3 * torch.randn(model._flat.shape, generator=g))
+        for p in model.policy.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g))
+    model._load_policy()
     B = 64
     mb = torch.cat([torch.rand(B, 2, generator=g) * 2 - 1, torch.randn(B, 2, generator=g),
                     torch.randn(B, 1, generator=g), torch.randn(B, 1, generator=g),
@@ -74,12 +76,17 @@ def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
     sums = model._gradient(mb[:, 0:2], mb[:, 2:4], (adv - adv.mean()) / (adv.std() + 1e-8),
                            mb[:, 5], mb[:, 6], clip_range)
     ref = autograd_loss(model, mb, clip_range)
-    (expected,) = torch.autograd.grad(ref, model._flat)
+    expected = torch.cat([e.reshape(-1) for e in
+                          torch.autograd.grad(ref, list(model.policy.parameters()))])
     entropy_loss = -(sums[2] + 1 + np.log(2 * np.pi))
     loss = -sums[0] / B + model.ent_coef * entropy_loss + model.vf_coef * sums[1] / B
     torch.testing.assert_close(loss, ref.detach(), rtol=1e-6, atol=1e-7)
     assert expected.abs().max() > 1e-2
-    torch.testing.assert_close(model._grad, expected, rtol=1e-5, atol=1e-6)
+    got = torch.cat([g.reshape(-1) for g in model.policy_gradient()])
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
+    # the value head's padding column has no gradient, so Adam never moves it off zero
+    (gW, gb) = model._glayers[-1]
+    assert not gW[1, :, 1:].any() and not gb[1, 0, 1:].any()
 
 
 def test_fused_training_tracks_lean_and_is_deterministic(tiny):
@@ -95,6 +102,8 @@ def test_fused_training_tracks_lean_and_is_deterministic(tiny):
     # the same updates up to float32 rounding: far closer than the distance travelled
     assert (runs["fused"] - runs["lean"]).abs().max() < 1e-4
     torch.testing.assert_close(runs["fused again"], runs["fused"], atol=0, rtol=0)
+    (W, b) = model._layers_s[-1]         # the value head's padding stayed exactly zero
+    assert not W[1, :, 1:].any() and not b[1, 0, 1:].any()
 
 
 

@@ -43,7 +43,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 from torch.nn import functional as F
 
-from .ppo import activation_fn, linear_layers, mlp_forward, numpy_layers, numpy_mlp
+from .ppo import (activation_fn, linear_layers, mlp_forward, numpy_activation, numpy_layers,
+                  numpy_mlp)
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
@@ -231,18 +232,15 @@ class FusedPPO(LeanPPO):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        self._grad = torch.zeros_like(self._flat)
-        # Adam's state for the flat vector, stepped by torch's fused CPU kernel directly
-        # (Optimizer.step's hooks and bookkeeping cost ~6x the kernel here).
         d = self.policy.optimizer.defaults
         if d.get("weight_decay") or d.get("amsgrad") or d.get("maximize"):
             raise ValueError("FusedPPO covers plain Adam")
         self._betas, self._eps = tuple(d["betas"]), float(d["eps"])
-        self._m, self._v = torch.zeros_like(self._flat), torch.zeros_like(self._flat)
+        self._stack_layout()
+        # Adam's state for the stacked vector, stepped by torch's fused CPU kernel directly
+        # (Optimizer.step's hooks and bookkeeping cost ~6x the kernel here).
+        self._m, self._v = torch.zeros_like(self._stack), torch.zeros_like(self._stack)
         self._t = torch.zeros(())
-        grads = self._grad_views()
-        self._pi, self._vf, self._log_std = self._layers(self._views(), grads)
-        self._g_log_std = grads["log_std"]
         # the per-step forward reads the policy's own parameters, as LeanPPO's does
         ext, pol = self.policy.mlp_extractor, self.policy
         self._rollout_net = tuple(
@@ -250,53 +248,67 @@ class FusedPPO(LeanPPO):
             for seq, head in ((ext.policy_net, pol.action_net), (ext.value_net, pol.value_net)))
         self._numpy_net = tuple(numpy_layers(net) for net in self._rollout_net)
 
-    def _layers(self, w: dict[str, torch.Tensor], g: dict[str, torch.Tensor]
-                ) -> tuple[list[tuple], list[tuple], torch.Tensor]:
-        """Both MLPs as [(W, W.T, b, dW, db, activation module, its function)] per layer (all
-        views of the flat vectors, so they stay current), and log_std."""
-        ext = self.policy.mlp_extractor
+    def _stack_layout(self) -> None:
+        """Both MLPs as one stack of two: layer k is a (2, in, out) weight and a (2, 1, out)
+        bias, [0] the policy's and [1] the value net's, so a minibatch runs both nets in one
+        batched matmul per layer. The value head (one output) is padded to the action's width
+        with a zero column whose gradient is exactly zero (Adam leaves it at zero). Weights,
+        gradients and Adam's moments live in flat vectors in this layout; ``_pairs`` maps each
+        policy parameter to its view, for copying the policy in and out."""
+        ext, pol = self.policy.mlp_extractor, self.policy
+        pi = [m for m in ext.policy_net if isinstance(m, nn.Linear)] + [pol.action_net]
+        vf = [m for m in ext.value_net if isinstance(m, nn.Linear)] + [pol.value_net]
+        acts = [m for m in list(ext.policy_net) + list(ext.value_net)
+                if not isinstance(m, nn.Linear)]
+        if ([m.weight.shape for m in pi[:-1]] != [m.weight.shape for m in vf[:-1]]
+                or len({type(m) for m in acts}) > 1):
+            raise ValueError("FusedPPO stacks the policy and value nets: they need the same "
+                             "hidden layers and activation (node.ppo.pi_arch == vf_arch)")
+        if acts and type(acts[0]) not in _ACT_BACKWARD:
+            raise ValueError(f"FusedPPO: no backward for {type(acts[0]).__name__}")
+        self._act = acts[0] if acts else None
+        self._act_fn = activation_fn(self._act) if acts else None
+        width = max(pi[-1].out_features, vf[-1].out_features)
+        shapes = [(2, m.in_features, m.out_features if k < len(pi) - 1 else width)
+                  for k, m in enumerate(pi)]
+        sizes = [2] + [n for i, o in ((s[1], s[2]) for s in shapes) for n in (2 * i * o, 2 * o)]
+        self._stack = torch.zeros(sum(sizes))
+        self._grad = torch.zeros_like(self._stack)
 
-        def net(seq: nn.Module, prefix: str, head: str) -> list[tuple]:
-            mods = list(seq)
-            names = [(f"{prefix}.{i}", mods[i + 1] if i + 1 < len(mods) else None)
-                     for i, m in enumerate(mods) if isinstance(m, nn.Linear)] + [(head, None)]
-            for _, act in names:
-                if act is not None and type(act) not in _ACT_BACKWARD:
-                    raise ValueError(f"FusedPPO: no backward for {type(act).__name__}")
-            return [(w[f"{n}.weight"], w[f"{n}.weight"].t(), w[f"{n}.bias"], g[f"{n}.weight"],
-                     g[f"{n}.bias"], act, activation_fn(act) if act is not None else None)
-                    for n, act in names]
+        def views(flat: torch.Tensor) -> tuple[torch.Tensor, list[tuple]]:
+            parts = torch.split(flat, sizes)
+            return parts[0], [(parts[1 + 2 * k].view(s), parts[2 + 2 * k].view(2, 1, s[2]))
+                              for k, s in enumerate(shapes)]
 
-        return (net(ext.policy_net, "mlp_extractor.policy_net", "action_net"),
-                net(ext.value_net, "mlp_extractor.value_net", "value_net"), w["log_std"])
+        self._log_std, self._layers_s = views(self._stack)
+        self._g_log_std, self._glayers = views(self._grad)
+        self._pairs = [(pol.log_std, self._log_std, self._g_log_std)]
+        for k, ((W, b), (gW, gb)) in enumerate(zip(self._layers_s, self._glayers)):
+            for j, m in enumerate((pi[k], vf[k])):
+                out = m.out_features
+                self._pairs += [(m.weight, W[j, :, :out].t(), gW[j, :, :out].t()),
+                                (m.bias, b[j, 0, :out], gb[j, 0, :out])]
+        self._gbuf: dict[int, torch.Tensor] = {}
+        # the same stack as numpy views, for the rollout's per-step forward
+        np_act = numpy_activation(self._act_fn) if self._act_fn is not None else None
+        self._numpy_stack = [(W.numpy(), b.numpy(), np_act if k < len(shapes) - 1 else None)
+                             for k, (W, b) in enumerate(self._layers_s)]
+        self._load_policy()
 
-    def _grad_views(self) -> dict[str, torch.Tensor]:
-        parts = torch.split(self._grad, self._sizes)
-        return {n: v.view(s) for n, v, s in zip(self._names, parts, self._shapes)}
+    def _load_policy(self) -> None:
+        with torch.no_grad():
+            for p, v, _ in self._pairs:
+                v.copy_(p)
 
-    @staticmethod
-    def _forward(x: torch.Tensor, net: list[tuple]) -> list[tuple]:
-        """[(input, pre-activation, output)] per layer; the last output is the head's."""
-        cache = []
-        for _, Wt, b, _, _, _, fn in net:
-            h = torch.addmm(b, x, Wt)
-            a = fn(h) if fn is not None else h
-            cache.append((x, h, a))
-            x = a
-        return cache
+    def _sync_policy(self) -> None:
+        with torch.no_grad():
+            for p, v, _ in self._pairs:
+                p.copy_(v)
 
-    @staticmethod
-    def _backward(g: torch.Tensor, net: list[tuple], cache: list[tuple]) -> None:
-        """Write d loss / d (W, b) of every layer into the flat gradient, from d loss / d out."""
-        for k in range(len(net) - 1, -1, -1):
-            W, _, _, gW, gb, act, _ = net[k]
-            x, h, a = cache[k]
-            if act is not None:
-                g = _ACT_BACKWARD[type(act)](g, h, a, act)
-            torch.mm(g.t(), x, out=gW)
-            torch.sum(g, 0, out=gb)
-            if k:
-                g = torch.mm(g, W)
+    def policy_gradient(self) -> list[torch.Tensor]:
+        """The last minibatch's gradient, one tensor per ``policy.parameters()`` entry."""
+        grads = {id(p): g for p, _, g in self._pairs}
+        return [grads[id(p)] for p in self.policy.parameters()]
 
     def _gradient(self, obs: torch.Tensor, act: torch.Tensor, adv: torch.Tensor,
                   ret: torch.Tensor, old_lp: torch.Tensor, clip_range: float) -> torch.Tensor:
@@ -304,9 +316,16 @@ class FusedPPO(LeanPPO):
         minibatch). -> [sum of min(surrogates), sum of squared value errors, sum of log_std],
         from which :meth:`train` forms SB3's three logged losses."""
         B = len(obs)
+        layers, glayers, fn = self._layers_s, self._glayers, self._act_fn
         with torch.no_grad():
-            pi, vf = self._forward(obs, self._pi), self._forward(obs, self._vf)
-            mean, value = pi[-1][2], vf[-1][2][:, 0]
+            # forward: both nets at once, (2, B, width) per layer
+            x = obs.expand(2, B, obs.shape[1])
+            cache = []
+            for k, (W, b) in enumerate(layers):
+                h = torch.baddbmm(b, x, W)
+                cache.append((x, h))
+                x = fn(h) if k < len(layers) - 1 and fn is not None else h
+            mean, value = x[0], x[1, :, 0]
             log_std = self._log_std
             ls = log_std.sum()
             inv_std = torch.exp(-log_std)
@@ -322,8 +341,22 @@ class FusedPPO(LeanPPO):
             err = value - ret
             # d log_prob / d mean = z / std;  d log_prob / d log_std = z^2 - 1;  entropy: +1
             torch.sub((gl * (zz - 1)).sum(0), self.ent_coef, out=self._g_log_std)
-            self._backward(gl * z * inv_std, self._pi, pi)
-            self._backward((err * (2 * self.vf_coef / B))[:, None], self._vf, vf)
+            # d loss / d (mean | value): the value row's padding column stays zero
+            g = self._gbuf.get(B)
+            if g is None:
+                g = self._gbuf[B] = torch.zeros(2, B, layers[-1][0].shape[2])
+            torch.mul(gl * z, inv_std, out=g[0, :, :mean.shape[1]])
+            torch.mul(err, 2 * self.vf_coef / B, out=g[1, :, 0])
+            # backward through the stack
+            for k in range(len(layers) - 1, -1, -1):
+                xk, h = cache[k]
+                if k < len(layers) - 1 and self._act is not None:   # its output: next input
+                    g = _ACT_BACKWARD[type(self._act)](g, h, cache[k + 1][0], self._act)
+                gW, gb = glayers[k]
+                torch.bmm(xk.transpose(1, 2), g, out=gW)
+                torch.sum(g, 1, keepdim=True, out=gb)
+                if k:
+                    g = torch.bmm(g, layers[k][0].transpose(1, 2))
             return torch.stack([torch.minimum(surr1, surr2).sum(), err.dot(err), ls])
 
     def _clip_grad(self) -> None:
@@ -333,7 +366,7 @@ class FusedPPO(LeanPPO):
 
     def _adam(self, lr: float) -> None:
         self._t += 1
-        torch._fused_adam_([self._flat.data], [self._grad], [self._m], [self._v], [],
+        torch._fused_adam_([self._stack], [self._grad], [self._m], [self._v], [],
                            [self._t], lr=lr, beta1=self._betas[0], beta2=self._betas[1],
                            weight_decay=0.0, eps=self._eps, amsgrad=False, maximize=False)
 
@@ -359,8 +392,7 @@ class FusedPPO(LeanPPO):
 
     def train(self) -> None:
         self.policy.set_training_mode(True)
-        with torch.no_grad():   # the policy is the truth (it may have been loaded or edited)
-            self._flat.copy_(torch.cat([p.reshape(-1) for p in self.policy.parameters()]))
+        self._load_policy()     # the policy is the truth (it may have been loaded or edited)
         self._update_learning_rate(self._opt)
         lr = self._opt.param_groups[0]["lr"]    # the schedule's value for this update
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
@@ -421,8 +453,9 @@ class FusedPPO(LeanPPO):
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         rollout_buffer.reset()
+        self._load_policy()     # the policy is the truth
         callback.on_rollout_start()
-        pi, vf = self._numpy_net
+        stack = self._numpy_stack
         log_std = self._params["log_std"].detach().numpy()
         std = np.exp(log_std)
         lp_const = np.float32(log_std.sum() + 2 * _LOG_SQRT_2PI)
@@ -439,7 +472,8 @@ class FusedPPO(LeanPPO):
         new_obs, dones = obs, self._last_episode_starts
         for n_steps in range(n_rollout_steps):
             x = np.asarray(obs, dtype=np.float32).reshape(n_envs, -1)
-            mean, values = numpy_mlp(x, pi), numpy_mlp(x, vf)[:, 0]
+            out = numpy_mlp(x, stack)       # (2, n_envs, 2): [0] action mean, [1, :, 0] value
+            mean, values = out[0], out[1, :, 0]
             noise = torch.empty(mean.shape).normal_().numpy()   # Normal.rsample's draw
             actions = mean + noise * std
             clipped_actions = np.minimum(np.maximum(actions, low), high)   # = np.clip
@@ -454,7 +488,7 @@ class FusedPPO(LeanPPO):
                 if info.get("terminal_observation") is not None and info.get(
                         "TimeLimit.truncated", False):
                     term = np.asarray(info["terminal_observation"], dtype=np.float32)
-                    rewards[idx] += self.gamma * numpy_mlp(term.reshape(1, -1), vf)[0, 0]
+                    rewards[idx] += self.gamma * numpy_mlp(term.reshape(1, -1), stack)[1, 0, 0]
             obs_buf[n_steps], act_buf[n_steps], rew_buf[n_steps] = x, actions, rewards
             start_buf[n_steps], val_buf[n_steps] = self._last_episode_starts, values
             noise_buf[n_steps] = noise
@@ -466,16 +500,19 @@ class FusedPPO(LeanPPO):
         # log N(a; mean, std) = -|noise|^2 / 2 - sum(log std) - log 2 pi, for the whole rollout
         rb.log_probs[:] = -0.5 * (noise_buf * noise_buf).sum(-1) - lp_const
         rb.pos, rb.full = n_rollout_steps, True
-        last = numpy_mlp(np.asarray(new_obs, dtype=np.float32).reshape(n_envs, -1), vf)
-        rb.compute_returns_and_advantage(last_values=torch.from_numpy(last), dones=dones)
+        last = numpy_mlp(np.asarray(new_obs, dtype=np.float32).reshape(n_envs, -1), stack)
+        rb.compute_returns_and_advantage(last_values=torch.from_numpy(last[1, :, :1]),
+                                         dones=dones)
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["_grad", "_m", "_v", "_t", "_betas",
-                                                  "_eps", "_pi", "_vf", "_log_std",
-                                                  "_rollout_net", "_g_log_std", "_numpy_net"]
+                                                  "_eps", "_stack", "_log_std", "_layers_s",
+                                                  "_g_log_std", "_glayers", "_pairs", "_gbuf",
+                                                  "_act", "_act_fn", "_rollout_net",
+                                                  "_numpy_net", "_numpy_stack"]
 
 
 def flat_state(model: Any) -> torch.Tensor:

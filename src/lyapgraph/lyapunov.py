@@ -25,6 +25,7 @@ import torch
 from torch import nn
 
 from .params import LyapunovParams, RoAParams
+from .ppo import linear_layers, mlp_forward
 from .system import sample_disc
 
 
@@ -41,9 +42,15 @@ class LyapunovNet(nn.Module):
         layers += [nn.Linear(width, 1), nn.GELU()]
         self.net = nn.Sequential(*layers)
         self.register_buffer("equilibrium", torch.as_tensor(equilibrium, dtype=torch.float32))
+        self._layers = linear_layers(self.net)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x - self.equilibrium).squeeze(-1)
+        # the layers called as functions: self.net's kernels, bit for bit, without the
+        # Module call per layer (the audit evaluates V at every step of its rollouts)
+        e = x - self.equilibrium
+        if e.dim() != 2:
+            return self.net(e).squeeze(-1)
+        return mlp_forward(e, self._layers).squeeze(-1)
 
 
 def lie_derivative(V: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor,

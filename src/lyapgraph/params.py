@@ -406,6 +406,10 @@ def _check_paper_constraints(p: Params) -> None:
     if ppo.batch_size > ppo.n_steps * ppo.n_envs:
         raise ParamsError(f"node.ppo.batch_size: must be <= n_steps * n_envs "
                           f"({ppo.n_steps * ppo.n_envs})")
+    if ppo.update == "fused" and ppo.pi_arch != ppo.vf_arch:
+        raise ParamsError(f"node.ppo.vf_arch: update 'fused' runs both nets as one stack and "
+                          f"needs vf_arch == pi_arch ({list(ppo.pi_arch)}); use update 'lean' "
+                          f"for different widths")
     for s in p.scenarios.values():
         for i, ob in enumerate(s.obstacles):
             need = roa.eta_ub / 2 + ob.radius

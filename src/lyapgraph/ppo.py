@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Callable, Protocol, Sequence
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 from torch import nn
 from torch.nn import functional as F
 
@@ -58,6 +59,8 @@ def activation_fn(module: nn.Module) -> Callable[[torch.Tensor], torch.Tensor]:
         return F.relu
     if isinstance(module, nn.Tanh):
         return torch.tanh
+    if isinstance(module, nn.GELU):
+        return functools.partial(F.gelu, approximate=module.approximate)
     raise ValueError(f"no functional form for {type(module).__name__}")
 
 
@@ -78,7 +81,7 @@ def mlp_forward(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor, 
     return x
 
 
-def _numpy_activation(fn: Any) -> Callable[[np.ndarray], np.ndarray]:
+def numpy_activation(fn: Any) -> Callable[[np.ndarray], np.ndarray]:
     """The numpy form of one of :func:`activation_fn`'s activations (float32 stays float32)."""
     if isinstance(fn, functools.partial) and fn.func is F.leaky_relu:
         slope = np.float32(fn.keywords["negative_slope"])
@@ -97,7 +100,7 @@ def numpy_layers(layers: list[tuple[torch.Tensor, torch.Tensor, Any]]
     """:func:`linear_layers` as numpy views (W.T, b, activation) of the same parameters:
     in-place updates of the tensors show through, so the views never go stale."""
     return [(W.detach().numpy().T, b.detach().numpy(),
-             _numpy_activation(act) if act is not None else None) for W, b, act in layers]
+             numpy_activation(act) if act is not None else None) for W, b, act in layers]
 
 
 def numpy_mlp(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray, Any]]) -> np.ndarray:
@@ -246,7 +249,11 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
                 progress(self.num_timesteps, self.r[-1])
 
     cb = _Curve()
-    model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
+    # numpy's BLAS (the fused rollouts and scoring) gets the same thread budget as torch: its
+    # default of one thread per core stalls next to another training process (measured: the
+    # 64-start scoring 2.5x slower beside a second worker)
+    with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
+        model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
     venv.close()
     ctrl = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
     curve = TrainingCurve(np.asarray(cb.t), np.asarray(cb.r), np.asarray(cb.et),
