@@ -80,7 +80,8 @@ def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
                           torch.autograd.grad(ref, list(model.policy.parameters()))])
     entropy_loss = -(sums[2] + 1 + np.log(2 * np.pi))
     loss = -sums[0] / B + model.ent_coef * entropy_loss + model.vf_coef * sums[1] / B
-    torch.testing.assert_close(loss, ref.detach(), rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(torch.tensor(loss, dtype=torch.float32), ref.detach(),
+                               rtol=1e-6, atol=1e-7)
     assert expected.abs().max() > 1e-2
     got = torch.cat([g.reshape(-1) for g in model.policy_gradient()])
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)

@@ -23,9 +23,11 @@ nothing here resumes training from a file). ``tests/test_fastppo.py`` checks thr
 update rounds against ``PPO.train`` from the same state, bit for bit. Used when
 ``node.ppo.update: lean``; ``sb3`` runs SB3's own.
 
-:class:`FusedPPO` (``update: fused``, the default) goes one step further and writes the
-gradient out by hand (and steps Adam with PyTorch's fused kernel directly): the same update up
-to float32 rounding, checked against autograd, at ~1.7x the speed of ``lean``.
+:class:`FusedPPO` (``update: fused``, the default) goes further: the policy and value nets run
+as one stack of batched matmuls, the gradient is written out by hand, Adam is PyTorch's fused
+kernel called directly, and rollouts are collected with a numpy forward and no per-step tensor
+round trip. The same algorithm up to float32 rounding: its gradient is checked against
+autograd, its rollout against SB3's ``collect_rollouts``.
 """
 
 from __future__ import annotations
@@ -221,13 +223,17 @@ class FusedPPO(LeanPPO):
     """The same PPO update with its gradient written out by hand (``node.ppo.update: fused``).
 
     Same algorithm, data and minibatches as :class:`LeanPPO` (and so as SB3): the clipped
-    surrogate, the value MSE, the entropy bonus, the global norm clip and Adam, but the
-    backward pass is explicit matrix algebra instead of autograd's graph of ~100 small nodes,
-    and Adam is PyTorch's fused CPU kernel, called directly. About 60 tensor ops per minibatch
-    instead of ~250; rollouts use the same layer lists for their per-step forward.
+    surrogate, the value MSE, the entropy bonus, the global norm clip and Adam, but
+    - both MLPs are one stack (:meth:`_stack_layout`), so each layer of both is one batched
+      matmul, forward and backward;
+    - the backward pass is explicit matrix algebra instead of autograd's graph of ~100 small
+      nodes, and the loss's elementwise part runs on numpy views of the same memory;
+    - the advantages are normalized per minibatch (SB3's rule) for a whole epoch at once;
+    - Adam is PyTorch's fused CPU kernel, called directly;
+    - rollouts are collected by :meth:`collect_rollouts`, with the same stack in numpy.
     The gradient equals autograd's to float32 rounding (``tests/test_fastppo.py``), not bit for
     bit, so a node trained this way is another draw of the same method and has its own cache
-    key; ``lyapgraph bench`` compares its quality with the reference's.
+    key (``ppo.FUSED_REVISION``); ``lyapgraph bench`` compares its quality with the reference's.
     """
 
     def _setup_model(self) -> None:
@@ -311,7 +317,8 @@ class FusedPPO(LeanPPO):
         return [grads[id(p)] for p in self.policy.parameters()]
 
     def _gradient(self, obs: torch.Tensor, act: torch.Tensor, adv: torch.Tensor,
-                  ret: torch.Tensor, old_lp: torch.Tensor, clip_range: float) -> torch.Tensor:
+                  ret: torch.Tensor, old_lp: torch.Tensor, clip_range: float
+                  ) -> tuple[float, float, float]:
         """Fill the flat gradient for one minibatch (``adv`` already normalized as SB3 does per
         minibatch). -> [sum of min(surrogates), sum of squared value errors, sum of log_std],
         from which :meth:`train` forms SB3's three logged losses."""
@@ -325,28 +332,33 @@ class FusedPPO(LeanPPO):
                 h = torch.baddbmm(b, x, W)
                 cache.append((x, h))
                 x = fn(h) if k < len(layers) - 1 and fn is not None else h
-            mean, value = x[0], x[1, :, 0]
-            log_std = self._log_std
+            # the loss's elementwise part on (B,) and (B, 2) arrays: numpy views of the same
+            # memory (~1 us an op where torch's dispatch takes ~5)
+            mean, value = x[0].numpy(), x[1, :, 0].numpy()
+            act_, adv_, ret_, old_lp_ = act.numpy(), adv.numpy(), ret.numpy(), old_lp.numpy()
+            log_std = self._log_std.numpy()
             ls = log_std.sum()
-            inv_std = torch.exp(-log_std)
-            z = (act - mean) * inv_std                      # standardized action (B, 2)
+            inv_std = np.exp(-log_std)
+            z = (act_ - mean) * inv_std                     # standardized action (B, 2)
             zz = z * z
             # ratio = exp(log_prob - old_log_prob), log_prob = -|z|^2 / 2 - sum(log_std) - c
-            ratio = torch.exp(zz.sum(1).mul_(-0.5).sub_(old_lp).sub_(ls + 2 * _LOG_SQRT_2PI))
-            surr1 = adv * ratio
-            surr2 = adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)
+            ratio = np.exp(-0.5 * zz.sum(1) - old_lp_ - (ls + 2 * _LOG_SQRT_2PI))
+            surr1 = adv_ * ratio
+            surr2 = adv_ * np.clip(ratio, 1 - clip_range, 1 + clip_range)
             # min(surr1, surr2) takes surr1's gradient where surr1 <= surr2; elsewhere the
             # ratio is clipped and the gradient is zero. Loss = -mean(min) + ...
-            gl = torch.where(surr1 <= surr2, surr1, 0.0).mul_(-1.0 / B)[:, None]
-            err = value - ret
+            gl = (np.where(surr1 <= surr2, surr1, 0) * (-1.0 / B))[:, None]
+            err = value - ret_
             # d log_prob / d mean = z / std;  d log_prob / d log_std = z^2 - 1;  entropy: +1
-            torch.sub((gl * (zz - 1)).sum(0), self.ent_coef, out=self._g_log_std)
+            self._g_log_std.numpy()[:] = (gl * (zz - 1)).sum(0) - self.ent_coef
             # d loss / d (mean | value): the value row's padding column stays zero
             g = self._gbuf.get(B)
             if g is None:
                 g = self._gbuf[B] = torch.zeros(2, B, layers[-1][0].shape[2])
-            torch.mul(gl * z, inv_std, out=g[0, :, :mean.shape[1]])
-            torch.mul(err, 2 * self.vf_coef / B, out=g[1, :, 0])
+            gn = g.numpy()
+            gn[0, :, :mean.shape[1]] = gl * z * inv_std
+            gn[1, :, 0] = err * (2 * self.vf_coef / B)
+            sums = (float(np.minimum(surr1, surr2).sum()), float(err @ err), float(ls))
             # backward through the stack
             for k in range(len(layers) - 1, -1, -1):
                 xk, h = cache[k]
@@ -357,12 +369,14 @@ class FusedPPO(LeanPPO):
                 torch.sum(g, 1, keepdim=True, out=gb)
                 if k:
                     g = torch.bmm(g, layers[k][0].transpose(1, 2))
-            return torch.stack([torch.minimum(surr1, surr2).sum(), err.dot(err), ls])
+        return sums
 
     def _clip_grad(self) -> None:
         g = self._grad
-        total = torch.linalg.vector_norm(g)   # one norm over all parameters: same value
-        g.mul_(torch.clamp(self.max_grad_norm / (total + 1e-6), max=1.0))
+        total = float(torch.linalg.vector_norm(g))   # one norm over all parameters: same value
+        coef = self.max_grad_norm / (total + 1e-6)
+        if coef < 1.0:
+            g.mul_(coef)
 
     def _adam(self, lr: float) -> None:
         self._t += 1
@@ -408,10 +422,9 @@ class FusedPPO(LeanPPO):
         self._sync_policy()
         # SB3's per-minibatch losses: policy -mean(min surrogate), value MSE, entropy
         # -(sum log_std + 1 + log 2 pi) for a diagonal Gaussian
-        S = torch.stack(sums).double()
-        n = torch.tensor(sizes, dtype=torch.float64)
-        parts = torch.stack([-S[:, 0] / n, S[:, 1] / n, -(S[:, 2] + 1 + math.log(2 * math.pi))],
-                            1)
+        S = np.asarray(sums, dtype=np.float64)
+        n = np.asarray(sizes, dtype=np.float64)
+        parts = np.stack([-S[:, 0] / n, S[:, 1] / n, -(S[:, 2] + 1 + math.log(2 * math.pi))], 1)
         pg, vf, ent = parts.mean(0).tolist()
         p_last = parts[-1]
         loss = float(p_last[0] + self.ent_coef * p_last[2] + self.vf_coef * p_last[1])
@@ -446,10 +459,10 @@ class FusedPPO(LeanPPO):
         GAE. What goes is the per-step tensor round trip (obs to tensor, ``Module.__call__``,
         six small ``addmm`` and the Distribution-free heads at ~10 us of dispatch each, actions
         back to numpy) and ``RolloutBuffer.add``'s copies: the steps are kept in arrays and
-        written into the buffer once. The two MLPs run as float32 numpy matmuls on views of the
-        policy's own parameters, so they round differently from torch's kernels (the reason
-        ``fused`` nodes have their own cache keys); ``tests/test_fastppo.py`` checks the forward
-        against the policy's and the collected rollout against SB3's."""
+        written into the buffer once. Both MLPs run as one float32 numpy matmul chain on views
+        of the update's stack (loaded from the policy first: the policy is the truth), so they
+        round differently from torch's kernels (one reason ``fused`` nodes have their own cache
+        keys); ``tests/test_fastppo.py`` checks the collected rollout against SB3's."""
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         rollout_buffer.reset()
