@@ -184,7 +184,9 @@ def test_killed_build_resumes_to_the_same_controller(built_tree, tmp_path):
         assert (out / "nodes" / k / "node.json").stat().st_mtime == t
     a = json.loads((out / "controller.json").read_text())
     b = json.loads((built_tree / "controller.json").read_text())
-    for d in (a, b):
+    for d in (a, b):   # wall-clock seconds aside
         d.pop("info")
+        for r in d["rejected"]:
+            r.pop("seconds")
     assert a == b
     assert not [p for p in (out / "nodes").iterdir() if p.name.startswith(".")]
