@@ -70,19 +70,20 @@ def test_sublevel_set_of_anisotropic_quadratic():
     assert iso.radius == pytest.approx(1.0)
 
 
-def test_fit_learns_a_certifiable_V_for_a_linear_system(tiny, roa):
+@pytest.mark.parametrize("plain", [False, True])     # written-out gradient, plain PyTorch
+def test_fit_learns_a_certifiable_V_for_a_linear_system(tiny, roa, plain):
     cfg = dataclasses.replace(tiny.node.lyapunov, epochs=15, n_samples=400, margin=0.1)
     rng = np.random.default_rng(0)
     r = rng.uniform(0.02, 1.1, 400)
     th = rng.uniform(0, 2 * np.pi, 400)
     x = np.stack([r * np.cos(th), r * np.sin(th)], -1)
     flow = lambda x: -np.asarray(x)  # noqa: E731
-    V, loss = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0)
+    V, loss = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0, plain=plain)
     assert loss[-1] < loss[0]
     eta = certify_radius(lyapunov_check(V, flow), np.zeros(2),
                          dataclasses.replace(roa, eta_ub=1.0), 0.05, np.random.default_rng(1))
     assert eta >= 0.5
-    V2, loss2 = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0)
+    V2, loss2 = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0, plain=plain)
     np.testing.assert_array_equal(loss, loss2)
 
 

@@ -1,7 +1,8 @@
 """Benchmark: the reference node synthesis against the project's own path, in one run.
 
 (a) reference: SB3 PPO with the paper's hyperparameters on the plain gymnasium env in a
-    ``DummyVecEnv``, the full 1e6-step budget, one Lyapunov fit;
+    ``DummyVecEnv``, the full 1e6-step budget, one Lyapunov fit the plain PyTorch way
+    (autograd's double backward, ``torch.optim.Adam``);
 (b) ours: whatever ``params.yaml`` selects (vectorized env, saturation stop, fit restarts).
 
 Both synthesize the same centers with the same seeds. Per stage (PPO, Lyapunov fit, radius
@@ -50,7 +51,7 @@ def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodePara
         seed = node_seed(c, base_seed)
         for name, conf in (("reference", reference_config(cfg)), ("ours", cfg)):
             t0 = time.perf_counter()
-            node, _ = synthesize_node(c, sys, conf, seed)
+            node, _ = synthesize_node(c, sys, conf, seed, plain_fit=name == "reference")
             wall = time.perf_counter() - t0
             s = node.seconds
             rows.append({"center": list(map(float, c)), "setup": name, "wall": wall,

@@ -141,17 +141,21 @@ def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: f
 
 
 def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: LyapunovParams,
-                 seed: int) -> tuple[LyapunovNet, np.ndarray]:
+                 seed: int, plain: bool = False) -> tuple[LyapunovNet, np.ndarray]:
     """Train V on states x (N, 2) with closed-loop velocities xdot (N, 2).
 
     Returns the net and the mean risk of each epoch, (epochs,). Deterministic for a seed.
     The exact Lie derivative (``derivative: autograd``) takes :func:`risk_gradient`'s written-
     out gradient; finite differences go through autograd. Adam is PyTorch's fused kernel (one
     call per step for all six tensors; it rounds as ``torch.optim.Adam(fused=True)``).
+    ``plain=True`` fits the plain PyTorch way instead (autograd's double backward and
+    ``torch.optim.Adam``): the benchmark's reference, the same fit up to rounding.
     """
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     V = LyapunovNet(cfg.hidden, equilibrium)
+    if plain:
+        return _fit_plain(V, x, xdot, cfg, gen)
     params = list(V.parameters())
     m = [torch.zeros_like(p) for p in params]
     v2 = [torch.zeros_like(p) for p in params]
@@ -178,6 +182,27 @@ def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: 
                                    amsgrad=False, maximize=False)
             total += loss.double() * len(idx)
         losses[epoch] = float(total) / len(X)
+    return V.eval(), losses
+
+
+def _fit_plain(V: LyapunovNet, x: np.ndarray, xdot: np.ndarray, cfg: LyapunovParams,
+               gen: torch.Generator) -> tuple[LyapunovNet, np.ndarray]:
+    """:func:`fit_lyapunov` as plain PyTorch writes it: loss.backward() and Adam.step()."""
+    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
+    X = torch.as_tensor(x, dtype=torch.float32)
+    Xd = torch.as_tensor(xdot, dtype=torch.float32)
+    losses = np.zeros(cfg.epochs)
+    for epoch in range(cfg.epochs):
+        perm = torch.randperm(len(X), generator=gen)
+        total = 0.0
+        for start in range(0, len(X), cfg.batch_size):
+            idx = perm[start:start + cfg.batch_size]
+            loss = lyapunov_risk(V, X[idx], Xd[idx], cfg)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        losses[epoch] = total / len(X)
     return V.eval(), losses
 
 

@@ -99,9 +99,10 @@ def find_equilibrium(ctrl: Callable[[np.ndarray], np.ndarray], start: np.ndarray
 
 
 def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
-                    progress: Callable[[int, float], None] | None = None
-                    ) -> tuple[Node, Any]:
-    """Algorithm 1 for one center. Returns the Node and the SB3 model (for saving)."""
+                    progress: Callable[[int, float], None] | None = None,
+                    plain_fit: bool = False) -> tuple[Node, Any]:
+    """Algorithm 1 for one center. Returns the Node and the SB3 model (for saving).
+    ``plain_fit``: the Lyapunov fit the plain PyTorch way (the benchmark's reference)."""
     c = np.asarray(center, dtype=np.float64)
     secs: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -124,7 +125,7 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
         rng = np.random.default_rng(s)
         xs = system.sample_disc(rng, eq, lc.exclude_radius, lc.sample_radius, lc.n_samples,
                                 lc.sampling)
-        V_k, losses_k = fit_lyapunov(xs, vel(xs), eq, lc, s)
+        V_k, losses_k = fit_lyapunov(xs, vel(xs), eq, lc, s, plain=plain_fit)
         secs["lyapunov"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         values_k = lyapunov_check(V_k, vel, lc.derivative, lc.fd_step)
