@@ -10,11 +10,13 @@ from lyapgraph.fastppo import FusedPPO, LeanPPO, flat_state
 from lyapgraph.ppo import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
 
 
-def make(cls, tiny, max_grad_norm, activation="leaky_relu", n_steps=64):
+def make(cls, tiny, max_grad_norm, activation="leaky_relu", n_steps=64, n_envs=2,
+         batch_size=32, **kw):
     from stable_baselines3.common.vec_env import VecMonitor
-    env = VecMonitor(NodeVecEnv(np.array([0.5, -0.5]), tiny.system, tiny.node.env, 2))
-    return cls("MlpPolicy", env, n_steps=n_steps, batch_size=32, n_epochs=3, learning_rate=3e-4,
-               max_grad_norm=max_grad_norm, seed=5, device="cpu", verbose=0,
+    env = VecMonitor(NodeVecEnv(np.array([0.5, -0.5]), tiny.system, tiny.node.env, n_envs))
+    return cls("MlpPolicy", env, n_steps=n_steps, batch_size=batch_size, n_epochs=3,
+               learning_rate=3e-4, max_grad_norm=max_grad_norm, seed=5, device="cpu", verbose=0,
+               **kw,
                policy_kwargs=dict(net_arch=dict(pi=[16, 8], vf=[16, 8]),
                                   activation_fn=ACTIVATIONS[activation]))
 
@@ -90,14 +92,24 @@ def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
     assert not gW[1, :, 1:].any() and not gb[1, 0, 1:].any()
 
 
-def test_fused_training_tracks_lean_and_is_deterministic(tiny):
+@pytest.mark.filterwarnings("ignore:You have specified a mini-batch size")   # on purpose
+@pytest.mark.parametrize("setup", [
+    {},
+    # 3 envs x 64 steps = 192 = 4 x 47 + 4: a short last minibatch; the clip active; entropy
+    {"n_envs": 3, "batch_size": 47, "max_grad_norm": 0.01, "ent_coef": 0.01},
+    {"batch_size": 127, "normalize_advantage": False},   # a last minibatch of one
+], ids=["paper-like", "ragged-clipped-entropy", "no-normalization"])
+def test_fused_training_tracks_lean_and_is_deterministic(tiny, setup):
     torch.set_num_threads(1)
+    setup = dict(setup)
+    max_grad_norm = setup.pop("max_grad_norm", 0.5)
+    n_envs = setup.get("n_envs", 2)
     runs = {}
     for name, cls in (("lean", LeanPPO), ("fused", FusedPPO), ("fused again", FusedPPO)):
-        model = make(cls, tiny, 0.5)
+        model = make(cls, tiny, max_grad_norm, **setup)
         start = flat_state(model)
         model.set_random_seed(5)
-        model.learn(3 * 64 * 2)
+        model.learn(3 * 64 * n_envs)
         runs[name] = flat_state(model)
     assert (runs["lean"] - start).abs().max() > 1e-3
     # the same updates up to float32 rounding: far closer than the distance travelled
@@ -134,6 +146,11 @@ def test_fused_rollout_collects_what_sb3_collects(tiny):
     bufs = []
     for cls in (PPO, FusedPPO):
         model = make(cls, tiny, 0.5, n_steps=256)
+        g = torch.Generator().manual_seed(1)   # a policy away from its init: std != 1
+        with torch.no_grad():
+            for p in model.policy.parameters():
+                p.add_(0.3 * torch.randn(p.shape, generator=g))
+            model.policy.log_std.copy_(torch.tensor([-0.5, 0.3]))
         model.set_random_seed(5)
         _, callback = model._setup_learn(256 * 2, None)
         assert model.collect_rollouts(model.env, callback, model.rollout_buffer, 256)

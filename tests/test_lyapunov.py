@@ -108,3 +108,17 @@ def test_written_out_risk_gradient_equals_autograd(tiny, hidden, margin):
     assert max(float(g.abs().max()) for g in expected) > 1e-2
     for g, e in zip(grads, expected):
         torch.testing.assert_close(g, e, rtol=1e-5, atol=1e-6)
+
+
+def test_written_out_fit_follows_the_plain_fit(tiny):
+    """The fit with risk_gradient + fused Adam against autograd + torch.optim.Adam, same data
+    and seed: the first epochs' mean risks agree (later ones drift apart by rounding alone)."""
+    cfg = dataclasses.replace(tiny.node.lyapunov, epochs=3, n_samples=256, margin=0.1,
+                              derivative="autograd")
+    rng = np.random.default_rng(2)
+    x = rng.uniform(-1.5, 1.5, (256, 2))
+    xd = -x + 0.3 * np.sin(3 * x[:, ::-1])
+    _, written = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4)
+    _, plain = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4, plain=True)
+    assert written[0] > 1e-3
+    np.testing.assert_allclose(written[:2], plain[:2], rtol=1e-3)

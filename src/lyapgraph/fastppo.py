@@ -17,8 +17,8 @@ overrides ``train`` and the policy's per-step forward and computes the same thin
 
 - rollouts call a forward without the ``Distribution`` objects that draws the same noise.
 
-After each update the flat vector is copied back into the policy, so ``predict``, ``save`` and
-``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's moments are not saved, as
+After each update the flat vector (FusedPPO: its stack) is copied back into the policy, so
+``predict``, ``save`` and ``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's moments are not saved, as
 nothing here resumes training from a file). ``tests/test_fastppo.py`` checks three collect +
 update rounds against ``PPO.train`` from the same state, bit for bit. Used when
 ``node.ppo.update: lean``; ``sb3`` runs SB3's own.
@@ -277,7 +277,9 @@ class FusedPPO(LeanPPO):
         width = max(pi[-1].out_features, vf[-1].out_features)
         shapes = [(2, m.in_features, m.out_features if k < len(pi) - 1 else width)
                   for k, m in enumerate(pi)]
-        sizes = [2] + [n for i, o in ((s[1], s[2]) for s in shapes) for n in (2 * i * o, 2 * o)]
+        self._act_dim = pol.log_std.numel()
+        sizes = [self._act_dim] + [n for i, o in ((s[1], s[2]) for s in shapes)
+                                   for n in (2 * i * o, 2 * o)]
         self._stack = torch.zeros(sum(sizes))
         self._grad = torch.zeros_like(self._stack)
 
@@ -312,7 +314,8 @@ class FusedPPO(LeanPPO):
                 p.copy_(v)
 
     def policy_gradient(self) -> list[torch.Tensor]:
-        """The last minibatch's gradient, one tensor per ``policy.parameters()`` entry."""
+        """The last minibatch's gradient, one tensor per ``policy.parameters()`` entry (after
+        :meth:`train`: as the norm clip left it)."""
         grads = {id(p): g for p, _, g in self._pairs}
         return [grads[id(p)] for p in self.policy.parameters()]
 
@@ -342,7 +345,7 @@ class FusedPPO(LeanPPO):
             z = (act_ - mean) * inv_std                     # standardized action (B, 2)
             zz = z * z
             # ratio = exp(log_prob - old_log_prob), log_prob = -|z|^2 / 2 - sum(log_std) - c
-            ratio = np.exp(-0.5 * zz.sum(1) - old_lp_ - (ls + 2 * _LOG_SQRT_2PI))
+            ratio = np.exp(-0.5 * zz.sum(1) - old_lp_ - (ls + self._act_dim * _LOG_SQRT_2PI))
             surr1 = adv_ * ratio
             surr2 = adv_ * np.clip(ratio, 1 - clip_range, 1 + clip_range)
             # min(surr1, surr2) takes surr1's gradient where surr1 <= surr2; elsewhere the
@@ -420,11 +423,12 @@ class FusedPPO(LeanPPO):
                 self._adam(lr)
             self._n_updates += 1
         self._sync_policy()
-        # SB3's per-minibatch losses: policy -mean(min surrogate), value MSE, entropy
-        # -(sum log_std + 1 + log 2 pi) for a diagonal Gaussian
+        # SB3's per-minibatch losses: policy -mean(min surrogate), value MSE, entropy loss
+        # -(sum log_std + d (1 + log 2 pi) / 2) for a d-dimensional diagonal Gaussian
         S = np.asarray(sums, dtype=np.float64)
         n = np.asarray(sizes, dtype=np.float64)
-        parts = np.stack([-S[:, 0] / n, S[:, 1] / n, -(S[:, 2] + 1 + math.log(2 * math.pi))], 1)
+        ent = -(S[:, 2] + self._act_dim * (1 + math.log(2 * math.pi)) / 2)
+        parts = np.stack([-S[:, 0] / n, S[:, 1] / n, ent], 1)
         pg, vf, ent = parts.mean(0).tolist()
         p_last = parts[-1]
         loss = float(p_last[0] + self.ent_coef * p_last[2] + self.vf_coef * p_last[1])
@@ -445,7 +449,8 @@ class FusedPPO(LeanPPO):
                 noise = torch.empty(mean.shape, dtype=mean.dtype).normal_()
                 actions = mean + noise * log_std.exp()
             # (actions - mean) / std is the noise itself
-            log_prob = -0.5 * (noise * noise).sum(1) - (log_std.sum() + 2 * _LOG_SQRT_2PI)
+            log_prob = -0.5 * (noise * noise).sum(1) - (log_std.sum()
+                                                        + self._act_dim * _LOG_SQRT_2PI)
         return actions.reshape((-1, *self.action_space.shape)), values, log_prob
 
     # ------------------------------------------------------------------------ the rollout
@@ -460,18 +465,22 @@ class FusedPPO(LeanPPO):
         six small ``addmm`` and the Distribution-free heads at ~10 us of dispatch each, actions
         back to numpy) and ``RolloutBuffer.add``'s copies: the steps are kept in arrays and
         written into the buffer once. Both MLPs run as one float32 numpy matmul chain on views
-        of the update's stack (loaded from the policy first: the policy is the truth), so they
-        round differently from torch's kernels (one reason ``fused`` nodes have their own cache
-        keys); ``tests/test_fastppo.py`` checks the collected rollout against SB3's."""
+        of the update's stack (loaded from the policy after ``on_rollout_start``: the policy is
+        the truth), so they round differently from torch's kernels (one reason ``fused`` nodes
+        have their own cache keys); ``tests/test_fastppo.py`` checks the collected rollout
+        against SB3's. Two things a callback sees differently: ``values`` in its locals is a
+        numpy array (SB3: a tensor; there is no ``obs_tensor``), and the buffer is filled at
+        the end of the rollout, not step by step; an edit to the policy inside ``on_step``
+        takes effect at the next rollout."""
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         rollout_buffer.reset()
-        self._load_policy()     # the policy is the truth
         callback.on_rollout_start()
+        self._load_policy()     # the policy is the truth (a callback may just have edited it)
         stack = self._numpy_stack
         log_std = self._params["log_std"].detach().numpy()
         std = np.exp(log_std)
-        lp_const = np.float32(log_std.sum() + 2 * _LOG_SQRT_2PI)
+        lp_const = np.float32(log_std.sum() + self._act_dim * _LOG_SQRT_2PI)
         low, high = self.action_space.low, self.action_space.high
         n_envs = env.num_envs
         shape = (n_rollout_steps, n_envs)
@@ -524,8 +533,8 @@ class FusedPPO(LeanPPO):
         return super()._excluded_save_params() + ["_grad", "_m", "_v", "_t", "_betas",
                                                   "_eps", "_stack", "_log_std", "_layers_s",
                                                   "_g_log_std", "_glayers", "_pairs", "_gbuf",
-                                                  "_act", "_act_fn", "_rollout_net",
-                                                  "_numpy_net", "_numpy_stack"]
+                                                  "_act", "_act_fn", "_act_dim",
+                                                  "_rollout_net", "_numpy_net", "_numpy_stack"]
 
 
 def flat_state(model: Any) -> torch.Tensor:

@@ -98,6 +98,10 @@ def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: f
     fraction of its ~150 small graph nodes per step.
     """
     lin = [m for m in V.net if isinstance(m, nn.Linear)]
+    acts = [m for m in V.net if not isinstance(m, nn.Linear)]
+    if (any(not isinstance(m, nn.ReLU) for m in acts[:-1]) or not isinstance(acts[-1], nn.GELU)
+            or acts[-1].approximate != "none"):
+        raise ValueError("risk_gradient covers ReLU hidden layers and an exact GELU output")
     B = len(x)
     with torch.no_grad():
         e = x - V.equilibrium

@@ -98,7 +98,8 @@ def numpy_activation(fn: Any) -> Callable[[np.ndarray], np.ndarray]:
 def numpy_layers(layers: list[tuple[torch.Tensor, torch.Tensor, Any]]
                  ) -> list[tuple[np.ndarray, np.ndarray, Any]]:
     """:func:`linear_layers` as numpy views (W.T, b, activation) of the same parameters:
-    in-place updates of the tensors show through, so the views never go stale."""
+    in-place updates of the tensors show through (a copy or unpickled model needs new
+    views)."""
     return [(W.detach().numpy().T, b.detach().numpy(),
              numpy_activation(act) if act is not None else None) for W, b, act in layers]
 
