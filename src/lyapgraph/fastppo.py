@@ -18,8 +18,8 @@ overrides ``train`` and the policy's per-step forward and computes the same thin
 - rollouts call a forward without the ``Distribution`` objects that draws the same noise.
 
 After each update the flat vector (FusedPPO: its stack) is copied back into the policy, so
-``predict``, ``save`` and ``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's moments are not saved, as
-nothing here resumes training from a file). ``tests/test_fastppo.py`` checks three collect +
+``predict``, ``save`` and ``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's
+moments are not saved, as nothing here resumes training from a file). ``tests/test_fastppo.py`` checks three collect +
 update rounds against ``PPO.train`` from the same state, bit for bit. Used when
 ``node.ppo.update: lean``; ``sb3`` runs SB3's own.
 
@@ -45,8 +45,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 from torch.nn import functional as F
 
-from .ppo import (activation_fn, linear_layers, mlp_forward, numpy_activation, numpy_layers,
-                  numpy_mlp)
+from .ppo import activation_fn, numpy_activation, numpy_mlp
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
@@ -247,12 +246,6 @@ class FusedPPO(LeanPPO):
         # (Optimizer.step's hooks and bookkeeping cost ~6x the kernel here).
         self._m, self._v = torch.zeros_like(self._stack), torch.zeros_like(self._stack)
         self._t = torch.zeros(())
-        # the per-step forward reads the policy's own parameters, as LeanPPO's does
-        ext, pol = self.policy.mlp_extractor, self.policy
-        self._rollout_net = tuple(
-            linear_layers(seq) + [(head.weight, head.bias, None)]
-            for seq, head in ((ext.policy_net, pol.action_net), (ext.value_net, pol.value_net)))
-        self._numpy_net = tuple(numpy_layers(net) for net in self._rollout_net)
 
     def _stack_layout(self) -> None:
         """Both MLPs as one stack of two: layer k is a (2, in, out) weight and a (2, 1, out)
@@ -434,25 +427,6 @@ class FusedPPO(LeanPPO):
         loss = float(p_last[0] + self.ent_coef * p_last[2] + self.vf_coef * p_last[1])
         self._log_update(pg, vf, ent, loss, clip_range)
 
-    def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
-                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """ActorCriticPolicy.forward, by the layer lists: same noise draw as LeanPPO's."""
-        pi, vf = self._rollout_net
-        log_std = self._params["log_std"]
-        with torch.no_grad():
-            x = obs.float().flatten(1)
-            mean, values = mlp_forward(x, pi), mlp_forward(x, vf)
-            if deterministic:
-                noise = torch.zeros_like(mean)
-                actions = mean
-            else:
-                noise = torch.empty(mean.shape, dtype=mean.dtype).normal_()
-                actions = mean + noise * log_std.exp()
-            # (actions - mean) / std is the noise itself
-            log_prob = -0.5 * (noise * noise).sum(1) - (log_std.sum()
-                                                        + self._act_dim * _LOG_SQRT_2PI)
-        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
-
     # ------------------------------------------------------------------------ the rollout
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback,
                          rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
@@ -534,7 +508,7 @@ class FusedPPO(LeanPPO):
                                                   "_eps", "_stack", "_log_std", "_layers_s",
                                                   "_g_log_std", "_glayers", "_pairs", "_gbuf",
                                                   "_act", "_act_fn", "_act_dim",
-                                                  "_rollout_net", "_numpy_net", "_numpy_stack"]
+                                                  "_numpy_stack"]
 
 
 def flat_state(model: Any) -> torch.Tensor:

@@ -158,56 +158,59 @@ def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: 
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     V = LyapunovNet(cfg.hidden, equilibrium)
-    if plain:
-        return _fit_plain(V, x, xdot, cfg, gen)
-    params = list(V.parameters())
-    m = [torch.zeros_like(p) for p in params]
-    v2 = [torch.zeros_like(p) for p in params]
-    steps = [torch.zeros(()) for _ in params]
     X = torch.as_tensor(x, dtype=torch.float32)
     Xd = torch.as_tensor(xdot, dtype=torch.float32)
-    losses = np.zeros(cfg.epochs)
-    for epoch in range(cfg.epochs):
-        perm = torch.randperm(len(X), generator=gen)
-        total = torch.zeros((), dtype=torch.float64)
-        for start in range(0, len(X), cfg.batch_size):
-            idx = perm[start:start + cfg.batch_size]
-            if cfg.derivative == "autograd":
-                loss, grads = risk_gradient(V, X[idx], Xd[idx], cfg.margin)
-            else:
-                loss = lyapunov_risk(V, X[idx], Xd[idx], cfg)
-                grads = list(torch.autograd.grad(loss, params))
-                loss = loss.detach()
-            for s in steps:
-                s += 1
-            with torch.no_grad():
-                torch._fused_adam_(params, grads, m, v2, [], steps, lr=cfg.learning_rate,
-                                   beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
-                                   amsgrad=False, maximize=False)
-            total += loss.double() * len(idx)
-        losses[epoch] = float(total) / len(X)
-    return V.eval(), losses
-
-
-def _fit_plain(V: LyapunovNet, x: np.ndarray, xdot: np.ndarray, cfg: LyapunovParams,
-               gen: torch.Generator) -> tuple[LyapunovNet, np.ndarray]:
-    """:func:`fit_lyapunov` as plain PyTorch writes it: loss.backward() and Adam.step()."""
-    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
-    X = torch.as_tensor(x, dtype=torch.float32)
-    Xd = torch.as_tensor(xdot, dtype=torch.float32)
+    step = _plain_step(V, cfg) if plain else _fused_step(V, cfg)
     losses = np.zeros(cfg.epochs)
     for epoch in range(cfg.epochs):
         perm = torch.randperm(len(X), generator=gen)
         total = 0.0
         for start in range(0, len(X), cfg.batch_size):
             idx = perm[start:start + cfg.batch_size]
-            loss = lyapunov_risk(V, X[idx], Xd[idx], cfg)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(idx)
+            total += step(X[idx], Xd[idx]) * len(idx)
         losses[epoch] = total / len(X)
     return V.eval(), losses
+
+
+Step = Callable[[torch.Tensor, torch.Tensor], float]
+"""one optimizer step on a batch (states, velocities) -> the batch's risk before the step"""
+
+
+def _fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
+    """The library's step: :func:`risk_gradient` (or autograd for finite differences) and
+    PyTorch's fused Adam kernel on all parameters at once."""
+    params = list(V.parameters())
+    m = [torch.zeros_like(p) for p in params]
+    v2 = [torch.zeros_like(p) for p in params]
+    steps = [torch.zeros(()) for _ in params]
+
+    def step(x: torch.Tensor, xdot: torch.Tensor) -> float:
+        if cfg.derivative == "autograd":
+            loss, grads = risk_gradient(V, x, xdot, cfg.margin)
+        else:
+            loss = lyapunov_risk(V, x, xdot, cfg)
+            grads = list(torch.autograd.grad(loss, params))
+        for s in steps:
+            s += 1
+        with torch.no_grad():
+            torch._fused_adam_(params, grads, m, v2, [], steps, lr=cfg.learning_rate,
+                               beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
+                               amsgrad=False, maximize=False)
+        return float(loss)
+    return step
+
+
+def _plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
+    """The step as plain PyTorch writes it: loss.backward() and torch.optim.Adam.step()."""
+    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
+
+    def step(x: torch.Tensor, xdot: torch.Tensor) -> float:
+        loss = lyapunov_risk(V, x, xdot, cfg)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return loss.item()
+    return step
 
 
 Check = Callable[[np.ndarray], np.ndarray]

@@ -197,14 +197,17 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
                 policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_arch), vf=list(cfg.vf_arch)),
                                    activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
     starts = eval_starts(tgt, env, cfg, seed)
+    pol = model.policy
+    # 'fused' scores its policy with a numpy forward (its own rounding already) on views of the
+    # policy's parameters, which follow every update; the others copy the actor out each time
+    mean_net = numpy_layers(linear_layers(pol.mlp_extractor.policy_net)
+                            + [(pol.action_net.weight, pol.action_net.bias, None)])
 
-    def scorer(model: "PPO") -> Controller:
-        """The deterministic policy being scored; 'fused' scores it with the numpy forward its
-        rollouts use (its own rounding already), the others with the policy's own layers."""
+    def scorer() -> Controller:
+        """The deterministic policy as it is now."""
         if cfg.update == "fused":
-            layers = model._numpy_net[0]    # type: ignore[attr-defined]
             return lambda x: control_from_action(
-                numpy_mlp(system.normalize(x, sys).astype(np.float32), layers), sys)
+                numpy_mlp(system.normalize(x, sys).astype(np.float32), mean_net), sys)
         return PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
 
     class _Curve(BaseCallback):
@@ -230,7 +233,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
             # The policy here is the one the last update produced: score it, maybe stop.
             if self.updates % cfg.eval_every:
                 return
-            score = float(rollout_return(scorer(self.model), starts, tgt, sys, env).mean())
+            score = float(rollout_return(scorer(), starts, tgt, sys, env).mean())
             self.et.append(self.num_timesteps)
             self.er.append(score)
             gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(
@@ -252,7 +255,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     cb = _Curve()
     # numpy's BLAS (the fused rollouts and scoring) gets the same thread budget as torch: its
     # default of one thread per core stalls next to another training process (measured: the
-    # 64-start scoring 2.5x slower beside a second worker)
+    # 64-start scoring 5.5 s a node beside a second worker, 1.4 s with one thread)
     with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
         model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
     venv.close()
