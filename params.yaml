@@ -35,8 +35,8 @@ node:
     vf_arch: [128, 64]  # paper
     activation: leaky_relu  # paper
     vec_env: numpy      # ours: all 8 envs in one numpy step ('dummy' = SB3 reference)
-    update: fused       # ours: hand-written gradient, own rounding ('lean' = SB3's update bit for bit, 'sb3' = SB3's own)
-    torch_threads: 1    # measured fastest here (tiny matrices)
+    update: fused       # ours: SB3's update written out, own rounding ('sb3' = SB3's own)
+    torch_threads: 1    # ours: one thread per process (tiny matrices; benchmarks/README.md)
     early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
     eval_starts: 64
     eval_every: 1
@@ -50,7 +50,7 @@ node:
     epochs: 50          # paper
     n_samples: 1000     # paper
     sampling: radius    # ours: uniform in distance; by area leaves the equilibrium's
-                        # neighbourhood almost empty and V < 0 there (measured: eta 0.05 vs 2.0)
+                        # neighbourhood almost empty and V < 0 there (README, "Lyapunov fit")
     sample_radius: 2.2  # ours: covers the whole radius search (eta_ub) and a margin
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
     exclude_radius: 0.05  # ours: V and dV vanish at the equilibrium

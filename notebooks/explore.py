@@ -27,29 +27,23 @@ figure = ""          # e.g. "explore.png" to save the figure into paper/figures
 import matplotlib.pyplot as plt
 
 from lyapgraph import paths, plots
-from lyapgraph.artifacts import load_controller
-from lyapgraph.cli import read_params
-from lyapgraph.execute import simulate
-from lyapgraph.planner import add_goal, plan
-from lyapgraph.synth import Synthesizer
+from lyapgraph.artifacts import load_controller, read_params
+from lyapgraph.workflows import query
 
 p = read_params(paths.root() / params_file)
 folder = paths.data(scenario)
-ctrl = load_controller(folder, p.system, p.node)
-if tuple(goal) not in ctrl.goals and ctrl.kind == "graph":
-    synth = Synthesizer(p.system, p.node, p.seed, folder / "nodes", p.executor)
-    add_goal(ctrl, goal, synth, synth.key)
-path = plan(ctrl, start, goal, p.planner.edge_weight)
-tr = simulate(path, ctrl.nodes, start, goal, p.system, p.execution, ctrl.obstacles)
+graph = load_controller(folder, p.system, p.node)
+result, _ = query(graph, p, start, goal, folder / "nodes")   # a new goal gets its node
+path, tr = list(result.path), result.trajectory
 print(f"path {path}: reached {tr.reached}, collided {tr.collided}, "
       f"goal error {tr.goal_error:.4f}, {tr.t[-1]:.1f} s of system time")
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
-plots.plot_controller(ax, ctrl, arrows=ctrl.kind == "graph", goal=goal, starts=[start],
-                      path=path if ctrl.kind == "tree" else None,
+plots.plot_controller(ax, graph, arrows=graph.kind == "graph", goal=goal, starts=[start],
+                      path=path if graph.kind == "tree" else None,
                       title=f"{scenario}: {len(path)} nodes")
-plots.plot_path(ax, ctrl, path, plots.START_COLORS[0])
+plots.plot_path(ax, graph, path, plots.START_COLORS[0])
 plots.plot_trajectory(ax, tr)
 if figure:
     fig.savefig(paths.figures(figure), dpi=110)

@@ -26,27 +26,28 @@ figure = "fig_gf.png"
 import matplotlib.pyplot as plt
 
 from lyapgraph import paths, plots
-from lyapgraph.artifacts import load_build
-from lyapgraph.cli import read_params
+from lyapgraph.artifacts import load_build, read_params
 
 p = read_params(paths.root() / params_file)
-ctrl, trajs, runs, metrics = load_build(paths.data(scenario), p.system, p.node)
+build = load_build(paths.data(scenario), p)
+graph, metrics = build.graph, build.metrics
+trajs = [r.trajectory for r in build.runs]
 queries = p.scenarios[scenario].queries
 
 # %%
 fig, axs = plt.subplots(2, 2, figsize=(10, 10), layout="constrained")
 a, b, c, d = axs.ravel()
 base = metrics["nodes_before_goals"]
-plots.plot_controller(a, ctrl, upto=min(snapshot, base), arrows=True,
+plots.plot_controller(a, graph, upto=min(snapshot, base), arrows=True,
                       title=f"(a) snapshot with {min(snapshot, base)} nodes")
-plots.plot_controller(b, ctrl, arrows=True,
-                      title=f"(b) final graph: {len(ctrl.nodes)} nodes, {metrics['edges']} edges")
+plots.plot_controller(b, graph, arrows=True,
+                      title=f"(b) final graph: {len(graph.nodes)} nodes, {metrics['edges']} edges")
 k = 0
 for ax, tag, q in zip((c, d), ("(c)", "(d)"), queries):
-    plots.plot_controller(ax, ctrl, arrows=False, goal=q.goal, starts=q.starts,
+    plots.plot_controller(ax, graph, arrows=False, goal=q.goal, starts=q.starts,
                           title=f"{tag} goal {list(q.goal)}")
     for i, s in enumerate(q.starts):
-        plots.plot_path(ax, ctrl, trajs[k].path, plots.START_COLORS[i % 3])
+        plots.plot_path(ax, graph, trajs[k].path, plots.START_COLORS[i % 3])
         plots.plot_trajectory(ax, trajs[k], plots.START_COLORS[i % 3])
         k += 1
 fig.savefig(paths.figures(figure), dpi=110)

@@ -23,7 +23,7 @@ params_file = "params.yaml"
 import matplotlib.pyplot as plt
 
 from lyapgraph import paths, plots, tables
-from lyapgraph.cli import read_params
+from lyapgraph.artifacts import read_params
 
 p = read_params(paths.root() / params_file)
 

@@ -23,19 +23,18 @@ figure = "fig_trv.png"
 # %%
 import matplotlib.pyplot as plt
 
-from lyapgraph import experiments, paths, plots
-from lyapgraph.artifacts import load_controller
-from lyapgraph.cli import read_params
+from lyapgraph import paths, plots, workflows
+from lyapgraph.artifacts import load_controller, read_params
 
 p = read_params(paths.root() / params_file)
-ctrl = load_controller(paths.data(scenario), p.system, p.node)
-name = {"tree": "TPC", "graph": "GPC"}[ctrl.kind]
+graph = load_controller(paths.data(scenario), p.system, p.node)
+name = {"tree": "TPC", "graph": "GPC"}[graph.kind]
 
 # %%
 import numpy as np
 
-grid, rewards = experiments.reward_matrix(ctrl.nodes)
-losses = np.array([n.lyapunov_loss for n in ctrl.nodes])
+grid, rewards = workflows.reward_matrix(graph.nodes)
+losses = np.array([n.lyapunov_loss for n in graph.nodes])
 fig, (a, b) = plt.subplots(2, 1, figsize=(6.4, 7.2), layout="constrained")
 plots.plot_rewards(a, grid, rewards, f"(a) PPO episode reward, {name} ({scenario})")
 plots.plot_losses(b, losses, f"(b) Lyapunov risk, {name} ({scenario})")

@@ -25,11 +25,12 @@ figure = "fig_t.png"
 import matplotlib.pyplot as plt
 
 from lyapgraph import paths, plots
-from lyapgraph.artifacts import load_build
-from lyapgraph.cli import read_params
+from lyapgraph.artifacts import load_build, read_params
 
 p = read_params(paths.root() / params_file)
-ctrl, trajs, runs, metrics = load_build(paths.data(scenario), p.system, p.node)
+build = load_build(paths.data(scenario), p)
+graph, metrics = build.graph, build.metrics
+trajs = [r.trajectory for r in build.runs]
 q = p.scenarios[scenario].queries[0]
 goal, start = q.goal, q.starts[0]
 tr = trajs[0]
@@ -38,11 +39,11 @@ tr = trajs[0]
 fig, axs = plt.subplots(2, 2, figsize=(10, 10), layout="constrained")
 a, b, c, d = axs.ravel()
 for ax, k, tag in ((a, snapshots[0], "(a)"), (b, snapshots[1], "(b)")):
-    plots.plot_controller(ax, ctrl, upto=k, goal=goal, starts=[start],
-                          title=f"{tag} snapshot with {min(k, len(ctrl.nodes))} nodes")
-plots.plot_controller(c, ctrl, path=list(tr.path), goal=goal, starts=[start],
-                      title=f"(c) {len(ctrl.nodes)} nodes; pruned path of {len(tr.path)} nodes")
-plots.plot_controller(d, ctrl, path=list(tr.path), goal=goal, starts=[start],
+    plots.plot_controller(ax, graph, upto=k, goal=goal, starts=[start],
+                          title=f"{tag} snapshot with {min(k, len(graph.nodes))} nodes")
+plots.plot_controller(c, graph, path=list(tr.path), goal=goal, starts=[start],
+                      title=f"(c) {len(graph.nodes)} nodes; pruned path of {len(tr.path)} nodes")
+plots.plot_controller(d, graph, path=list(tr.path), goal=goal, starts=[start],
                       title=f"(d) trajectory (reached: {tr.reached}, collided: {tr.collided})")
 plots.plot_trajectory(d, tr)
 fig.savefig(paths.figures(figure), dpi=110)

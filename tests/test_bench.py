@@ -1,4 +1,4 @@
-"""The benchmark: its reference is the paper's setup, and its bit-identity check is real."""
+"""The benchmark: its reference is the paper's setup, and it reports every setup it ran."""
 
 import json
 
@@ -17,16 +17,15 @@ def test_reference_is_the_papers_setup(tiny):
     assert ref.lyapunov.hidden == tiny.node.lyapunov.hidden and ref.roa == tiny.node.roa
 
 
-def test_bench_runs_and_lean_policies_are_bit_identical(tmp_path, capsys):
+def test_bench_runs_every_setup(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["bench", "--params", str(TINY), "--center", "0.5", "0.5",
                  "--ablation-steps", "1024", "--out", str(out)]) == 0
     res = json.loads((out / "bench.json").read_text())
     ab = {(r["update"], r["vec_env"]): r for r in res["ablation"]}
-    assert set(ab) == {(u, v) for u in ("sb3", "lean", "fused") for v in ("dummy", "numpy")}
-    assert ab["lean", "dummy"]["same_policy_as_sb3"] is True
-    assert ab["lean", "numpy"]["same_policy_as_sb3"] is True
+    assert set(ab) == {(u, v) for u in ("sb3", "fused") for v in ("dummy", "numpy")}
     assert ab["sb3", "dummy"]["same_policy_as_sb3"] is None
+    assert ab["fused", "dummy"]["same_policy_as_sb3"] is False   # its own rounding
     assert all(r["deterministic_return"] < 0 for r in ab.values())
     rows = {r["setup"]: r for r in res["rows"]}
     assert set(rows) == {"reference", "ours"}

@@ -123,8 +123,8 @@ def test_tree_build_end_to_end(built_tree, tiny):
     assert m["nodes"] == len(c["nodes"]) and m["queries"][0]["reached"]
     assert not m["queries"][0]["collided"]
     from lyapgraph.artifacts import load_controller
-    ctrl = load_controller(built_tree, tiny.system, tiny.node)
-    assert [list(map(float, x)) for x in ctrl.centers] == [n["center"] for n in c["nodes"]]
+    graph = load_controller(built_tree, tiny.system, tiny.node)
+    assert [list(map(float, x)) for x in graph.centers] == [n["center"] for n in c["nodes"]]
 
 
 def test_graph_build_and_query(built_graph, tiny, capsys, tmp_path):

@@ -1,13 +1,15 @@
-"""LeanPPO's update equals SB3's PPO.train from the same state (two paths, one result);
-FusedPPO's hand-written gradient equals autograd's (an oracle), and its training tracks it."""
+"""The test oracle LeanPPO's update equals SB3's PPO.train from the same state, bit for bit;
+FusedPPO's hand-written gradient equals autograd's on SB3's own loss, and its training tracks
+LeanPPO's."""
 
 import numpy as np
 import pytest
 import torch
 
 from lyapgraph.envs import NodeVecEnv
-from lyapgraph.fastppo import FusedPPO, LeanPPO, flat_state
-from lyapgraph.ppo import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
+from lyapgraph.fastppo import FusedPPO
+from lyapgraph.nets import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
+from oracles.leanppo import LeanPPO, flat_state
 
 
 def make(cls, tiny, max_grad_norm, activation="leaky_relu", n_steps=64, n_envs=2,
@@ -48,10 +50,10 @@ def test_model_saves_and_loads_as_plain_ppo(tiny, tmp_path, cls):
 
 
 def autograd_loss(model, mb, clip_range):
-    """The minibatch loss as LeanPPO (and SB3) writes it, on the policy's own parameters."""
+    """The minibatch loss as SB3's PPO.train writes it, on the policy's own parameters."""
     obs, act, adv, ret, old_lp = (mb[:, 0:2], mb[:, 2:4], mb[:, 4], mb[:, 5], mb[:, 6])
-    values, log_prob, entropy = model._evaluate(obs.contiguous(), act.contiguous(),
-                                                dict(model.policy.named_parameters()))
+    values, log_prob, entropy = model.policy.evaluate_actions(obs.contiguous(), act.contiguous())
+    values = values.flatten()
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     ratio = torch.exp(log_prob - old_lp)
     pl = -torch.min(adv * ratio, adv * torch.clamp(ratio, 1 - clip_range, 1 + clip_range)).mean()

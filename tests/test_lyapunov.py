@@ -72,18 +72,20 @@ def test_sublevel_set_of_anisotropic_quadratic():
 
 @pytest.mark.parametrize("plain", [False, True])     # written-out gradient, plain PyTorch
 def test_fit_learns_a_certifiable_V_for_a_linear_system(tiny, roa, plain):
+    from lyapgraph.bench import plain_step
+    step = plain_step if plain else None
     cfg = dataclasses.replace(tiny.node.lyapunov, epochs=15, n_samples=400, margin=0.1)
     rng = np.random.default_rng(0)
     r = rng.uniform(0.02, 1.1, 400)
     th = rng.uniform(0, 2 * np.pi, 400)
     x = np.stack([r * np.cos(th), r * np.sin(th)], -1)
     flow = lambda x: -np.asarray(x)  # noqa: E731
-    V, loss = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0, plain=plain)
+    V, loss = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0, make_step=step)
     assert loss[-1] < loss[0]
     eta = certify_radius(lyapunov_check(V, flow), np.zeros(2),
                          dataclasses.replace(roa, eta_ub=1.0), 0.05, np.random.default_rng(1))
     assert eta >= 0.5
-    V2, loss2 = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0, plain=plain)
+    V2, loss2 = fit_lyapunov(x, flow(x), np.zeros(2), cfg, seed=0, make_step=step)
     np.testing.assert_array_equal(loss, loss2)
 
 
@@ -119,6 +121,7 @@ def test_written_out_fit_follows_the_plain_fit(tiny):
     x = rng.uniform(-1.5, 1.5, (256, 2))
     xd = -x + 0.3 * np.sin(3 * x[:, ::-1])
     _, written = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4)
-    _, plain = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4, plain=True)
+    from lyapgraph.bench import plain_step
+    _, plain = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4, make_step=plain_step)
     assert written[0] > 1e-3
     np.testing.assert_allclose(written[:2], plain[:2], rtol=1e-3)

@@ -6,8 +6,9 @@ import torch
 from stable_baselines3 import PPO
 
 from lyapgraph import system
-from lyapgraph.node import load_node, node_key, node_seed, save_node, synthesize_node
+from lyapgraph.node import node_seed, synthesize_node
 from lyapgraph.ppo import PolicyController, actor_from_model
+from lyapgraph.synth import load_node, node_key, save_node
 from lyapgraph.store import StoreError
 
 
@@ -88,16 +89,15 @@ def test_node_key_and_seed_depend_on_inputs(tiny):
     assert k != node_key([1.0, 2.0], tiny.system, tiny.node, 4)
 
 
-def test_node_key_ignores_only_the_bit_identical_update_switch(tiny):
+def test_node_key_keys_the_fused_update_apart(tiny):
     import dataclasses
 
     def key(update):
         cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(tiny.node.ppo, update=update))
         return node_key([1.0, 2.0], tiny.system, cfg, 3)
-    # lean and sb3: the same node bit for bit (tests/test_fastppo.py); fused rounds differently
-    assert key("lean") == key("sb3")
-    assert key("fused") != key("lean")
-    k = key("lean")
+    # sb3's update is the one the key always meant; fused rounds differently and keys its own
+    assert key("fused") != key("sb3")
+    k = key("sb3")
     cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(tiny.node.ppo, n_epochs=7))
     assert node_key([1.0, 2.0], tiny.system, cfg, 3) != k
 

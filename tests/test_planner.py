@@ -78,8 +78,8 @@ def fake_synth(make_node, radius=1.8, reject=lambda c: False):
     return synth
 
 
-def synth_calls(ctrl):
-    return ctrl.info["calls"]
+def synth_calls(graph):
+    return graph.info["calls"]
 
 
 def tree_scenario(obstacles=()):
@@ -89,23 +89,23 @@ def tree_scenario(obstacles=()):
 @pytest.mark.parametrize("obstacles", [(), (OB,)])
 def test_tree_growth_invariants(make_node, tiny, obstacles):
     planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
-    ctrl = grow(tree_scenario(obstacles), 5.0, "ball", planner, fake_synth(make_node),
+    graph = grow(tree_scenario(obstacles), 5.0, "ball", planner, fake_synth(make_node),
                 np.random.default_rng(0))
-    c, eq, r = ctrl.centers, ctrl.equilibria, ctrl.radii
+    c, eq, r = graph.centers, graph.equilibria, graph.radii
     d = np.linalg.norm(c[:, None] - c[None], axis=-1) + 1e9 * np.eye(len(c))
     assert d.min() >= planner.rho
-    for i, p in enumerate(ctrl.parents):
+    for i, p in enumerate(graph.parents):
         if p is not None:
             assert p < i and np.linalg.norm(eq[i] - eq[p]) < r[p]
-            holders = ctrl.containing(eq[i])
+            holders = graph.containing(eq[i])
             holders = holders[holders < i]
             assert p == holders[np.argmin(np.linalg.norm(eq[holders] - eq[i], axis=1))]
     for ob in obstacles:
         assert np.all(np.linalg.norm(c - ob.center, axis=1) >= ob.clearance)
-    path = plan(ctrl, [-4.0, -4.0], [4.0, 4.0])
-    assert path[-1] == 0 and len(ctrl.containing([-4.0, -4.0])) > 0
+    path = plan(graph, [-4.0, -4.0], [4.0, 4.0])
+    assert path[-1] == 0 and len(graph.containing([-4.0, -4.0])) > 0
     # the start got covered by the last node added: the tree stops right there
-    assert len(graph_of(ctrl.nodes[:-1]).containing([-4.0, -4.0])) == 0
+    assert len(graph_of(graph.nodes[:-1]).containing([-4.0, -4.0])) == 0
 
 
 def test_tree_growth_is_deterministic_and_blocks_rejected(make_node, tiny):

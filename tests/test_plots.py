@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from lyapgraph import experiments, plots  # noqa: E402
+from lyapgraph import plots, workflows  # noqa: E402
 from lyapgraph.artifacts import load_build  # noqa: E402
 from lyapgraph.store import read_json  # noqa: E402
 
@@ -24,12 +24,14 @@ FIX = Path(__file__).parent / "fixtures"
 
 @pytest.fixture(scope="module")
 def tree(tiny):
-    return load_build(FIX / "tpc", tiny.system, tiny.node)
+    b = load_build(FIX / "tpc", tiny)
+    return b.graph, [r.trajectory for r in b.runs], b.metrics
 
 
 @pytest.fixture(scope="module")
 def graph(tiny):
-    return load_build(FIX / "gpc", tiny.system, tiny.node)
+    b = load_build(FIX / "gpc", tiny)
+    return b.graph, [r.trajectory for r in b.runs], b.metrics
 
 
 def fig_ax(w=5, h=5):
@@ -47,33 +49,33 @@ def test_fig_system(params):
 
 @pytest.mark.mpl_image_compare
 def test_fig_training(tree):
-    ctrl = tree[0]
+    graph = tree[0]
     fig, (a, b) = plt.subplots(2, 1, figsize=(5, 6), dpi=80)
-    grid, R = experiments.reward_matrix(ctrl.nodes, n=50)
+    grid, R = workflows.reward_matrix(graph.nodes, n=50)
     plots.plot_rewards(a, grid, R, "rewards")
-    plots.plot_losses(b, np.array([n.lyapunov_loss for n in ctrl.nodes]), "risk")
+    plots.plot_losses(b, np.array([n.lyapunov_loss for n in graph.nodes]), "risk")
     return fig
 
 
 @pytest.mark.mpl_image_compare
 def test_fig_tree_snapshot_and_trajectory(tree, tiny):
-    ctrl, trajs, *_ = tree
+    graph, trajs, *_ = tree
     q = tiny.scenarios["tpc"].queries[0]
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4.5), dpi=80)
-    plots.plot_controller(a, ctrl, upto=2, goal=q.goal, starts=q.starts, title="snapshot")
-    plots.plot_controller(b, ctrl, path=list(trajs[0].path), goal=q.goal, starts=q.starts)
+    plots.plot_controller(a, graph, upto=2, goal=q.goal, starts=q.starts, title="snapshot")
+    plots.plot_controller(b, graph, path=list(trajs[0].path), goal=q.goal, starts=q.starts)
     plots.plot_trajectory(b, trajs[0])
     return fig
 
 
 @pytest.mark.mpl_image_compare
 def test_fig_graph_queries(graph, tiny):
-    ctrl, trajs, *_ = graph
+    graph, trajs, *_ = graph
     q = tiny.scenarios["gpc"].queries[0]
     fig, ax = fig_ax()
-    plots.plot_controller(ax, ctrl, arrows=True, goal=q.goal, starts=q.starts)
+    plots.plot_controller(ax, graph, arrows=True, goal=q.goal, starts=q.starts)
     for i, tr in enumerate(trajs):
-        plots.plot_path(ax, ctrl, tr.path, plots.START_COLORS[i % 3])
+        plots.plot_path(ax, graph, tr.path, plots.START_COLORS[i % 3])
         plots.plot_trajectory(ax, tr, plots.START_COLORS[i % 3])
     return fig
 
@@ -87,10 +89,10 @@ def test_fig_audit():
 
 
 def test_plot_functions_return_their_artists(tree):
-    ctrl = tree[0]
+    graph = tree[0]
     fig, ax = fig_ax()
-    arts = plots.plot_controller(ax, ctrl)
+    arts = plots.plot_controller(ax, graph)
     assert arts and all(a is not None for a in arts)
     # nodes, regions, union outline, bound: the figure holds what the function says it drew
-    assert len(ax.patches) >= len(ctrl.nodes) + 1
+    assert len(ax.patches) >= len(graph.nodes) + 1
     plt.close(fig)

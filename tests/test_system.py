@@ -57,3 +57,25 @@ def test_sample_disc_stays_in_annulus():
     # by area: half the points beyond the radius that halves the area
     pts = system.sample_disc(rng, np.zeros(2), 0.0, 1.0, 20000)
     assert abs(np.mean(np.linalg.norm(pts, axis=1) < np.sqrt(0.5)) - 0.5) < 0.02
+
+
+def test_drift_bounds_enclose_every_sampled_value_and_shrink_to_the_point():
+    from conftest import SYSTEM
+    rng = np.random.default_rng(0)
+    centers = rng.uniform(-5, 5, size=(2000, 2))
+    widths = 10.0 ** rng.uniform(-4, 0.5, size=(2000, 1)) * rng.uniform(0.2, 1, size=(2000, 2))
+    lo, hi = centers - widths, centers + widths
+    f_lo, f_hi = system.drift_bounds(lo, hi, SYSTEM)
+    assert np.all(f_lo <= f_hi)
+    for _ in range(20):                 # corners included: the extremes often sit there
+        t = rng.uniform(0, 1, size=lo.shape)
+        t[:, 0] = np.where(rng.uniform(size=len(t)) < 0.2, rng.integers(0, 2, len(t)), t[:, 0])
+        f = system.drift(lo + t * (hi - lo), SYSTEM)
+        assert np.all((f_lo <= f) & (f <= f_hi))
+    # a degenerate box gives the point's value; small boxes give tight bounds
+    x = rng.uniform(-5, 5, size=(100, 2))
+    p_lo, p_hi = system.drift_bounds(x, x, SYSTEM)
+    np.testing.assert_allclose(p_lo, system.drift(x, SYSTEM), rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(p_hi, system.drift(x, SYSTEM), rtol=1e-10, atol=1e-14)
+    s_lo, s_hi = system.drift_bounds(x - 1e-3, x + 1e-3, SYSTEM)
+    assert np.max(s_hi - s_lo) < 1e-3         # |grad f| < 0.25 on the box: width ~ 2e-3 * 0.25

@@ -14,6 +14,7 @@ claim is tested on the true system:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -24,6 +25,17 @@ from .execute import simulate
 from .node import Node
 from .params import AuditParams, ExecutionParams, Scenario, SystemParams
 from .planner import ControllerGraph, PlanError, plan
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """What the audit found: a summary of shares and counts, and one row per node, edge and
+    execution (JSON-ready dicts, in that order)."""
+
+    summary: dict[str, Any]
+    nodes: list[dict[str, Any]]
+    edges: list[dict[str, Any]]
+    runs: list[dict[str, Any]]
 
 
 def _V(node: Node, x: np.ndarray) -> np.ndarray:
@@ -75,11 +87,11 @@ def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
     return out
 
 
-def edge_starts(ctrl: ControllerGraph, switch_tol: float, rng: np.random.Generator
+def edge_starts(graph: ControllerGraph, switch_tol: float, rng: np.random.Generator
                 ) -> list[tuple[int, int, np.ndarray]]:
     """Every edge j -> i with 16 states within switch_tol of x_eq,j, where i takes over."""
-    eq = ctrl.equilibria
-    return [(j, i, system.sample_disc(rng, eq[j], 0.0, switch_tol, 16)) for j, i in ctrl.edges()]
+    eq = graph.equilibria
+    return [(j, i, system.sample_disc(rng, eq[j], 0.0, switch_tol, 16)) for j, i in graph.edges()]
 
 
 def audit_edges_into(node: Node, starts: Sequence[np.ndarray], sys: SystemParams,
@@ -90,7 +102,7 @@ def audit_edges_into(node: Node, starts: Sequence[np.ndarray], sys: SystemParams
     return [float(part.mean()) for part in np.split(ok, len(starts))]
 
 
-def execution_pairs(ctrl: ControllerGraph, scenario: Scenario, cfg: AuditParams,
+def execution_pairs(graph: ControllerGraph, scenario: Scenario, cfg: AuditParams,
                     rng: np.random.Generator) -> list[tuple[list[float], list[float], str]]:
     """The scenario's queries plus random starts in the covered region (random known goal)."""
     goals = [list(q.goal) for q in scenario.queries]
@@ -98,9 +110,9 @@ def execution_pairs(ctrl: ControllerGraph, scenario: Scenario, cfg: AuditParams,
     tries = n_random = 0
     while n_random < cfg.random_starts and tries < 100 * cfg.random_starts:
         tries += 1
-        s = rng.uniform(-ctrl.bound, ctrl.bound, 2)
-        if len(ctrl.containing(s)) == 0 or system.obstacle_distance(s[None],
-                                                                    ctrl.obstacles)[0] <= 0:
+        s = rng.uniform(-graph.bound, graph.bound, 2)
+        if len(graph.containing(s)) == 0 or system.obstacle_distance(s[None],
+                                                                    graph.obstacles)[0] <= 0:
             continue
         pairs.append((s.tolist(), goals[int(rng.integers(len(goals)))], "random"))
         n_random += 1
@@ -166,35 +178,35 @@ def _run_tasks(tasks: list[tuple], init: tuple, workers: int,
     return out
 
 
-def audit(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: ExecutionParams,
+def audit(graph: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: ExecutionParams,
           cfg: AuditParams, weight: str, progress: Callable[[int, int], None] | None = None,
-          workers: int = 1) -> dict[str, Any]:
-    """The whole audit of one built controller; a JSON-ready dict.
+          workers: int = 1) -> AuditResult:
+    """The whole audit of one built controller.
 
     Its parts (each node, the edges into each node, each execution) are independent tasks run
     on ``workers`` local processes of ``audit.torch_threads`` torch threads each; all random
     draws are made per task or up front, so the result does not depend on ``workers``.
     ``progress(done, total)`` is called as each task finishes."""
-    edges = edge_starts(ctrl, ex.switch_tol, np.random.default_rng([cfg.seed, 1])) \
-        if ctrl.kind == "graph" else []
+    edges = edge_starts(graph, ex.switch_tol, np.random.default_rng([cfg.seed, 1])) \
+        if graph.kind == "graph" else []
     into: dict[int, list[int]] = {}
     for k, (_, i, _) in enumerate(edges):
         into.setdefault(i, []).append(k)
     runs: list[dict[str, Any]] = []
     run_tasks = []
-    for s, g, kind in execution_pairs(ctrl, scenario, cfg, np.random.default_rng([cfg.seed, 2])):
+    for s, g, kind in execution_pairs(graph, scenario, cfg, np.random.default_rng([cfg.seed, 2])):
         row = {"kind": kind, "start": list(s), "goal": list(g)}
         try:
-            run_tasks.append(("run", plan(ctrl, s, g, weight), s, g))
+            run_tasks.append(("run", plan(graph, s, g, weight), s, g))
         except PlanError as err:
             row.update(reached=False, collided=False, error=str(err))
         runs.append(row)
-    tasks = ([("node", i, float(r)) for i, r in enumerate(ctrl.radii)]
+    tasks = ([("node", i, float(r)) for i, r in enumerate(graph.radii)]
              + [("edges", i, [edges[k][2] for k in ks]) for i, ks in into.items()] + run_tasks)
-    results = iter(_run_tasks(tasks, (ctrl.nodes, sys, ex, cfg, ctrl.obstacles,
+    results = iter(_run_tasks(tasks, (graph.nodes, sys, ex, cfg, graph.obstacles,
                                        cfg.torch_threads),
                               workers, progress))
-    nodes = [{"id": i, **next(results)} for i in range(len(ctrl.nodes))]
+    nodes = [{"id": i, **next(results)} for i in range(len(graph.nodes))]
     passed: dict[int, float] = {}
     for i, ks in into.items():
         passed.update(zip(ks, next(results)))
@@ -221,7 +233,7 @@ def audit(ctrl: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: Exec
         "random_starts": len(rnd), "random_reached": int(sum(r["reached"] for r in rnd)),
         "collisions": int(sum(r["collided"] for r in runs)),
         "min_clearance": (min(r["clearance"] for r in runs if r.get("clearance") is not None)
-                          if ctrl.obstacles and any(r.get("clearance") is not None
+                          if graph.obstacles and any(r.get("clearance") is not None
                                                     for r in runs) else None),
     }
-    return {"summary": summary, "nodes": nodes, "edges": edge_rows, "runs": runs}
+    return AuditResult(summary, nodes, edge_rows, runs)

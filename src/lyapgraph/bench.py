@@ -2,7 +2,8 @@
 
 (a) reference: SB3 PPO with the paper's hyperparameters on the plain gymnasium env in a
     ``DummyVecEnv``, the full 1e6-step budget, one Lyapunov fit the plain PyTorch way
-    (autograd's double backward, ``torch.optim.Adam``);
+    (autograd's double backward, ``torch.optim.Adam``: :func:`plain_step`, passed into the
+    library's fit);
 (b) ours: whatever ``params.yaml`` selects (vectorized env, saturation stop, fit restarts).
 
 Both synthesize the same centers with the same seeds. Per stage (PPO, Lyapunov fit, radius
@@ -20,10 +21,28 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import torch
 
 from .audit import audit_node
+from .lyapunov import LyapunovNet, Step, lyapunov_risk
 from .node import node_seed, synthesize_node
-from .params import AuditParams, ExecutorParams, NodeParams, SystemParams
+from .params import (AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
+                     SystemParams)
+
+
+def plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
+    """The Lyapunov fit's step as plain PyTorch writes it: ``loss.backward()`` through
+    autograd's double backward and ``torch.optim.Adam.step()`` (the reference setup's fit; the
+    same fit as the library's up to float32 rounding)."""
+    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
+
+    def step(x: torch.Tensor, xdot: torch.Tensor) -> float:
+        loss = lyapunov_risk(V, x, xdot, cfg)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        return loss.item()
+    return step
 
 
 def reference_config(cfg: NodeParams) -> NodeParams:
@@ -51,7 +70,8 @@ def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodePara
         seed = node_seed(c, base_seed)
         for name, conf in (("reference", reference_config(cfg)), ("ours", cfg)):
             t0 = time.perf_counter()
-            node, _ = synthesize_node(c, sys, conf, seed, plain_fit=name == "reference")
+            node, _ = synthesize_node(c, sys, conf, seed,
+                                      fit_step=plain_step if name == "reference" else None)
             wall = time.perf_counter() - t0
             s = node.seconds
             rows.append({"center": list(map(float, c)), "setup": name, "wall": wall,
@@ -64,12 +84,9 @@ def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodePara
 def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
              timesteps: int) -> list[dict[str, Any]]:
     """PPO alone, a fixed budget, each speed switch on its own: steps per second, and whether
-    the trained policy equals the reference's (``lean`` must not change it; ``fused`` rounds
-    differently and ``vec_env`` draws its initial states from another stream, so they train a
-    different, equally good policy: the deterministic return on the node's 64 fixed starts
-    says how good)."""
-    import torch
-
+    the trained policy equals the reference's (``fused`` rounds differently and ``vec_env``
+    draws its initial states from another stream, so they train a different, equally good
+    policy: the deterministic return on the node's fixed starts says how good)."""
     from .ppo import eval_starts, rollout_return, train_policy
     target = np.asarray(center, dtype=np.float64)
     starts = eval_starts(target, cfg.env, cfg.ppo, seed)   # the ones training scores on
@@ -78,18 +95,18 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
     train_policy(center, sys, cfg.env, warm, seed)     # imports and first-call costs
     rows = []
     actors: dict[tuple[str, str], Any] = {}
-    for update, vec_env in (("sb3", "dummy"), ("lean", "dummy"), ("fused", "dummy"),
-                            ("sb3", "numpy"), ("lean", "numpy"), ("fused", "numpy")):
+    for update, vec_env in (("sb3", "dummy"), ("fused", "dummy"), ("sb3", "numpy"),
+                            ("fused", "numpy")):
         conf = dataclasses.replace(cfg.ppo, update=update, vec_env=vec_env, early_stop=False,
                                    total_timesteps=timesteps)
         t0 = time.perf_counter()
-        _, ctrl, _ = train_policy(center, sys, cfg.env, conf, seed)
+        _, policy, _ = train_policy(center, sys, cfg.env, conf, seed)
         wall = time.perf_counter() - t0
         actors[update, vec_env] = torch.cat([p.detach().reshape(-1)
-                                             for p in ctrl.actor.parameters()])
+                                             for p in policy.actor.parameters()])
         same = (bool(torch.equal(actors[update, vec_env], actors["sb3", vec_env]))
                 if update != "sb3" else None)
-        ret = float(rollout_return(ctrl, starts, target, sys, cfg.env).mean())
+        ret = float(rollout_return(policy, starts, target, sys, cfg.env).mean())
         rows.append({"update": update, "vec_env": vec_env, "seconds": wall,
                      "steps_per_second": timesteps / wall, "same_policy_as_sb3": same,
                      "deterministic_return": ret})
@@ -104,8 +121,6 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
         same = {True: "yes", False: "no", None: "(reference)"}[r["same_policy_as_sb3"]]
         if r["update"] == "fused":
             same += " (own rounding, by design)"
-        elif r["update"] == "lean" and not r["same_policy_as_sb3"]:
-            same = "NO (a bug: lean must equal sb3)"
         lines.append(f"| {r['update']} | {r['vec_env']} | {r['seconds']:.1f} | "
                      f"{r['steps_per_second']:.0f} | x{base / r['seconds']:.2f} | "
                      f"{r['deterministic_return']:.2f} | {same} |")
@@ -150,3 +165,32 @@ def table(rows: list[dict[str, Any]]) -> str:
                      f"{b['lyapunov'] / a['lyapunov']:.2f} | {b['radius'] / a['radius']:.2f} | "
                      f"{b['wall'] / a['wall']:.3f} (x{a['wall'] / b['wall']:.1f}) | | | | | |")
     return "\n".join(lines)
+
+
+def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, compare_setups: bool,
+        workers_nodes: int, echo: Any = None) -> tuple[dict[str, Any], str]:
+    """The whole benchmark: the PPO switches at the first center (``ablation_steps`` > 0),
+    reference vs ours at every center, and ``workers_nodes`` nodes on 1 and 2 workers.
+    -> (JSON-ready results, the markdown text); ``echo(text)`` sees each part as it is done."""
+    result: dict[str, Any] = {}
+    text = ""
+    if ablation_steps:
+        ab = ablation(centers[0], p.system, p.node, node_seed(centers[0], p.seed),
+                      ablation_steps)
+        result["ablation"] = ab
+        text += (f"PPO speed switches, {ablation_steps} steps at {list(centers[0])}:\n\n"
+                 + ablation_table(ab) + "\n\n")
+        if echo:
+            echo(text)
+    if compare_setups:
+        rows = compare(centers, p.system, p.node, p.seed, p.audit)
+        text += "Node synthesis, reference (a) vs ours (b):\n\n" + table(rows)
+        result["rows"] = rows
+    if workers_nodes:
+        extra = [(-3.0 + 1.5 * k, -1.0) for k in range(workers_nodes)]
+        sp, same = workers_speedup(extra, p.system, p.node, p.seed + 1)
+        result["workers_seconds"] = sp
+        result["workers_same_nodes"] = same
+        text += (f"\n\n{workers_nodes} nodes: 1 worker {sp[1]:.0f} s, 2 workers {sp[2]:.0f} s"
+                 f" (speed-up x{sp[1] / sp[2]:.2f}); identical nodes: {same}")
+    return result, text.strip()

@@ -3,6 +3,10 @@
     lyapgraph node --center X Y --out DIR            one certified node (Algorithm 1)
     lyapgraph build SCENARIO --out DIR               TPC / GPC of a scenario in params.yaml
     lyapgraph query DIR --start X Y --goal X Y       plan, simulate, print (graph: new goals ok)
+    lyapgraph audit DIR                              the soundness audit by simulation
+    lyapgraph notebook NB --out OUT.ipynb            execute a notebook (papermill)
+    lyapgraph report TEX --out DIR                   the LaTeX report (latexmk)
+    lyapgraph bench                                  the reference setup vs ours
 
 Every command takes ``--params FILE`` (default ``params.yaml``). Bad input ends with one line
 ``lyapgraph: error: ...`` and exit status 2, and leaves no half-written output.
@@ -11,56 +15,38 @@ Every command takes ``--params FILE`` (default ``params.yaml``). Bad input ends 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
-import time
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from .params import ParamsError, Params, check_point_free, load_params
+from .artifacts import read_params
+from .params import ParamsError, check_point_free
 from .planner import PlanError
 from .store import StoreError
+from .workflows import WorkflowError
 
 
 class UsageError(ValueError):
     pass
 
 
-def read_params(path: str | Path) -> Params:
-    """Parse and validate a params file (the only place YAML is read)."""
-    import yaml
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ParamsError(f"{p}: params file not found") from None
-    except OSError as err:
-        raise ParamsError(f"{p}: cannot read ({err.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise ParamsError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
-    try:
-        return load_params(data)
-    except ParamsError as err:
-        raise ParamsError(f"{p}: {err}") from None
-
-
-def _progress_bar(total: int, desc: str) -> Any:
+def _progress_bar(total: int | None, desc: str, unit: str, **kw: Any) -> Any:
     from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, mininterval=2.0,
-                file=sys.stderr, dynamic_ncols=True)
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, **kw)
 
 
 def cmd_node(a: argparse.Namespace) -> int:
-    from .node import node_seed, save_node, synthesize_node
-    from .planner import synthesis_seconds
+    from .audit import audit_node
+    from .node import node_seed, synthesize_node
+    from .synth import save_node
     p = read_params(a.params)
     center = (a.center[0], a.center[1])
     check_point_free(center, p.system.bound, (), "--center")
-    out = Path(a.out)
-    bar = _progress_bar(p.node.ppo.total_timesteps, "ppo")
+    bar = _progress_bar(p.node.ppo.total_timesteps, "ppo", "step", unit_scale=True,
+                        mininterval=2.0)
 
     def progress(t: int, r: float) -> None:
         bar.update(t - bar.n)
@@ -69,11 +55,8 @@ def cmd_node(a: argparse.Namespace) -> int:
     seed = a.seed if a.seed is not None else node_seed(center, p.seed)
     node, model = synthesize_node(center, p.system, p.node, seed, progress)
     bar.close()
-    save_node(node, model, out)
+    save_node(node, model, Path(a.out))
     if a.check:
-        import dataclasses
-
-        from .audit import audit_node
         cfg = dataclasses.replace(p.audit, rollouts=a.check)
         res = audit_node(node, node.radius, p.system, cfg, np.random.default_rng(cfg.seed))
         print(f"check: {res.get('ball_pass', 0.0):.3f} of {a.check} uniform starts inside eta "
@@ -82,52 +65,27 @@ def cmd_node(a: argparse.Namespace) -> int:
     print(f"node {list(center)}: equilibrium {np.round(node.equilibrium, 4).tolist()} "
           f"(offset {node.offset:.4f}), eta {node.radius:.3f}, sublevel ball "
           f"{node.sublevel_radius:.3f}, accepted {node.accepted}, final reward "
-          f"{node.curve.episode_reward[-1]:.2f}, {synthesis_seconds(node):.0f} s -> {out}")
+          f"{node.curve.episode_reward[-1]:.2f}, {node.synthesis_seconds:.0f} s -> {a.out}")
     return 0
 
 
 def cmd_build(a: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from .artifacts import save_controller
-    from .experiments import curves_csv, metrics_of, run_queries
-    from .planner import grow
-    from .store import write_json, write_text
-    from .synth import Synthesizer
+    from .artifacts import save_build
+    from .workflows import build
     p = read_params(a.params)
-    if a.scenario not in p.scenarios:
-        raise UsageError(f"unknown scenario {a.scenario!r} (params has: "
-                         f"{', '.join(p.scenarios)})")
-    sc = p.scenarios[a.scenario]
     out = Path(a.out)
-    bar = tqdm(desc=f"build {sc.name}", unit="node", file=sys.stderr, mininterval=1.0)
-    synth = Synthesizer(p.system, p.node, p.seed, out / "nodes", p.executor,
-                        on_done=lambda n: bar.update(1))
-
-    def on_round(c: Any) -> None:
-        bar.set_postfix(accepted=len(c.nodes), rejected=len(c.rejected))
-
-    t0 = time.perf_counter()
+    bar = _progress_bar(None, f"build {a.scenario}", "node", mininterval=1.0)
     try:
-        ctrl = grow(sc, p.system.bound, p.planner.region, p.planner, synth,
-                    np.random.default_rng(sc.seed), synth.key, on_round)
+        b = build(p, a.scenario, out / "nodes", on_node=lambda n: bar.update(1),
+                  on_round=lambda g: bar.set_postfix(accepted=len(g.nodes),
+                                                     rejected=len(g.rejected)))
     finally:
-        synth.close()
         bar.close()
-    ctrl.info["build_seconds"] = time.perf_counter() - t0
-    ctrl.info["computed_nodes"] = synth.computed
-    ctrl.info["scenario"] = sc.name
-    runs = run_queries(ctrl, p.system, p.execution, p.planner.edge_weight,
-                       [(s, q.goal) for q in sc.queries for s in q.starts])
-    save_controller(ctrl, out)
-    write_json(out / "trajectories.json", runs)
-    m = metrics_of(ctrl, runs)
-    reward_csv, risk_csv = curves_csv(ctrl)
-    write_text(out / "reward.csv", reward_csv)
-    write_text(out / "lyapunov.csv", risk_csv)
-    write_json(out / "metrics.json", m)
-    print(f"{sc.name}: {m['nodes']} nodes ({m['rejected']} rejected, {synth.computed} trained "
-          f"now), coverage {m['coverage']:.3f}, {m['build_seconds']:.0f} s")
+    save_build(b, out)
+    m = b.metrics
+    print(f"{b.scenario}: {m['nodes']} nodes ({m['rejected']} rejected, "
+          f"{b.graph.info['computed_nodes']} trained now), coverage {m['coverage']:.3f}, "
+          f"{m['build_seconds']:.0f} s")
     for q in m["queries"]:
         print(f"  {q['start']} -> {q['goal']}: {q['path_nodes']} nodes, reached "
               f"{q['reached']}, collided {q['collided']}, goal error {q['goal_error']:.3f}")
@@ -135,64 +93,44 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 
 def cmd_query(a: argparse.Namespace) -> int:
-    from .artifacts import load_controller, save_controller
-    from .experiments import run_queries
-    from .planner import add_goal
+    from .artifacts import load_controller, query_dict, save_controller
     from .store import write_json
-    from .synth import Synthesizer
+    from .workflows import query
     p = read_params(a.params)
     folder = Path(a.dir)
-    ctrl = load_controller(folder, p.system, p.node)
-    start, goal = tuple(a.start), tuple(a.goal)
-    check_point_free(start, ctrl.bound, ctrl.obstacles, "--start")
-    check_point_free(goal, ctrl.bound, ctrl.obstacles, "--goal")
-    if goal not in ctrl.goals:
-        if ctrl.kind == "tree":
-            raise UsageError(f"a tree serves only its goal {list(next(iter(ctrl.goals)))}; "
-                             f"build a new tree for {list(goal)}")
-        synth = Synthesizer(p.system, p.node, p.seed, folder / "nodes", p.executor)
-        print(f"new goal {list(goal)}: training its node", file=sys.stderr)
-        add_goal(ctrl, goal, synth, synth.key)
-        save_controller(ctrl, folder)
-    (r,) = run_queries(ctrl, p.system, p.execution, p.planner.edge_weight, [(start, goal)])
-    if "error" in r:
-        raise PlanError(r["error"])
-    print(f"path {r['path']} ({len(r['path'])} nodes), reached {r['reached']}, collided "
-          f"{r['collided']}, goal error {r['goal_error']:.4f}, plan {1e3 * r['plan_seconds']:.1f}"
-          f" ms, simulate {1e3 * r['simulate_seconds']:.0f} ms")
+    graph = load_controller(folder, p.system, p.node)
+    r, added = query(graph, p, a.start, a.goal, folder / "nodes", on_new_goal=lambda g: print(
+        f"new goal {list(g)}: training its node", file=sys.stderr))
+    if added:   # only a query that succeeded keeps its new goal node in the controller
+        save_controller(graph, folder)
+    print(f"path {list(r.path)} ({len(r.path)} nodes), reached {r.reached}, collided "
+          f"{r.trajectory.collided}, goal error {r.trajectory.goal_error:.4f}, plan "
+          f"{1e3 * r.plan_seconds:.1f} ms, simulate {1e3 * r.simulate_seconds:.0f} ms")
     if a.json:
-        write_json(Path(a.json), r)
+        write_json(Path(a.json), query_dict(r))
     return 0
 
 
 def cmd_audit(a: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from .artifacts import load_controller
-    from .audit import audit
-    from .store import write_json
+    from .artifacts import load_controller, save_audit
+    from .workflows import audit_build
     p = read_params(a.params)
     folder = Path(a.dir)
-    ctrl = load_controller(folder, p.system, p.node)
-    name = a.scenario or ctrl.info.get("scenario")
-    if name not in p.scenarios:
-        raise UsageError(f"scenario {name!r} not in params (use --scenario)")
-    bar = tqdm(desc=f"audit {name}", unit="task", file=sys.stderr, mininterval=1.0)
+    graph = load_controller(folder, p.system, p.node)
+    name = a.scenario or graph.info.get("scenario")
+    bar = _progress_bar(None, f"audit {name}", "task", mininterval=1.0)
 
     def progress(done: int, total: int) -> None:
         bar.total = total
         bar.update(done - bar.n)
 
-    workers = 1 if p.executor.kind == "serial" else p.executor.workers
-    t0 = time.perf_counter()
-    result = audit(ctrl, p.scenarios[name], p.system, p.execution, p.audit,
-                   p.planner.edge_weight, progress=progress, workers=workers)
-    bar.close()
-    result["summary"]["seconds"] = time.perf_counter() - t0
-    result["summary"]["workers"] = workers
+    try:
+        result = audit_build(graph, p, name, progress)
+    finally:
+        bar.close()
     out = Path(a.out) if a.out else folder / "audit.json"
-    write_json(out, result)
-    sm = result["summary"]
+    save_audit(result, out)
+    sm = result.summary
     sub = float("nan") if sm["sublevel_pass"] is None else sm["sublevel_pass"]
     print(f"{name}: ball pass {sm['ball_pass']:.3f} ({sm['ball_nodes_all_pass']}/{sm['nodes']} "
           f"nodes all pass), sublevel pass {sub:.3f} "
@@ -205,7 +143,6 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 def cmd_bench(a: argparse.Namespace) -> int:
     from . import bench
-    from .node import node_seed
     from .store import write_json, write_text
     p = read_params(a.params)
     if len(a.center) % 2:
@@ -215,27 +152,8 @@ def cmd_bench(a: argparse.Namespace) -> int:
     centers = [tuple(a.center[i:i + 2]) for i in range(0, len(a.center), 2)]
     for i, c in enumerate(centers):
         check_point_free(c, p.system.bound, (), f"--center[{i}]")
-    result: dict[str, Any] = {}
-    text = ""
-    if a.ablation_steps:
-        ab = bench.ablation(centers[0], p.system, p.node, node_seed(centers[0], p.seed),
-                            a.ablation_steps)
-        result["ablation"] = ab
-        text += (f"PPO speed switches, {a.ablation_steps} steps at {list(centers[0])}:\n\n"
-                 + bench.ablation_table(ab) + "\n\n")
-        print(text, flush=True)
-    if a.compare:
-        rows = bench.compare(centers, p.system, p.node, p.seed, p.audit)
-        text += "Node synthesis, reference (a) vs ours (b):\n\n" + bench.table(rows)
-        result["rows"] = rows
-    if a.workers_nodes:
-        extra = [(-3.0 + 1.5 * k, -1.0) for k in range(a.workers_nodes)]
-        sp, same = bench.workers_speedup(extra, p.system, p.node, p.seed + 1)
-        result["workers_seconds"] = sp
-        result["workers_same_nodes"] = same
-        text += (f"\n\n{a.workers_nodes} nodes: 1 worker {sp[1]:.0f} s, 2 workers {sp[2]:.0f} s"
-                 f" (speed-up x{sp[1] / sp[2]:.2f}); identical nodes: {same}")
-    text = text.strip()
+    result, text = bench.run(p, centers, a.ablation_steps, a.compare, a.workers_nodes,
+                             echo=lambda t: print(t, flush=True))
     print(text)
     out = Path(a.out)
     write_json(out / "bench.json", result)
@@ -379,7 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ParamsError, StoreError, PlanError, UsageError) as err:
+    except (ParamsError, StoreError, PlanError, UsageError, WorkflowError) as err:
         print(f"lyapgraph: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,39 +1,29 @@
-"""SB3's PPO update with the framework overhead taken out: same algorithm, same minibatches.
+"""A faster PPO for the same algorithm: SB3's PPO with a hand-written update and rollout.
 
-``PPO.train`` spends nearly all of its time here in per-call overhead, not arithmetic: for
-every minibatch of 256 it builds a ``torch.distributions.Normal``, copies six numpy slices into
-tensors, and runs Adam and the gradient-norm clip tensor by tensor over the policy's 13
-parameters (~2.4 ms per minibatch, 39,000 minibatches per 1e6 steps). :class:`LeanPPO`
-overrides ``train`` and the policy's per-step forward and computes the same thing:
+``node.ppo.update: fused`` (the default) trains with :class:`FusedPPO`; ``update: sb3`` runs
+SB3's own ``PPO`` (the paper's path). A reader of the algorithm can skip this module: it
+computes what ``stable_baselines3.PPO`` computes (the same data, minibatches, clipped
+surrogate, value MSE, entropy bonus, global norm clip and Adam), with the framework overhead
+taken out:
 
-- the rollout buffer is flattened into one tensor once per update, and every epoch draws its
-  minibatch order with the same ``np.random.permutation`` call as ``RolloutBuffer.get``;
-- the diagonal Gaussian's log-probability and entropy are written out with the exact
-  expressions of ``torch.distributions.Normal`` (SB3's ``DiagGaussianDistribution``);
-- the clipped surrogate, the value MSE, the entropy bonus and their weights are SB3's;
-- all parameters live in one flat vector, so Adam (same betas, ``eps=1e-5``, same learning
-  rate schedule) and the global gradient-norm clip are a handful of tensor ops per minibatch.
-  The norm is taken per parameter and then over those norms, as ``clip_grad_norm_`` does.
+- the policy and value nets run as one stack of batched matmuls;
+- the gradient is written out by hand instead of autograd's graph of small nodes;
+- Adam is PyTorch's fused kernel, called directly;
+- rollouts are collected with a float32 numpy forward and no per-step tensor round trip.
 
-- rollouts call a forward without the ``Distribution`` objects that draws the same noise.
+It equals SB3 up to float32 rounding, not bit for bit: its gradient is checked against
+autograd, its rollout against SB3's ``collect_rollouts``, and its training against a
+bit-for-bit copy of SB3's update (``tests/oracles/leanppo.py``). So a node trained this way is
+another draw of the same method, with its own cache key (``ppo.FUSED_REVISION``).
 
-After each update the flat vector (FusedPPO: its stack) is copied back into the policy, so
-``predict``, ``save`` and ``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's
-moments are not saved, as nothing here resumes training from a file). ``tests/test_fastppo.py`` checks three collect +
-update rounds against ``PPO.train`` from the same state, bit for bit. Used when
-``node.ppo.update: lean``; ``sb3`` runs SB3's own.
-
-:class:`FusedPPO` (``update: fused``, the default) goes further: the policy and value nets run
-as one stack of batched matmuls, the gradient is written out by hand, Adam is PyTorch's fused
-kernel called directly, and rollouts are collected with a numpy forward and no per-step tensor
-round trip. The same algorithm up to float32 rounding: its gradient is checked against
-autograd, its rollout against SB3's ``collect_rollouts``.
+After each update the stack is copied back into the policy, so ``predict``, ``save`` and
+``load`` are plain SB3 (``PPO.load`` gives a plain PPO; Adam's moments are not saved, as
+nothing here resumes training from a file).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import torch
@@ -43,171 +33,37 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
-from torch.nn import functional as F
 
-from .ppo import activation_fn, numpy_activation, numpy_mlp
+from .nets import activation_fn, numpy_activation, numpy_mlp
 
-_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
-_BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
-_COLUMNS = ((0, 2), (2, 4), (4, 5), (5, 6), (6, 7))   # their columns in the update's table
+LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
+COLUMNS = ((0, 2), (2, 4), (4, 5), (5, 6), (6, 7))   # their columns in the update's table
 
 
-class LeanPPO(PPO):
-    """``stable_baselines3.PPO`` (MlpPolicy, Box actions, no SDE, no value clipping) whose
-    ``train`` runs on one flat parameter vector. Everything else is inherited."""
+def rollout_table(model: PPO) -> torch.Tensor:
+    """The rollout as one (n, 7) table [obs 2 | action 2 | advantage | return | old
+    log-prob], in RolloutBuffer.get's flattening: one gather per minibatch, not five."""
+    buf = model.rollout_buffer
+    return torch.cat([torch.as_tensor(BaseBuffer.swap_and_flatten(getattr(buf, k))
+                                      ).reshape(buf.buffer_size * buf.n_envs, -1)
+                      for k in BUFFER_FIELDS], dim=1).float()
 
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if self.use_sde or self.clip_range_vf is not None or self.target_kl is not None:
-            raise ValueError("LeanPPO covers PPO without gSDE, value clipping or target_kl")
-        named = list(self.policy.named_parameters())
-        self._names = [n for n, _ in named]
-        self._shapes = [p.shape for _, p in named]
-        self._sizes = [p.numel() for _, p in named]
-        self._flat = nn.Parameter(torch.cat([p.detach().reshape(-1) for _, p in named]))
-        # SB3 builds Adam(eps=1e-5) for PPO; the same optimizer over the flat vector.
-        opt = self.policy.optimizer
-        self._opt = type(opt)([self._flat], **opt.defaults)
-        # Rollouts call policy(obs) once per step; an instance attribute shadows the class's
-        # forward (SB3 saves the policy as a state dict, so policy.zip stays plain SB3).
-        self._params = dict(self.policy.named_parameters())
-        self.policy.forward = self._rollout_forward  # type: ignore[method-assign]
 
-    # -------------------------------------------------------------- the policy as a function
-    def _views(self) -> dict[str, torch.Tensor]:
-        parts = torch.split(self._flat, self._sizes)
-        return {n: v.view(s) for n, v, s in zip(self._names, parts, self._shapes)}
-
-    @staticmethod
-    def _mlp(seq: nn.Module, prefix: str, x: torch.Tensor, w: dict[str, torch.Tensor]
-             ) -> torch.Tensor:
-        for i, layer in enumerate(seq):
-            if isinstance(layer, nn.Linear):
-                x = F.linear(x, w[f"{prefix}.{i}.weight"], w[f"{prefix}.{i}.bias"])
-            else:
-                x = layer(x)
-        return x
-
-    def _heads(self, x: torch.Tensor, w: dict[str, torch.Tensor]
-               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Action mean (B, 2), value (B, 1) and the Gaussian's scale (B, 2), as SB3 builds them."""
-        ext = self.policy.mlp_extractor
-        latent_pi = self._mlp(ext.policy_net, "mlp_extractor.policy_net", x, w)
-        latent_vf = self._mlp(ext.value_net, "mlp_extractor.value_net", x, w)
-        mean = F.linear(latent_pi, w["action_net.weight"], w["action_net.bias"])
-        values = F.linear(latent_vf, w["value_net.weight"], w["value_net.bias"])
-        return mean, values, torch.ones_like(mean) * w["log_std"].exp()
-
-    @staticmethod
-    def _log_prob(actions: torch.Tensor, mean: torch.Tensor, scale: torch.Tensor,
-                  log_scale: torch.Tensor) -> torch.Tensor:
-        """Normal.log_prob summed over action dims, (B,): the same expression, same rounding."""
-        return (-((actions - mean) ** 2) / (2 * scale ** 2) - log_scale
-                - _LOG_SQRT_2PI).sum(dim=1)
-
-    def _evaluate(self, obs: torch.Tensor, actions: torch.Tensor, w: dict[str, torch.Tensor]
-                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """values (B,), log_prob (B,), entropy (B,): ActorCriticPolicy.evaluate_actions."""
-        mean, values, scale = self._heads(obs, w)
-        log_scale = scale.log()
-        entropy = 0.5 + 0.5 * math.log(2 * math.pi) + log_scale
-        return (values.flatten(), self._log_prob(actions, mean, scale, log_scale),
-                entropy.sum(dim=1))
-
-    def _rollout_forward(self, obs: torch.Tensor, deterministic: bool = False
-                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """ActorCriticPolicy.forward: actions (B, 2), values (B, 1), log_prob (B,).
-
-        Draws the exploration noise as Normal.rsample does (``empty(shape).normal_()``), so the
-        torch RNG stream, and with it every rollout, is SB3's."""
-        mean, values, scale = self._heads(obs.float().flatten(1), self._params)
-        if deterministic:
-            actions = mean
-        else:
-            actions = mean + torch.empty(mean.shape, dtype=mean.dtype).normal_() * scale
-        log_prob = self._log_prob(actions, mean, scale, scale.log())
-        return actions.reshape((-1, *self.action_space.shape)), values, log_prob
-
-    def _clip_grad(self) -> None:
-        g = self._flat.grad
-        # clip_grad_norm_'s total: the 2-norm of the per-parameter 2-norms (same rounding)
-        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(g.split(self._sizes))))
-        g.mul_(torch.clamp(self.max_grad_norm / (total + 1e-6), max=1.0))
-
-    def _sync_policy(self) -> None:
-        with torch.no_grad():
-            for p, v in zip(self.policy.parameters(), torch.split(self._flat, self._sizes)):
-                p.copy_(v.view_as(p))
-
-    def _minibatch_step(self, mb: torch.Tensor, clip_range: float
-                        ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One gradient step on a minibatch of the update's table; -> (loss, its 3 parts)."""
-        # contiguous copies: strided inputs take other kernels and round differently
-        obs, act, adv, ret, old_lp = (mb[:, a:b].contiguous().squeeze(1) if b - a == 1
-                                      else mb[:, a:b].contiguous() for a, b in _COLUMNS)
-        values, log_prob, entropy = self._evaluate(obs, act, self._views())
-        if self.normalize_advantage and len(adv) > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        ratio = torch.exp(log_prob - old_lp)
-        policy_loss = -torch.min(adv * ratio, adv * torch.clamp(
-            ratio, 1 - clip_range, 1 + clip_range)).mean()
-        value_loss = F.mse_loss(ret, values)
-        entropy_loss = -torch.mean(entropy)
-        loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
-        self._opt.zero_grad()
-        loss.backward()
-        self._clip_grad()
-        self._opt.step()
-        return loss.detach(), torch.stack([policy_loss, value_loss, entropy_loss]).detach()
-
-    # ------------------------------------------------------------------------- the update
-    def train(self) -> None:
-        self.policy.set_training_mode(True)
-        with torch.no_grad():   # the policy is the truth (it may have been loaded or edited)
-            self._flat.copy_(torch.cat([p.reshape(-1) for p in self.policy.parameters()]))
-        self._update_learning_rate(self._opt)
-        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
-        table = self._table()
-        n = len(table)
-        losses: list[torch.Tensor] = []
-        loss = torch.zeros(())
-        for _ in range(self.n_epochs):
-            order = torch.from_numpy(np.random.permutation(n))   # RolloutBuffer.get's draw
-            for start in range(0, n, self.batch_size):
-                loss, parts = self._minibatch_step(table[order[start:start + self.batch_size]],
-                                                   clip_range)
-                losses.append(parts)
-            self._n_updates += 1
-        self._sync_policy()
-        pg, vf, ent = torch.stack(losses).mean(0).tolist()
-        self._log_update(pg, vf, ent, float(loss.detach()), clip_range)
-
-    def _table(self) -> torch.Tensor:
-        """The rollout as one (n, 7) table [obs 2 | action 2 | advantage | return | old
-        log-prob], in RolloutBuffer.get's flattening: one gather per minibatch, not five."""
-        buf = self.rollout_buffer
-        return torch.cat([torch.as_tensor(BaseBuffer.swap_and_flatten(getattr(buf, k))
-                                          ).reshape(buf.buffer_size * buf.n_envs, -1)
-                          for k in _BUFFER_FIELDS], dim=1).float()
-
-    def _log_update(self, pg: float, vf: float, ent: float, loss: float, clip_range: float
-                    ) -> None:
-        rb = self.rollout_buffer
-        # SB3's clip fraction and approx. KL are diagnostics only (no target_kl): not computed.
-        self.logger.record("train/entropy_loss", ent)
-        self.logger.record("train/policy_gradient_loss", pg)
-        self.logger.record("train/value_loss", vf)
-        self.logger.record("train/loss", loss)
-        self.logger.record("train/explained_variance",
-                           explained_variance(rb.values.flatten(), rb.returns.flatten()))
-        self.logger.record("train/std", float(torch.exp(self.policy.log_std.detach()).mean()))
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/clip_range", clip_range)
-
-    def _excluded_save_params(self) -> list[str]:
-        # The flat copy and its optimizer are rebuilt from the policy on load.
-        return super()._excluded_save_params() + ["_flat", "_opt", "_names", "_shapes",
-                                                  "_sizes", "_params"]
+def log_update(model: PPO, pg: float, vf: float, ent: float, loss: float, clip_range: float
+               ) -> None:
+    """SB3's per-update log records (clip fraction and approx. KL, diagnostics only, are not
+    computed: nothing uses target_kl)."""
+    rb = model.rollout_buffer
+    model.logger.record("train/entropy_loss", ent)
+    model.logger.record("train/policy_gradient_loss", pg)
+    model.logger.record("train/value_loss", vf)
+    model.logger.record("train/loss", loss)
+    model.logger.record("train/explained_variance",
+                        explained_variance(rb.values.flatten(), rb.returns.flatten()))
+    model.logger.record("train/std", float(torch.exp(model.policy.log_std.detach()).mean()))
+    model.logger.record("train/n_updates", model._n_updates, exclude="tensorboard")
+    model.logger.record("train/clip_range", clip_range)
 
 
 _ACT_BACKWARD = {   # d activation, from the pre-activation h and the output a
@@ -218,32 +74,31 @@ _ACT_BACKWARD = {   # d activation, from the pre-activation h and the output a
 }
 
 
-class FusedPPO(LeanPPO):
-    """The same PPO update with its gradient written out by hand (``node.ppo.update: fused``).
+class FusedPPO(PPO):
+    """SB3's PPO with its update and rollout written out (``node.ppo.update: fused``).
 
-    Same algorithm, data and minibatches as :class:`LeanPPO` (and so as SB3): the clipped
-    surrogate, the value MSE, the entropy bonus, the global norm clip and Adam, but
+    The same algorithm, data and minibatches as ``PPO.train``: the clipped surrogate, the
+    value MSE, the entropy bonus, the global norm clip and Adam, but
     - both MLPs are one stack (:meth:`_stack_layout`), so each layer of both is one batched
       matmul, forward and backward;
-    - the backward pass is explicit matrix algebra instead of autograd's graph of ~100 small
-      nodes, and the loss's elementwise part runs on numpy views of the same memory;
+    - the backward pass is explicit matrix algebra, and the loss's elementwise part runs on
+      numpy views of the same memory;
     - the advantages are normalized per minibatch (SB3's rule) for a whole epoch at once;
     - Adam is PyTorch's fused CPU kernel, called directly;
     - rollouts are collected by :meth:`collect_rollouts`, with the same stack in numpy.
-    The gradient equals autograd's to float32 rounding (``tests/test_fastppo.py``), not bit for
-    bit, so a node trained this way is another draw of the same method and has its own cache
-    key (``ppo.FUSED_REVISION``); ``lyapgraph bench`` compares its quality with the reference's.
     """
 
     def _setup_model(self) -> None:
         super()._setup_model()
+        if self.use_sde or self.clip_range_vf is not None or self.target_kl is not None:
+            raise ValueError("FusedPPO covers PPO without gSDE, value clipping or target_kl")
         d = self.policy.optimizer.defaults
         if d.get("weight_decay") or d.get("amsgrad") or d.get("maximize"):
             raise ValueError("FusedPPO covers plain Adam")
         self._betas, self._eps = tuple(d["betas"]), float(d["eps"])
         self._stack_layout()
         # Adam's state for the stacked vector, stepped by torch's fused CPU kernel directly
-        # (Optimizer.step's hooks and bookkeeping cost ~6x the kernel here).
+        # (without Optimizer.step's hooks and bookkeeping around it).
         self._m, self._v = torch.zeros_like(self._stack), torch.zeros_like(self._stack)
         self._t = torch.zeros(())
 
@@ -329,7 +184,7 @@ class FusedPPO(LeanPPO):
                 cache.append((x, h))
                 x = fn(h) if k < len(layers) - 1 and fn is not None else h
             # the loss's elementwise part on (B,) and (B, 2) arrays: numpy views of the same
-            # memory (~1 us an op where torch's dispatch takes ~5)
+            # memory, as these small elementwise ops cost less in numpy than a torch dispatch
             mean, value = x[0].numpy(), x[1, :, 0].numpy()
             act_, adv_, ret_, old_lp_ = act.numpy(), adv.numpy(), ret.numpy(), old_lp.numpy()
             log_std = self._log_std.numpy()
@@ -338,7 +193,7 @@ class FusedPPO(LeanPPO):
             z = (act_ - mean) * inv_std                     # standardized action (B, 2)
             zz = z * z
             # ratio = exp(log_prob - old_log_prob), log_prob = -|z|^2 / 2 - sum(log_std) - c
-            ratio = np.exp(-0.5 * zz.sum(1) - old_lp_ - (ls + self._act_dim * _LOG_SQRT_2PI))
+            ratio = np.exp(-0.5 * zz.sum(1) - old_lp_ - (ls + self._act_dim * LOG_SQRT_2PI))
             surr1 = adv_ * ratio
             surr2 = adv_ * np.clip(ratio, 1 - clip_range, 1 + clip_range)
             # min(surr1, surr2) takes surr1's gradient where surr1 <= surr2; elsewhere the
@@ -385,7 +240,7 @@ class FusedPPO(LeanPPO):
         in the order of ``RolloutBuffer.get``'s permutation: one gather per epoch, and the
         advantages normalized per minibatch (SB3's rule) for all minibatches at once."""
         order = torch.from_numpy(np.random.permutation(len(table)))
-        cols = [table[order, a:b].contiguous() for a, b in _COLUMNS]
+        cols = [table[order, a:b].contiguous() for a, b in COLUMNS]
         obs, act, adv, ret, old_lp = (c.squeeze(1) if c.shape[1] == 1 else c for c in cols)
         B = self.batch_size
         advs = list(adv.split(B))
@@ -403,10 +258,10 @@ class FusedPPO(LeanPPO):
     def train(self) -> None:
         self.policy.set_training_mode(True)
         self._load_policy()     # the policy is the truth (it may have been loaded or edited)
-        self._update_learning_rate(self._opt)
-        lr = self._opt.param_groups[0]["lr"]    # the schedule's value for this update
+        self._update_learning_rate(self.policy.optimizer)   # SB3's schedule, logged as SB3 does
+        lr = self.policy.optimizer.param_groups[0]["lr"]
         clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
-        table = self._table()
+        table = rollout_table(self)
         sums, sizes = [], []
         for _ in range(self.n_epochs):
             for mb in self._minibatches(table):
@@ -425,7 +280,7 @@ class FusedPPO(LeanPPO):
         pg, vf, ent = parts.mean(0).tolist()
         p_last = parts[-1]
         loss = float(p_last[0] + self.ent_coef * p_last[2] + self.vf_coef * p_last[1])
-        self._log_update(pg, vf, ent, loss, clip_range)
+        log_update(self, pg, vf, ent, loss, clip_range)
 
     # ------------------------------------------------------------------------ the rollout
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback,
@@ -436,9 +291,8 @@ class FusedPPO(LeanPPO):
         clipped to the action space, ``env.step``, the callback's ``on_step`` (it may stop
         training), SB3's episode-info buffer, the timeout bootstrap ``r += gamma V(s_T)`` and
         GAE. What goes is the per-step tensor round trip (obs to tensor, ``Module.__call__``,
-        six small ``addmm`` and the Distribution-free heads at ~10 us of dispatch each, actions
-        back to numpy) and ``RolloutBuffer.add``'s copies: the steps are kept in arrays and
-        written into the buffer once. Both MLPs run as one float32 numpy matmul chain on views
+        six small ``addmm``, actions back to numpy) and ``RolloutBuffer.add``'s copies: the
+        steps are kept in arrays and written into the buffer once. Both MLPs run as one float32 numpy matmul chain on views
         of the update's stack (loaded from the policy after ``on_rollout_start``: the policy is
         the truth), so they round differently from torch's kernels (one reason ``fused`` nodes
         have their own cache keys); ``tests/test_fastppo.py`` checks the collected rollout
@@ -452,9 +306,9 @@ class FusedPPO(LeanPPO):
         callback.on_rollout_start()
         self._load_policy()     # the policy is the truth (a callback may just have edited it)
         stack = self._numpy_stack
-        log_std = self._params["log_std"].detach().numpy()
+        log_std = self.policy.log_std.detach().numpy()
         std = np.exp(log_std)
-        lp_const = np.float32(log_std.sum() + self._act_dim * _LOG_SQRT_2PI)
+        lp_const = np.float32(log_std.sum() + self._act_dim * LOG_SQRT_2PI)
         low, high = self.action_space.low, self.action_space.high
         n_envs = env.num_envs
         shape = (n_rollout_steps, n_envs)
@@ -509,8 +363,3 @@ class FusedPPO(LeanPPO):
                                                   "_g_log_std", "_glayers", "_pairs", "_gbuf",
                                                   "_act", "_act_fn", "_act_dim",
                                                   "_numpy_stack"]
-
-
-def flat_state(model: Any) -> torch.Tensor:
-    """All policy parameters of an SB3 model in one vector (for comparisons)."""
-    return torch.cat([p.detach().reshape(-1) for p in model.policy.parameters()])

@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from .nets import linear_layers, make_mlp, mlp_forward
 from .params import LyapunovParams, RoAParams
-from .ppo import linear_layers, mlp_forward
-from .system import sample_disc
+from .system import STATE_DIM, sample_disc
 
 
 class LyapunovNet(nn.Module):
@@ -34,13 +34,7 @@ class LyapunovNet(nn.Module):
 
     def __init__(self, hidden: tuple[int, ...], equilibrium: np.ndarray) -> None:
         super().__init__()
-        layers: list[nn.Module] = []
-        width = 2
-        for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU()]
-            width = h
-        layers += [nn.Linear(width, 1), nn.GELU()]
-        self.net = nn.Sequential(*layers)
+        self.net = make_mlp(STATE_DIM, hidden, 1, nn.ReLU, nn.GELU)
         self.register_buffer("equilibrium", torch.as_tensor(equilibrium, dtype=torch.float32))
         self._layers = linear_layers(self.net)
 
@@ -94,8 +88,8 @@ def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: f
     the ReLU layers (masks fixed, ReLU'' = 0) and GELU' of the output; its parameter gradient
     then needs GELU'' = phi (2 - z^2) and the tangents' own matrix products. The equilibrium
     row (e = 0, for the V(x_eq)^2 term) rides along as one more row of the batch. Equal to
-    autograd's double backward up to float32 rounding (``tests/test_lyapunov.py``), at a
-    fraction of its ~150 small graph nodes per step.
+    autograd's double backward up to float32 rounding (``tests/test_lyapunov.py``), without
+    building autograd's graph of small nodes at every step.
     """
     lin = [m for m in V.net if isinstance(m, nn.Linear)]
     acts = [m for m in V.net if not isinstance(m, nn.Linear)]
@@ -144,23 +138,29 @@ def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: f
     return loss, grads
 
 
+Step = Callable[[torch.Tensor, torch.Tensor], float]
+"""one optimizer step on a batch (states, velocities) -> the batch's risk before the step"""
+
+StepFactory = Callable[["LyapunovNet", LyapunovParams], Step]
+"""builds the optimizer step for a fresh net (the library's :func:`fused_step`, or another
+implementation of the same fit, e.g. the benchmark's plain PyTorch reference)"""
+
+
 def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: LyapunovParams,
-                 seed: int, plain: bool = False) -> tuple[LyapunovNet, np.ndarray]:
+                 seed: int, make_step: StepFactory | None = None
+                 ) -> tuple[LyapunovNet, np.ndarray]:
     """Train V on states x (N, 2) with closed-loop velocities xdot (N, 2).
 
     Returns the net and the mean risk of each epoch, (epochs,). Deterministic for a seed.
-    The exact Lie derivative (``derivative: autograd``) takes :func:`risk_gradient`'s written-
-    out gradient; finite differences go through autograd. Adam is PyTorch's fused kernel (one
-    call per step for all six tensors; it rounds as ``torch.optim.Adam(fused=True)``).
-    ``plain=True`` fits the plain PyTorch way instead (autograd's double backward and
-    ``torch.optim.Adam``): the benchmark's reference, the same fit up to rounding.
+    Each epoch visits the states in a fresh random order, in minibatches of ``cfg.batch_size``,
+    each one step of ``make_step(V, cfg)`` (default :func:`fused_step`).
     """
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     V = LyapunovNet(cfg.hidden, equilibrium)
     X = torch.as_tensor(x, dtype=torch.float32)
     Xd = torch.as_tensor(xdot, dtype=torch.float32)
-    step = _plain_step(V, cfg) if plain else _fused_step(V, cfg)
+    step = (make_step or fused_step)(V, cfg)
     losses = np.zeros(cfg.epochs)
     for epoch in range(cfg.epochs):
         perm = torch.randperm(len(X), generator=gen)
@@ -172,13 +172,10 @@ def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: 
     return V.eval(), losses
 
 
-Step = Callable[[torch.Tensor, torch.Tensor], float]
-"""one optimizer step on a batch (states, velocities) -> the batch's risk before the step"""
-
-
-def _fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
-    """The library's step: :func:`risk_gradient` (or autograd for finite differences) and
-    PyTorch's fused Adam kernel on all parameters at once."""
+def fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
+    """The library's step: the exact Lie derivative takes :func:`risk_gradient`'s written-out
+    gradient (finite differences go through autograd), and Adam is PyTorch's fused kernel on
+    all parameters at once (it rounds as ``torch.optim.Adam(fused=True)``)."""
     params = list(V.parameters())
     m = [torch.zeros_like(p) for p in params]
     v2 = [torch.zeros_like(p) for p in params]
@@ -198,23 +195,6 @@ def _fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
                                amsgrad=False, maximize=False)
         return float(loss)
     return step
-
-
-def _plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
-    """The step as plain PyTorch writes it: loss.backward() and torch.optim.Adam.step()."""
-    opt = torch.optim.Adam(V.parameters(), lr=cfg.learning_rate)
-
-    def step(x: torch.Tensor, xdot: torch.Tensor) -> float:
-        loss = lyapunov_risk(V, x, xdot, cfg)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        return loss.item()
-    return step
-
-
-Check = Callable[[np.ndarray], np.ndarray]
-"""states (batch, 2) -> (batch,) bool: the Lyapunov conditions V > 0 and dV < 0 hold there."""
 
 
 def lyapunov_check(V: Callable[[torch.Tensor], torch.Tensor],

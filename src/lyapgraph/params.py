@@ -75,11 +75,11 @@ class PPOParams:
     vec_env: str = _f("'numpy': one vectorized step for all envs (ours); 'dummy': SB3 "
                       "DummyVecEnv over gymnasium envs (the reference)",
                       choices=("numpy", "dummy"))
-    update: str = _f("'fused': the same PPO update with a hand-written gradient (float32 "
-                     "rounding differs; lyapgraph.fastppo.FusedPPO); 'lean': SB3's update "
-                     "without its per-call overhead, bit for bit SB3's; 'sb3': SB3's own "
-                     "PPO.train (reference)", choices=("fused", "lean", "sb3"))
-    torch_threads: int = _f("torch intra-op threads while training (1 is fastest here)", 1)
+    update: str = _f("'fused': the same PPO update written out by hand (float32 rounding "
+                     "differs; lyapgraph.fastppo.FusedPPO); 'sb3': SB3's own PPO.train "
+                     "(the paper's path)", choices=("fused", "sb3"))
+    torch_threads: int = _f("torch intra-op threads while training (the matrices are small: "
+                            "one thread per process suits them)", 1)
     early_stop: bool = _f("stop once the deterministic policy's reward has saturated "
                           "(ours; the paper trains the full budget)")
     eval_starts: int = _f("starts used to score the deterministic policy", 1)
@@ -408,7 +408,7 @@ def _check_paper_constraints(p: Params) -> None:
                           f"({ppo.n_steps * ppo.n_envs})")
     if ppo.update == "fused" and ppo.pi_arch != ppo.vf_arch:
         raise ParamsError(f"node.ppo.vf_arch: update 'fused' runs both nets as one stack and "
-                          f"needs vf_arch == pi_arch ({list(ppo.pi_arch)}); use update 'lean' "
+                          f"needs vf_arch == pi_arch ({list(ppo.pi_arch)}); use update 'sb3' "
                           f"for different widths")
     for s in p.scenarios.values():
         for i, ob in enumerate(s.obstacles):
@@ -433,9 +433,3 @@ def digest(*objs: Any) -> str:
         return o
     blob = json.dumps([plain(o) for o in objs], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def params_table(p: Any) -> list[tuple[str, Any, str]]:
-    """(field, value, doc) rows of a params dataclass, for the report's tables."""
-    return [(f.name, getattr(p, f.name), f.metadata.get("doc", ""))
-            for f in dataclasses.fields(p)]

@@ -4,7 +4,7 @@ A :class:`ControllerGraph` is the value every build returns: the accepted nodes 
 addition, each with the radius the planner trusts (the paper's ball or the sublevel ball, shrunk so
 it never reaches into an obstacle), tree parents or graph edges, and the rejected candidates.
 
-Reading of the paper (DESIGN.md): a candidate must be at least rho from *every* earlier center
+Our reading of the paper: a candidate must be at least rho from *every* earlier center
 and every rejected point, at least alpha from every obstacle center, and (for the tree always,
 for the graph after its first node) inside R_k, the union of the accepted regions. Containment is
 tested at a node's closed-loop equilibrium, the point its controller actually hands over from.
@@ -13,9 +13,8 @@ tested at a node's closed-loop equilibrium, the point its controller actually ha
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import networkx as nx
 import numpy as np
@@ -24,6 +23,13 @@ from .node import Node
 from .params import Obstacle, PlannerParams, Scenario
 
 Synth = Callable[[Sequence[Sequence[float]]], list[Node]]
+"""centers -> their nodes, in order (synthesized or loaded from the node cache)"""
+KeyOf = Callable[[Sequence[float]], str]
+"""center -> the node's cache key, recorded beside each node"""
+
+
+def _no_key(center: Sequence[float]) -> str:
+    return ""
 
 
 class PlanError(ValueError):
@@ -83,11 +89,6 @@ class ControllerGraph:
         return g
 
 
-def synthesis_seconds(node: Node) -> float:
-    """Wall seconds the node's synthesis took when it was computed (kept in node.json)."""
-    return float(sum(v for k, v in node.seconds.items() if k != "lyapunov_fits"))
-
-
 def trusted_radius(node: Node, region: str, obstacles: Sequence[Obstacle]) -> float:
     """The region radius, shrunk so the ball never reaches into an obstacle."""
     r = node.region_radius(region)
@@ -108,130 +109,185 @@ def candidate_ok(x: np.ndarray, centers: np.ndarray, blocked: np.ndarray, rho: f
     return all(math.dist(x, ob.center) >= ob.clearance for ob in obstacles)
 
 
-def coverage(ctrl: ControllerGraph, n: int) -> float:
+def coverage(graph: ControllerGraph, n: int) -> float:
     """Share of an n x n grid over the box, outside obstacles, inside some trusted ball."""
-    g = np.linspace(-ctrl.bound, ctrl.bound, n)
+    g = np.linspace(-graph.bound, graph.bound, n)
     pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
-    for ob in ctrl.obstacles:
+    for ob in graph.obstacles:
         pts = pts[np.linalg.norm(pts - np.asarray(ob.center), axis=1) > ob.radius]
-    if not ctrl.nodes:
+    if not graph.nodes:
         return 0.0
-    d = np.linalg.norm(pts[:, None] - ctrl.equilibria[None], axis=-1)
-    return float(np.mean(np.any(d < ctrl.radii[None], axis=1)))
+    d = np.linalg.norm(pts[:, None] - graph.equilibria[None], axis=-1)
+    return float(np.mean(np.any(d < graph.radii[None], axis=1)))
 
 
-def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, synth: Synth,
-         rng: np.random.Generator, key_of: Callable[[Sequence[float]], str] = lambda c: "",
-         on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
-    """Algorithm 2 (scenario.kind 'tree') or 3 ('graph'), with synthesis in batches.
+@dataclass
+class CandidateStream:
+    """The candidate draws Algorithms 2 and 3 share: uniform in the box, filtered by eq. pcond.
 
-    Each round draws up to ``planner.batch`` valid candidates (mutually >= rho apart), synthesizes
-    them together, then accepts them in draw order; the outcome depends on the seed and the batch
-    size only. A tree stops as soon as its start is covered (later nodes of that round are
-    dropped, though cached); a graph stops at full grid coverage or after ``stall_samples``
-    draws in a row found no valid candidate, then adds one node per query goal.
-    """
-    t0 = time.perf_counter()
-    tree = scenario.kind == "tree"
-    ctrl = ControllerGraph(scenario.kind, bound, scenario.obstacles, region, [], [], {}, [])
-    start = np.asarray(scenario.queries[0].starts[0]) if tree else None
+    Counts what the stopping rules need: draws so far, draws in a row that found no valid
+    candidate (``stall``), and nodes synthesized."""
 
-    def accept(node: Node, parent: int | None) -> None:
-        ctrl.nodes.append(node)
-        ctrl.parents.append(parent)
-        ctrl.keys.append(key_of(node.center))
+    rng: np.random.Generator
+    planner: PlannerParams
+    draws: int = 0
+    stall: int = 0
+    synthesized: int = 0
 
-    if tree:
-        goal = scenario.queries[0].goal
-        (root,) = synth([goal])
-        if not root.accepted:
-            raise PlanError(f"the goal node at {list(goal)} was rejected (eta {root.radius})")
-        accept(root, None)
-        ctrl.goals[tuple(goal)] = 0
-    draws = stall = synthesized = 0
-    done = tree and len(ctrl.containing(start)) > 0
-    while not done and draws < planner.max_samples and synthesized < planner.max_nodes:
+    def open(self) -> bool:
+        """Budget left: fewer than max_samples draws and max_nodes syntheses so far."""
+        return (self.draws < self.planner.max_samples
+                and self.synthesized < self.planner.max_nodes)
+
+    def round(self, graph: ControllerGraph, need_rk: bool, stop_on_stall: bool
+              ) -> list[np.ndarray]:
+        """Up to ``planner.batch`` valid candidates, mutually >= rho apart, in draw order.
+
+        ``need_rk``: each must lie in R_k (the tree always, the graph after its first node);
+        without it the first valid candidate ends the round. ``stop_on_stall``: the round also
+        ends after ``stall_samples`` fruitless draws in a row (the graph's stopping rule)."""
+        p = self.planner
         batch: list[np.ndarray] = []
-        blocked = np.array([r["center"] for r in ctrl.rejected]).reshape(-1, 2)
-        limit = min(planner.batch, planner.max_nodes - synthesized)
-        while len(batch) < limit and draws < planner.max_samples:
-            x = rng.uniform(-bound, bound, size=2)
-            draws += 1
-            need_rk = tree or len(ctrl.nodes) > 0
-            ok = candidate_ok(x, np.vstack([ctrl.centers] + batch) if batch else ctrl.centers,
-                              blocked, planner.rho, bound, scenario.obstacles)
-            if ok and (not need_rk or len(ctrl.containing(x)) > 0):
+        blocked = np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
+        limit = min(p.batch, p.max_nodes - self.synthesized)
+        while len(batch) < limit and self.draws < p.max_samples:
+            x = self.rng.uniform(-graph.bound, graph.bound, size=2)
+            self.draws += 1
+            ok = candidate_ok(x, np.vstack([graph.centers] + batch) if batch else graph.centers,
+                              blocked, p.rho, graph.bound, graph.obstacles)
+            if ok and (not need_rk or len(graph.containing(x)) > 0):
                 batch.append(x[None])
-                stall = 0
+                self.stall = 0
             else:
-                stall += 1
+                self.stall += 1
             if not need_rk and batch:
-                break   # the graph's first node: nothing to hand over to yet
-            if not tree and stall >= planner.stall_samples:
                 break
-        if not batch:
-            break
-        nodes = synth([b[0] for b in batch])
-        synthesized += len(nodes)
-        for x, node in zip(batch, nodes):
+            if stop_on_stall and self.stall >= p.stall_samples:
+                break
+        return [b[0] for b in batch]
+
+    def synthesize(self, graph: ControllerGraph, candidates: Sequence[np.ndarray],
+                   synth: Synth) -> Iterator[tuple[Node, np.ndarray]]:
+        """Synthesize a round together, then yield its admissible nodes in draw order with the
+        ids of the nodes whose regions hold their equilibria (their possible parents). A node
+        with eta <= eta_lb, or whose equilibrium lies outside R_k, is recorded as rejected.
+        Lazy: a node yielded and accepted counts for the containment of the next."""
+        nodes = synth(candidates)
+        self.synthesized += len(nodes)
+        for node in nodes:
             if not node.accepted:
-                ctrl.rejected.append({"center": node.center, "radius": node.radius,
-                                      "reason": "eta <= eta_lb",
-                                      "seconds": synthesis_seconds(node)})
+                graph.rejected.append(_rejection(node, "eta <= eta_lb"))
                 continue
-            holders = ctrl.containing(node.equilibrium)
-            if ctrl.nodes and len(holders) == 0:
-                ctrl.rejected.append({"center": node.center, "radius": node.radius,
-                                      "reason": "equilibrium outside R_k",
-                                      "seconds": synthesis_seconds(node)})
+            holders = graph.containing(node.equilibrium)
+            if graph.nodes and len(holders) == 0:
+                graph.rejected.append(_rejection(node, "equilibrium outside R_k"))
                 continue
-            parent = None
-            if tree:   # the closest node whose ball holds the new node (Algorithm 2)
-                d = np.linalg.norm(ctrl.equilibria[holders] - node.equilibrium, axis=1)
-                parent = int(holders[np.argmin(d)])
-            accept(node, parent)
-            if tree and len(ctrl.containing(start)) > 0:
+            yield node, holders
+
+
+def _rejection(node: Node, reason: str) -> dict:
+    return {"center": node.center, "radius": node.radius, "reason": reason,
+            "seconds": node.synthesis_seconds}
+
+
+def _accept(graph: ControllerGraph, node: Node, parent: int | None, key_of: KeyOf) -> int:
+    graph.nodes.append(node)
+    graph.parents.append(parent)
+    graph.keys.append(key_of(node.center))
+    return len(graph.nodes) - 1
+
+
+def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerParams,
+              synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
+              on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
+    """Algorithm 2 (TPC): a tree rooted at the goal, grown until it holds the start.
+
+    Each round draws up to ``planner.batch`` candidates, synthesizes them together, then
+    accepts them in draw order, each with the closest node whose region holds its equilibrium
+    as parent; the outcome depends on the seed and the batch size only. The build stops as
+    soon as the start is covered (later nodes of that round are dropped, though cached)."""
+    graph = ControllerGraph("tree", bound, scenario.obstacles, region, [], [], {}, [])
+    start = np.asarray(scenario.queries[0].starts[0])
+    goal = scenario.queries[0].goal
+    (root,) = synth([goal])
+    if not root.accepted:
+        raise PlanError(f"the goal node at {list(goal)} was rejected (eta {root.radius})")
+    graph.goals[tuple(goal)] = _accept(graph, root, None, key_of)
+    draws = CandidateStream(rng, planner)
+    done = len(graph.containing(start)) > 0
+    while not done and draws.open():
+        candidates = draws.round(graph, need_rk=True, stop_on_stall=False)
+        if not candidates:
+            break
+        for node, holders in draws.synthesize(graph, candidates, synth):
+            d = np.linalg.norm(graph.equilibria[holders] - node.equilibrium, axis=1)
+            _accept(graph, node, int(holders[np.argmin(d)]), key_of)
+            if len(graph.containing(start)) > 0:
                 done = True
                 break
         if on_round:
-            on_round(ctrl)
-        if not tree and coverage(ctrl, planner.coverage_grid) >= 1.0:
-            done = True
-        if not tree and stall >= planner.stall_samples:
-            break
-    if tree and not done:
+            on_round(graph)
+    if not done:
         raise PlanError(f"the tree did not reach the start {list(start)} within "
                         f"{planner.max_samples} draws / {planner.max_nodes} nodes")
-    covered = coverage(ctrl, planner.coverage_grid)
-    ctrl.info.update(draws=draws, synthesized=synthesized + (1 if tree else 0),
-                     coverage=covered,
-                     stopped_by=("start covered" if tree else
-                                 "full coverage" if covered >= 1
-                                 else "stall" if stall >= planner.stall_samples else "budget"))
-    if not tree:
-        for q in scenario.queries:
-            add_goal(ctrl, q.goal, synth, key_of)
-    ctrl.info["build_seconds"] = time.perf_counter() - t0
-    return ctrl
+    graph.info.update(draws=draws.draws, synthesized=draws.synthesized + 1,
+                      coverage=coverage(graph, planner.coverage_grid), stopped_by="start covered")
+    return graph
 
 
-def add_goal(ctrl: ControllerGraph, goal: Sequence[float], synth: Synth,
-             key_of: Callable[[Sequence[float]], str] = lambda c: "") -> int:
+def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerParams,
+               synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
+               on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
+    """Algorithm 3 (GPC): nodes until the box is covered, then one node per query goal.
+
+    Rounds as in :func:`grow_tree`; the first node needs no R_k, every later one does. The
+    graph stops at full grid coverage, after ``stall_samples`` draws in a row found no valid
+    candidate, or when the budget is spent."""
+    graph = ControllerGraph("graph", bound, scenario.obstacles, region, [], [], {}, [])
+    draws = CandidateStream(rng, planner)
+    done = False
+    while not done and draws.open():
+        candidates = draws.round(graph, need_rk=len(graph.nodes) > 0, stop_on_stall=True)
+        if not candidates:
+            break
+        for node, _ in draws.synthesize(graph, candidates, synth):
+            _accept(graph, node, None, key_of)
+        if on_round:
+            on_round(graph)
+        done = coverage(graph, planner.coverage_grid) >= 1.0
+        if draws.stall >= planner.stall_samples:
+            break
+    covered = coverage(graph, planner.coverage_grid)
+    graph.info.update(draws=draws.draws, synthesized=draws.synthesized, coverage=covered,
+                      stopped_by=("full coverage" if covered >= 1 else "stall"
+                                  if draws.stall >= planner.stall_samples else "budget"))
+    for q in scenario.queries:
+        add_goal(graph, q.goal, synth, key_of)
+    return graph
+
+
+def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, synth: Synth,
+         rng: np.random.Generator, key_of: KeyOf = _no_key,
+         on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
+    """:func:`grow_tree` or :func:`grow_graph`, by the scenario's kind."""
+    grower = grow_tree if scenario.kind == "tree" else grow_graph
+    return grower(scenario, bound, region, planner, synth, rng, key_of, on_round)
+
+
+def add_goal(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
+             key_of: KeyOf = _no_key) -> int:
     """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id."""
     g = (float(goal[0]), float(goal[1]))
-    if g in ctrl.goals:
-        return ctrl.goals[g]
+    if g in graph.goals:
+        return graph.goals[g]
     (node,) = synth([g])
     if not node.accepted:
         raise PlanError(f"the goal node at {list(g)} was rejected (eta {node.radius})")
-    ctrl.nodes.append(node)
-    ctrl.parents.append(None)
-    ctrl.keys.append(key_of(node.center))
-    ctrl.goals[g] = len(ctrl.nodes) - 1
-    return ctrl.goals[g]
+    graph.goals[g] = _accept(graph, node, None, key_of)
+    return graph.goals[g]
 
 
-def plan(ctrl: ControllerGraph, start: Sequence[float], goal: Sequence[float],
+def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
          weight: str = "distance") -> list[int]:
     """Node ids from the start's node to the goal's node.
 
@@ -239,23 +295,23 @@ def plan(ctrl: ControllerGraph, start: Sequence[float], goal: Sequence[float],
     (networkx) from a virtual source joined to every node whose ball holds the start.
     """
     s = np.asarray(start, dtype=np.float64)
-    holders = ctrl.containing(s)
+    holders = graph.containing(s)
     if len(holders) == 0:
         raise PlanError(f"start {list(s)} is outside the covered region R_k")
     g = (float(goal[0]), float(goal[1]))
-    if g not in ctrl.goals:
+    if g not in graph.goals:
         raise PlanError(f"goal {list(g)} has no node (add one with add_goal)")
-    target = ctrl.goals[g]
-    if ctrl.kind == "tree":
-        d = np.linalg.norm(ctrl.equilibria[holders] - s, axis=1)
+    target = graph.goals[g]
+    if graph.kind == "tree":
+        d = np.linalg.norm(graph.equilibria[holders] - s, axis=1)
         path = [int(holders[np.argmin(d)])]
-        while ctrl.parents[path[-1]] is not None:
-            path.append(int(ctrl.parents[path[-1]]))
+        while graph.parents[path[-1]] is not None:
+            path.append(int(graph.parents[path[-1]]))
         if path[-1] != target:
             raise PlanError("the tree's root is not this goal")
         return path
-    dg = ctrl.digraph(weight)
-    eq = ctrl.equilibria
+    dg = graph.digraph(weight)
+    eq = graph.equilibria
     for i in holders:
         dg.add_edge("start", int(i), weight=float(np.linalg.norm(eq[i] - s))
                     if weight == "distance" else 1.0)

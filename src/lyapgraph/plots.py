@@ -80,9 +80,9 @@ def plot_bound(ax: Axes, bound: float) -> list[Any]:
     return [r]
 
 
-def plot_obstacles(ax: Axes, ctrl: ControllerGraph) -> list[Any]:
+def plot_obstacles(ax: Axes, graph: ControllerGraph) -> list[Any]:
     arts: list[Any] = []
-    for ob in ctrl.obstacles:
+    for ob in graph.obstacles:
         arts.append(ax.add_patch(Circle(ob.center, ob.radius, color="tab:red", alpha=0.6,
                                         lw=0)))
         arts.append(ax.add_patch(Circle(ob.center, ob.clearance, fill=False, ec="k", ls="--",
@@ -90,33 +90,33 @@ def plot_obstacles(ax: Axes, ctrl: ControllerGraph) -> list[Any]:
     return arts
 
 
-def plot_regions(ax: Axes, ctrl: ControllerGraph, ids: Sequence[int]) -> list[Any]:
+def plot_regions(ax: Axes, graph: ControllerGraph, ids: Sequence[int]) -> list[Any]:
     """Shaded node regions, the dashed outline of their union R_k, and the centers."""
     arts: list[Any] = []
-    eq, r = ctrl.equilibria, ctrl.radii
+    eq, r = graph.equilibria, graph.radii
     for i in ids:
         arts.append(ax.add_patch(Circle(eq[i], r[i], color=BLUE, alpha=0.12, lw=0)))
     if len(ids):
-        g = np.linspace(-ctrl.bound * 1.5, ctrl.bound * 1.5, 301)
+        g = np.linspace(-graph.bound * 1.5, graph.bound * 1.5, 301)
         X, Y = np.meshgrid(g, g)
         P = np.stack([X.ravel(), Y.ravel()], -1)
         ii = np.asarray(ids)
         d = np.min(np.linalg.norm(P[:, None] - eq[ii][None], axis=-1) - r[ii][None], axis=1)
         arts.append(ax.contour(X, Y, d.reshape(X.shape), levels=[0.0], colors=BLUE,
                                linestyles="--", linewidths=1.0))
-        c = ctrl.centers[ii]
+        c = graph.centers[ii]
         arts.append(ax.plot(c[:, 0], c[:, 1], "o", color=BLUE, ms=3.5, zorder=4)[0])
     return arts
 
 
-def plot_edges(ax: Axes, ctrl: ControllerGraph, ids: Sequence[int], arrows: bool = False,
+def plot_edges(ax: Axes, graph: ControllerGraph, ids: Sequence[int], arrows: bool = False,
                highlight: Sequence[int] = ()) -> list[Any]:
     """Black tree/graph edges among ``ids``; the node path ``highlight`` drawn thick."""
     keep = set(ids)
-    eq = ctrl.equilibria
+    eq = graph.equilibria
     arts: list[Any] = []
     hl = set(zip(highlight[:-1], highlight[1:]))
-    for j, i in ctrl.edges():
+    for j, i in graph.edges():
         if j in keep and i in keep:
             on = (j, i) in hl
             if arrows:
@@ -140,10 +140,10 @@ def plot_points(ax: Axes, goal: Sequence[float] | None, starts: Sequence[Sequenc
     return arts
 
 
-def plot_path(ax: Axes, ctrl: ControllerGraph, path: Sequence[int], color: str = "k"
+def plot_path(ax: Axes, graph: ControllerGraph, path: Sequence[int], color: str = "k"
               ) -> list[Any]:
     """A planned node path as a thick line through the equilibria, in the start's color."""
-    eq = ctrl.equilibria[list(path)]
+    eq = graph.equilibria[list(path)]
     return ax.plot(eq[:, 0], eq[:, 1], "-", color=color, lw=3.0, alpha=0.45, zorder=3)
 
 
@@ -152,18 +152,18 @@ def plot_trajectory(ax: Axes, tr: Trajectory, color: str = "tab:green") -> list[
     return [line]
 
 
-def plot_controller(ax: Axes, ctrl: ControllerGraph, upto: int | None = None,
+def plot_controller(ax: Axes, graph: ControllerGraph, upto: int | None = None,
                     path: Sequence[int] | None = None, arrows: bool = False,
                     goal: Sequence[float] | None = None, starts: Sequence[Sequence[float]] = (),
                     title: str = "") -> list[Any]:
     """A snapshot of the first ``upto`` nodes (all by default). With ``path``, only the path's
     nodes and edges are drawn for a tree (pruned), or the path is highlighted on a graph."""
-    n = len(ctrl.nodes) if upto is None else min(upto, len(ctrl.nodes))
+    n = len(graph.nodes) if upto is None else min(upto, len(graph.nodes))
     ids = list(range(n))
-    if path is not None and ctrl.kind == "tree":
+    if path is not None and graph.kind == "tree":
         ids = list(path)
-    arts = plot_bound(ax, ctrl.bound) + plot_obstacles(ax, ctrl) + plot_regions(ax, ctrl, ids)
-    arts += plot_edges(ax, ctrl, ids, arrows, highlight=path or ())
+    arts = plot_bound(ax, graph.bound) + plot_obstacles(ax, graph) + plot_regions(ax, graph, ids)
+    arts += plot_edges(ax, graph, ids, arrows, highlight=path or ())
     arts += plot_points(ax, goal, starts)
     ax.set_title(title)
     return arts

@@ -2,115 +2,39 @@
 
 Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
 :class:`~lyapgraph.params.PPOParams`. Three switches are ours and documented there: the
-vectorized env (``vec_env: numpy``), the PPO update (``update: lean``, SB3's bit for bit
-without its overhead; ``fused``, a hand-written gradient) and a saturation stop
-(``early_stop``) that ends training once the *deterministic* policy's episode return has
-stopped improving. The per-update mean episode reward (the stochastic policy SB3 trains, as
-the paper plots) and the deterministic score are both kept.
+vectorized env (``vec_env: numpy``), the PPO update (``update: sb3``, SB3's own; ``fused``, the
+same update written out in :mod:`lyapgraph.fastppo`) and a saturation stop (``early_stop``)
+that ends training once the *deterministic* policy's episode return has stopped improving.
+The per-update mean episode reward (the stochastic policy SB3 trains, as the paper plots) and
+the deterministic score are both kept.
 """
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, Protocol, Sequence
+from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 
 import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 from torch import nn
-from torch.nn import functional as F
 
 from . import system
 from .envs import NodeEnv, NodeVecEnv, control_from_action, reward
+from .nets import ACTIVATIONS, linear_layers, make_actor, mlp_forward, numpy_layers, numpy_mlp
 from .params import EnvParams, PPOParams, SystemParams
 
 if TYPE_CHECKING:   # SB3 is imported lazily: importing the library stays cheap
     from stable_baselines3 import PPO
 
-FUSED_REVISION = 2   # bump when ``update: fused`` rounds differently (2: numpy rollout forward)
-
-ACTIVATIONS: dict[str, type[nn.Module]] = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU,
-                                           "tanh": nn.Tanh}
+FUSED_REVISION = 2   # part of a fused node's cache key: bump when lyapgraph.fastppo rounds
+                     # differently (2: its rollout forward in numpy)
 
 
 class Controller(Protocol):
     """Anything mapping states (batch, 2) to controls (batch, 2)."""
 
     def __call__(self, x: np.ndarray) -> np.ndarray: ...
-
-
-def make_actor(arch: Sequence[int], activation: str) -> nn.Sequential:
-    """The policy mean network n-arch-m, laid out as SB3's MlpExtractor + action_net."""
-    layers: list[nn.Module] = []
-    width = 2
-    for h in arch:
-        layers += [nn.Linear(width, h), ACTIVATIONS[activation]()]
-        width = h
-    layers.append(nn.Linear(width, 2))
-    return nn.Sequential(*layers)
-
-
-def activation_fn(module: nn.Module) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The functional form of an activation module (the same kernel, no Module call)."""
-    if isinstance(module, nn.LeakyReLU):
-        return functools.partial(F.leaky_relu, negative_slope=module.negative_slope)
-    if isinstance(module, nn.ReLU):
-        return F.relu
-    if isinstance(module, nn.Tanh):
-        return torch.tanh
-    if isinstance(module, nn.GELU):
-        return functools.partial(F.gelu, approximate=module.approximate)
-    raise ValueError(f"no functional form for {type(module).__name__}")
-
-
-def linear_layers(seq: nn.Sequential) -> list[tuple[torch.Tensor, torch.Tensor, Any]]:
-    """[(W, b, activation or None)] of an MLP of Linear and activation modules."""
-    mods = list(seq)
-    return [(m.weight, m.bias, activation_fn(mods[i + 1]) if i + 1 < len(mods) else None)
-            for i, m in enumerate(mods) if isinstance(m, nn.Linear)]
-
-
-def mlp_forward(x: torch.Tensor, layers: list[tuple[torch.Tensor, torch.Tensor, Any]]
-                ) -> torch.Tensor:
-    """``seq(x)`` for a 2-D batch, bit for bit: ``F.linear`` is ``addmm(b, x, W.t())`` there."""
-    for W, b, act in layers:
-        x = torch.addmm(b, x, W.t())
-        if act is not None:
-            x = act(x)
-    return x
-
-
-def numpy_activation(fn: Any) -> Callable[[np.ndarray], np.ndarray]:
-    """The numpy form of one of :func:`activation_fn`'s activations (float32 stays float32)."""
-    if isinstance(fn, functools.partial) and fn.func is F.leaky_relu:
-        slope = np.float32(fn.keywords["negative_slope"])
-        if not 0 <= slope <= 1:
-            raise ValueError(f"leaky_relu slope {slope} outside [0, 1]")
-        return lambda h: np.maximum(h, slope * h)      # = leaky_relu for 0 <= slope <= 1
-    if fn is F.relu:
-        return lambda h: np.maximum(h, np.float32(0))
-    if fn is torch.tanh:
-        return np.tanh
-    raise ValueError(f"no numpy form for {fn}")
-
-
-def numpy_layers(layers: list[tuple[torch.Tensor, torch.Tensor, Any]]
-                 ) -> list[tuple[np.ndarray, np.ndarray, Any]]:
-    """:func:`linear_layers` as numpy views (W.T, b, activation) of the same parameters:
-    in-place updates of the tensors show through (a copy or unpickled model needs new
-    views)."""
-    return [(W.detach().numpy().T, b.detach().numpy(),
-             numpy_activation(act) if act is not None else None) for W, b, act in layers]
-
-
-def numpy_mlp(x: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray, Any]]) -> np.ndarray:
-    """:func:`mlp_forward` in float32 numpy: the same function, numpy's rounding."""
-    for Wt, b, act in layers:
-        x = x @ Wt + b
-        if act is not None:
-            x = act(x)
-    return x
 
 
 class PolicyController:
@@ -153,13 +77,13 @@ class TrainingCurve:
     stopped_early: bool
 
 
-def rollout_return(ctrl: Controller, starts: np.ndarray, target: np.ndarray, sys: SystemParams,
+def rollout_return(policy: Controller, starts: np.ndarray, target: np.ndarray, sys: SystemParams,
                    env: EnvParams) -> np.ndarray:
-    """Undiscounted episode return of ``ctrl`` from each start, as the env scores it. -> (B,)"""
+    """Undiscounted episode return of ``policy`` from each start, as the env scores it. -> (B,)"""
     x = starts.copy()
     total = np.zeros(len(x))
     for _ in range(env.episode_steps):
-        u = ctrl(x)
+        u = policy(x)
         total += reward(x, u, target, env)
         x = system.step(x, u, sys)
     return total
@@ -187,9 +111,9 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
         venv = DummyVecEnv([lambda: NodeEnv(tgt, sys, env) for _ in range(cfg.n_envs)])
     venv = VecMonitor(venv)
     algo: type[PPO] = PPO
-    if cfg.update != "sb3":
-        from .fastppo import FusedPPO, LeanPPO
-        algo = FusedPPO if cfg.update == "fused" else LeanPPO
+    if cfg.update == "fused":
+        from .fastppo import FusedPPO
+        algo = FusedPPO
     model = algo("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
                 batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
                 gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
@@ -254,12 +178,11 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
 
     cb = _Curve()
     # numpy's BLAS (the fused rollouts and scoring) gets the same thread budget as torch: its
-    # default of one thread per core stalls next to another training process (measured: the
-    # 64-start scoring 5.5 s a node beside a second worker, 1.4 s with one thread)
+    # default of one thread per core oversubscribes the machine when nodes train side by side
     with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
         model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
     venv.close()
-    ctrl = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
+    policy = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
     curve = TrainingCurve(np.asarray(cb.t), np.asarray(cb.r), np.asarray(cb.et),
                           np.asarray(cb.er), cb.stop)
-    return model, ctrl, curve
+    return model, policy, curve

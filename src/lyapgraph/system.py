@@ -1,10 +1,19 @@
 """The paper's system: x' = grad h(x) + sat(u), in one batched function (eq. system, eq. h).
 
-Every part of the project (the gymnasium env, the vectorized env, the Lyapunov fit, the radius
-check, closed-loop execution, the figures) calls :func:`drift` / :func:`step` below on arrays of
-shape (batch, 2). Both accept numpy arrays or torch tensors and return the same kind.
+This module is the one place the dynamics live. Every part of the project (the gymnasium env,
+the vectorized env, the Lyapunov fit, the radius check, closed-loop execution, the figures)
+calls :func:`drift` / :func:`step` below on arrays of shape (batch, STATE_DIM); both accept
+numpy arrays or torch tensors and return the same kind. What a system provides is:
 
-The paper prints the Gaussian exponent without its minus sign; a Gaussian needs it (DESIGN.md).
+- ``STATE_DIM`` and the box ``[-bound, bound]^n`` (``SystemParams.bound``);
+- :func:`drift` f(x) (and :func:`potential` h for the paper's figure);
+- :func:`velocity` / :func:`step`: f + sat(u) and one explicit Euler step of ``dt``;
+- :func:`drift_bounds`: an enclosure of f over boxes, for proofs over regions.
+
+Another system replaces the drift section and its parameters; the rest of the kit is written
+against the functions above.
+
+The paper prints the Gaussian exponent without its minus sign; a Gaussian needs it.
 """
 
 from __future__ import annotations
@@ -17,6 +26,8 @@ import numpy as np
 from .params import Obstacle, SystemParams
 
 Array = TypeVar("Array")  # np.ndarray or torch.Tensor, returned as given
+
+STATE_DIM = 2   # the state and the control have this many components
 
 
 def _ns(x: Any) -> Any:
@@ -65,6 +76,34 @@ def drift(x: Array, sys: SystemParams) -> Array:
     return -(g[..., None] * d).sum(1)
 
 
+def drift_bounds(lo: np.ndarray, hi: np.ndarray, sys: SystemParams
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of f over each box [lo, hi]: for every x in the box,
+    f_lo <= f(x) <= f_hi componentwise.  lo, hi: (batch, 2) -> two (batch, 2) arrays.
+
+    Each bump contributes c_i e_i(x) d(x), d = x - m_i, c_i = -a_i / s_i^2 and
+    e_i = exp(-|d|^2 / (2 s_i^2)) in (0, 1]; interval arithmetic on d, |d|^2 and the monotone
+    exp encloses every factor, and the product of intervals encloses the product. The result
+    is widened by a few ulps of its terms' magnitudes for float64 rounding."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    a, m, s, two_s2, s2 = _gaussians(sys.gaussians)
+    d_lo = lo[:, None, :] - m[None]                          # (batch, G, 2)
+    d_hi = hi[:, None, :] - m[None]
+    # |d_j|^2 over [d_lo, d_hi]: 0 if the interval holds 0, else the nearer end squared
+    sq_min = np.where((d_lo <= 0) & (d_hi >= 0), 0.0, np.minimum(d_lo ** 2, d_hi ** 2))
+    sq_max = np.maximum(d_lo ** 2, d_hi ** 2)
+    e_lo = np.exp(-sq_max.sum(-1) / two_s2)[..., None]       # (batch, G, 1)
+    e_hi = np.exp(-sq_min.sum(-1) / two_s2)[..., None]
+    # e > 0, so e * d ranges over [min(e_lo d_lo, e_hi d_lo), max(e_lo d_hi, e_hi d_hi)]
+    p_lo = np.minimum(e_lo * d_lo, e_hi * d_lo)
+    p_hi = np.maximum(e_lo * d_hi, e_hi * d_hi)
+    c = (-a / s2)[None, :, None]
+    q_lo, q_hi = np.where(c >= 0, c * p_lo, c * p_hi), np.where(c >= 0, c * p_hi, c * p_lo)
+    # a few ulps of every term (exp, products and sums each round once)
+    pad = 1e-12 * (np.abs(q_lo) + np.abs(q_hi)).sum(1) + 1e-300
+    return q_lo.sum(1) - pad, q_hi.sum(1) + pad
+
+
 def saturate(u: Array, sys: SystemParams) -> Array:
     """Clip each control component to [-u_max, u_max]."""
     return _ns(u).clip(u, -sys.u_max, sys.u_max)
@@ -83,11 +122,6 @@ def step(x: Array, u: Array, sys: SystemParams) -> Array:
 def normalize(x: Array, sys: SystemParams) -> Array:
     """Map the box [-bound, bound]^2 to [-1, 1]^2 (the policy's observation)."""
     return x / sys.bound
-
-
-def in_box(x: np.ndarray, bound: float) -> np.ndarray:
-    """(batch, 2) -> (batch,) bool: inside [-bound, bound]^2."""
-    return np.all(np.abs(x) <= bound, axis=-1)
 
 
 def obstacle_distance(x: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:

@@ -1,0 +1,203 @@
+"""The kit's workflows as functions returning values: build a scenario, run a query, audit.
+
+Each takes validated :class:`~lyapgraph.params.Params` and returns a value (:class:`Build`,
+:class:`QueryResult`, :class:`~lyapgraph.audit.AuditResult`); nothing here writes a file except
+the node cache the synthesizer keeps. :mod:`lyapgraph.artifacts` writes and reads the results;
+the CLI and the notebooks call the same functions.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import networkx as nx
+import numpy as np
+
+from .audit import AuditResult, audit
+from .execute import Trajectory, simulate
+from .node import Node
+from .params import ExecutionParams, Params, SystemParams, check_point_free
+from .planner import ControllerGraph, PlanError, add_goal, grow, plan
+from .synth import Synthesizer
+
+
+class WorkflowError(ValueError):
+    """A request the workflow cannot serve (unknown scenario, a tree asked for another goal)."""
+
+
+@dataclass(frozen=True)
+class QueryResult:
+    """One planned and simulated query. ``error`` says why it could not be planned; then the
+    trajectory is the start alone and ``path`` is empty."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    trajectory: Trajectory
+    plan_seconds: float
+    simulate_seconds: float
+    error: str | None = None
+
+    @property
+    def path(self) -> tuple[int, ...]:
+        return self.trajectory.path
+
+    @property
+    def reached(self) -> bool:
+        return self.trajectory.reached
+
+
+@dataclass(frozen=True)
+class Build:
+    """A built scenario: the controller, its queries run, and the metrics of both."""
+
+    scenario: str
+    graph: ControllerGraph
+    runs: list[QueryResult]
+    metrics: dict[str, Any]
+
+
+def _unplanned(start: Sequence[float]) -> Trajectory:
+    return Trajectory(np.zeros(1), np.asarray([start], dtype=np.float64).reshape(1, 2),
+                      np.zeros((1, 2)), np.array([-1]), (), False, False, float("nan"))
+
+
+def run_queries(graph: ControllerGraph, sys: SystemParams, ex: ExecutionParams, weight: str,
+                queries: Sequence[tuple[Sequence[float], Sequence[float]]]
+                ) -> list[QueryResult]:
+    """Plan and simulate (start, goal) pairs on a built controller, one result per query.
+
+    A query that cannot be planned is recorded with its error, not raised: a build reports
+    every query of its scenario."""
+    out = []
+    for start, goal in queries:
+        s, g = (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
+        t0 = time.perf_counter()
+        try:
+            path = plan(graph, start, goal, weight)
+        except PlanError as err:
+            out.append(QueryResult(s, g, _unplanned(start), time.perf_counter() - t0, 0.0,
+                                   str(err)))
+            continue
+        t_plan = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        tr = simulate(path, graph.nodes, start, goal, sys, ex, graph.obstacles)
+        out.append(QueryResult(s, g, tr, t_plan, time.perf_counter() - t0))
+    return out
+
+
+def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str, Any]:
+    """The metrics of a build: sizes, coverage, costs, connectivity, per-query results."""
+    dg = graph.digraph()
+    node_seconds = [n.synthesis_seconds for n in graph.nodes]
+    base = [i for i in range(len(graph.nodes)) if i not in graph.goals.values()] \
+        if graph.kind == "graph" else list(range(len(graph.nodes)))
+    return {
+        "kind": graph.kind, "nodes": len(graph.nodes),
+        "nodes_before_goals": len(base), "rejected": len(graph.rejected),
+        "synthesized": graph.info.get("synthesized"), "draws": graph.info.get("draws"),
+        "coverage": graph.info.get("coverage"), "stopped_by": graph.info.get("stopped_by"),
+        "build_seconds": graph.info.get("build_seconds"),
+        "edges": len(graph.edges()),
+        "strongly_connected": bool(nx.is_strongly_connected(dg)) if len(dg) else False,
+        "queries": [{"start": list(r.start), "goal": list(r.goal), "path_nodes": len(r.path),
+                     "reached": r.reached, "collided": r.trajectory.collided,
+                     "goal_error": r.trajectory.goal_error, "plan_ms": 1e3 * r.plan_seconds,
+                     "simulate_ms": 1e3 * r.simulate_seconds,
+                     **({"error": r.error} if r.error is not None else {})} for r in runs],
+        # compute cost of the controller, whether or not its nodes came from the cache:
+        "synthesis_seconds": float(sum(node_seconds)
+                                   + sum(r.get("seconds", 0.0) for r in graph.rejected)),
+        "node_seconds_mean": float(np.mean(node_seconds)),
+        "new_goal_seconds": (float(np.mean([node_seconds[i] for i in graph.goals.values()]))
+                             if graph.kind == "graph" else None),
+        "all_reached": all(r.reached for r in runs),
+        "any_collided": any(r.trajectory.collided for r in runs),
+    }
+
+
+def _scenario(p: Params, name: str | None) -> Any:
+    if name not in p.scenarios:
+        raise WorkflowError(f"unknown scenario {name!r} (params has: {', '.join(p.scenarios)})")
+    return p.scenarios[name]
+
+
+def build(p: Params, scenario: str, cache_dir: Path,
+          on_node: Callable[[Node], None] | None = None,
+          on_round: Callable[[ControllerGraph], None] | None = None) -> Build:
+    """Grow a scenario's tree or graph (nodes from the cache in ``cache_dir`` where they are
+    there, synthesized into it where not), then run the scenario's queries on it.
+
+    ``on_node`` is called for every node a round needs, ``on_round`` after every round."""
+    sc = _scenario(p, scenario)
+    synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node)
+    t0 = time.perf_counter()
+    try:
+        graph = grow(sc, p.system.bound, p.planner.region, p.planner, synth,
+                     np.random.default_rng(sc.seed), synth.key, on_round)
+    finally:
+        synth.close()
+    graph.info.update(build_seconds=time.perf_counter() - t0, computed_nodes=synth.computed,
+                      scenario=sc.name)
+    runs = run_queries(graph, p.system, p.execution, p.planner.edge_weight,
+                       [(s, q.goal) for q in sc.queries for s in q.starts])
+    return Build(sc.name, graph, runs, metrics_of(graph, runs))
+
+
+def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Sequence[float],
+          cache_dir: Path, on_new_goal: Callable[[tuple[float, float]], None] | None = None
+          ) -> tuple[QueryResult, bool]:
+    """Plan and simulate one query; on a graph, a goal without a node first gets one
+    (synthesized into, or loaded from, ``cache_dir``). -> (result, whether a goal node was
+    added to ``graph``). Raises PlanError when the query cannot be planned; the caller keeps
+    ``graph`` only when it can."""
+    check_point_free(start, graph.bound, graph.obstacles, "start")
+    check_point_free(goal, graph.bound, graph.obstacles, "goal")
+    g = (float(goal[0]), float(goal[1]))
+    added = g not in graph.goals
+    if added:
+        if graph.kind == "tree":
+            raise WorkflowError(f"a tree serves only its goal {list(next(iter(graph.goals)))};"
+                                f" build a new tree for {list(g)}")
+        if on_new_goal:
+            on_new_goal(g)
+        synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor)
+        try:
+            add_goal(graph, g, synth, synth.key)
+        finally:
+            synth.close()
+    (r,) = run_queries(graph, p.system, p.execution, p.planner.edge_weight, [(start, g)])
+    if r.error is not None:
+        raise PlanError(r.error)
+    return r, added
+
+
+def audit_build(graph: ControllerGraph, p: Params, scenario: str | None,
+                progress: Callable[[int, int], None] | None = None) -> AuditResult:
+    """The soundness audit of a built controller against its scenario (default: the one it
+    was built for), on the executor's workers; the summary records seconds and workers."""
+    name = scenario or graph.info.get("scenario")
+    sc = _scenario(p, name)
+    workers = 1 if p.executor.kind == "serial" else p.executor.workers
+    t0 = time.perf_counter()
+    result = audit(graph, sc, p.system, p.execution, p.audit, p.planner.edge_weight,
+                   progress=progress, workers=workers)
+    result.summary.update(seconds=time.perf_counter() - t0, workers=workers)
+    return result
+
+
+def reward_matrix(nodes: Sequence[Node], n: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """Episode-reward curves of all nodes on one timestep grid, (n,) and (nodes, n).
+
+    A node whose training stopped early (saturation) holds its last value: its policy is final.
+    """
+    t_max = max(float(nd.curve.timesteps[-1]) for nd in nodes)
+    grid = np.linspace(0.0, t_max, n)
+    rows = []
+    for nd in nodes:
+        t, r = nd.curve.timesteps.astype(float), nd.curve.episode_reward
+        ok = np.isfinite(r)
+        rows.append(np.interp(grid, t[ok], r[ok]) if ok.any() else np.full(n, np.nan))
+    return grid, np.array(rows)
