@@ -15,7 +15,7 @@ PKG = ROOT / "src" / "lyapgraph"
 LAYERS = [
     "store", "params", "system", "nets", "envs", "fastppo", "ppo", "lyapunov", "node",
     "synth", "planner", "execute", "audit", "workflows", "artifacts", "plots", "tables",
-    "bench", "paths", "cli", "__main__",
+    "render", "bench", "paths", "cli", "__main__",
 ]
 NOTEBOOK_API = {"lyapgraph", "lyapgraph.artifacts", "lyapgraph.workflows", "lyapgraph.plots",
                 "lyapgraph.tables", "lyapgraph.paths"}

@@ -1,7 +1,7 @@
 """Soundness audit: every claim of a built controller checked by closed-loop simulation.
 
-Zero Lyapunov risk on samples is evidence, not proof (DESIGN.md, "Known pitfalls"), so each
-claim is tested on the true system:
+Zero Lyapunov risk on samples is evidence, not proof, so each claim is tested on the true
+system:
 
 * per node and region (the paper's ball, the sublevel set {V < c}): rollouts of the node's own
   policy from states uniform in the region; a rollout passes if it ends within ``tol`` of the

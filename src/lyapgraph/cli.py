@@ -25,6 +25,7 @@ import numpy as np
 from .artifacts import read_params
 from .params import ParamsError, check_point_free
 from .planner import PlanError
+from .render import RenderError
 from .store import StoreError
 from .workflows import WorkflowError
 
@@ -163,64 +164,29 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
 def cmd_notebook(a: argparse.Namespace) -> int:
     """Execute a jupytext notebook with papermill (a DVC stage entry point)."""
-    import os
-
-    import jupytext
-    import papermill
+    import yaml
 
     from . import paths
-    src = Path(a.notebook)
-    if not src.is_file():
-        raise UsageError(f"{src}: notebook not found")
+    from .render import execute_notebook
     params: dict[str, Any] = {}
     for kv in a.param or []:
         if "=" not in kv:
             raise UsageError(f"-p {kv!r}: expected NAME=VALUE (VALUE in YAML)")
-        import yaml
         k, v = kv.split("=", 1)
         params[k] = yaml.safe_load(v)
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.ipynb")
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    try:
-        papermill.execute_notebook(jupytext.read(src), str(tmp), parameters=params,
-                                   kernel_name="python3", language="python",
-                                   cwd=str(paths.root()), progress_bar=False)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
-    print(f"{src} -> {out}")
+    execute_notebook(Path(a.notebook), Path(a.out), params, paths.root())
+    print(f"{a.notebook} -> {a.out}")
     return 0
 
 
 def cmd_report(a: argparse.Namespace) -> int:
     """Build the LaTeX report with latexmk when it is installed; say so clearly when not."""
-    import shutil
-    import subprocess
-
-    from .store import atomic_dir
-    tex = Path(a.tex)
-    if not tex.is_file():
-        raise UsageError(f"{tex}: report source not found")
-    out = Path(a.out)
-    latexmk = shutil.which("latexmk")
-    with atomic_dir(out) as tmp:
-        if latexmk is None:
-            msg = ("latexmk not found: the PDF was not built. Every figure and table is in "
-                   "paper/figures and paper/tables; install latexmk and a TeX distribution "
-                   "(e.g. apt-get install latexmk texlive-latex-extra) and rerun `dvc repro`.\n")
-            (tmp / "STATUS.txt").write_text(msg)
-            print(f"lyapgraph report: {msg.strip()}", file=sys.stderr)
-            return 0
-        r = subprocess.run([latexmk, "-pdf", "-interaction=nonstopmode", "-halt-on-error",
-                            f"-outdir={tmp.resolve()}", tex.name], cwd=tex.parent,
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            raise UsageError(f"latexmk failed on {tex} (log: {tmp}/report.log)\n"
-                             + r.stdout[-2000:])
-        (tmp / "STATUS.txt").write_text("built with latexmk\n")
-    print(f"{tex} -> {out / tex.with_suffix('.pdf').name}")
+    from .render import NO_LATEXMK, build_report
+    pdf = build_report(Path(a.tex), Path(a.out))
+    if pdf is None:
+        print(f"lyapgraph report: {NO_LATEXMK.strip()}", file=sys.stderr)
+    else:
+        print(f"{a.tex} -> {pdf}")
     return 0
 
 
@@ -297,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ParamsError, StoreError, PlanError, UsageError, WorkflowError) as err:
+    except (ParamsError, StoreError, PlanError, UsageError, WorkflowError, RenderError) as err:
         print(f"lyapgraph: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

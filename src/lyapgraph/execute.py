@@ -3,7 +3,7 @@
 The active node's deterministic policy runs on the true system (:func:`lyapgraph.system.step`);
 when |x - x_eq| < switch_tol for the active node (paper: 0.01), the next node on the path takes
 over. The switch is measured from the node's closed-loop equilibrium, which the policy really
-converges to, not from its nominal center (the two differ by a few hundredths, see DESIGN.md).
+converges to, not from its nominal center (the two differ by a few hundredths).
 """
 
 from __future__ import annotations

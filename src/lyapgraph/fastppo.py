@@ -287,19 +287,12 @@ class FusedPPO(PPO):
                          rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
         """``OnPolicyAlgorithm.collect_rollouts`` with the per-step forward in numpy.
 
-        Step for step what SB3 does: the same Gaussian noise from torch's generator, actions
-        clipped to the action space, ``env.step``, the callback's ``on_step`` (it may stop
-        training), SB3's episode-info buffer, the timeout bootstrap ``r += gamma V(s_T)`` and
-        GAE. What goes is the per-step tensor round trip (obs to tensor, ``Module.__call__``,
-        six small ``addmm``, actions back to numpy) and ``RolloutBuffer.add``'s copies: the
-        steps are kept in arrays and written into the buffer once. Both MLPs run as one float32 numpy matmul chain on views
-        of the update's stack (loaded from the policy after ``on_rollout_start``: the policy is
-        the truth), so they round differently from torch's kernels (one reason ``fused`` nodes
-        have their own cache keys); ``tests/test_fastppo.py`` checks the collected rollout
-        against SB3's. Two things a callback sees differently: ``values`` in its locals is a
-        numpy array (SB3: a tensor; there is no ``obs_tensor``), and the buffer is filled at
-        the end of the rollout, not step by step; an edit to the policy inside ``on_step``
-        takes effect at the next rollout."""
+        Step for step SB3's: the same noise from torch's generator, clipped actions,
+        ``env.step``, the callback's ``on_step``, the episode-info buffer, the timeout bootstrap
+        ``r += gamma V(s_T)`` and GAE. Both MLPs run as one float32 numpy chain on views of the
+        stack (loaded from the policy after ``on_rollout_start``), and the buffer is written
+        once at the end. A callback sees ``values`` as a numpy array and no ``obs_tensor``; an
+        edit to the policy inside ``on_step`` takes effect at the next rollout."""
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         rollout_buffer.reset()
