@@ -32,7 +32,7 @@ from lyapgraph.workflows import query
 
 p = read_params(paths.root() / params_file)
 folder = paths.data(scenario)
-graph = load_controller(folder, p.system, p.node)
+graph = load_controller(folder, p)
 result, _ = query(graph, p, start, goal, folder / "nodes")   # a new goal gets its node
 path, tr = list(result.path), result.trajectory
 print(f"path {path}: reached {tr.reached}, collided {tr.collided}, "

@@ -27,7 +27,7 @@ from lyapgraph import paths, plots, workflows
 from lyapgraph.artifacts import load_controller, read_params
 
 p = read_params(paths.root() / params_file)
-graph = load_controller(paths.data(scenario), p.system, p.node)
+graph = load_controller(paths.data(scenario), p)
 name = {"tree": "TPC", "graph": "GPC"}[graph.kind]
 
 # %%

@@ -37,14 +37,14 @@ def set_key(path, value):
 
 
 BAD_PARAMS = [
-    ("node.ppo.gamma", 1.5, "node.ppo.gamma: must be <= 1.0"),
+    ("node.ppo.gamma", 1.5, "node.ppo.gamma: must be <= 1, got 1.5"),
     ("node.ppo.n_envs", 0, "node.ppo.n_envs: must be >= 1"),
     ("node.ppo.total_timesteps", 2.5, "node.ppo.total_timesteps: expected an integer"),
     ("node.ppo.vec_env", "gpu", "node.ppo.vec_env: expected one of"),
     ("node.roa.bogus", 1, "node.roa.bogus: unknown key"),
     ("planner.rho", 0.3, "planner.rho: the paper requires eta_ub/2 < rho < eta_lb"),
     ("node.roa.eta_lb", 2.0, "node.roa.eta_lb: must be < eta_ub"),
-    ("system.dt", -0.1, "system.dt: must be > 0.0"),
+    ("system.dt", -0.1, "system.dt: must be > 0, got -0.1"),
     ("planner.max_nodes", 0, "planner.max_nodes: must be >= 1"),
     ("node.ppo.vf_arch", [16], "node.ppo.vf_arch: update 'fused' runs both nets as one stack"),
     ("scenarios.tpc_obstacle.obstacles", [{"center": [2.5, 0], "radius": 0.3,
@@ -123,7 +123,7 @@ def test_tree_build_end_to_end(built_tree, tiny):
     assert m["nodes"] == len(c["nodes"]) and m["queries"][0]["reached"]
     assert not m["queries"][0]["collided"]
     from lyapgraph.artifacts import load_controller
-    graph = load_controller(built_tree, tiny.system, tiny.node)
+    graph = load_controller(built_tree, tiny)
     assert [list(map(float, x)) for x in graph.centers] == [n["center"] for n in c["nodes"]]
 
 

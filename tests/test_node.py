@@ -118,6 +118,6 @@ def test_a_model_file_that_would_run_code_is_refused(tmp_path, tiny, synthesized
     save_node(node, None, tmp_path / "n")
     marker = tmp_path / "pwned"
     torch.save({"0.weight": _Payload(marker)}, tmp_path / "n" / "actor.pt")
-    with pytest.raises(StoreError, match="malformed node folder"):
+    with pytest.raises(StoreError, match="refused"):
         load_node(tmp_path / "n", tiny.system, tiny.node)
     assert not marker.exists()

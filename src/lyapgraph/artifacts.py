@@ -10,6 +10,7 @@ folders gives back the same :class:`~lyapgraph.planner.ControllerGraph`.
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -18,13 +19,33 @@ import numpy as np
 
 from .audit import AuditResult
 from .execute import Trajectory
-from .params import NodeParams, Obstacle, Params, ParamsError, SystemParams, load_params
+from .params import Obstacle, Params, ParamsError, load_params, show
 from .planner import ControllerGraph
-from .store import StoreError, read_json, write_json, write_text
-from .synth import load_node
-from .workflows import Build, QueryResult, reward_matrix
+from .node import node_seed
+from .store import (MARKER, StoreError, check_output, folder_of_kind, json_with_keys, read_json,
+                    read_json_object, write_json, write_text)
+from .synth import load_node, node_key
+from .workflows import Build, QueryResult, metrics_of, reward_matrix
 
 FORMAT = 1
+
+
+def _yaml_loader() -> Any:
+    """yaml's SafeLoader, refusing a key given twice in one mapping (yaml keeps the last)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                if isinstance(key, (str, int, float, bool)) and key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"key {show(key)} given twice (line "
+                        f"{key_node.start_mark.line + 1})", key_node.start_mark)
+                seen.add(key) if isinstance(key, (str, int, float, bool)) else None
+            return super().construct_mapping(node, deep)
+    return Loader
 
 
 def read_params(path: str | Path) -> Params:
@@ -32,15 +53,18 @@ def read_params(path: str | Path) -> Params:
     import yaml
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ParamsError(f"{p}: params file not found") from None
+    except UnicodeDecodeError:
+        raise ParamsError(f"{p}: not a UTF-8 text file") from None
     except OSError as err:
         raise ParamsError(f"{p}: cannot read ({err.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_yaml_loader())
     except yaml.YAMLError as err:
-        raise ParamsError(f"{p}: not valid YAML ({str(err).splitlines()[0]})") from None
+        first = (str(err).splitlines() or ["?"])[0]
+        raise ParamsError(f"{p}: not valid YAML ({first[:120]})") from None
     try:
         return load_params(data)
     except ParamsError as err:
@@ -68,36 +92,115 @@ def save_controller(graph: ControllerGraph, folder: Path) -> None:
     write_json(Path(folder) / "controller.json", controller_dict(graph))
 
 
-def load_controller(folder: Path, sys: SystemParams, cfg: NodeParams) -> ControllerGraph:
-    """Load ``folder/controller.json`` and its nodes; StoreError names what is wrong."""
+KEY = re.compile(r"[0-9a-f]{16}")   # a node cache key: sha256 hex, 16 digits (params.digest)
+
+
+def _fail(path: Path, what: str) -> StoreError:
+    return StoreError(f"{path}: {what}")
+
+
+def _points(path: Path, field: str, v: Any, bound: float) -> tuple[float, float]:
+    try:
+        x = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        x = np.zeros(0)
+    if x.shape != (2,) or not np.all(np.abs(x) <= bound):
+        raise _fail(path, f"{field} must be a point within {bound:g} of the origin, got "
+                          f"{show(v)}")
+    return float(x[0]), float(x[1])
+
+
+def load_controller(folder: Path, p: Params, scenario: str | None = None) -> ControllerGraph:
+    """Load ``folder/controller.json`` and its nodes, checking that the file is well formed
+    (ids, parents acyclic, goals and edges on existing nodes, keys that are plain hashes) and
+    that it was built from ``p``: the box, the region, every node's cache key, and the
+    scenario it records (or ``scenario``: its kind and obstacles). StoreError names the file
+    and field."""
     folder = Path(folder)
     path = folder / "controller.json"
-    d = read_json(path)
-    try:
-        if d.get("format") != FORMAT:
-            raise StoreError(f"{path}: format {d.get('format')!r}, expected {FORMAT}")
-        if d["kind"] not in ("tree", "graph") or d["region"] not in ("ball", "sublevel"):
-            raise StoreError(f"{path}: bad kind or region")
-        nodes, keys, parents = [], [], []
-        for i, nd in enumerate(d["nodes"]):
-            if nd["id"] != i:
-                raise StoreError(f"{path}: node ids must be 0..n-1 in order")
-            nodes.append(load_node(folder / "nodes" / nd["key"], sys, cfg))
-            keys.append(str(nd["key"]))
-            parents.append(None if nd["parent"] is None else int(nd["parent"]))
-        obstacles = tuple(Obstacle((float(o["center"][0]), float(o["center"][1])),
-                                   float(o["radius"]), float(o["clearance"]))
-                          for o in d["obstacles"])
-        goals = {(float(g["goal"][0]), float(g["goal"][1])): int(g["node"]) for g in d["goals"]}
-        for p in parents + list(goals.values()):
-            if p is not None and not 0 <= p < len(nodes):
-                raise StoreError(f"{path}: a parent or goal names node {p}, which is not there")
-        return ControllerGraph(d["kind"], float(d["bound"]), obstacles, d["region"], nodes,
-                               parents, goals, list(d["rejected"]), keys, dict(d["info"]))
-    except StoreError:
-        raise
-    except (KeyError, TypeError, ValueError, IndexError) as err:
-        raise StoreError(f"{path}: malformed ({type(err).__name__}: {err})") from None
+    if folder.exists() and not folder.is_dir():
+        raise _fail(folder, "not a controller folder (a file)")
+    d = read_json_object(path)
+    if d.get("format") != FORMAT:
+        raise _fail(path, f"format {show(d.get('format'))}, expected {FORMAT}")
+    kind, region, bound = d.get("kind"), d.get("region"), d.get("bound")
+    if kind not in ("tree", "graph"):
+        raise _fail(path, f"kind must be 'tree' or 'graph', got {show(kind)}")
+    if region != p.planner.region:
+        raise _fail(path, f"region {show(region)}, but params' planner.region is "
+                          f"{show(p.planner.region)} (built with other params?)")
+    if bound != p.system.bound:
+        raise _fail(path, f"bound {show(bound)}, but params' system.bound is "
+                          f"{show(p.system.bound)} (built with other params?)")
+    obstacles = []
+    for i, o in enumerate(d.get("obstacles") if isinstance(d.get("obstacles"), list) else [0]):
+        if not isinstance(o, dict) or set(o) != {"center", "radius", "clearance"}:
+            raise _fail(path, f"obstacles[{i}] must hold center, radius, clearance")
+        r, c = o["radius"], o["clearance"]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                   and 0 < v < 1e3 for v in (r, c)):
+            raise _fail(path, f"obstacles[{i}]: radius and clearance must be in (0, 1e3)")
+        obstacles.append(Obstacle(_points(path, f"obstacles[{i}].center", o["center"], 1e3),
+                                  float(r), float(c)))
+    info = d.get("info")
+    if not isinstance(info, dict):
+        raise _fail(path, "info must be an object")
+    name = scenario or info.get("scenario")
+    if name is not None:
+        sc = p.scenarios.get(name) if isinstance(name, str) else None
+        if sc is None:
+            raise _fail(path, f"scenario {show(name)} is not in the params (use --scenario)")
+        if sc.kind != kind or tuple(sc.obstacles) != tuple(obstacles):
+            raise _fail(path, f"a {kind} with {len(obstacles)} obstacle(s), but scenario "
+                              f"{name} is a {sc.kind} with {len(sc.obstacles)}")
+    rows = d.get("nodes")
+    if not isinstance(rows, list) or not rows:
+        raise _fail(path, "nodes must be a non-empty list")
+    nodes, keys, parents = [], [], []
+    for i, nd in enumerate(rows):
+        if not isinstance(nd, dict) or nd.get("id") != i:
+            raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
+        key, center = nd.get("key"), _points(path, f"nodes[{i}].center", nd.get("center"),
+                                             p.system.bound)
+        if not isinstance(key, str) or not KEY.fullmatch(key):
+            raise _fail(path, f"nodes[{i}].key must be a node cache key (16 hex digits), got "
+                              f"{show(key)}")
+        if key != node_key(center, p.system, p.node, node_seed(center, p.seed)):
+            raise _fail(path, f"nodes[{i}].key does not match the params: this controller "
+                              f"was built with other node parameters or seed")
+        parent = nd.get("parent")
+        if kind == "graph" and parent is not None:
+            raise _fail(path, f"nodes[{i}].parent: a graph's nodes have no parent")
+        if kind == "tree" and (parent is None) != (i == 0):
+            raise _fail(path, f"nodes[{i}].parent: a tree has one root, node 0")
+        # a parent comes before its child (trees grow that way), so parents are acyclic
+        if parent is not None and (isinstance(parent, bool) or not isinstance(parent, int)
+                                   or not 0 <= parent < i):
+            raise _fail(path, f"nodes[{i}].parent must be an earlier node's id, got "
+                              f"{show(parent)}")
+        node = load_node(folder / "nodes" / key, p.system, p.node)
+        if tuple(node.center) != center:
+            raise _fail(path, f"nodes[{i}].center differs from its node folder's")
+        nodes.append(node)
+        keys.append(key)
+        parents.append(parent)
+    goals = {}
+    for j, g in enumerate(d.get("goals") if isinstance(d.get("goals"), list) else [0]):
+        ok = isinstance(g, dict) and isinstance(g.get("node"), int) and not isinstance(
+            g.get("node"), bool) and 0 <= g["node"] < len(nodes)
+        if not ok:
+            raise _fail(path, f"goals[{j}] must name an existing node")
+        goals[_points(path, f"goals[{j}].goal", g.get("goal"), p.system.bound)] = g["node"]
+    if kind == "tree" and list(goals.values()) != [0]:
+        raise _fail(path, "a tree has exactly one goal, at its root")
+    rejected = d.get("rejected")
+    if not isinstance(rejected, list) or not all(isinstance(r, dict) for r in rejected):
+        raise _fail(path, "rejected must be a list of objects")
+    graph = ControllerGraph(kind, float(bound), tuple(obstacles), region, nodes, parents, goals,
+                            list(rejected), keys, dict(info))
+    if d.get("edges") != [list(e) for e in graph.edges()]:
+        raise _fail(path, "edges do not match the nodes' regions")
+    return graph
 
 
 def trajectory_dict(tr: Trajectory, start: Any, goal: Any) -> dict[str, Any]:
@@ -157,7 +260,7 @@ def save_build(b: Build, folder: Path) -> None:
 def load_build(folder: Path, p: Params) -> Build:
     """Everything a build stage wrote, back as the :class:`~lyapgraph.workflows.Build`."""
     folder = Path(folder)
-    graph = load_controller(folder, p.system, p.node)
+    graph = load_controller(folder, p)
     runs = [query_from_dict(r) for r in read_json(folder / "trajectories.json")]
     return Build(str(graph.info.get("scenario", folder.name)), graph, runs,
                  read_json(folder / "metrics.json"))
@@ -165,3 +268,35 @@ def load_build(folder: Path, p: Params) -> Build:
 
 def save_audit(result: AuditResult, path: Path) -> None:
     write_json(Path(path), asdict(result))
+
+
+# ------------------------------------------------------------ which outputs are lyapgraph's
+
+BUILD_NAMES = frozenset({"nodes", "controller.json", "trajectories.json", "metrics.json",
+                         "reward.csv", "lyapunov.csv", "audit.json", MARKER,
+                         ".lyapgraph.lock"})
+QUERY_KEYS = ("start", "goal", "path", "reached", "t", "x")
+AUDIT_KEYS = ("summary", "nodes", "edges", "runs")
+
+
+def check_build_folder(folder: Path) -> None:
+    """A build may write ``folder``: absent, empty, or a build folder lyapgraph wrote."""
+    check_output(folder, "build folder", True, folder_of_kind("build", BUILD_NAMES))
+
+
+def check_query_file(path: Path) -> None:
+    check_output(path, "query result", False, json_with_keys(*QUERY_KEYS))
+
+
+def check_audit_file(path: Path) -> None:
+    check_output(path, "audit result", False, json_with_keys(*AUDIT_KEYS))
+
+
+def save_query_metrics(graph: ControllerGraph, folder: Path) -> None:
+    """After a query added a goal node: the controller and its metrics, with the build's
+    stored query runs (the controller first, so metrics never describe an unsaved one)."""
+    folder = Path(folder)
+    runs = [query_from_dict(r) for r in read_json(folder / "trajectories.json")] if (
+        folder / "trajectories.json").exists() else []
+    save_controller(graph, folder)
+    write_json(folder / "metrics.json", metrics_of(graph, runs))

@@ -15,6 +15,7 @@ converge), so speed is never bought with quality unseen.
 from __future__ import annotations
 
 import dataclasses
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -28,6 +29,7 @@ from .lyapunov import LyapunovNet, Step, lyapunov_risk
 from .node import node_seed, synthesize_node
 from .params import (AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
                      SystemParams)
+from .store import check_output
 
 
 def plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
@@ -165,6 +167,26 @@ def table(rows: list[dict[str, Any]]) -> str:
                      f"{b['lyapunov'] / a['lyapunov']:.2f} | {b['radius'] / a['radius']:.2f} | "
                      f"{b['wall'] / a['wall']:.3f} (x{a['wall'] / b['wall']:.1f}) | | | | | |")
     return "\n".join(lines)
+
+
+BENCH_KEYS = frozenset({"ablation", "rows", "workers_seconds", "workers_same_nodes"})
+
+
+def check_outputs(folder: Path) -> None:
+    """The bench writes bench.json and bench.md into ``folder`` (which may hold other files):
+    each absent or one this bench wrote."""
+    def ours_json(path: Path) -> bool:
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return False
+        return isinstance(d, dict) and bool(d) and set(d) <= BENCH_KEYS
+
+    check_output(folder, "folder", True, lambda p: True)
+    check_output(folder / "bench.json", "benchmark result", False, ours_json)
+    check_output(folder / "bench.md", "benchmark table", False,
+                 lambda p: not (folder / "bench.json").exists() or ours_json(
+                     folder / "bench.json"))
 
 
 def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, compare_setups: bool,

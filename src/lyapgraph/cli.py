@@ -23,7 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .artifacts import read_params
-from .params import ParamsError, check_point_free
+from .params import MAX_SEED, ParamsError, check_point_free, show
 from .planner import PlanError
 from .render import RenderError
 from .store import StoreError
@@ -42,10 +42,12 @@ def _progress_bar(total: int | None, desc: str, unit: str, **kw: Any) -> Any:
 def cmd_node(a: argparse.Namespace) -> int:
     from .audit import audit_node
     from .node import node_seed, synthesize_node
-    from .synth import save_node
+    from .store import check_output
+    from .synth import is_node_folder, save_node
     p = read_params(a.params)
     center = (a.center[0], a.center[1])
     check_point_free(center, p.system.bound, (), "--center")
+    check_output(Path(a.out), "node folder", True, is_node_folder)
     bar = _progress_bar(p.node.ppo.total_timesteps, "ppo", "step", unit_scale=True,
                         mininterval=2.0)
 
@@ -71,18 +73,23 @@ def cmd_node(a: argparse.Namespace) -> int:
 
 
 def cmd_build(a: argparse.Namespace) -> int:
-    from .artifacts import save_build
-    from .workflows import build
+    from .artifacts import check_build_folder, save_build
+    from .store import locked, write_marker
+    from .workflows import build, scenario_of
     p = read_params(a.params)
+    scenario_of(p, a.scenario)
     out = Path(a.out)
-    bar = _progress_bar(None, f"build {a.scenario}", "node", mininterval=1.0)
-    try:
-        b = build(p, a.scenario, out / "nodes", on_node=lambda n: bar.update(1),
-                  on_round=lambda g: bar.set_postfix(accepted=len(g.nodes),
-                                                     rejected=len(g.rejected)))
-    finally:
-        bar.close()
-    save_build(b, out)
+    check_build_folder(out)
+    with locked(out, "a build"):
+        write_marker(out, "build")
+        bar = _progress_bar(None, f"build {a.scenario}", "node", mininterval=1.0)
+        try:
+            b = build(p, a.scenario, out / "nodes", on_node=lambda n: bar.update(1),
+                      on_round=lambda g: bar.set_postfix(accepted=len(g.nodes),
+                                                         rejected=len(g.rejected)))
+        finally:
+            bar.close()
+        save_build(b, out)
     m = b.metrics
     print(f"{b.scenario}: {m['nodes']} nodes ({m['rejected']} rejected, "
           f"{b.graph.info['computed_nodes']} trained now), coverage {m['coverage']:.3f}, "
@@ -94,16 +101,20 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 
 def cmd_query(a: argparse.Namespace) -> int:
-    from .artifacts import load_controller, query_dict, save_controller
-    from .store import write_json
+    from .artifacts import check_query_file, load_controller, query_dict, save_query_metrics
+    from .store import locked, write_json
     from .workflows import query
     p = read_params(a.params)
     folder = Path(a.dir)
-    graph = load_controller(folder, p.system, p.node)
-    r, added = query(graph, p, a.start, a.goal, folder / "nodes", on_new_goal=lambda g: print(
-        f"new goal {list(g)}: training its node", file=sys.stderr))
-    if added:   # only a query that succeeded keeps its new goal node in the controller
-        save_controller(graph, folder)
+    if a.json:
+        check_query_file(Path(a.json))
+    graph = load_controller(folder, p)
+    with locked(folder, "a build or a query"):   # a new goal writes its node and the controller
+        r, added = query(graph, p, a.start, a.goal, folder / "nodes",
+                         on_new_goal=lambda g: print(f"new goal {list(g)}: training its node",
+                                                     file=sys.stderr))
+        if added:   # only a query that succeeded keeps its new goal node in the controller
+            save_query_metrics(graph, folder)
     print(f"path {list(r.path)} ({len(r.path)} nodes), reached {r.reached}, collided "
           f"{r.trajectory.collided}, goal error {r.trajectory.goal_error:.4f}, plan "
           f"{1e3 * r.plan_seconds:.1f} ms, simulate {1e3 * r.simulate_seconds:.0f} ms")
@@ -113,11 +124,15 @@ def cmd_query(a: argparse.Namespace) -> int:
 
 
 def cmd_audit(a: argparse.Namespace) -> int:
-    from .artifacts import load_controller, save_audit
-    from .workflows import audit_build
+    from .artifacts import check_audit_file, load_controller, save_audit
+    from .workflows import audit_build, scenario_of
     p = read_params(a.params)
     folder = Path(a.dir)
-    graph = load_controller(folder, p.system, p.node)
+    out = Path(a.out) if a.out else folder / "audit.json"
+    if a.scenario:
+        scenario_of(p, a.scenario)
+    check_audit_file(out)
+    graph = load_controller(folder, p, a.scenario)
     name = a.scenario or graph.info.get("scenario")
     bar = _progress_bar(None, f"audit {name}", "task", mininterval=1.0)
 
@@ -129,7 +144,6 @@ def cmd_audit(a: argparse.Namespace) -> int:
         result = audit_build(graph, p, name, progress)
     finally:
         bar.close()
-    out = Path(a.out) if a.out else folder / "audit.json"
     save_audit(result, out)
     sm = result.summary
     sub = float("nan") if sm["sublevel_pass"] is None else sm["sublevel_pass"]
@@ -148,11 +162,10 @@ def cmd_bench(a: argparse.Namespace) -> int:
     p = read_params(a.params)
     if len(a.center) % 2:
         raise UsageError("--center takes pairs X1 X2 [X1 X2 ...]")
-    if a.ablation_steps < 0 or a.workers_nodes < 0:
-        raise UsageError("--ablation-steps and --workers-nodes must be >= 0")
     centers = [tuple(a.center[i:i + 2]) for i in range(0, len(a.center), 2)]
     for i, c in enumerate(centers):
         check_point_free(c, p.system.bound, (), f"--center[{i}]")
+    bench.check_outputs(Path(a.out))
     result, text = bench.run(p, centers, a.ablation_steps, a.compare, a.workers_nodes,
                              echo=lambda t: print(t, flush=True))
     print(text)
@@ -167,13 +180,19 @@ def cmd_notebook(a: argparse.Namespace) -> int:
     import yaml
 
     from . import paths
-    from .render import execute_notebook
+    from .render import check_notebook_output, execute_notebook
     params: dict[str, Any] = {}
     for kv in a.param or []:
-        if "=" not in kv:
-            raise UsageError(f"-p {kv!r}: expected NAME=VALUE (VALUE in YAML)")
-        k, v = kv.split("=", 1)
-        params[k] = yaml.safe_load(v)
+        k, eq, v = kv.partition("=")
+        if not eq or not k.isidentifier():
+            raise UsageError(f"-p {show(kv)}: expected NAME=VALUE (VALUE in YAML)")
+        try:
+            params[k] = yaml.safe_load(v)
+        except yaml.YAMLError:
+            raise UsageError(f"-p {show(kv)}: the value is not valid YAML") from None
+    if not Path(a.notebook).is_file():
+        raise UsageError(f"{a.notebook}: notebook not found")
+    check_notebook_output(Path(a.out))
     execute_notebook(Path(a.notebook), Path(a.out), params, paths.root())
     print(f"{a.notebook} -> {a.out}")
     return 0
@@ -181,13 +200,28 @@ def cmd_notebook(a: argparse.Namespace) -> int:
 
 def cmd_report(a: argparse.Namespace) -> int:
     """Build the LaTeX report with latexmk when it is installed; say so clearly when not."""
-    from .render import NO_LATEXMK, build_report
+    from .render import NO_LATEXMK, build_report, check_report_folder
+    if not Path(a.tex).is_file():
+        raise UsageError(f"{a.tex}: report source not found")
+    check_report_folder(Path(a.out))
     pdf = build_report(Path(a.tex), Path(a.out))
     if pdf is None:
         print(f"lyapgraph report: {NO_LATEXMK.strip()}", file=sys.stderr)
     else:
         print(f"{a.tex} -> {pdf}")
     return 0
+
+
+def _count(hi: int) -> Any:
+    def parse(s: str) -> int:
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {s!r}") from None
+        if not 0 <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [0, {hi}], got {v}")
+        return v
+    return parse
 
 
 def _point(s: str) -> float:
@@ -209,8 +243,9 @@ def parser() -> argparse.ArgumentParser:
     n = sub.add_parser("node", parents=[common], help="synthesize one certified node")
     n.add_argument("--center", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
     n.add_argument("--out", required=True, help="node folder to write")
-    n.add_argument("--seed", type=int, default=None, help="override the node seed")
-    n.add_argument("--check", type=int, default=0, metavar="N",
+    n.add_argument("--seed", type=_count(MAX_SEED), default=None,
+                   help="override the node seed (0 to 2^32 - 1)")
+    n.add_argument("--check", type=_count(10 ** 6), default=0, metavar="N",
                    help="then simulate N uniform starts inside eta (audit.* settings)")
     n.set_defaults(func=cmd_node)
 
@@ -230,11 +265,11 @@ def parser() -> argparse.ArgumentParser:
                         help="reference SB3 setup vs ours, per stage, with quality")
     be.add_argument("--center", nargs="+", type=_point, default=[4.0, 4.0, 0.0, 0.0],
                     metavar="X", help="centers as X1 X2 [X1 X2 ...] (default 4 4 0 0)")
-    be.add_argument("--ablation-steps", type=int, default=49152,
+    be.add_argument("--ablation-steps", type=_count(10 ** 9), default=49152,
                     help="PPO steps for the per-switch timing (0: skip)")
     be.add_argument("--no-compare", dest="compare", action="store_false",
                     help="skip the reference-vs-ours synthesis (the long part)")
-    be.add_argument("--workers-nodes", type=int, default=0,
+    be.add_argument("--workers-nodes", type=_count(64), default=0,
                     help="also time this many nodes with 1 and with 2 workers")
     be.add_argument("--out", default="benchmarks", help="folder for bench.json / bench.md")
     be.set_defaults(func=cmd_bench)
@@ -259,12 +294,23 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def one_line(err: Exception, limit: int = 300) -> str:
+    """An error message on one line of at most ``limit`` characters (LaTeX logs and such keep
+    their detail in the file they name)."""
+    text = " | ".join(line.strip() for line in str(err).splitlines() if line.strip())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (ParamsError, StoreError, PlanError, UsageError, WorkflowError, RenderError) as err:
-        print(f"lyapgraph: error: {err}", file=sys.stderr)
+        print(f"lyapgraph: error: {one_line(err)}", file=sys.stderr)
+        return 2
+    except OSError as err:    # a write that failed mid-way: full or vanished file system
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"lyapgraph: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("lyapgraph: interrupted; finished nodes are kept, rerun to resume",

@@ -12,9 +12,13 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Mapping
+
+
+MAX_SEED = 2 ** 32 - 1   # seeds are unsigned 32-bit, as numpy's and SB3's generators take them
 
 
 class ParamsError(ValueError):
@@ -34,8 +38,8 @@ class SystemParams:
 
     gaussians: tuple[tuple[float, float, float, float], ...] = _f(
         "Gaussian bumps (a_i, mu_i1, mu_i2, sigma_i) of the potential h")
-    u_max: float = _f("control saturation |u_i| <= u_max", 0.0, None, open_lo=True)
-    bound: float = _f("half-width of the region of interest [-bound, bound]^2", 0.0, None,
+    u_max: float = _f("control saturation |u_i| <= u_max", 0.0, 1e3, open_lo=True)
+    bound: float = _f("half-width of the region of interest [-bound, bound]^2", 0.0, 1e3,
                       open_lo=True)
     dt: float = _f("explicit Euler integration step [s] (not in the paper)", 0.0, 1.0,
                    open_lo=True)
@@ -45,29 +49,30 @@ class SystemParams:
 class EnvParams:
     """The 'stabilize x*' task used to train each node's PPO policy."""
 
-    episode_steps: int = _f("steps per training episode (not in the paper)", 1)
+    episode_steps: int = _f("steps per training episode (not in the paper)", 1, 10**6)
     init_radius: float = _f("initial states uniform in a disc of this radius around x*", 0.0,
-                            None, open_lo=True)
-    state_weight: float = _f("reward weight on e^T e, e = x - x* in raw units (paper 0.01)", 0.0)
-    control_weight: float = _f("reward weight on u^T u (paper 0.01)", 0.0)
+                            1e3, open_lo=True)
+    state_weight: float = _f("reward weight on e^T e, e = x - x* in raw units (paper 0.01)", 0.0,
+                             1e3)
+    control_weight: float = _f("reward weight on u^T u (paper 0.01)", 0.0, 1e3)
 
 
 @dataclass(frozen=True)
 class PPOParams:
     """PPO hyperparameters (paper, Table of PPO hyperparameters) and our speed switches."""
 
-    total_timesteps: int = _f("training budget per node (paper 1e6)", 1)
-    n_envs: int = _f("parallel environments (paper 8)", 1)
-    n_steps: int = _f("rollout steps per env per update (SB3 default 2048)", 2)
-    batch_size: int = _f("minibatch size (paper 256)", 2)
-    n_epochs: int = _f("epochs per update (paper 10)", 1)
+    total_timesteps: int = _f("training budget per node (paper 1e6)", 1, 10**9)
+    n_envs: int = _f("parallel environments (paper 8)", 1, 1024)
+    n_steps: int = _f("rollout steps per env per update (SB3 default 2048)", 2, 10**6)
+    batch_size: int = _f("minibatch size (paper 256)", 2, 10**6)
+    n_epochs: int = _f("epochs per update (paper 10)", 1, 1000)
     learning_rate: float = _f("Adam learning rate (paper 3e-4)", 0.0, 1.0, open_lo=True)
     gamma: float = _f("discount factor (paper 0.99)", 0.0, 1.0)
     gae_lambda: float = _f("GAE lambda (SB3 default 0.95)", 0.0, 1.0)
     clip_range: float = _f("PPO clip epsilon (paper 0.2)", 0.0, 1.0, open_lo=True)
-    vf_coef: float = _f("value loss coefficient (paper 0.5)", 0.0)
-    ent_coef: float = _f("entropy coefficient (SB3 default 0)", 0.0)
-    max_grad_norm: float = _f("gradient clipping (SB3 default 0.5)", 0.0, None, open_lo=True)
+    vf_coef: float = _f("value loss coefficient (paper 0.5)", 0.0, 1e3)
+    ent_coef: float = _f("entropy coefficient (SB3 default 0)", 0.0, 1e3)
+    max_grad_norm: float = _f("gradient clipping (SB3 default 0.5)", 0.0, 1e6, open_lo=True)
     pi_arch: tuple[int, ...] = _f("policy hidden layers (paper 128-64)")
     vf_arch: tuple[int, ...] = _f("value hidden layers (paper 128-64)")
     activation: str = _f("hidden activation (paper LeakyReLU)",
@@ -79,14 +84,14 @@ class PPOParams:
                      "differs; lyapgraph.fastppo.FusedPPO); 'sb3': SB3's own PPO.train "
                      "(the paper's path)", choices=("fused", "sb3"))
     torch_threads: int = _f("torch intra-op threads while training (the matrices are small: "
-                            "one thread per process suits them)", 1)
+                            "one thread per process suits them)", 1, 256)
     early_stop: bool = _f("stop once the deterministic policy's reward has saturated "
                           "(ours; the paper trains the full budget)")
-    eval_starts: int = _f("starts used to score the deterministic policy", 1)
-    eval_every: int = _f("score the deterministic policy every this many updates", 1)
-    patience: int = _f("saturation: this many scores in a row without relative gain", 1)
-    rel_tol: float = _f("saturation: a score within this fraction of the best is no gain", 0.0)
-    min_timesteps: int = _f("never stop before this many steps", 0)
+    eval_starts: int = _f("starts used to score the deterministic policy", 1, 10**5)
+    eval_every: int = _f("score the deterministic policy every this many updates", 1, 10**6)
+    patience: int = _f("saturation: this many scores in a row without relative gain", 1, 10**6)
+    rel_tol: float = _f("saturation: a score within this fraction of the best is no gain", 0.0, 1.0)
+    min_timesteps: int = _f("never stop before this many steps", 0, 10**9)
 
 
 @dataclass(frozen=True)
@@ -95,43 +100,43 @@ class LyapunovParams:
 
     hidden: tuple[int, ...] = _f("hidden layers (paper 100-100; ReLU, ReLU, GELU output)")
     learning_rate: float = _f("Adam learning rate (paper 1e-2)", 0.0, 1.0, open_lo=True)
-    batch_size: int = _f("minibatch size (paper 32)", 1)
-    epochs: int = _f("training epochs (paper 50)", 1)
+    batch_size: int = _f("minibatch size (paper 32)", 1, 10**6)
+    epochs: int = _f("training epochs (paper 50)", 1, 10**5)
     n_samples: int = _f("training states, uniform in a disc around the equilibrium (paper 1e3)",
-                        1)
+                        1, 10**7)
     sampling: str = _f("training states uniform by 'area' in the disc, or uniform in 'radius' "
                        "(denser near the equilibrium, where V must rise from 0)",
                        choices=("area", "radius"))
     sample_radius: float = _f("radius of that disc; at least eta_ub so the check is in-sample",
-                              0.0, None, open_lo=True)
+                              0.0, 1e3, open_lo=True)
     margin: float = _f("risk margin m: relu(m|e|^2 - V) + relu(dV + m|e|^2); 0 is the plain "
-                       "risk of the paper, >0 rules out the trivial V = 0", 0.0)
+                       "risk of the paper, >0 rules out the trivial V = 0", 0.0, 1e3)
     exclude_radius: float = _f("ball around the equilibrium left out of fit and checks, where "
-                               "V and dV both vanish", 0.0)
+                               "V and dV both vanish", 0.0, 1e3)
     restarts: int = _f("extra fits (new seed) when a fit certifies eta <= eta_lb (ours; paper 0)",
-                       0)
+                       0, 100)
     derivative: str = _f("Lie derivative: exact 'autograd' gradient or the paper's "
                          "'finite_difference'", choices=("autograd", "finite_difference"))
-    fd_step: float = _f("finite-difference step h (paper 1e-3)", 0.0, None, open_lo=True)
+    fd_step: float = _f("finite-difference step h (paper 1e-3)", 0.0, 1.0, open_lo=True)
 
 
 @dataclass(frozen=True)
 class RoAParams:
     """Radius search (Algorithm 1) and region choice."""
 
-    eta_ub: float = _f("upper bound of the radius search", 0.0, None, open_lo=True)
-    eta_lb: float = _f("a node with eta <= eta_lb is rejected", 0.0)
-    d_eta: float = _f("annulus width of the radius search", 0.0, None, open_lo=True)
-    n_check: int = _f("states checked per annulus (paper 1e3)", 1)
-    n_level: int = _f("boundary/grid samples for the sublevel-set computation", 8)
+    eta_ub: float = _f("upper bound of the radius search", 0.0, 1e3, open_lo=True)
+    eta_lb: float = _f("a node with eta <= eta_lb is rejected", 0.0, 1e3)
+    d_eta: float = _f("annulus width of the radius search", 0.0, 1e3, open_lo=True)
+    n_check: int = _f("states checked per annulus (paper 1e3)", 1, 10**7)
+    n_level: int = _f("boundary/grid samples for the sublevel-set computation", 8, 4096)
 
 
 @dataclass(frozen=True)
 class EquilibriumParams:
     """Finding the closed-loop rest point of a trained policy."""
 
-    settle_steps: int = _f("simulation steps from x* to rest", 1)
-    tol: float = _f("largest closed-loop speed accepted as 'at rest'", 0.0, None, open_lo=True)
+    settle_steps: int = _f("simulation steps from x* to rest", 1, 10**7)
+    tol: float = _f("largest closed-loop speed accepted as 'at rest'", 0.0, 1e3, open_lo=True)
 
 
 @dataclass(frozen=True)
@@ -150,13 +155,13 @@ class PlannerParams:
     """Tree and graph growth (Algorithms 2 and 3, eq. pcond)."""
 
     rho: float = _f("minimum distance between node centers (paper: eta_ub/2 < rho < eta_lb)",
-                    0.0, None, open_lo=True)
-    max_samples: int = _f("K: candidate draws before giving up", 1)
-    max_nodes: int = _f("hard cap on synthesized nodes per build", 1)
-    batch: int = _f("candidates synthesized per round; results do not depend on workers", 1)
-    coverage_grid: int = _f("coverage test grid points per axis", 2)
+                    0.0, 1e3, open_lo=True)
+    max_samples: int = _f("K: candidate draws before giving up", 1, 10**8)
+    max_nodes: int = _f("hard cap on synthesized nodes per build", 1, 10**5)
+    batch: int = _f("candidates synthesized per round; results do not depend on workers", 1, 1024)
+    coverage_grid: int = _f("coverage test grid points per axis", 2, 501)
     stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
-                            "candidate", 1)
+                            "candidate", 1, 10**8)
     edge_weight: str = _f("Dijkstra edge weight", choices=("distance", "hops"))
     region: str = _f("region the planner trusts: the paper's 'ball' or the sound 'sublevel' ball",
                      choices=("ball", "sublevel"))
@@ -166,9 +171,9 @@ class PlannerParams:
 class ExecutionParams:
     """Closed-loop execution of a node path."""
 
-    switch_tol: float = _f("switch when |x - x_eq| < switch_tol (paper 0.01)", 0.0, None,
+    switch_tol: float = _f("switch when |x - x_eq| < switch_tol (paper 0.01)", 0.0, 1e3,
                            open_lo=True)
-    max_steps_per_node: int = _f("give up a hop after this many steps", 1)
+    max_steps_per_node: int = _f("give up a hop after this many steps", 1, 10**7)
 
 
 @dataclass(frozen=True)
@@ -177,21 +182,21 @@ class ExecutorParams:
 
     kind: str = _f("'serial', local 'process' pool, or 'ray'", choices=("serial", "process",
                                                                          "ray"))
-    workers: int = _f("parallel workers", 1)
+    workers: int = _f("parallel workers", 1, 1024)
 
 
 @dataclass(frozen=True)
 class AuditParams:
     """Soundness audit by closed-loop simulation (lyapgraph audit)."""
 
-    rollouts: int = _f("rollouts per node and region", 1)
-    steps: int = _f("simulation steps per rollout", 1)
-    tol: float = _f("a rollout converged if it ends this close to the equilibrium", 0.0, None,
+    rollouts: int = _f("rollouts per node and region", 1, 10**6)
+    steps: int = _f("simulation steps per rollout", 1, 10**7)
+    tol: float = _f("a rollout converged if it ends this close to the equilibrium", 0.0, 1e3,
                     open_lo=True)
-    random_starts: int = _f("random (start, goal) executions in the covered region", 0)
-    seed: int = _f("audit sampling seed", 0)
+    random_starts: int = _f("random (start, goal) executions in the covered region", 0, 10**6)
+    seed: int = _f("audit sampling seed", 0, MAX_SEED)
     torch_threads: int = _f("torch threads per audit process (1: two threads stall on a "
-                            "shared core)", 1)
+                            "shared core)", 1, 256)
 
 
 @dataclass(frozen=True)
@@ -233,24 +238,51 @@ class Params:
 # ----------------------------------------------------------------------------- validation
 
 
+def show(value: Any, limit: int = 60) -> str:
+    """A value as an error message quotes it: plain numbers, at most ``limit`` characters."""
+    if isinstance(value, float) or type(value).__module__ == "numpy":
+        try:
+            text = f"{float(value):g}"
+        except (TypeError, ValueError):
+            text = repr(value)
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ", ".join(show(v, limit) for v in value[:8]) + (
+            ", ...]" if len(value) > 8 else "]")
+    else:
+        text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _key(name: Any) -> str:
+    """A key as an error message names it: plain text, at most 40 characters."""
+    text = str(name)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _check_number(key: str, value: Any, tp: type, meta: Mapping[str, Any]) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamsError(f"{key}: expected a number, got {value!r}")
+        raise ParamsError(f"{key}: expected a number, got {show(value)}")
+    if not math.isfinite(value):
+        raise ParamsError(f"{key}: must be finite, got {show(value)}")
     if tp is int:
         if float(value) != int(value):
-            raise ParamsError(f"{key}: expected an integer, got {value!r}")
+            raise ParamsError(f"{key}: expected an integer, got {show(value)}")
         value = int(value)
     else:
         value = float(value)
-    if not math.isfinite(value):
-        raise ParamsError(f"{key}: must be finite, got {value!r}")
     lo, hi = meta.get("lo"), meta.get("hi")
     if lo is not None and (value < lo or (meta.get("open_lo") and value == lo)):
         op = ">" if meta.get("open_lo") else ">="
-        raise ParamsError(f"{key}: must be {op} {lo}, got {value!r}")
+        raise ParamsError(f"{key}: must be {op} {show(lo)}, got {show(value)}")
     if hi is not None and value > hi:
-        raise ParamsError(f"{key}: must be <= {hi}, got {value!r}")
+        raise ParamsError(f"{key}: must be <= {show(hi)}, got {show(value)}")
     return value
+
+
+def field_range(cls: type, name: str) -> tuple[float | None, float | None, bool]:
+    """(lo, hi, open_lo) of a numeric field, as validation applies it."""
+    m = {f.name: f.metadata for f in dataclasses.fields(cls)}[name]
+    return m.get("lo"), m.get("hi"), bool(m.get("open_lo"))
 
 
 def _build(cls: type, data: Any, prefix: str) -> Any:
@@ -259,9 +291,10 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
         raise ParamsError(f"{prefix}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
+    unknown = sorted(set(map(str, data)) - names)
     if unknown:
-        raise ParamsError(f"{prefix}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(names))})")
+        raise ParamsError(f"{prefix}.{_key(unknown[0])}: unknown key (allowed: "
+                          f"{', '.join(sorted(names))})")
     out: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         key = f"{prefix}.{f.name}"
@@ -272,29 +305,34 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
             out[f.name] = _build(tp, value, key)
         elif tp is bool:
             if not isinstance(value, bool):
-                raise ParamsError(f"{key}: expected true or false, got {value!r}")
+                raise ParamsError(f"{key}: expected true or false, got {show(value)}")
             out[f.name] = value
         elif tp in (int, float):
             out[f.name] = _check_number(key, value, tp, f.metadata)
         elif tp is str:
             choices = f.metadata.get("choices")
             if not isinstance(value, str) or (choices and value not in choices):
-                raise ParamsError(f"{key}: expected one of {choices}, got {value!r}")
+                raise ParamsError(f"{key}: expected one of {', '.join(choices or ())}, got "
+                                  f"{show(value)}")
             out[f.name] = value
         elif f.name in ("pi_arch", "vf_arch", "hidden"):
             if not isinstance(value, list) or not value:
                 raise ParamsError(f"{key}: expected a non-empty list of layer widths")
-            out[f.name] = tuple(_check_number(f"{key}[{i}]", v, int, {"lo": 1})
+            if len(value) > 16:
+                raise ParamsError(f"{key}: at most 16 hidden layers, got {len(value)}")
+            out[f.name] = tuple(_check_number(f"{key}[{i}]", v, int, {"lo": 1, "hi": 4096})
                                 for i, v in enumerate(value))
         elif f.name == "gaussians":
-            if not isinstance(value, list) or not value:
-                raise ParamsError(f"{key}: expected a list of [a, mu1, mu2, sigma]")
+            if not isinstance(value, list) or not value or len(value) > 64:
+                raise ParamsError(f"{key}: expected a list of 1 to 64 [a, mu1, mu2, sigma]")
             rows = []
             for i, row in enumerate(value):
                 if not isinstance(row, list) or len(row) != 4:
                     raise ParamsError(f"{key}[{i}]: expected [a, mu1, mu2, sigma]")
-                a, m1, m2 = (_check_number(f"{key}[{i}]", v, float, {}) for v in row[:3])
-                s = _check_number(f"{key}[{i}].sigma", row[3], float, {"lo": 0, "open_lo": True})
+                a, m1, m2 = (_check_number(f"{key}[{i}]", v, float, {"lo": -1e3, "hi": 1e3})
+                             for v in row[:3])
+                s = _check_number(f"{key}[{i}].sigma", row[3], float,
+                                  {"lo": 0, "open_lo": True, "hi": 1e3})
                 rows.append((a, m1, m2, s))
             out[f.name] = tuple(rows)
         else:  # pragma: no cover - a field type this loader does not know is a bug here
@@ -304,8 +342,9 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
 
 def _point(key: str, value: Any) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
-        raise ParamsError(f"{key}: expected a point [x1, x2], got {value!r}")
-    x = tuple(_check_number(f"{key}[{i}]", v, float, {}) for i, v in enumerate(value))
+        raise ParamsError(f"{key}: expected a point [x1, x2], got {show(value)}")
+    x = tuple(_check_number(f"{key}[{i}]", v, float, {"lo": -1e3, "hi": 1e3})
+              for i, v in enumerate(value))
     return (x[0], x[1])
 
 
@@ -316,14 +355,17 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
     allowed = {"kind", "seed", "obstacles", "queries"}
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ParamsError(f"{key}.{unknown[0]}: unknown key (allowed: {', '.join(sorted(allowed))})")
+        raise ParamsError(f"{key}.{_key(unknown[0])}: unknown key (allowed: "
+                          f"{', '.join(sorted(allowed))})")
     for k in allowed:
         if k not in data:
             raise ParamsError(f"{key}.{k}: missing")
     kind = data["kind"]
     if kind not in ("tree", "graph"):
-        raise ParamsError(f"{key}.kind: expected 'tree' or 'graph', got {kind!r}")
-    seed = _check_number(f"{key}.seed", data["seed"], int, {"lo": 0})
+        raise ParamsError(f"{key}.kind: expected 'tree' or 'graph', got {show(kind)}")
+    seed = _check_number(f"{key}.seed", data["seed"], int, {"lo": 0, "hi": MAX_SEED})
+    if not isinstance(data["obstacles"] or [], list):
+        raise ParamsError(f"{key}.obstacles: expected a list of {{center, radius, clearance}}")
     obstacles = []
     for i, ob in enumerate(data["obstacles"] or []):
         ok = f"{key}.obstacles[{i}]"
@@ -331,8 +373,9 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
             raise ParamsError(f"{ok}: expected keys center, radius, clearance")
         obstacles.append(Obstacle(
             _point(f"{ok}.center", ob["center"]),
-            _check_number(f"{ok}.radius", ob["radius"], float, {"lo": 0, "open_lo": True}),
-            _check_number(f"{ok}.clearance", ob["clearance"], float, {"lo": 0})))
+            _check_number(f"{ok}.radius", ob["radius"], float,
+                          {"lo": 0, "open_lo": True, "hi": 1e3}),
+            _check_number(f"{ok}.clearance", ob["clearance"], float, {"lo": 0, "hi": 1e3})))
     queries = []
     if not isinstance(data["queries"], list) or not data["queries"]:
         raise ParamsError(f"{key}.queries: expected a non-empty list of {{goal, starts}}")
@@ -357,10 +400,12 @@ def check_point_free(p: tuple[float, float], bound: float, obstacles: typing.Seq
                      key: str) -> None:
     """Raise ParamsError unless ``p`` is in the box and outside every obstacle."""
     if max(abs(p[0]), abs(p[1])) > bound:
-        raise ParamsError(f"{key}: {list(p)} is outside the box [-{bound}, {bound}]^2")
+        raise ParamsError(f"{key}: {show(list(p))} is outside the box [-{show(bound)}, "
+                          f"{show(bound)}]^2")
     for ob in obstacles:
         if math.dist(p, ob.center) <= ob.radius:
-            raise ParamsError(f"{key}: {list(p)} is inside the obstacle at {list(ob.center)}")
+            raise ParamsError(f"{key}: {show(list(p))} is inside the obstacle at "
+                              f"{show(list(ob.center))}")
 
 
 def load_params(data: Any) -> Params:
@@ -370,11 +415,12 @@ def load_params(data: Any) -> Params:
     top = {"seed", "system", "node", "planner", "execution", "executor", "audit", "scenarios"}
     unknown = sorted(set(data) - top)
     if unknown:
-        raise ParamsError(f"{unknown[0]}: unknown top-level key (allowed: {', '.join(sorted(top))})")
+        raise ParamsError(f"{_key(unknown[0])}: unknown top-level key (allowed: "
+                          f"{', '.join(sorted(top))})")
     for k in sorted(top):
         if k not in data:
             raise ParamsError(f"{k}: missing")
-    seed = _check_number("seed", data["seed"], int, {"lo": 0})
+    seed = _check_number("seed", data["seed"], int, {"lo": 0, "hi": MAX_SEED})
     system = _build(SystemParams, data["system"], "system")
     node = _build(NodeParams, data["node"], "node")
     planner = _build(PlannerParams, data["planner"], "planner")
@@ -383,8 +429,13 @@ def load_params(data: Any) -> Params:
     audit = _build(AuditParams, data["audit"], "audit")
     if not isinstance(data["scenarios"], Mapping) or not data["scenarios"]:
         raise ParamsError("scenarios: expected a mapping of scenario name to scenario")
-    scenarios = {name: _scenario(str(name), s, system.bound)
-                 for name, s in data["scenarios"].items()}
+    if len(data["scenarios"]) > 256:
+        raise ParamsError("scenarios: at most 256 scenarios")
+    for name in data["scenarios"]:
+        if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name)):
+            raise ParamsError(f"scenarios: a scenario name is 1-64 letters, digits, _ or -; "
+                              f"got {show(name)}")
+    scenarios = {name: _scenario(name, s, system.bound) for name, s in data["scenarios"].items()}
     params = Params(seed, system, node, planner, execution, executor, audit, scenarios)
     _check_paper_constraints(params)
     return params

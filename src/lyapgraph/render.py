@@ -5,13 +5,18 @@ Both write atomically: an executed notebook or a report folder appears complete 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 from pathlib import Path
 from typing import Any, Mapping
 
-from .store import atomic_dir
+from .store import atomic_dir, check_output, folder_of_kind, write_marker
+
+REPORT_NAMES = frozenset({"STATUS.txt", ".lyapgraph"})
+LATEX_SUFFIXES = (".pdf", ".aux", ".log", ".fls", ".fdb_latexmk", ".out", ".toc", ".bbl",
+                  ".blg", ".synctex.gz")
 
 NO_LATEXMK = ("latexmk not found: the PDF was not built. Every figure and table is in "
               "paper/figures and paper/tables; install latexmk and a TeX distribution "
@@ -22,9 +27,38 @@ class RenderError(ValueError):
     """A notebook or report source is missing, or the report does not compile."""
 
 
+def _is_executed_notebook(path: Path) -> bool:
+    """An .ipynb this module wrote: marked in its metadata, or (written before the mark)
+    executed by papermill into this module's temporary name."""
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8")).get("metadata", {})
+    except (OSError, ValueError, AttributeError):
+        return False
+    out = str((meta.get("papermill") or {}).get("output_path") or "")
+    return "lyapgraph" in meta or out.endswith(".tmp.ipynb")
+
+
+def check_notebook_output(out: Path) -> None:
+    check_output(out, "executed notebook", False, _is_executed_notebook)
+
+
+def _is_report_folder(path: Path) -> bool:
+    if folder_of_kind("report", REPORT_NAMES)(path):
+        return True
+    names = [e.name for e in path.iterdir()]   # written before the mark: STATUS.txt + LaTeX's
+    return "STATUS.txt" in names and all(n in REPORT_NAMES or n.endswith(LATEX_SUFFIXES)
+                                         for n in names)
+
+
+def check_report_folder(out: Path) -> None:
+    check_output(out, "report folder", True, _is_report_folder)
+
+
 def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: Path) -> None:
-    """Run the jupytext notebook ``src`` with ``parameters`` in ``cwd``; write ``out``."""
+    """Run the jupytext notebook ``src`` with ``parameters`` in ``cwd``; write ``out``
+    (marked as lyapgraph's in its metadata)."""
     import jupytext
+    import nbformat
     import papermill
 
     src, out = Path(src), Path(out)
@@ -34,9 +68,11 @@ def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: P
     tmp = out.with_name(f".{out.name}.tmp.ipynb")
     os.environ.setdefault("MPLBACKEND", "Agg")
     try:
-        papermill.execute_notebook(jupytext.read(src), str(tmp), parameters=dict(parameters),
-                                   kernel_name="python3", language="python", cwd=str(cwd),
-                                   progress_bar=False)
+        nb = papermill.execute_notebook(jupytext.read(src), str(tmp),
+                                        parameters=dict(parameters), kernel_name="python3",
+                                        language="python", cwd=str(cwd), progress_bar=False)
+        nb.metadata["lyapgraph"] = {"source": src.name, "parameters": dict(parameters)}
+        nbformat.write(nb, str(tmp))
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
@@ -50,6 +86,7 @@ def build_report(tex: Path, out: Path) -> Path | None:
         raise RenderError(f"{tex}: report source not found")
     latexmk = shutil.which("latexmk")
     with atomic_dir(out) as tmp:
+        write_marker(tmp, "report")
         if latexmk is None:
             (tmp / "STATUS.txt").write_text(NO_LATEXMK)
             return None

@@ -12,6 +12,8 @@ seed is fixed by its center and the batches are fixed by the planner, not by the
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 import os
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -22,9 +24,9 @@ import torch
 from .lyapunov import LyapunovNet
 from .nets import make_actor
 from .node import REVISION, Node, node_seed, synthesize_node
-from .params import ExecutorParams, NodeParams, SystemParams, digest
+from .params import MAX_SEED, ExecutorParams, NodeParams, SystemParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
-from .store import StoreError, atomic_dir, clean_stale, read_json, write_json
+from .store import StoreError, atomic_dir, clean_stale, read_json_object, write_json
 
 FORMAT = 1     # the folder's layout (node.json's fields)
 
@@ -64,36 +66,112 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
                       "stopped_early": node.curve.stopped_early}})
 
 
-def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
-    """Load a node folder written by :func:`save_node`; StoreError if it is malformed."""
-    folder = Path(folder)
-    meta = read_json(folder / "node.json")
+def is_node_folder(folder: Path) -> bool:
+    """Whether ``folder`` holds a node.json that :func:`save_node` wrote (any revision)."""
     try:
-        if meta.get("format") != FORMAT:
-            raise StoreError(f"{folder}/node.json: format {meta.get('format')!r}, "
-                             f"expected {FORMAT}")
-        actor = make_actor(cfg.ppo.pi_arch, cfg.ppo.activation)
-        actor.load_state_dict(torch.load(folder / "actor.pt", weights_only=True))
-        eq = np.asarray(meta["equilibrium"], dtype=np.float64)
-        V = LyapunovNet(cfg.lyapunov.hidden, eq)
-        V.load_state_dict(torch.load(folder / "lyapunov.pt", weights_only=True))
-        seconds = {k: float(v) for k, v in meta["seconds"].items()}
-        # folders written before lyapunov_fits had its own field kept it among the seconds
-        fits = int(meta.get("lyapunov_fits", seconds.pop("lyapunov_fits", 1)))
-        cv = meta["curve"]
-        curve = TrainingCurve(*(np.asarray(cv[k], dtype=np.float64) for k in
-                                ("timesteps", "episode_reward", "eval_timesteps",
-                                 "eval_reward")), bool(cv["stopped_early"]))
-        return Node(np.asarray(meta["center"], dtype=np.float64), eq, float(meta["radius"]),
-                    float(meta["level"]), float(meta["sublevel_radius"]),
-                    bool(meta["accepted"]), int(meta["seed"]), float(meta["rest_speed"]),
-                    curve, np.asarray(meta["lyapunov_loss"], dtype=np.float64),
-                    seconds, PolicyController(actor.eval(), sys), V.eval(), fits)
-    except StoreError:
-        raise
-    except Exception as err:  # missing keys, wrong types, torch's unpickler on foreign content
-        raise StoreError(f"{folder}: malformed node folder ({type(err).__name__}: {err})"
-                         ) from None
+        meta = json.loads((Path(folder) / "node.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and "format" in meta and "center" in meta
+
+
+def _state_dict(path: Path) -> dict[str, torch.Tensor]:
+    """A plain tensor state dict, finite; refuses anything that needs unpickling."""
+    try:
+        sd = torch.load(path, weights_only=True)
+    except FileNotFoundError:
+        raise StoreError(f"{path}: missing") from None
+    except Exception as err:   # torch's unpickler raises its own types on foreign content
+        first = (str(err).splitlines() or [type(err).__name__])[0]
+        if "weights_only" in str(err) or "Unsupported" in str(err):
+            first = "holds objects other than tensors; refused (it would run code to load)"
+        raise StoreError(f"{path}: not a tensor state dict ({first[:100]})") from None
+    if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
+        raise StoreError(f"{path}: not a tensor state dict")
+    for k, v in sd.items():
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            raise StoreError(f"{path}: {k} holds NaN or infinite weights")
+    return sd
+
+
+def _number(meta: dict, key: str, where: str, lo: float = -math.inf, hi: float = math.inf
+            ) -> float:
+    v = meta.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+        raise StoreError(f"{where}: {key} must be a number in [{lo:g}, {hi:g}], got {show(v)}")
+    return float(v)
+
+
+def _vector(meta: dict, key: str, where: str, bound: float) -> np.ndarray:
+    v = meta.get(key)
+    try:
+        x = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        x = np.zeros(0)
+    if x.shape != (2,) or not np.all(np.abs(x) <= bound):
+        raise StoreError(f"{where}: {key} must be a point [x1, x2] within {bound:g} of the "
+                         f"origin, got {show(v)}")
+    return x
+
+
+def _series(cv: dict, key: str, where: str, finite: bool) -> np.ndarray:
+    try:
+        x = np.asarray(cv[key], dtype=np.float64).reshape(-1)
+    except (KeyError, TypeError, ValueError):
+        raise StoreError(f"{where}: {key} must be a list of numbers") from None
+    if finite and not np.all(np.isfinite(x)):
+        raise StoreError(f"{where}: {key} holds NaN or infinite values")
+    return x
+
+
+def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
+    """Load a node folder written by :func:`save_node`, checking every stored value (types,
+    ranges, finiteness, weights); StoreError names the file and field."""
+    folder = Path(folder)
+    where = f"{folder}/node.json"
+    meta = read_json_object(folder / "node.json")
+    if meta.get("format") != FORMAT:
+        raise StoreError(f"{where}: format {show(meta.get('format'))}, expected {FORMAT}")
+    box = sys.bound + cfg.roa.eta_ub          # an equilibrium may rest just past the box
+    center, eq = _vector(meta, "center", where, sys.bound), _vector(meta, "equilibrium", where,
+                                                                    box)
+    radius = _number(meta, "radius", where, 0.0, cfg.roa.eta_ub)
+    sublevel = _number(meta, "sublevel_radius", where, 0.0, radius)
+    level = _number(meta, "level", where)
+    seed = int(_number(meta, "seed", where, 0, MAX_SEED))
+    speed = _number(meta, "rest_speed", where, 0.0)
+    if not isinstance(meta.get("accepted"), bool) or meta["accepted"] != (
+            radius > cfg.roa.eta_lb):
+        raise StoreError(f"{where}: accepted must say whether radius > eta_lb "
+                         f"({cfg.roa.eta_lb:g})")
+    secs = meta.get("seconds")
+    if not isinstance(secs, dict):
+        raise StoreError(f"{where}: seconds must be an object")
+    # folders written before lyapunov_fits had its own field kept it among the seconds
+    secs = dict(secs)
+    fits = secs.pop("lyapunov_fits", meta.get("lyapunov_fits", 1))
+    seconds = {str(k): _number(secs, k, where, 0.0) for k in secs}
+    if isinstance(fits, bool) or not isinstance(fits, (int, float)) or not (
+            1 <= fits <= 1 + cfg.lyapunov.restarts):
+        raise StoreError(f"{where}: lyapunov_fits must be 1 to {1 + cfg.lyapunov.restarts}")
+    cv = meta.get("curve")
+    if not isinstance(cv, dict) or not isinstance(cv.get("stopped_early"), bool):
+        raise StoreError(f"{where}: curve must hold the training curves and stopped_early")
+    curve = TrainingCurve(_series(cv, "timesteps", where, True),
+                          _series(cv, "episode_reward", where, False),   # NaN: no episode ended
+                          _series(cv, "eval_timesteps", where, True),
+                          _series(cv, "eval_reward", where, True), cv["stopped_early"])
+    loss = _series(meta, "lyapunov_loss", where, True)
+    actor = make_actor(cfg.ppo.pi_arch, cfg.ppo.activation)
+    V = LyapunovNet(cfg.lyapunov.hidden, eq)
+    for net, name in ((actor, "actor.pt"), (V, "lyapunov.pt")):
+        try:
+            net.load_state_dict(_state_dict(folder / name))
+        except RuntimeError as err:      # shapes or names of another architecture
+            raise StoreError(f"{folder / name}: does not fit the params' network "
+                             f"({str(err).splitlines()[0][:100]})") from None
+    return Node(center, eq, radius, level, sublevel, bool(meta["accepted"]), seed, speed, curve,
+                loss, seconds, PolicyController(actor.eval(), sys), V.eval(), int(fits))
 
 
 def _job(center: tuple[float, float], sys: SystemParams, cfg: NodeParams, seed: int,

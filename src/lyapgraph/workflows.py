@@ -8,6 +8,7 @@ the CLI and the notebooks call the same functions.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,7 @@ import numpy as np
 from .audit import AuditResult, audit
 from .execute import Trajectory, simulate
 from .node import Node
-from .params import ExecutionParams, Params, SystemParams, check_point_free
+from .params import ExecutionParams, Params, SystemParams, check_point_free, show
 from .planner import ControllerGraph, PlanError, add_goal, grow, plan
 from .synth import Synthesizer
 
@@ -118,7 +119,7 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
     }
 
 
-def _scenario(p: Params, name: str | None) -> Any:
+def scenario_of(p: Params, name: str | None) -> Any:
     if name not in p.scenarios:
         raise WorkflowError(f"unknown scenario {name!r} (params has: {', '.join(p.scenarios)})")
     return p.scenarios[name]
@@ -131,7 +132,7 @@ def build(p: Params, scenario: str, cache_dir: Path,
     there, synthesized into it where not), then run the scenario's queries on it.
 
     ``on_node`` is called for every node a round needs, ``on_round`` after every round."""
-    sc = _scenario(p, scenario)
+    sc = scenario_of(p, scenario)
     synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node)
     t0 = time.perf_counter()
     try:
@@ -157,6 +158,10 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
     check_point_free(goal, graph.bound, graph.obstacles, "goal")
     g = (float(goal[0]), float(goal[1]))
     added = g not in graph.goals
+    if added and len(graph.containing(start)) == 0 and math.dist(start, g) >= p.node.roa.eta_ub:
+        # checked before training: not even the new goal's node (radius <= eta_ub) holds it
+        raise PlanError(f"start {show(list(start))} is outside the covered region R_k and at "
+                        f"least eta_ub = {p.node.roa.eta_ub:g} from the new goal")
     if added:
         if graph.kind == "tree":
             raise WorkflowError(f"a tree serves only its goal {list(next(iter(graph.goals)))};"
@@ -179,7 +184,7 @@ def audit_build(graph: ControllerGraph, p: Params, scenario: str | None,
     """The soundness audit of a built controller against its scenario (default: the one it
     was built for), on the executor's workers; the summary records seconds and workers."""
     name = scenario or graph.info.get("scenario")
-    sc = _scenario(p, name)
+    sc = scenario_of(p, name)
     workers = 1 if p.executor.kind == "serial" else p.executor.workers
     t0 = time.perf_counter()
     result = audit(graph, sc, p.system, p.execution, p.audit, p.planner.edge_weight,
