@@ -15,6 +15,7 @@ Every command takes ``--params FILE`` (default ``params.yaml``). Bad input ends 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 from pathlib import Path
@@ -103,13 +104,15 @@ def cmd_build(a: argparse.Namespace) -> int:
 def cmd_query(a: argparse.Namespace) -> int:
     from .artifacts import check_query_file, load_controller, query_dict, save_query_metrics
     from .store import locked, write_json
-    from .workflows import query
+    from .workflows import check_query, query
     p = read_params(a.params)
     folder = Path(a.dir)
     if a.json:
         check_query_file(Path(a.json))
     graph = load_controller(folder, p)
-    with locked(folder, "a build or a query"):   # a new goal writes its node and the controller
+    # a new goal writes its node and the controller: under the folder's lock
+    with locked(folder, "a build or a query") if check_query(graph, p, a.start, a.goal) \
+            else contextlib.nullcontext():
         r, added = query(graph, p, a.start, a.goal, folder / "nodes",
                          on_new_goal=lambda g: print(f"new goal {list(g)}: training its node",
                                                      file=sys.stderr))
@@ -234,10 +237,17 @@ def _point(s: str) -> float:
     return v
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error on one line like every other error (exit status 2)."""
+
+    def error(self, message: str) -> Any:
+        self.exit(2, f"lyapgraph: error: {self.prog}: {one_line(Exception(message))}\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="lyapgraph", description=__doc__.split("\n")[0])
+    ap = _Parser(prog="lyapgraph", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--params", default="params.yaml", help="params file (params.yaml)")
 
     n = sub.add_parser("node", parents=[common], help="synthesize one certified node")

@@ -147,25 +147,34 @@ def build(p: Params, scenario: str, cache_dir: Path,
     return Build(sc.name, graph, runs, metrics_of(graph, runs))
 
 
-def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Sequence[float],
-          cache_dir: Path, on_new_goal: Callable[[tuple[float, float]], None] | None = None
-          ) -> tuple[QueryResult, bool]:
-    """Plan and simulate one query; on a graph, a goal without a node first gets one
-    (synthesized into, or loaded from, ``cache_dir``). -> (result, whether a goal node was
-    added to ``graph``). Raises PlanError when the query cannot be planned; the caller keeps
-    ``graph`` only when it can."""
+def check_query(graph: ControllerGraph, p: Params, start: Sequence[float],
+                goal: Sequence[float]) -> bool:
+    """What can be checked of a query before any work: both points in the box and outside the
+    obstacles; a tree asked only for its own goal; a start the graph covers, or one a new
+    goal's node (radius at most eta_ub) could hold. -> whether the goal needs a new node."""
     check_point_free(start, graph.bound, graph.obstacles, "start")
     check_point_free(goal, graph.bound, graph.obstacles, "goal")
     g = (float(goal[0]), float(goal[1]))
     added = g not in graph.goals
+    if added and graph.kind == "tree":
+        raise WorkflowError(f"a tree serves only its goal {show(list(next(iter(graph.goals))))}"
+                            f"; build a new tree for {show(list(g))}")
     if added and len(graph.containing(start)) == 0 and math.dist(start, g) >= p.node.roa.eta_ub:
-        # checked before training: not even the new goal's node (radius <= eta_ub) holds it
         raise PlanError(f"start {show(list(start))} is outside the covered region R_k and at "
                         f"least eta_ub = {p.node.roa.eta_ub:g} from the new goal")
+    return added
+
+
+def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Sequence[float],
+          cache_dir: Path, on_new_goal: Callable[[tuple[float, float]], None] | None = None
+          ) -> tuple[QueryResult, bool]:
+    """Plan and simulate one query (checked first by :func:`check_query`); on a graph, a goal
+    without a node first gets one (synthesized into, or loaded from, ``cache_dir``).
+    -> (result, whether a goal node was added to ``graph``). Raises PlanError when the query
+    cannot be planned; the caller keeps ``graph`` only when it can."""
+    added = check_query(graph, p, start, goal)
+    g = (float(goal[0]), float(goal[1]))
     if added:
-        if graph.kind == "tree":
-            raise WorkflowError(f"a tree serves only its goal {list(next(iter(graph.goals)))};"
-                                f" build a new tree for {list(g)}")
         if on_new_goal:
             on_new_goal(g)
         synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor)
