@@ -257,13 +257,25 @@ def save_build(b: Build, folder: Path) -> None:
     write_json(folder / "metrics.json", b.metrics)
 
 
+def load_runs(folder: Path) -> list[QueryResult]:
+    """The query runs a build stored in ``folder/trajectories.json``."""
+    path = Path(folder) / "trajectories.json"
+    rows = read_json(path)
+    if not isinstance(rows, list):
+        raise StoreError(f"{path}: expected a list of query runs")
+    try:
+        return [query_from_dict(r) for r in rows]
+    except (KeyError, TypeError, ValueError) as err:
+        raise StoreError(f"{path}: malformed query run ({type(err).__name__}: "
+                         f"{str(err)[:80]})") from None
+
+
 def load_build(folder: Path, p: Params) -> Build:
     """Everything a build stage wrote, back as the :class:`~lyapgraph.workflows.Build`."""
     folder = Path(folder)
     graph = load_controller(folder, p)
-    runs = [query_from_dict(r) for r in read_json(folder / "trajectories.json")]
-    return Build(str(graph.info.get("scenario", folder.name)), graph, runs,
-                 read_json(folder / "metrics.json"))
+    return Build(str(graph.info.get("scenario", folder.name)), graph, load_runs(folder),
+                 read_json_object(folder / "metrics.json"))
 
 
 def save_audit(result: AuditResult, path: Path) -> None:
@@ -296,7 +308,6 @@ def save_query_metrics(graph: ControllerGraph, folder: Path) -> None:
     """After a query added a goal node: the controller and its metrics, with the build's
     stored query runs (the controller first, so metrics never describe an unsaved one)."""
     folder = Path(folder)
-    runs = [query_from_dict(r) for r in read_json(folder / "trajectories.json")] if (
-        folder / "trajectories.json").exists() else []
+    runs = load_runs(folder) if (folder / "trajectories.json").exists() else []
     save_controller(graph, folder)
     write_json(folder / "metrics.json", metrics_of(graph, runs))

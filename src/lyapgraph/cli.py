@@ -102,7 +102,8 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 
 def cmd_query(a: argparse.Namespace) -> int:
-    from .artifacts import check_query_file, load_controller, query_dict, save_query_metrics
+    from .artifacts import (check_query_file, load_controller, load_runs, query_dict,
+                            save_query_metrics)
     from .store import locked, write_json
     from .workflows import check_query, query
     p = read_params(a.params)
@@ -110,9 +111,11 @@ def cmd_query(a: argparse.Namespace) -> int:
     if a.json:
         check_query_file(Path(a.json))
     graph = load_controller(folder, p)
+    adds = check_query(graph, p, a.start, a.goal)
+    if adds and (folder / "trajectories.json").exists():
+        load_runs(folder)     # the metrics rewritten after a new goal need them: check first
     # a new goal writes its node and the controller: under the folder's lock
-    with locked(folder, "a build or a query") if check_query(graph, p, a.start, a.goal) \
-            else contextlib.nullcontext():
+    with locked(folder, "a build or a query") if adds else contextlib.nullcontext():
         r, added = query(graph, p, a.start, a.goal, folder / "nodes",
                          on_new_goal=lambda g: print(f"new goal {list(g)}: training its node",
                                                      file=sys.stderr))
