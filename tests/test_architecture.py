@@ -14,7 +14,7 @@ PKG = ROOT / "src" / "lyapgraph"
 
 LAYERS = [
     "store", "params", "system", "nets", "envs", "fastppo", "ppo", "lyapunov", "node",
-    "synth", "planner", "execute", "audit", "workflows", "artifacts", "plots", "tables",
+    "synth", "planner", "execute", "audit", "verify", "workflows", "artifacts", "plots", "tables",
     "render", "bench", "paths", "cli", "__main__",
 ]
 NOTEBOOK_API = {"lyapgraph", "lyapgraph.artifacts", "lyapgraph.workflows", "lyapgraph.plots",

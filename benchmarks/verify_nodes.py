@@ -1,0 +1,79 @@
+"""Run the verifier's node prover (lyapgraph.verify.prove_node) on every node of built
+scenarios and print one row a node and a summary a scenario.
+
+    python benchmarks/verify_nodes.py [SCENARIO ...] [--params params.yaml] [--workers 2]
+
+Reads data/<scenario>/controller.json (a `dvc repro` build); proves for each node the largest
+band c0 <= V <= c (S_c inside the box and off the obstacles, V decreasing along the continuous
+closed loop and along every Euler step), and reports the proved set's inscribed radius beside
+the paper's sampled radius eta and the sampled sublevel ball, the terminal set's outer radius,
+the boxes explored and the seconds (one core a node)."""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import time
+
+import numpy as np
+
+from lyapgraph import paths
+from lyapgraph.artifacts import load_controller, read_params
+from lyapgraph.verify import Funnel, layers_of, prove_node
+
+
+def _one(args):
+    import torch
+    torch.set_num_threads(1)
+    params_file, scenario, i = args
+    p = read_params(params_file)
+    graph = load_controller(paths.data(scenario), p)
+    node = graph.nodes[i]
+    f = Funnel(layers_of(node.lyapunov.net), layers_of(node.controller.actor),
+               node.equilibrium, p.system)
+    t0 = time.process_time()
+    pr = prove_node(f, node.radius, graph.obstacles)
+    return {"scenario": scenario, "id": i, "proved": pr.proved, "zc": pr.zc, "zc0": pr.zc0,
+            "r_in": pr.r_in, "r_out0": pr.r_out0, "eta": node.radius,
+            "sublevel_radius": node.sublevel_radius, "boxes": pr.boxes,
+            "seconds": time.process_time() - t0, "reason": pr.reason,
+            "counterexample": pr.counterexample}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("scenarios", nargs="*", default=["tpc", "tpc_obstacle", "gpc",
+                                                     "gpc_obstacle"])
+    ap.add_argument("--params", default=str(paths.root() / "params.yaml"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    p = read_params(a.params)
+    tasks = [(a.params, s, i) for s in a.scenarios
+             for i in range(len(load_controller(paths.data(s), p).nodes))]
+    with cf.ProcessPoolExecutor(a.workers) as pool:
+        rows = list(pool.map(_one, tasks))
+    for r in rows:
+        print(f"{r['scenario']:13s} {r['id']:3d} proved {r['proved']!s:5s} r_in {r['r_in']:.3f} "
+              f"(eta {r['eta']:.2f}, sampled sublevel ball {r['sublevel_radius']:.3f}) r_out0 "
+              f"{r['r_out0']:.3f} boxes {r['boxes']:6d} {r['seconds']:5.1f} s {r['reason']}")
+    print("\n| scenario | nodes | proved | r_in median (min-max) | eta | r_out0 median | "
+          "seconds median / max | boxes median |\n|---|---|---|---|---|---|---|---|")
+    for s in a.scenarios:
+        rs = [r for r in rows if r["scenario"] == s]
+        ok = [r for r in rs if r["proved"]]
+        rin = np.array([r["r_in"] for r in ok]) if ok else np.zeros(1)
+        print(f"| {s} | {len(rs)} | {len(ok)} | {np.median(rin):.3f} ({rin.min():.3f}-"
+              f"{rin.max():.3f}) | {np.median([r['eta'] for r in rs]):.2f} | "
+              f"{np.median([r['r_out0'] for r in ok] or [np.nan]):.3f} | "
+              f"{np.median([r['seconds'] for r in rs]):.1f} / "
+              f"{max(r['seconds'] for r in rs):.1f} | "
+              f"{np.median([r['boxes'] for r in rs]):.0f} |")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,528 @@
+"""Sound bounds over boxes and a branch-and-bound prover for a node's funnel.
+
+The proofs are about the functions the execution really runs: the policy's float32 weights
+evaluated as exact real arithmetic plus a bound on float32's rounding, the Gaussian drift, and
+the Lyapunov net V = GELU(z(x - x_eq)) with z a ReLU MLP. Every bound is computed in float64
+on batches of boxes ``lo, hi`` of shape (N, 2) and widened by a rounding margin (``PAD``) far
+above float64's accumulated error for nets of these sizes.
+
+- :func:`ibp`: interval bounds through an MLP, layer by layer (and the pre-activation bounds
+  that the other bounds reuse);
+- :func:`crown`: linear (CROWN) bounds on the outputs, from the same pre-activation bounds;
+- :func:`gradient_bounds`: an interval of the gradient of an MLP's scalar output: a ReLU whose
+  pre-activation interval holds 0 contributes every slope in [0, 1], which covers every
+  one-sided and generalized gradient at the kinks;
+- :func:`closed_loop_bounds`: the velocity F = f(x) + u_max clip(mu(x / bound)) of the closed
+  loop, policy rounding, drift (:func:`lyapgraph.system.drift_bounds`) and a disturbance
+  ``delta`` included;
+- :func:`decrease_bounds`: an upper bound of grad z . F over a box, and of the same over the
+  box swept by one Euler step (the mean-value form of V(x + dt F(x)) - V(x)).
+
+V > 0 exactly when z > 0, GELU is increasing for z > -0.75 and GELU' > 0 there, so on the band
+c0 <= V <= c (c0 > 0) the sign of dV is the sign of grad z . F, and {V < c} = {z < GELU^-1(c)}.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from . import system
+from .params import SystemParams
+
+PAD = 1e-9          # relative and absolute widening of every computed bound (float64 rounding)
+EPS32 = 2.0 ** -24  # float32's unit roundoff
+
+Layer = tuple[np.ndarray, np.ndarray, float | None]
+"""(W^T of shape (in, out), b, activation slope for the layer's output: 0 for ReLU, the
+negative slope for a leaky ReLU, None for no activation)"""
+
+
+def layers_of(seq: nn.Sequential) -> list[Layer]:
+    """An MLP of Linear, (Leaky)ReLU and a final GELU (dropped: bounded separately) as float64
+    layers; the float32 weights convert exactly."""
+    mods = [m for m in seq if not isinstance(m, nn.GELU)]
+    out: list[Layer] = []
+    for i, m in enumerate(mods):
+        if not isinstance(m, nn.Linear):
+            continue
+        nxt = mods[i + 1] if i + 1 < len(mods) else None
+        if nxt is None:
+            slope = None
+        elif isinstance(nxt, nn.LeakyReLU):
+            slope = float(nxt.negative_slope)
+        elif isinstance(nxt, nn.ReLU):
+            slope = 0.0
+        else:
+            raise ValueError(f"no bounds for {type(nxt).__name__}")
+        if slope is not None and not 0.0 <= slope <= 1.0:
+            raise ValueError(f"leaky slope {slope} outside [0, 1]")
+        out.append((m.weight.detach().double().numpy().T.copy(),
+                    m.bias.detach().double().numpy().copy(), slope))
+    return out
+
+
+def _act(x: np.ndarray, slope: float | None) -> np.ndarray:
+    return x if slope is None else np.maximum(x, slope * x)
+
+
+def forward(layers: Sequence[Layer], x: np.ndarray) -> np.ndarray:
+    """The MLP at points x (N, n_in), float64."""
+    for Wt, b, slope in layers:
+        x = _act(x @ Wt + b, slope)
+    return x
+
+
+def _pad(lo: np.ndarray, hi: np.ndarray, mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    m = PAD * (1.0 + mag)
+    return lo - m, hi + m
+
+
+def ibp(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """Interval bounds of the outputs over boxes [lo, hi] (N, n_in), and the pre-activation
+    bounds of every layer."""
+    pre = []
+    for Wt, b, slope in layers:
+        c, r = (lo + hi) / 2, (hi - lo) / 2
+        aW = np.abs(Wt)
+        yc, yr = c @ Wt + b, r @ aW
+        l, u = _pad(yc - yr, yc + yr, np.abs(c) @ aW + yr + np.abs(b))
+        pre.append((l, u))
+        lo, hi = _act(l, slope), _act(u, slope)
+    return lo, hi, pre
+
+
+def _relax(l: np.ndarray, u: np.ndarray, slope: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Linear lower and upper bounds a x + b of y = max(x, slope x) for x in [l, u]."""
+    pos, neg = l >= 0, u <= 0
+    cross = ~(pos | neg)
+    width = np.where(cross, u - l, 1.0)
+    a_up = np.where(pos, 1.0, np.where(neg, slope, (u - slope * l) / width))
+    b_up = np.where(cross, u - a_up * u, 0.0)
+    a_lo = np.where(pos, 1.0, np.where(neg, slope, np.where(u >= -l, 1.0, slope)))
+    return a_lo, np.zeros_like(l), a_up, b_up
+
+
+def crown(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray,
+          pre: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """CROWN bounds of the outputs over the boxes, from ``pre`` (:func:`ibp`'s pre-activation
+    bounds): each activation is relaxed by two lines, propagated back to the input, and the
+    linear bounds are minimized and maximized over the box. -> (N, n_out) twice."""
+    N = len(lo)
+    WtL, bL, _ = layers[-1]
+    A_up = np.broadcast_to(WtL.T, (N,) + WtL.T.shape).copy()      # (N, n_out, width)
+    A_lo = A_up.copy()
+    c_up = np.broadcast_to(bL, (N, len(bL))).copy()
+    c_lo = c_up.copy()
+    mag = np.abs(c_up)
+    for k in range(len(layers) - 2, -1, -1):
+        Wt, b, slope = layers[k]
+        l, u = pre[k]
+        a_lo, b_lo, a_up, b_up = _relax(l, u, slope)
+        P, M = np.maximum(A_up, 0), np.minimum(A_up, 0)
+        c_up = c_up + (P * b_up[:, None]).sum(-1) + (M * b_lo[:, None]).sum(-1)
+        A_up = P * a_up[:, None] + M * a_lo[:, None]
+        P, M = np.maximum(A_lo, 0), np.minimum(A_lo, 0)
+        c_lo = c_lo + (P * b_lo[:, None]).sum(-1) + (M * b_up[:, None]).sum(-1)
+        A_lo = P * a_lo[:, None] + M * a_up[:, None]
+        mag = mag + (np.abs(A_up) * np.abs(b_up)[:, None]).sum(-1)
+        c_up, c_lo = c_up + A_up @ b, c_lo + A_lo @ b
+        mag = mag + np.abs(A_up) @ np.abs(b)
+        A_up, A_lo = A_up @ Wt.T, A_lo @ Wt.T
+    xc, xr = (lo + hi) / 2, (hi - lo) / 2
+    up = np.einsum("noi,ni->no", A_up, xc) + np.einsum("noi,ni->no", np.abs(A_up), xr) + c_up
+    low = np.einsum("noi,ni->no", A_lo, xc) - np.einsum("noi,ni->no", np.abs(A_lo), xr) + c_lo
+    mag = mag + np.einsum("noi,ni->no", np.abs(A_up) + np.abs(A_lo), np.abs(xc) + xr)
+    return _pad(low, up, mag)
+
+
+def output_bounds(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """The tighter of :func:`ibp` and :func:`crown` for every output; and ibp's pre-activation
+    bounds."""
+    il, iu, pre = ibp(layers, lo, hi)
+    cl, cu = crown(layers, lo, hi, pre)
+    return np.maximum(il, cl), np.minimum(iu, cu), pre
+
+
+def _mul(al: np.ndarray, au: np.ndarray, bl: np.ndarray, bu: np.ndarray
+         ) -> tuple[np.ndarray, np.ndarray]:
+    p = np.stack([al * bl, al * bu, au * bl, au * bu])
+    return p.min(0), p.max(0)
+
+
+def gradient_bounds(layers: Sequence[Layer], pre: list[tuple[np.ndarray, np.ndarray]]
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """An interval of the gradient of a scalar-output MLP with respect to its input, over the
+    boxes whose pre-activation bounds are ``pre``. -> (N, n_in) twice."""
+    WtL = layers[-1][0]
+    N = len(pre[0][0])
+    g_lo = np.broadcast_to(WtL[:, 0], (N, WtL.shape[0])).copy()
+    g_hi = g_lo.copy()
+    for k in range(len(layers) - 2, -1, -1):
+        Wt, _, slope = layers[k]
+        l, u = pre[k]
+        s_lo = np.where(l > 0, 1.0, slope)              # the slopes the activation can take
+        s_hi = np.where(u >= 0, 1.0, slope)
+        g_lo, g_hi = _mul(g_lo, g_hi, s_lo, s_hi)
+        c, r = (g_lo + g_hi) / 2, (g_hi - g_lo) / 2
+        gc, gr = c @ Wt.T, r @ np.abs(Wt).T
+        g_lo, g_hi = _pad(gc - gr, gc + gr, np.abs(c) @ np.abs(Wt).T + gr)
+    return g_lo, g_hi
+
+
+def _erf(x: np.ndarray) -> np.ndarray:
+    return torch.special.erf(torch.as_tensor(np.asarray(x, dtype=np.float64))).numpy()
+
+
+def directional_bounds(layers: Sequence[Layer], pre: list[tuple[np.ndarray, np.ndarray]],
+                       vlo: np.ndarray, vhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of grad z(y) . v for a scalar-output MLP z, over every y whose pre-activations
+    lie in ``pre`` and every v in [vlo, vhi] (N, n_in): the tangent v is carried forward as a
+    zonotope (a centre and generators), so its correlations survive the linear layers; a
+    neuron whose pre-activation interval holds 0 scales the tangent by some s in [slope, 1],
+    taken as the middle factor plus one new generator for the rest. Tighter than
+    :func:`gradient_bounds` dotted with v, at more cost. -> (N,) twice."""
+    N, n_in = vlo.shape
+    c = (vlo + vhi) / 2
+    G = np.zeros((N, n_in, n_in))
+    idx = np.arange(n_in)
+    G[:, idx, idx] = (vhi - vlo) / 2
+    mag = np.abs(c) + (vhi - vlo) / 2
+    for k, (Wt, _, slope) in enumerate(layers):
+        aW = np.abs(Wt)
+        c = c @ Wt
+        G = np.einsum("nim,io->nom", G, Wt)
+        mag = mag @ aW
+        if slope is None:
+            break
+        l, u = pre[k]
+        r = np.abs(G).sum(-1)
+        on, off = l > 0, u < 0
+        mid = np.where(on, 1.0, np.where(off, slope, (1 + slope) / 2))
+        nu = np.where(on | off, 0.0, (1 - slope) / 2 * (np.abs(c) + r))
+        c, G = c * mid, G * mid[..., None]
+        w = nu.shape[1]
+        extra = np.zeros((N, w, w))
+        extra[:, np.arange(w), np.arange(w)] = nu
+        G = np.concatenate([G, extra], axis=2)
+        mag = mag * np.maximum(mid, 1.0) + nu
+    r = np.abs(G).sum(-1)[:, 0]
+    return _pad(c[:, 0] - r, c[:, 0] + r, mag[:, 0])
+
+
+def gelu(z: np.ndarray) -> np.ndarray:
+    """The exact GELU z Phi(z), float64."""
+    return z * 0.5 * (1 + _erf(z / math.sqrt(2)))
+
+
+def gelu_prime(z: np.ndarray) -> np.ndarray:
+    """GELU'(z) = Phi(z) + z phi(z)."""
+    return 0.5 * (1 + _erf(z / math.sqrt(2))) + z * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+
+
+def gelu_prime_bounds(zl: np.ndarray, zu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """GELU' over [zl, zu]: increasing on [-sqrt 2, sqrt 2] (its minimum and maximum sit at
+    the ends of that range), decreasing outside."""
+    ends = np.stack([gelu_prime(zl), gelu_prime(zu)])
+    lo, hi = ends.min(0), ends.max(0)
+    r2 = math.sqrt(2)
+    hi = np.where((zl <= r2) & (r2 <= zu), gelu_prime(np.asarray(r2)), hi)
+    lo = np.where((zl <= -r2) & (-r2 <= zu), gelu_prime(np.asarray(-r2)), lo)
+    return _pad(lo, hi, np.abs(hi))
+
+
+@dataclass(frozen=True)
+class Funnel:
+    """What a node's proof needs: its nets as float64 layers, its equilibrium, the plant."""
+
+    z: list[Layer]           # V = GELU(z(x - eq))
+    policy: list[Layer]      # action mean mu(x / bound); u = u_max clip(mu, -1, 1)
+    eq: np.ndarray
+    sys: SystemParams
+    delta: float = 0.0       # additive disturbance bound |w_i| <= delta on F
+
+    def z_bounds(self, lo: np.ndarray, hi: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+        zl, zu, pre = output_bounds(self.z, lo - self.eq, hi - self.eq)
+        return zl[:, 0], zu[:, 0], pre
+
+
+def policy_rounding(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray,
+                    pre: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """A bound on |float32 evaluation - exact evaluation| of the MLP's outputs over the boxes
+    (N, n_out): the input's rounding, then per layer the propagated error |W| e and the dot
+    products' own rounding gamma_n (|W| |h| + |b|), gamma_n = n u / (1 - n u)."""
+    h = np.maximum(np.abs(lo), np.abs(hi))
+    e = EPS32 * h
+    for k, (Wt, b, slope) in enumerate(layers):
+        n = Wt.shape[0] + 1
+        gamma = n * EPS32 / (1 - n * EPS32)
+        aW = np.abs(Wt)
+        e = e @ aW + gamma * (h @ aW + np.abs(b))
+        l, u = pre[k]
+        h = np.maximum(np.abs(l), np.abs(u))
+        if slope is not None:
+            e = e + EPS32 * h                     # the leaky slope's product rounds once
+    return e
+
+
+def closed_loop_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """F = drift + u_max clip(mu(x / bound), -1, 1) (+ w, |w_i| <= delta) over the boxes."""
+    b = f.sys.bound
+    olo, ohi = lo / b, hi / b
+    al, au, pre = output_bounds(f.policy, olo, ohi)
+    err = policy_rounding(f.policy, olo, ohi, pre)
+    ul = f.sys.u_max * np.clip(al - err, -1, 1)
+    uu = f.sys.u_max * np.clip(au + err, -1, 1)
+    dl, du = system.drift_bounds(lo, hi, f.sys)
+    # the Euler step's own float64 rounding, as a disturbance: |x| ulp over dt
+    w = f.delta + 4e-16 * (f.sys.bound + 1) / f.sys.dt
+    return _pad(dl + ul - w, du + uu + w, np.abs(dl) + np.abs(du) + 2 * f.sys.u_max)
+
+
+def _dot(gl: np.ndarray, gh: np.ndarray, fl: np.ndarray, fh: np.ndarray) -> np.ndarray:
+    """An upper bound of g . F over g in [gl, gh], F in [fl, fh], (N,)."""
+    _, hi = _mul(gl, gh, fl, fh)
+    return hi.sum(-1) * (1 + PAD) + PAD
+
+
+def decrease_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray, pieces: int = 8
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Over each box B: an upper bound of grad z . F (continuous time); an upper bound of
+    grad z(y) . F(x) over x in B and y on the Euler step from x (explicit Euler:
+    z(x + dt F(x)) - z(x) = dt int_0^1 grad z(x + s dt F(x)) . F(x) ds, a mean-value form);
+    and lower bounds of z on B and on the swept region (GELU' > 0 needs z > -0.75 there).
+
+    The step's region is covered first by one box; where that is not enough, by ``pieces``
+    boxes along the step (s in [k/K, (k+1)/K]), each crossing fewer ReLU kinks, so its
+    gradient interval is tighter. -> four (N,) arrays."""
+    Fl, Fh = closed_loop_bounds(f, lo, hi)
+    zl, _, pre = f.z_bounds(lo, hi)
+    gl, gh = gradient_bounds(f.z, pre)
+    cont = _dot(gl, gh, Fl, Fh)
+    loose = np.flatnonzero(cont >= 0)
+    if len(loose):
+        _, dhi = directional_bounds(f.z, [(pl[loose], pu[loose]) for pl, pu in pre],
+                                    Fl[loose], Fh[loose])
+        cont[loose] = np.minimum(cont[loose], dhi)
+    dt = f.sys.dt
+
+    def swept(s0: float, s1: float, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b_ = Fl[idx], Fh[idx]
+        slo = lo[idx] + dt * np.minimum(s0 * a, s1 * a)
+        shi = hi[idx] + dt * np.maximum(s0 * b_, s1 * b_)
+        szl, _, spre = f.z_bounds(slo, shi)
+        sgl, sgh = gradient_bounds(f.z, spre)
+        up = _dot(sgl, sgh, a, b_)
+        loose = np.flatnonzero(up >= 0)
+        if len(loose):       # the tangent's zonotope, where the interval dot is not enough
+            _, dhi = directional_bounds(f.z, [(pl[loose], pu[loose]) for pl, pu in spre],
+                                        a[loose], b_[loose])
+            up[loose] = np.minimum(up[loose], dhi)
+        return up, szl
+
+    everyone = np.arange(len(lo))
+    euler, szl = swept(0.0, 1.0, everyone)
+    again = np.flatnonzero((euler >= 0) & (cont < 0))
+    if len(again) and pieces > 1:
+        worst = np.full(len(again), -np.inf)
+        low = np.full(len(again), np.inf)
+        for k in range(pieces):
+            e_k, z_k = swept(k / pieces, (k + 1) / pieces, again)
+            worst, low = np.maximum(worst, e_k), np.minimum(low, z_k)
+        euler[again], szl[again] = worst, low
+    return cont, euler, zl, szl
+
+
+def closed_loop(f: Funnel, x: np.ndarray) -> np.ndarray:
+    """F at points (float64 policy), for counterexamples."""
+    a = forward(f.policy, x / f.sys.bound)
+    return system.drift(x, f.sys) + f.sys.u_max * np.clip(a, -1, 1)
+
+
+def z_and_grad(f: Funnel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """z(x - eq) and one (the right-sided, at kinks) gradient, at points (N, 2)."""
+    h = x - f.eq
+    masks = []
+    for Wt, b, slope in f.z:
+        pre = h @ Wt + b
+        if slope is not None:
+            masks.append(np.where(pre > 0, 1.0, slope))
+        h = _act(pre, slope)
+    g = np.broadcast_to(f.z[-1][0][:, 0], (len(x), f.z[-1][0].shape[0]))
+    for k in range(len(f.z) - 2, -1, -1):
+        g = (g * masks[k]) @ f.z[k][0].T
+    return h[:, 0], g
+
+
+# ------------------------------------------------------------------------ branch and bound
+
+@dataclass(frozen=True)
+class Proof:
+    """The outcome of :func:`prove_band` for levels zc0 < zc of z."""
+
+    proved: bool
+    zc: float
+    zc0: float
+    boxes: int                       # boxes examined
+    r_in: float                      # the ball of this radius around eq lies in S_c
+    r_out0: float                    # S_c0 lies in the ball of this radius around eq
+    area: float                      # a lower bound of the area of S_c
+    reason: str = ""                 # why not proved
+    counterexample: dict | None = None
+    leaves: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None   # lo, hi, kind code
+
+
+OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases there
+
+
+def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
+               obstacles: Sequence = (), min_width: float = 2e-3, max_boxes: int = 400_000,
+               grid: int = 8, keep_leaves: bool = False) -> Proof:
+    """Branch and bound over D = [eq - radius, eq + radius]^2 within the box, outside
+    obstacles. Proves: z >= zc on every box at the border of D or meeting an obstacle (so the
+    component S_c of {z < zc} around eq stays in D and off the obstacles), z(eq) < zc0, and
+    on every box that meets zc0 <= z < zc, grad z . F < 0 both at each point and along each
+    Euler step from it. A box that cannot be decided is split in four down to ``min_width``;
+    a box whose centre violates the decrease is a counterexample."""
+    eq = f.eq
+    b = f.sys.bound
+    D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
+    zeq, _ = z_and_grad(f, eq[None])
+    if not zeq[0] < zc0:
+        return Proof(False, zc, zc0, 0, 0.0, math.inf, 0.0, f"z(eq) = {zeq[0]:.3g} >= zc0")
+    g = np.linspace(0, 1, grid + 1)
+    gx, gy = np.meshgrid(g[:-1], g[:-1], indexing="ij")
+    lo = D_lo + np.stack([gx.ravel(), gy.ravel()], -1) * (D_hi - D_lo)
+    hi = lo + (D_hi - D_lo) / grid
+    leaves: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    boxes = 0
+    while len(lo):
+        boxes += len(lo)
+        if boxes > max_boxes:
+            return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0, "box budget spent")
+        zl, zu, _ = f.z_bounds(lo, hi)
+        edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
+        for ob in obstacles:
+            c = np.asarray(ob.center)
+            nearest = np.clip(c, lo, hi)
+            edge |= np.linalg.norm(nearest - c, axis=1) <= ob.radius
+        out = zl >= zc
+        term = (zu < zc0) & ~edge
+        band = ~out & ~term & ~edge
+        ok = np.zeros(len(lo), dtype=bool)
+        if band.any():
+            cont, euler, bzl, szl = decrease_bounds(f, lo[band], hi[band])
+            ok[band] = (cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75)
+        done = out | term | ok
+        kind = np.where(out, OUT, np.where(term, TERMINAL, DECREASE))
+        leaves.append((lo[done], hi[done], kind[done], zl[done], zu[done]))
+        todo = ~done
+        if not todo.any():
+            break
+        tl, th = lo[todo], hi[todo]
+        bad = band[todo]
+        ctr = (tl + th) / 2
+        cz, cg = z_and_grad(f, ctr)
+        F = closed_loop(f, ctr)
+        viol = bad & (cz >= zc0) & (cz < zc) & ((cg * F).sum(1) >= 0)
+        if viol.any():
+            i = int(np.flatnonzero(viol)[0])
+            return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0, "counterexample",
+                         {"x": ctr[i].tolist(), "z": float(cz[i]),
+                          "grad_z_dot_F": float((cg[i] * F[i]).sum())})
+        if np.any(th - tl < min_width):
+            i = int(np.flatnonzero(np.any(th - tl < min_width, axis=1))[0])
+            why = "undecided at the border of D or an obstacle" if not bad[i] else \
+                "decrease undecided"
+            return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0,
+                         f"{why} near {np.round(ctr[i], 4).tolist()} (min width)")
+        mid = ctr
+        lo = np.concatenate([tl, np.stack([mid[:, 0], tl[:, 1]], 1),
+                             np.stack([tl[:, 0], mid[:, 1]], 1), mid])
+        hi = np.concatenate([mid, np.stack([th[:, 0], mid[:, 1]], 1),
+                             np.stack([mid[:, 0], th[:, 1]], 1), th])
+    L_lo, L_hi, L_kind, L_zl, L_zu = (np.concatenate(v) for v in zip(*leaves))
+    far = np.linalg.norm(np.maximum(np.abs(L_lo - eq), np.abs(L_hi - eq)), axis=1)
+    r_in = min(inscribed_radius(f, zc, L_lo[L_zu >= zc], L_hi[L_zu >= zc], min_width),
+               float(np.min(np.concatenate([eq - D_lo, D_hi - eq]))))
+    r_out0 = float(far[L_zl < zc0].max()) if np.any(L_zl < zc0) else 0.0
+    area = float(np.prod(L_hi - L_lo, axis=1)[L_zu < zc].sum())
+    return Proof(True, zc, zc0, boxes, r_in, r_out0, area,
+                 leaves=(L_lo, L_hi, L_kind) if keep_leaves else None)
+
+
+def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
+                     min_width: float, rounds: int = 60) -> float:
+    """A lower bound of the distance from eq to any point where z may be >= zc, given boxes
+    that hold all such points of D: the boxes nearest to eq are split (children with
+    zu < zc dropped) until the nearest is narrower than ``min_width``."""
+    eq = f.eq
+    for _ in range(rounds):
+        if not len(lo):
+            return math.inf
+        near = np.linalg.norm(np.clip(eq, lo, hi) - eq, axis=1)
+        width = (hi - lo).max(1)
+        first = near.min()
+        pick = near <= first + width[near.argmin()]
+        pick &= width > min_width
+        if not pick.any():
+            return float(first)
+        keep_lo, keep_hi = lo[~pick], hi[~pick]
+        pl, ph = lo[pick], hi[pick]
+        mid = (pl + ph) / 2
+        cl = np.concatenate([pl, np.stack([mid[:, 0], pl[:, 1]], 1),
+                             np.stack([pl[:, 0], mid[:, 1]], 1), mid])
+        ch = np.concatenate([mid, np.stack([ph[:, 0], mid[:, 1]], 1),
+                             np.stack([mid[:, 0], ph[:, 1]], 1), ph])
+        _, zu, _ = f.z_bounds(cl, ch)
+        lo = np.concatenate([keep_lo, cl[zu >= zc]])
+        hi = np.concatenate([keep_hi, ch[zu >= zc]])
+    return float(np.linalg.norm(np.clip(eq, lo, hi) - eq, axis=1).min()) if len(lo) else \
+        math.inf
+
+
+def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
+               r0s: Sequence[float] = (0.05, 0.1, 0.2), iters: int = 8,
+               min_width: float = 2e-3, max_boxes: int = 400_000) -> Proof:
+    """The largest proved band in D = [eq +- 1.5 radius]^2 within the box: for the smallest
+    terminal box [eq +- r0] whose z bound zc0 lets a band be proved, bisect the top level zc
+    between zc0 and z's smallest sampled value on the border of D (a set {z < zc} above it
+    cannot stay in D). -> the proof at the largest zc proved, or the last failure."""
+    b = f.sys.bound
+    D_lo, D_hi = np.maximum(f.eq - 1.5 * radius, -b), np.minimum(f.eq + 1.5 * radius, b)
+    t = np.linspace(0, 1, 400)
+    border = np.concatenate([np.stack([D_lo[0] + t * (D_hi[0] - D_lo[0]),
+                                       np.full_like(t, y)], 1) for y in (D_lo[1], D_hi[1])]
+                            + [np.stack([np.full_like(t, x), D_lo[1] + t * (D_hi[1] - D_lo[1])],
+                                        1) for x in (D_lo[0], D_hi[0])])
+    z_top = float(z_and_grad(f, border)[0].min())
+    last: Proof | None = None
+    for r0 in r0s:
+        _, zu, _ = f.z_bounds((f.eq - r0)[None], (f.eq + r0)[None])
+        zc0 = float(zu[0])
+        if not zc0 < z_top:
+            continue
+        lo_z, hi_z, best = zc0, z_top, None
+        for i in range(iters):
+            mid = hi_z if i == 0 else (lo_z + hi_z) / 2
+            pr = prove_band(f, mid, zc0, 1.5 * radius, obstacles, min_width, max_boxes)
+            if pr.proved:
+                best, lo_z = pr, mid
+                if i == 0:
+                    break
+            else:
+                last, hi_z = pr, mid
+        if best is not None:
+            return best
+    return last if last is not None else Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
+                                               "no level above the terminal box")

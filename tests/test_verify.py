@@ -1,0 +1,224 @@
+"""The verifier's bounds against sampled values, an independent interval library, analytic
+funnels whose exact answer is known, and a planted violation that sampling misses."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from lyapgraph import system
+from lyapgraph import verify as V
+from lyapgraph.lyapunov import certify_radius
+from lyapgraph.nets import make_mlp
+from lyapgraph.params import Obstacle, RoAParams, SystemParams
+
+from conftest import SYSTEM
+
+FLAT = SystemParams(gaussians=((0.0, 0.0, 0.0, 1.0),), u_max=0.5, bound=1.0, dt=0.01)
+
+
+def random_funnel(seed: int, scale: float = 1.0) -> tuple[V.Funnel, nn.Sequential]:
+    torch.manual_seed(seed)
+    z = make_mlp(2, [8, 8], 1, nn.ReLU, nn.GELU)
+    pol = make_mlp(2, [8, 8], 2, nn.LeakyReLU)
+    with torch.no_grad():
+        for p in list(z.parameters()) + list(pol.parameters()):
+            p.mul_(scale * 2)
+    eq = np.random.default_rng(seed).uniform(-3, 3, 2)
+    return V.Funnel(V.layers_of(z), V.layers_of(pol), eq, SYSTEM), pol
+
+
+def random_boxes(rng, n: int) -> tuple[np.ndarray, np.ndarray]:
+    c = rng.uniform(-4.5, 4.5, (n, 2))
+    w = 10.0 ** rng.uniform(-3, -0.3, (n, 1)) * rng.uniform(0.3, 1, (n, 2))
+    return c - w, c + w
+
+
+def inside(rng, lo, hi, k):
+    """k points in every box, corners included: (n, k, 2)."""
+    t = rng.uniform(0, 1, (len(lo), k, 2))
+    t[:, :4] = np.array([[0, 0], [0, 1], [1, 0], [1, 1]])
+    return lo[:, None] + t * (hi - lo)[:, None]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_every_bound_encloses_sampled_values(seed):
+    f, pol = random_funnel(seed)
+    rng = np.random.default_rng(100 + seed)
+    lo, hi = random_boxes(rng, 150)
+    X = inside(rng, lo, hi, 24)
+    n, k, _ = X.shape
+    pts = X.reshape(-1, 2)
+    rep = lambda a: np.repeat(a, k, axis=0)      # noqa: E731  a box's bound for its points
+    # z: interval and linear bounds
+    zl, zu, pre = f.z_bounds(lo, hi)
+    z, g = V.z_and_grad(f, pts)
+    assert np.all((rep(zl) <= z) & (z <= rep(zu)))
+    il, iu, _ = V.ibp(f.z, lo - f.eq, hi - f.eq)
+    cl, cu = V.crown(f.z, lo - f.eq, hi - f.eq, pre)
+    assert np.all((rep(cl[:, 0]) <= z) & (z <= rep(cu[:, 0])))
+    assert np.mean(cu - cl) <= np.mean(iu - il)              # CROWN is the tighter one here
+    # the gradient of z (one-sided where a sample sits on a kink)
+    gl, gh = V.gradient_bounds(f.z, pre)
+    assert np.all((rep(gl) <= g) & (g <= rep(gh)))
+    # the closed loop, with the float32 policy the execution runs
+    Fl, Fh = V.closed_loop_bounds(f, lo, hi)
+    F = V.closed_loop(f, pts)
+    with torch.no_grad():
+        a32 = pol(torch.as_tensor(pts / SYSTEM.bound, dtype=torch.float32)).double().numpy()
+    F32 = system.drift(pts, SYSTEM) + SYSTEM.u_max * np.clip(a32, -1, 1)
+    for FF in (F, F32):
+        assert np.all((rep(Fl) <= FF) & (FF <= rep(Fh)))
+    # the decrease: continuous, and the Euler step as dt times the mean-value bound
+    cont, euler, bzl, _ = V.decrease_bounds(f, lo, hi)
+    dv = (g * F).sum(1)
+    assert np.all(dv <= rep(cont))
+    dz = V.z_and_grad(f, pts + SYSTEM.dt * F)[0] - z
+    assert np.all(dz <= SYSTEM.dt * rep(euler) + 1e-12)
+    # the directional bound (zonotope tangent) on the box itself
+    dlo, dhi = V.directional_bounds(f.z, pre, Fl, Fh)
+    assert np.all((rep(dlo) <= dv) & (dv <= rep(dhi)))
+
+
+def test_policy_rounding_bounds_float32_against_exact():
+    f, pol = random_funnel(3, scale=3.0)
+    rng = np.random.default_rng(0)
+    lo, hi = random_boxes(rng, 50)
+    pts = inside(rng, lo, hi, 20)
+    olo, ohi = lo / SYSTEM.bound, hi / SYSTEM.bound
+    _, _, pre = V.ibp(f.policy, olo, ohi)
+    err = V.policy_rounding(f.policy, olo, ohi, pre)
+    x = pts.reshape(-1, 2) / SYSTEM.bound
+    with torch.no_grad():
+        a32 = pol(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
+    gap = np.abs(a32 - V.forward(f.policy, x)).reshape(len(lo), -1, 2).max(1)
+    assert np.all(gap <= err) and np.all(err < 1e-3)     # sound, and small next to |a| <= 1
+
+
+def test_gelu_derivative_bounds():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(-4, 4, 400)
+    b = a + 10.0 ** rng.uniform(-3, 0.8, 400)
+    lo, hi = V.gelu_prime_bounds(a, b)
+    t = a[:, None] + rng.uniform(0, 1, (400, 50)) * (b - a)[:, None]
+    d = V.gelu_prime(t)
+    assert np.all((lo[:, None] <= d) & (d <= hi[:, None]))
+    # GELU' > 0 for z > -0.75, the fact the band's sign argument needs
+    assert V.gelu_prime(np.linspace(-0.75, 10, 1000)).min() > 0
+
+
+def test_drift_bounds_agree_with_mpmath_intervals():
+    mp = pytest.importorskip("mpmath")
+    iv = mp.iv
+    rng = np.random.default_rng(2)
+    lo, hi = random_boxes(rng, 60)
+    ours = system.drift_bounds(lo, hi, SYSTEM)
+    for n in range(len(lo)):
+        x = [iv.mpf([lo[n, j], hi[n, j]]) for j in range(2)]
+        f = [iv.mpf(0), iv.mpf(0)]
+        for a, m1, m2, s in SYSTEM.gaussians:
+            d = [x[0] - m1, x[1] - m2]
+            e = iv.exp(-(d[0] ** 2 + d[1] ** 2) / (2 * s * s))
+            f = [f[j] + (-a / (s * s)) * e * d[j] for j in range(2)]
+        for j in range(2):
+            a_, b_ = float(f[j].a), float(f[j].b)
+            assert ours[0][n, j] <= a_ + 1e-12 and b_ - 1e-12 <= ours[1][n, j]
+            assert abs(ours[0][n, j] - a_) < 1e-9 and abs(ours[1][n, j] - b_) < 1e-9
+
+
+# ------------------------------------------------------------------ analytic funnels
+
+def layers(*spec):
+    return [(np.asarray(W, dtype=float).T, np.asarray(b, dtype=float), s) for W, b, s in spec]
+
+
+ABS = [[1, 0], [-1, 0], [0, 1], [0, -1]]           # relu of these = |x1|, |x2| in parts
+
+
+def l1_funnel(k: float = 2.0) -> V.Funnel:
+    """z = |x1| + |x2| (a ReLU net) and u = -k x (a leaky-ReLU net: leaky(x) - leaky(-x)
+    = (1 + slope) x), with no drift: z decreases everywhere but at 0, and {z < c} is the
+    diamond of radius c."""
+    z = layers((ABS, [0] * 4, 0.0), ([[1, 1, 1, 1]], [0], None))
+    s = 0.01
+    w = -k * FLAT.bound / FLAT.u_max / (1 + s)
+    pol = layers((ABS, [0] * 4, s), ([[w, -w, 0, 0], [0, 0, w, -w]], [0, 0], None))
+    return V.Funnel(z, pol, np.zeros(2), FLAT)
+
+
+def test_analytic_funnel_is_proved_up_to_the_box_and_refused_above():
+    f = l1_funnel()
+    ok = V.prove_band(f, 0.95, 0.05, 2.0)
+    assert ok.proved, ok.reason
+    # the inscribed ball of the diamond of radius 0.95 has radius 0.95 / sqrt 2
+    assert 0.5 < ok.r_in <= 0.95 / math.sqrt(2) + 1e-9
+    assert 0.05 / math.sqrt(2) <= ok.r_out0 < 0.2
+    assert ok.area <= 2 * 0.95 ** 2
+    # above z = 1 (the box's half-width) the diamond leaves the box [-1, 1]^2
+    bad = V.prove_band(f, 1.05, 0.05, 2.0)
+    assert not bad.proved and "border" in bad.reason
+
+
+def test_analytic_funnel_respects_an_obstacle():
+    f = l1_funnel()
+    ob = (Obstacle((0.7, 0.0), 0.1, 0.5),)        # its nearest point: |x|_1 = 0.6
+    assert V.prove_band(f, 0.55, 0.05, 2.0, ob).proved
+    assert not V.prove_band(f, 0.65, 0.05, 2.0, ob).proved
+
+
+def dip_funnel(p=(0.5, 0.2), w=1e-3, depth=3.0) -> V.Funnel:
+    """z = |x|_1 minus a tent of half-width w at p: on one side of p, grad z points along
+    the flow, so z rises: a violation of the decrease inside the band."""
+    first = ABS + [[1, 0], [-1, 0], [0, 1], [0, -1]]
+    b1 = [0] * 4 + [-p[0], p[0], -p[1], p[1]]
+    second = [[1, 0, 0, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0, 0, 0],
+              [0, 0, 0, 1, 0, 0, 0, 0], [0, 0, 0, 0, -1, -1, -1, -1]]
+    z = layers((first, b1, 0.0), (second, [0, 0, 0, 0, w], 0.0),
+               ([[1, 1, 1, 1, -depth]], [0], None))
+    return V.Funnel(z, l1_funnel().policy, np.zeros(2), FLAT)
+
+
+def test_a_planted_dip_is_found_and_sampling_misses_it():
+    f = dip_funnel()
+    pr = V.prove_band(f, 0.95, 0.05, 2.0, min_width=2e-4)
+    assert not pr.proved and pr.reason == "counterexample"
+    x = np.asarray(pr.counterexample["x"])
+    assert np.abs(x - [0.5, 0.2]).sum() < 2e-3 and pr.counterexample["grad_z_dot_F"] >= 0
+
+    def values(pts):          # the paper's sampled check on the same V = GELU(z)
+        z, g = V.z_and_grad(f, pts)
+        return V.gelu(z), V.gelu_prime(z) * (g * V.closed_loop(f, pts)).sum(1)
+    roa = RoAParams(eta_ub=0.9, eta_lb=0.5, d_eta=0.05, n_check=1000, n_level=32)
+    assert certify_radius(values, np.zeros(2), roa, 0.05, np.random.default_rng(0)) == 0.9
+
+
+def test_the_node_prover_finds_the_largest_level():
+    f = l1_funnel()
+    pr = V.prove_node(f, 1.5, r0s=(0.05,), iters=10)
+    assert pr.proved and 0.9 < pr.zc <= 1.0 + 1e-9
+
+
+def test_the_euler_step_is_proved_not_assumed():
+    """x' = -3x decreases |x|_1 in continuous time, but an Euler step of dt = 1 maps x to
+    -2x: the same funnel is proved at dt = 0.01 and refused at dt = 1."""
+    import dataclasses
+    f = l1_funnel(k=3.0)
+    assert V.prove_band(f, 0.95, 0.05, 2.0).proved
+    coarse = dataclasses.replace(f, sys=dataclasses.replace(FLAT, dt=1.0))
+    pr = V.prove_band(coarse, 0.95, 0.05, 2.0, min_width=0.02)
+    assert not pr.proved and "decrease" in pr.reason
+
+
+def test_the_policy_rounding_is_in_the_closed_loop_bounds():
+    """At a point (a box of width 0) the only width left is float32's rounding of the
+    policy: the float32 closed loop must still lie inside."""
+    f, pol = random_funnel(5, scale=0.3)
+    x = np.random.default_rng(3).uniform(-4, 4, (500, 2))
+    Fl, Fh = V.closed_loop_bounds(f, x, x)
+    with torch.no_grad():
+        a32 = pol(torch.as_tensor(x / SYSTEM.bound, dtype=torch.float32)).double().numpy()
+    assert np.abs(a32).max() < 1                 # unclipped: the rounding shows in u
+    F32 = system.drift(x, SYSTEM) + SYSTEM.u_max * a32
+    assert np.all((Fl <= F32) & (F32 <= Fh))
