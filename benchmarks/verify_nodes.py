@@ -52,12 +52,14 @@ def main() -> None:
     p = read_params(a.params)
     tasks = [(a.params, s, i) for s in a.scenarios
              for i in range(len(load_controller(paths.data(s), p).nodes))]
+    rows = []
     with cf.ProcessPoolExecutor(a.workers) as pool:
-        rows = list(pool.map(_one, tasks))
-    for r in rows:
-        print(f"{r['scenario']:13s} {r['id']:3d} proved {r['proved']!s:5s} r_in {r['r_in']:.3f} "
-              f"(eta {r['eta']:.2f}, sampled sublevel ball {r['sublevel_radius']:.3f}) r_out0 "
-              f"{r['r_out0']:.3f} boxes {r['boxes']:6d} {r['seconds']:5.1f} s {r['reason']}")
+        for r in pool.map(_one, tasks):
+            rows.append(r)
+            print(f"{r['scenario']:13s} {r['id']:3d} proved {r['proved']!s:5s} r_in "
+                  f"{r['r_in']:.3f} (eta {r['eta']:.2f}, sampled sublevel ball "
+                  f"{r['sublevel_radius']:.3f}) r_out0 {r['r_out0']:.3f} boxes "
+                  f"{r['boxes']:6d} {r['seconds']:5.1f} s {r['reason']}", flush=True)
     print("\n| scenario | nodes | proved | r_in median (min-max) | eta | r_out0 median | "
           "seconds median / max | boxes median |\n|---|---|---|---|---|---|---|---|")
     for s in a.scenarios:

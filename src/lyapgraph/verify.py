@@ -379,7 +379,7 @@ class Proof:
     area: float                      # a lower bound of the area of S_c
     reason: str = ""                 # why not proved
     counterexample: dict | None = None
-    leaves: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None   # lo, hi, kind code
+    leaves: tuple[np.ndarray, ...] | None = None   # lo, hi, kind code, z lower, z upper
 
 
 OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases there
@@ -387,13 +387,14 @@ OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases t
 
 def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
                obstacles: Sequence = (), min_width: float = 2e-3, max_boxes: int = 400_000,
-               grid: int = 8, keep_leaves: bool = False) -> Proof:
+               grid: int = 8, keep_leaves: bool = False, measure: bool = True) -> Proof:
     """Branch and bound over D = [eq - radius, eq + radius]^2 within the box, outside
     obstacles. Proves: z >= zc on every box at the border of D or meeting an obstacle (so the
     component S_c of {z < zc} around eq stays in D and off the obstacles), z(eq) < zc0, and
     on every box that meets zc0 <= z < zc, grad z . F < 0 both at each point and along each
     Euler step from it. A box that cannot be decided is split in four down to ``min_width``;
-    a box whose centre violates the decrease is a counterexample."""
+    a box whose centre violates the decrease is a counterexample. ``measure``: also the
+    inscribed radius of S_c (refined), the outer radius of S_c0 and the area of S_c."""
     eq = f.eq
     b = f.sys.bound
     D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
@@ -451,14 +452,26 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
                              np.stack([tl[:, 0], mid[:, 1]], 1), mid])
         hi = np.concatenate([mid, np.stack([th[:, 0], mid[:, 1]], 1),
                              np.stack([mid[:, 0], th[:, 1]], 1), th])
-    L_lo, L_hi, L_kind, L_zl, L_zu = (np.concatenate(v) for v in zip(*leaves))
+    L = tuple(np.concatenate(v) for v in zip(*leaves))
+    pr = Proof(True, zc, zc0, boxes, 0.0, math.inf, 0.0, leaves=L)
+    return measured(f, pr, radius, min_width, keep_leaves) if measure else pr
+
+
+def measured(f: Funnel, pr: Proof, radius: float, min_width: float,
+             keep_leaves: bool = False) -> Proof:
+    """A proof with its sets measured from its leaves: the radius of a ball around eq inside
+    S_c (refined by :func:`inscribed_radius`), of a ball holding S_c0, and S_c's area (a lower
+    bound: the boxes where z < zc everywhere)."""
+    eq, b = f.eq, f.sys.bound
+    L_lo, L_hi, _, L_zl, L_zu = pr.leaves
+    D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
     far = np.linalg.norm(np.maximum(np.abs(L_lo - eq), np.abs(L_hi - eq)), axis=1)
-    r_in = min(inscribed_radius(f, zc, L_lo[L_zu >= zc], L_hi[L_zu >= zc], min_width),
+    r_in = min(inscribed_radius(f, pr.zc, L_lo[L_zu >= pr.zc], L_hi[L_zu >= pr.zc], min_width),
                float(np.min(np.concatenate([eq - D_lo, D_hi - eq]))))
-    r_out0 = float(far[L_zl < zc0].max()) if np.any(L_zl < zc0) else 0.0
-    area = float(np.prod(L_hi - L_lo, axis=1)[L_zu < zc].sum())
-    return Proof(True, zc, zc0, boxes, r_in, r_out0, area,
-                 leaves=(L_lo, L_hi, L_kind) if keep_leaves else None)
+    r_out0 = float(far[L_zl < pr.zc0].max()) if np.any(L_zl < pr.zc0) else 0.0
+    area = float(np.prod(L_hi - L_lo, axis=1)[L_zu < pr.zc].sum())
+    return Proof(True, pr.zc, pr.zc0, pr.boxes, r_in, r_out0, area,
+                 leaves=pr.leaves if keep_leaves else None)
 
 
 def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
@@ -515,7 +528,8 @@ def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
         lo_z, hi_z, best = zc0, z_top, None
         for i in range(iters):
             mid = hi_z if i == 0 else (lo_z + hi_z) / 2
-            pr = prove_band(f, mid, zc0, 1.5 * radius, obstacles, min_width, max_boxes)
+            pr = prove_band(f, mid, zc0, 1.5 * radius, obstacles, min_width, max_boxes,
+                            measure=False)
             if pr.proved:
                 best, lo_z = pr, mid
                 if i == 0:
@@ -523,6 +537,6 @@ def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
             else:
                 last, hi_z = pr, mid
         if best is not None:
-            return best
+            return measured(f, best, 1.5 * radius, min_width)
     return last if last is not None else Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
                                                "no level above the terminal box")
