@@ -196,7 +196,7 @@ def test_a_planted_dip_is_found_and_sampling_misses_it():
 
 def test_the_node_prover_finds_the_largest_level():
     f = l1_funnel()
-    pr = V.prove_node(f, 1.5, r0s=(0.05,), iters=10)
+    pr = V.prove_node(f, 1.5, r0s=(0.05,))
     assert pr.proved and 0.9 < pr.zc <= 1.0 + 1e-9
 
 
@@ -222,3 +222,13 @@ def test_the_policy_rounding_is_in_the_closed_loop_bounds():
     assert np.abs(a32).max() < 1                 # unclipped: the rounding shows in u
     F32 = system.drift(x, SYSTEM) + SYSTEM.u_max * a32
     assert np.all((Fl <= F32) & (F32 <= Fh))
+
+
+def test_the_level_stops_below_a_planted_dip():
+    """The one-pass prover lowers the top level to the dip: proved below it, with the dip's
+    counterexample reported."""
+    f = dip_funnel()
+    pr = V.prove_top(f, 0.05, 2.0, min_width=2e-4)
+    assert pr.proved and pr.counterexample is not None
+    assert pr.zc <= pr.counterexample["z"] < 0.72
+    assert np.abs(np.asarray(pr.counterexample["x"]) - [0.5, 0.2]).sum() < 2e-3

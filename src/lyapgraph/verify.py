@@ -470,8 +470,8 @@ def measured(f: Funnel, pr: Proof, radius: float, min_width: float,
                float(np.min(np.concatenate([eq - D_lo, D_hi - eq]))))
     r_out0 = float(far[L_zl < pr.zc0].max()) if np.any(L_zl < pr.zc0) else 0.0
     area = float(np.prod(L_hi - L_lo, axis=1)[L_zu < pr.zc].sum())
-    return Proof(True, pr.zc, pr.zc0, pr.boxes, r_in, r_out0, area,
-                 leaves=pr.leaves if keep_leaves else None)
+    return Proof(True, pr.zc, pr.zc0, pr.boxes, r_in, r_out0, area, pr.reason,
+                 pr.counterexample, pr.leaves if keep_leaves else None)
 
 
 def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
@@ -504,39 +504,97 @@ def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
         math.inf
 
 
-def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
-               r0s: Sequence[float] = (0.05, 0.1, 0.2), iters: int = 8,
-               min_width: float = 2e-3, max_boxes: int = 400_000) -> Proof:
-    """The largest proved band in D = [eq +- 1.5 radius]^2 within the box: for the smallest
-    terminal box [eq +- r0] whose z bound zc0 lets a band be proved, bisect the top level zc
-    between zc0 and z's smallest sampled value on the border of D (a set {z < zc} above it
-    cannot stay in D). -> the proof at the largest zc proved, or the last failure."""
-    b = f.sys.bound
-    D_lo, D_hi = np.maximum(f.eq - 1.5 * radius, -b), np.minimum(f.eq + 1.5 * radius, b)
+def _quarters(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    mid = (lo + hi) / 2
+    return (np.concatenate([lo, np.stack([mid[:, 0], lo[:, 1]], 1),
+                            np.stack([lo[:, 0], mid[:, 1]], 1), mid]),
+            np.concatenate([mid, np.stack([hi[:, 0], mid[:, 1]], 1),
+                            np.stack([mid[:, 0], hi[:, 1]], 1), hi]))
+
+
+def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
+              min_width: float = 2e-3, max_boxes: int = 400_000, grid: int = 8) -> Proof:
+    """The largest top level in one branch and bound: the same conditions as
+    :func:`prove_band`, with zc not fixed but lowered to whatever stops the proof (a border or
+    obstacle box that stays below it at the smallest width, an undecided box, a
+    counterexample's z). Boxes above the current level are done; every other box is kept
+    only if it is terminal (z < zc0) or its decrease is proved, so the leaves prove the band
+    at the final level. -> the proof (measured) or why no band above zc0 exists."""
+    eq, b = f.eq, f.sys.bound
+    D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
     t = np.linspace(0, 1, 400)
-    border = np.concatenate([np.stack([D_lo[0] + t * (D_hi[0] - D_lo[0]),
-                                       np.full_like(t, y)], 1) for y in (D_lo[1], D_hi[1])]
-                            + [np.stack([np.full_like(t, x), D_lo[1] + t * (D_hi[1] - D_lo[1])],
-                                        1) for x in (D_lo[0], D_hi[0])])
-    z_top = float(z_and_grad(f, border)[0].min())
+    border_pts = np.concatenate(
+        [np.stack([D_lo[0] + t * (D_hi[0] - D_lo[0]), np.full_like(t, y)], 1)
+         for y in (D_lo[1], D_hi[1])]
+        + [np.stack([np.full_like(t, x), D_lo[1] + t * (D_hi[1] - D_lo[1])], 1)
+           for x in (D_lo[0], D_hi[0])])
+    level = float(z_and_grad(f, border_pts)[0].min())     # no set above it stays in D
+    if not z_and_grad(f, eq[None])[0][0] < zc0 < level:
+        return Proof(False, level, zc0, 0, 0.0, math.inf, 0.0,
+                     "no level above the terminal box")
+    g = np.linspace(0, 1, grid + 1)[:-1]
+    gx, gy = np.meshgrid(g, g, indexing="ij")
+    lo = D_lo + np.stack([gx.ravel(), gy.ravel()], -1) * (D_hi - D_lo)
+    hi = lo + (D_hi - D_lo) / grid
+    kept: list[tuple[np.ndarray, ...]] = []
+    boxes, stop, cex = 0, "the border of D", None
+    while len(lo):
+        boxes += len(lo)
+        if boxes > max_boxes:
+            return Proof(False, level, zc0, boxes, 0.0, math.inf, 0.0, "box budget spent")
+        zl, zu, _ = f.z_bounds(lo, hi)
+        edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
+        for ob in obstacles:
+            c = np.asarray(ob.center)
+            edge |= np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) <= ob.radius
+        term = (zu < zc0) & ~edge
+        band = ~term & ~edge & (zl < level)
+        ok = np.zeros(len(lo), dtype=bool)
+        if band.any():
+            cont, euler, bzl, szl = decrease_bounds(f, lo[band], hi[band])
+            ok[band] = (cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75)
+        narrow = np.any(hi - lo < min_width, axis=1)
+        # a failed band box whose centre violates the decrease caps the level at its z
+        fail = band & ~ok
+        if fail.any():
+            ctr = (lo[fail] + hi[fail]) / 2
+            cz, cg = z_and_grad(f, ctr)
+            viol = (cz >= zc0) & ((cg * closed_loop(f, ctr)).sum(1) >= 0)
+            if viol.any() and cz[viol].min() < level:
+                j = np.flatnonzero(viol)[np.argmin(cz[viol])]
+                level, stop = float(cz[j]), "a counterexample"
+                cex = {"x": ctr[j].tolist(), "z": float(cz[j]),
+                       "grad_z_dot_F": float((cg[j] * closed_loop(f, ctr[j:j + 1])[0]).sum())}
+        # boxes that stay undecided at the smallest width cap the level at their z lower bound
+        capped = narrow & ((fail & (zl < level)) | (edge & (zl < level)))
+        if capped.any() and zl[capped].min() < level:
+            level = float(zl[capped].min())
+            stop = "the border of D or an obstacle" if np.any(edge & capped & (
+                zl <= level)) else "an undecided decrease"
+        if level <= zc0:
+            return Proof(False, level, zc0, boxes, 0.0, math.inf, 0.0,
+                         f"stopped at or below zc0 by {stop}", cex)
+        done = term | ok | (zl >= level) | capped
+        kept.append((lo[done], hi[done], np.where(ok[done], DECREASE, np.where(
+            term[done], TERMINAL, OUT)), zl[done], zu[done]))
+        lo, hi = _quarters(lo[~done], hi[~done])
+    L = tuple(np.concatenate(v) for v in zip(*kept))
+    # the final level is below every capped box's z: those leaves are outside S_c
+    return measured(f, Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop,
+                             counterexample=cex, leaves=L), radius, min_width)
+
+
+def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
+               r0s: Sequence[float] = (0.05, 0.1, 0.2), min_width: float = 2e-3,
+               max_boxes: int = 400_000) -> Proof:
+    """The largest proved band in D = [eq +- 1.5 radius]^2 within the box, for the smallest
+    terminal box [eq +- r0] (zc0 = its z upper bound) that admits one (:func:`prove_top`)."""
     last: Proof | None = None
     for r0 in r0s:
         _, zu, _ = f.z_bounds((f.eq - r0)[None], (f.eq + r0)[None])
-        zc0 = float(zu[0])
-        if not zc0 < z_top:
-            continue
-        lo_z, hi_z, best = zc0, z_top, None
-        for i in range(iters):
-            mid = hi_z if i == 0 else (lo_z + hi_z) / 2
-            pr = prove_band(f, mid, zc0, 1.5 * radius, obstacles, min_width, max_boxes,
-                            measure=False)
-            if pr.proved:
-                best, lo_z = pr, mid
-                if i == 0:
-                    break
-            else:
-                last, hi_z = pr, mid
-        if best is not None:
-            return measured(f, best, 1.5 * radius, min_width)
-    return last if last is not None else Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
-                                               "no level above the terminal box")
+        pr = prove_top(f, float(zu[0]), 1.5 * radius, obstacles, min_width, max_boxes)
+        if pr.proved:
+            return pr
+        last = pr
+    assert last is not None
+    return last
