@@ -49,6 +49,28 @@ stages:
         - data/${item}/audit.json:
             cache: false
 
+  # ---- the formal verification of every node, edge and query (branch and bound; the paper's
+  # region is kept, so the counts stay comparable; proofs are kept per node in
+  # data/<scenario>/proofs, keyed by everything they depend on)
+  verify:
+    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle]
+    do:
+      cmd: lyapgraph verify data/${item} --scenario ${item}
+      deps:
+        - src/lyapgraph
+        - data/${item}/controller.json
+        - data/${item}/nodes
+      params:
+        - verify
+        - system
+        - planner.edge_weight
+      outs:
+        - data/${item}/proofs:
+            persist: true
+      metrics:
+        - data/${item}/verify.json:
+            cache: false
+
   # ---- notebooks: they only load the outputs above and call lyapgraph.plots / tables
   system:
     cmd: lyapgraph notebook notebooks/system.py --out data/notebooks/system.ipynb

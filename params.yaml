@@ -93,6 +93,15 @@ audit:
   seed: 11
   torch_threads: 1     # one per process: the audit's tasks run on the executor's workers
 
+verify:                # ours: the formal verifier (the paper checks samples only)
+  min_width: 0.002     # smallest box the branch and bound splits to
+  max_boxes: 400000    # per node
+  terminal_radius: 0.05  # first terminal box [x_eq +- 0.05]^2, then twice that, ...
+  terminal_tries: 3
+  region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
+  delta: 0.0           # no disturbance
+  workers: 2
+
 scenarios:
   tpc:
     kind: tree

@@ -190,3 +190,21 @@ def test_killed_build_resumes_to_the_same_controller(built_tree, tmp_path):
             r.pop("seconds")
     assert a == b
     assert not [p for p in (out / "nodes").iterdir() if p.name.startswith(".")]
+
+
+def test_verify_proves_the_fixture_graph_and_keeps_its_proofs(tmp_path, capsys):
+    import shutil
+    from conftest import ROOT
+    d = tmp_path / "gpc"
+    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
+    assert run("verify", d, "--params", TINY) == 0
+    v = json.loads((d / "verify.json").read_text())
+    assert v["summary"]["nodes"] == 3 and v["summary"]["proved_now"] == 3
+    assert all(n["proved"] and 0 < n["r_in"] and n["c0"] < n["c"] for n in v["nodes"])
+    assert len(v["edges"]) == v["summary"]["edges"] and len(v["queries"]) == 3
+    assert run("verify", d, "--params", TINY) == 0       # the stored proofs are reused
+    again = json.loads((d / "verify.json").read_text())
+    assert again["summary"]["proved_now"] == 0 and again["nodes"] == v["nodes"]
+    (tmp_path / "mine.json").write_text("{}")
+    assert run("verify", d, "--out", tmp_path / "mine.json", "--params", TINY) == 2
+    assert "refusing to replace" in capsys.readouterr().err

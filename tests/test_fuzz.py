@@ -63,7 +63,7 @@ def numeric_fields():
                 "node.lyapunov": P.LyapunovParams, "node.roa": P.RoAParams,
                 "node.equilibrium": P.EquilibriumParams, "planner": P.PlannerParams,
                 "execution": P.ExecutionParams, "executor": P.ExecutorParams,
-                "audit": P.AuditParams}
+                "audit": P.AuditParams, "verify": P.VerifyParams}
     out = [("seed", 0, P.MAX_SEED, False, True), ("scenarios.tpc.seed", 0, P.MAX_SEED, False,
                                                    True)]
     for prefix, cls in sections.items():

@@ -25,7 +25,7 @@ from .node import node_seed
 from .store import (MARKER, StoreError, check_output, folder_of_kind, json_with_keys, read_json,
                     read_json_object, write_json, write_text)
 from .synth import load_node, node_key
-from .workflows import Build, QueryResult, metrics_of, reward_matrix
+from .workflows import Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
 FORMAT = 1
 
@@ -282,13 +282,18 @@ def save_audit(result: AuditResult, path: Path) -> None:
     write_json(Path(path), asdict(result))
 
 
+def save_verify(result: VerifyResult, path: Path) -> None:
+    write_json(Path(path), asdict(result))
+
+
 # ------------------------------------------------------------ which outputs are lyapgraph's
 
 BUILD_NAMES = frozenset({"nodes", "controller.json", "trajectories.json", "metrics.json",
-                         "reward.csv", "lyapunov.csv", "audit.json", MARKER,
-                         ".lyapgraph.lock"})
+                         "reward.csv", "lyapunov.csv", "audit.json", "verify.json", "proofs",
+                         MARKER, ".lyapgraph.lock"})
 QUERY_KEYS = ("start", "goal", "path", "reached", "t", "x")
 AUDIT_KEYS = ("summary", "nodes", "edges", "runs")
+VERIFY_KEYS = ("summary", "nodes", "edges", "queries")
 
 
 def check_build_folder(folder: Path) -> None:
@@ -302,6 +307,10 @@ def check_query_file(path: Path) -> None:
 
 def check_audit_file(path: Path) -> None:
     check_output(path, "audit result", False, json_with_keys(*AUDIT_KEYS))
+
+
+def check_verify_file(path: Path) -> None:
+    check_output(path, "verification result", False, json_with_keys(*VERIFY_KEYS))
 
 
 def save_query_metrics(graph: ControllerGraph, folder: Path) -> None:

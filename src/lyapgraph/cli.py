@@ -4,6 +4,7 @@
     lyapgraph build SCENARIO --out DIR               TPC / GPC of a scenario in params.yaml
     lyapgraph query DIR --start X Y --goal X Y       plan, simulate, print (graph: new goals ok)
     lyapgraph audit DIR                              the soundness audit by simulation
+    lyapgraph verify DIR                             the formal verification (branch and bound)
     lyapgraph notebook NB --out OUT.ipynb            execute a notebook (papermill)
     lyapgraph report TEX --out DIR                   the LaTeX report (latexmk)
     lyapgraph bench                                  the reference setup vs ours
@@ -162,6 +163,39 @@ def cmd_audit(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_verify(a: argparse.Namespace) -> int:
+    from .artifacts import check_verify_file, load_controller, save_verify
+    from .store import locked
+    from .workflows import scenario_of, verify_build
+    p = read_params(a.params)
+    folder = Path(a.dir)
+    out = Path(a.out) if a.out else folder / "verify.json"
+    if a.scenario:
+        scenario_of(p, a.scenario)
+    check_verify_file(out)
+    graph = load_controller(folder, p, a.scenario)
+    bar = _progress_bar(None, f"verify {a.scenario or graph.info.get('scenario')}", "node",
+                        mininterval=1.0)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        with locked(folder, "a build or a verification"):   # it writes DIR/proofs
+            result = verify_build(graph, p, a.scenario, folder / "proofs", progress)
+    finally:
+        bar.close()
+    save_verify(result, out)
+    sm = result.summary
+    print(f"{graph.info.get('scenario')}: nodes proved {sm['nodes_proved']}/{sm['nodes']} "
+          f"(inscribed radius median {sm['r_in_median']:.3f}, sampled eta median "
+          f"{sm['eta_median']:.2f}), edges {sm['edges_proved']}/{sm['edges']}, queries "
+          f"{sm['queries_proved']}/{sm['queries']}, {sm['node_seconds_median']:.1f} s a node "
+          f"(median, one core) -> {out}")
+    return 0
+
+
 def cmd_bench(a: argparse.Namespace) -> int:
     from . import bench
     from .store import write_json, write_text
@@ -292,6 +326,13 @@ def parser() -> argparse.ArgumentParser:
     au.add_argument("--scenario", default=None, help="scenario (default: the one built)")
     au.add_argument("--out", default=None, help="audit JSON (default DIR/audit.json)")
     au.set_defaults(func=cmd_audit)
+
+    ve = sub.add_parser("verify", parents=[common],
+                        help="prove every node's funnel, edge and query (branch and bound)")
+    ve.add_argument("dir", help="controller folder written by build")
+    ve.add_argument("--scenario", default=None, help="scenario (default: the one built)")
+    ve.add_argument("--out", default=None, help="verification JSON (default DIR/verify.json)")
+    ve.set_defaults(func=cmd_verify)
 
     rp = sub.add_parser("report", help="build the LaTeX report (needs latexmk)")
     rp.add_argument("tex", help="paper/report.tex")

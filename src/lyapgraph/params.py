@@ -200,6 +200,21 @@ class AuditParams:
 
 
 @dataclass(frozen=True)
+class VerifyParams:
+    """The formal verifier (lyapgraph verify): branch and bound over boxes."""
+
+    min_width: float = _f("smallest box the branch and bound splits to", 1e-6, 1.0)
+    max_boxes: int = _f("boxes examined per node before giving up", 1, 10 ** 8)
+    terminal_radius: float = _f("half-width of the first terminal box [x_eq +- r0] tried",
+                                0.0, 1e3, open_lo=True)
+    terminal_tries: int = _f("terminal boxes tried, each twice the last", 1, 10)
+    region_factor: float = _f("the proof's region: [x_eq +- factor * eta]^2 within the box",
+                              0.0, 1e3, open_lo=True)
+    delta: float = _f("disturbance bound: the closed loop F + w, |w_i| <= delta", 0.0, 1e3)
+    workers: int = _f("processes that prove nodes side by side", 1, 1024)
+
+
+@dataclass(frozen=True)
 class Obstacle:
     center: tuple[float, float]
     radius: float
@@ -232,6 +247,7 @@ class Params:
     execution: ExecutionParams
     executor: ExecutorParams
     audit: AuditParams
+    verify: VerifyParams
     scenarios: Mapping[str, Scenario]
 
 
@@ -412,7 +428,8 @@ def load_params(data: Any) -> Params:
     """Build and validate :class:`Params` from the parsed params.yaml mapping."""
     if not isinstance(data, Mapping):
         raise ParamsError("params: expected a mapping at the top level")
-    top = {"seed", "system", "node", "planner", "execution", "executor", "audit", "scenarios"}
+    top = {"seed", "system", "node", "planner", "execution", "executor", "audit", "verify",
+           "scenarios"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ParamsError(f"{_key(unknown[0])}: unknown top-level key (allowed: "
@@ -427,6 +444,7 @@ def load_params(data: Any) -> Params:
     execution = _build(ExecutionParams, data["execution"], "execution")
     executor = _build(ExecutorParams, data["executor"], "executor")
     audit = _build(AuditParams, data["audit"], "audit")
+    verify = _build(VerifyParams, data["verify"], "verify")
     if not isinstance(data["scenarios"], Mapping) or not data["scenarios"]:
         raise ParamsError("scenarios: expected a mapping of scenario name to scenario")
     if len(data["scenarios"]) > 256:
@@ -436,7 +454,7 @@ def load_params(data: Any) -> Params:
             raise ParamsError(f"scenarios: a scenario name is 1-64 letters, digits, _ or -; "
                               f"got {show(name)}")
     scenarios = {name: _scenario(name, s, system.bound) for name, s in data["scenarios"].items()}
-    params = Params(seed, system, node, planner, execution, executor, audit, scenarios)
+    params = Params(seed, system, node, planner, execution, executor, audit, verify, scenarios)
     _check_paper_constraints(params)
     return params
 

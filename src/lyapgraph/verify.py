@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -586,15 +586,77 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
 
 def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
                r0s: Sequence[float] = (0.05, 0.1, 0.2), min_width: float = 2e-3,
-               max_boxes: int = 400_000) -> Proof:
-    """The largest proved band in D = [eq +- 1.5 radius]^2 within the box, for the smallest
-    terminal box [eq +- r0] (zc0 = its z upper bound) that admits one (:func:`prove_top`)."""
+               max_boxes: int = 400_000, region_factor: float = 1.5) -> Proof:
+    """The largest proved band in D = [eq +- region_factor * radius]^2 within the box, for
+    the smallest terminal box [eq +- r0] (zc0 = its z upper bound) that admits one
+    (:func:`prove_top`)."""
     last: Proof | None = None
     for r0 in r0s:
         _, zu, _ = f.z_bounds((f.eq - r0)[None], (f.eq + r0)[None])
-        pr = prove_top(f, float(zu[0]), 1.5 * radius, obstacles, min_width, max_boxes)
+        pr = prove_top(f, float(zu[0]), region_factor * radius, obstacles, min_width,
+                       max_boxes)
         if pr.proved:
             return pr
         last = pr
     assert last is not None
     return last
+
+
+# ------------------------------------------------------------------------ nodes of a build
+
+REVISION = 1   # part of every stored proof's key: bump when a proof's arithmetic changes
+
+
+def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
+    """A node's nets as a :class:`Funnel` (the Lyapunov net's own float32 equilibrium)."""
+    eq = node.lyapunov.equilibrium.detach().double().numpy().copy()
+    return Funnel(layers_of(node.lyapunov.net), layers_of(node.controller.actor), eq, sys,
+                  delta)
+
+
+def proof_row(pr: Proof, seconds: float) -> dict[str, Any]:
+    """A proof as verify.json holds it: levels in V (c = GELU(zc)) and in z, the proved sets'
+    radii and area, the work done, why it stopped, any counterexample."""
+    return {"proved": pr.proved, "c0": float(gelu(np.asarray(pr.zc0))),
+            "c": float(gelu(np.asarray(pr.zc))), "zc0": pr.zc0, "zc": pr.zc,
+            "r_in": pr.r_in if pr.proved else 0.0,
+            "r_out0": pr.r_out0 if pr.proved else None, "area": pr.area,
+            "boxes": pr.boxes, "seconds": seconds, "stopped_by": pr.reason,
+            "counterexample": pr.counterexample}
+
+
+def _prove_task(args: tuple) -> dict[str, Any]:
+    import time
+    f, radius, obstacles, r0s, min_width, max_boxes, factor = args
+    torch.set_num_threads(1)
+    t0 = time.process_time()
+    pr = prove_node(f, radius, obstacles, r0s, min_width, max_boxes, factor)
+    return proof_row(pr, time.process_time() - t0)
+
+
+def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float], obstacles: Sequence,
+                cfg: Any, progress: Any = None) -> list[dict[str, Any]]:
+    """:func:`prove_node` for every funnel (with the settings of
+    :class:`~lyapgraph.params.VerifyParams`), on ``cfg.workers`` processes; one row each, in
+    order. ``seconds`` is each proof's own CPU time (one core)."""
+    r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
+    tasks = [(f, float(r), tuple(obstacles), r0s, cfg.min_width, cfg.max_boxes,
+              cfg.region_factor) for f, r in zip(funnels, radii)]
+    out: list[dict[str, Any]] = []
+    if cfg.workers <= 1 or len(tasks) <= 1:
+        results: Any = map(_prove_task, tasks)
+        pool = None
+    else:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+        pool = cf.ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"))
+        results = pool.map(_prove_task, tasks)
+    try:
+        for k, r in enumerate(results):
+            out.append(r)
+            if progress:
+                progress(k + 1, len(tasks))
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    return out

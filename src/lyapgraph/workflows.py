@@ -20,7 +20,7 @@ import numpy as np
 from .audit import AuditResult, audit
 from .execute import Trajectory, simulate
 from .node import Node
-from .params import ExecutionParams, Params, SystemParams, check_point_free, show
+from .params import ExecutionParams, Params, SystemParams, check_point_free, digest, show
 from .planner import ControllerGraph, PlanError, add_goal, grow, plan
 from .synth import Synthesizer
 
@@ -200,6 +200,85 @@ def audit_build(graph: ControllerGraph, p: Params, scenario: str | None,
                    progress=progress, workers=workers)
     result.summary.update(seconds=time.perf_counter() - t0, workers=workers)
     return result
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """What the verifier proved of a build: a summary, one row per node, edge and query."""
+
+    summary: dict[str, Any]
+    nodes: list[dict[str, Any]]
+    edges: list[dict[str, Any]]
+    queries: list[dict[str, Any]]
+
+
+def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_dir: Path,
+                 progress: Callable[[int, int], None] | None = None) -> VerifyResult:
+    """Prove every node's funnel (:func:`lyapgraph.verify.prove_node`), then the edges and the
+    scenario's queries under the sequential-funnel rule: an edge j -> i is proved when node
+    j's terminal set lies in a ball inside node i's proved set (|x_j - x_i| + r_out0_j <
+    r_in_i), a query when its start lies in the first node's inscribed ball and every hop is
+    a proved edge. Each node's proof is kept in ``proof_dir`` under a key of everything it
+    depends on (the node's key, the box, the obstacles, dt, the verifier's settings), so a
+    rerun proves only what changed."""
+    from . import verify
+    from .store import read_json, write_json
+    sc = scenario_of(p, scenario or graph.info.get("scenario"))
+    proof_dir = Path(proof_dir)
+    keys = [digest(k, p.system, graph.obstacles, p.verify, verify.REVISION)
+            for k in graph.keys]
+    rows: list[dict[str, Any] | None] = [None] * len(graph.nodes)
+    for i, k in enumerate(keys):
+        if (proof_dir / f"{k}.json").exists():
+            rows[i] = read_json(proof_dir / f"{k}.json")
+    todo = [i for i, r in enumerate(rows) if r is None]
+    fresh = verify.prove_nodes([verify.node_funnel(graph.nodes[i], p.system, p.verify.delta)
+                                for i in todo], [graph.nodes[i].radius for i in todo],
+                               graph.obstacles, p.verify, progress)
+    for i, r in zip(todo, fresh):
+        write_json(proof_dir / f"{keys[i]}.json", r)
+        rows[i] = r
+    nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r}
+             for i, (n, r) in enumerate(zip(graph.nodes, rows))]
+    eq = graph.equilibria
+
+    def hop(j: int, i: int) -> bool:
+        a, b = nodes[j], nodes[i]
+        return bool(a["proved"] and b["proved"] and np.linalg.norm(eq[j] - eq[i])
+                    + a["r_out0"] < b["r_in"])
+
+    edges = [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
+    proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
+    queries = []
+    for q in sc.queries:
+        for s in q.starts:
+            try:
+                path = plan(graph, s, q.goal, p.planner.edge_weight)
+            except PlanError as err:
+                queries.append({"start": list(s), "goal": list(q.goal), "path": [],
+                                "proved": False, "error": str(err)})
+                continue
+            first = nodes[path[0]]
+            ok = bool(first["proved"] and np.linalg.norm(np.asarray(s) - eq[path[0]])
+                      < first["r_in"]) and all((a, b) in proved_edges
+                                               for a, b in zip(path, path[1:]))
+            queries.append({"start": list(s), "goal": list(q.goal), "path": path,
+                            "proved": ok})
+    secs = [r["seconds"] for r in nodes]
+    ok_nodes = [r for r in nodes if r["proved"]]
+    summary = {
+        "nodes": len(nodes), "nodes_proved": len(ok_nodes),
+        "edges": len(edges), "edges_proved": len(proved_edges),
+        "queries": len(queries), "queries_proved": sum(q["proved"] for q in queries),
+        "node_seconds_median": float(np.median(secs)), "node_seconds_max": float(max(secs)),
+        "boxes_median": float(np.median([r["boxes"] for r in nodes])),
+        "r_in_median": float(np.median([r["r_in"] for r in ok_nodes])) if ok_nodes else 0.0,
+        "eta_median": float(np.median([r["eta"] for r in nodes])),
+        "area_ratio_median": float(np.median([r["area"] / (np.pi * r["eta"] ** 2)
+                                              for r in ok_nodes])) if ok_nodes else 0.0,
+        "proved_now": len(todo),
+    }
+    return VerifyResult(summary, nodes, edges, queries)
 
 
 def reward_matrix(nodes: Sequence[Node], n: int = 200) -> tuple[np.ndarray, np.ndarray]:
