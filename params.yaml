@@ -95,7 +95,7 @@ audit:
 
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.002     # smallest box the branch and bound splits to
-  max_boxes: 400000    # per node
+  max_boxes: 100000    # per node; when spent, the level drops below the boxes still open
   terminal_radius: 0.05  # first terminal box [x_eq +- 0.05]^2, then twice that, ...
   terminal_tries: 3
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box

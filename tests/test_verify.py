@@ -232,3 +232,11 @@ def test_the_level_stops_below_a_planted_dip():
     assert pr.proved and pr.counterexample is not None
     assert pr.zc <= pr.counterexample["z"] < 0.72
     assert np.abs(np.asarray(pr.counterexample["x"]) - [0.5, 0.2]).sum() < 2e-3
+
+
+def test_a_spent_box_budget_lowers_the_level_instead_of_failing():
+    f = l1_funnel()
+    full = V.prove_top(f, 0.05, 1.5)
+    cut = V.prove_top(f, 0.05, 1.5, max_boxes=300)
+    assert full.proved and cut.proved and cut.reason == "the box budget"
+    assert 0.05 < cut.zc <= full.zc <= 1.0 + 1e-9

@@ -540,14 +540,23 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
     boxes, stop, cex = 0, "the border of D", None
     while len(lo):
         boxes += len(lo)
-        if boxes > max_boxes:
-            return Proof(False, level, zc0, boxes, 0.0, math.inf, 0.0, "box budget spent")
         zl, zu, _ = f.z_bounds(lo, hi)
         edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
         for ob in obstacles:
             c = np.asarray(ob.center)
             edge |= np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) <= ob.radius
         term = (zu < zc0) & ~edge
+        if boxes > max_boxes:
+            # the budget is spent: the level drops below every box still open (terminal
+            # ones excepted), which then lie outside S_c
+            open_ = ~term & (zl < level)
+            if open_.any():
+                level, stop = min(level, float(zl[open_].min())), "the box budget"
+            if level <= zc0:
+                return Proof(False, level, zc0, boxes, 0.0, math.inf, 0.0,
+                             "box budget spent at or below zc0", cex)
+            kept.append((lo, hi, np.where(term, TERMINAL, OUT), zl, zu))
+            break
         band = ~term & ~edge & (zl < level)
         ok = np.zeros(len(lo), dtype=bool)
         if band.any():
