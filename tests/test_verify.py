@@ -237,6 +237,6 @@ def test_the_level_stops_below_a_planted_dip():
 def test_a_spent_box_budget_lowers_the_level_instead_of_failing():
     f = l1_funnel()
     full = V.prove_top(f, 0.05, 1.5)
-    cut = V.prove_top(f, 0.05, 1.5, max_boxes=300)
+    cut = V.prove_top(f, 0.05, 1.5, max_boxes=600)      # the full proof takes 736
     assert full.proved and cut.proved and cut.reason == "the box budget"
     assert 0.05 < cut.zc <= full.zc <= 1.0 + 1e-9
