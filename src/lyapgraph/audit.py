@@ -15,7 +15,7 @@ system:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -25,6 +25,7 @@ from .execute import simulate
 from .node import Node
 from .params import AuditParams, ExecutionParams, Scenario, SystemParams
 from .planner import ControllerGraph, PlanError, plan
+from .pool import run_ordered
 
 
 @dataclass(frozen=True)
@@ -157,25 +158,7 @@ def _task(task: tuple) -> Any:
 def _run_tasks(tasks: list[tuple], init: tuple, workers: int,
                progress: Callable[[int, int], None] | None) -> list[Any]:
     """Results of ``tasks`` in order, serially (workers 1) or on a spawned process pool."""
-    out = []
-    if workers <= 1:
-        _init(*init)
-        results: Iterable[Any] = map(_task, tasks)
-    else:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-        pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                      initializer=_init, initargs=init)
-        results = pool.map(_task, tasks)
-    try:
-        for k, r in enumerate(results):
-            out.append(r)
-            if progress:
-                progress(k + 1, len(tasks))
-    finally:
-        if workers > 1:
-            pool.shutdown(cancel_futures=True)
-    return out
+    return run_ordered(_task, tasks, workers, progress, _init, init)
 
 
 def audit(graph: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: ExecutionParams,

@@ -34,6 +34,7 @@ from torch import nn
 
 from . import system
 from .params import SystemParams
+from .pool import run_ordered
 
 PAD = 1e-9          # relative and absolute widening of every computed bound (float64 rounding)
 EPS32 = 2.0 ** -24  # float32's unit roundoff
@@ -651,21 +652,4 @@ def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float], obstacles: Se
     r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
     tasks = [(f, float(r), tuple(obstacles), r0s, cfg.min_width, cfg.max_boxes,
               cfg.region_factor) for f, r in zip(funnels, radii)]
-    out: list[dict[str, Any]] = []
-    if cfg.workers <= 1 or len(tasks) <= 1:
-        results: Any = map(_prove_task, tasks)
-        pool = None
-    else:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-        pool = cf.ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"))
-        results = pool.map(_prove_task, tasks)
-    try:
-        for k, r in enumerate(results):
-            out.append(r)
-            if progress:
-                progress(k + 1, len(tasks))
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-    return out
+    return run_ordered(_prove_task, tasks, cfg.workers, progress)
