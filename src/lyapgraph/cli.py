@@ -130,27 +130,44 @@ def cmd_query(a: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_audit(a: argparse.Namespace) -> int:
-    from .artifacts import check_audit_file, load_controller, save_audit
-    from .workflows import audit_build, scenario_of
+def _checked_controller(a: argparse.Namespace, default_out: str, check_out: Any
+                        ) -> tuple[Any, Path, Any, str]:
+    """What audit and verify start with, all before any work: params, the output path
+    (checked), the controller (checked against the params and ``--scenario``) and the
+    scenario's name."""
+    from .artifacts import load_controller
+    from .workflows import scenario_of
     p = read_params(a.params)
     folder = Path(a.dir)
-    out = Path(a.out) if a.out else folder / "audit.json"
+    out = Path(a.out) if a.out else folder / default_out
     if a.scenario:
         scenario_of(p, a.scenario)
-    check_audit_file(out)
+    check_out(out)
     graph = load_controller(folder, p, a.scenario)
-    name = a.scenario or graph.info.get("scenario")
-    bar = _progress_bar(None, f"audit {name}", "task", mininterval=1.0)
+    return p, out, graph, a.scenario or graph.info.get("scenario")
+
+
+@contextlib.contextmanager
+def _task_bar(desc: str, unit: str) -> Any:
+    """A progress bar fed by ``progress(done, total)`` callbacks."""
+    bar = _progress_bar(None, desc, unit, mininterval=1.0)
 
     def progress(done: int, total: int) -> None:
         bar.total = total
         bar.update(done - bar.n)
 
     try:
-        result = audit_build(graph, p, name, progress)
+        yield progress
     finally:
         bar.close()
+
+
+def cmd_audit(a: argparse.Namespace) -> int:
+    from .artifacts import check_audit_file, save_audit
+    from .workflows import audit_build
+    p, out, graph, name = _checked_controller(a, "audit.json", check_audit_file)
+    with _task_bar(f"audit {name}", "task") as progress:
+        result = audit_build(graph, p, name, progress)
     save_audit(result, out)
     sm = result.summary
     sub = float("nan") if sm["sublevel_pass"] is None else sm["sublevel_pass"]
@@ -164,35 +181,20 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 
 def cmd_verify(a: argparse.Namespace) -> int:
-    from .artifacts import check_verify_file, load_controller, save_verify
+    from .artifacts import check_verify_file, save_verify
     from .store import locked
-    from .workflows import scenario_of, verify_build
-    p = read_params(a.params)
-    folder = Path(a.dir)
-    out = Path(a.out) if a.out else folder / "verify.json"
-    if a.scenario:
-        scenario_of(p, a.scenario)
-    check_verify_file(out)
-    graph = load_controller(folder, p, a.scenario)
-    bar = _progress_bar(None, f"verify {a.scenario or graph.info.get('scenario')}", "node",
-                        mininterval=1.0)
-
-    def progress(done: int, total: int) -> None:
-        bar.total = total
-        bar.update(done - bar.n)
-
-    try:
-        with locked(folder, "a build or a verification"):   # it writes DIR/proofs
-            result = verify_build(graph, p, a.scenario, folder / "proofs", progress)
-    finally:
-        bar.close()
+    from .workflows import verify_build
+    p, out, graph, name = _checked_controller(a, "verify.json", check_verify_file)
+    with _task_bar(f"verify {name}", "node") as progress, \
+            locked(Path(a.dir), "a build or a verification"):      # it writes DIR/proofs
+        result = verify_build(graph, p, name, Path(a.dir) / "proofs", progress)
     save_verify(result, out)
     sm = result.summary
-    print(f"{graph.info.get('scenario')}: nodes proved {sm['nodes_proved']}/{sm['nodes']} "
-          f"(inscribed radius median {sm['r_in_median']:.3f}, sampled eta median "
-          f"{sm['eta_median']:.2f}), edges {sm['edges_proved']}/{sm['edges']}, queries "
-          f"{sm['queries_proved']}/{sm['queries']}, {sm['node_seconds_median']:.1f} s a node "
-          f"(median, one core) -> {out}")
+    print(f"{name}: nodes proved {sm['nodes_proved']}/{sm['nodes']} (inscribed radius median "
+          f"{sm['r_in_median']:.3f}, sampled eta median {sm['eta_median']:.2f}), edges "
+          f"{sm['edges_proved']}/{sm['edges']}, queries {sm['queries_proved']}/"
+          f"{sm['queries']}, {sm['node_seconds_median']:.1f} s a node (median, one core) "
+          f"-> {out}")
     return 0
 
 
