@@ -2,9 +2,10 @@
 
 A build folder holds ``controller.json`` beside the node cache ``nodes/<key>/``, plus
 ``trajectories.json``, ``metrics.json`` and the training curves (``reward.csv``,
-``lyapunov.csv``) for ``dvc plots``. ``controller.json`` holds kind, bound, obstacles, the region in use, every node (id, key, center,
-equilibrium, ball radius, sublevel radius and level, trusted radius, order of addition, parent
-for trees), the graph's edges, goals, and the rejected candidates. Loading it with the node
+``lyapunov.csv``) for ``dvc plots``. ``controller.json`` holds kind, bound, obstacles, the
+region in use, every node (id, key, center, equilibrium, ball radius, sublevel radius and
+level, trusted radius, order of addition, parent for trees), the graph's edges, goals, and the
+rejected candidates. Loading it with the node
 folders gives back the same :class:`~lyapgraph.planner.ControllerGraph`.
 """
 
@@ -22,8 +23,8 @@ from .execute import Trajectory
 from .params import Obstacle, Params, ParamsError, load_params, show
 from .planner import ControllerGraph
 from .node import node_seed
-from .store import (MARKER, StoreError, check_output, folder_of_kind, json_with_keys, read_json,
-                    read_json_object, write_json, write_text)
+from .store import (LOCK, MARKER, StoreError, check_output, folder_of_kind, json_with_keys,
+                    read_json, read_json_object, write_json, write_text)
 from .synth import load_node, node_key
 from .workflows import Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
@@ -290,7 +291,7 @@ def save_verify(result: VerifyResult, path: Path) -> None:
 
 BUILD_NAMES = frozenset({"nodes", "controller.json", "trajectories.json", "metrics.json",
                          "reward.csv", "lyapunov.csv", "audit.json", "verify.json", "proofs",
-                         MARKER, ".lyapgraph.lock"})
+                         MARKER, LOCK})
 QUERY_KEYS = ("start", "goal", "path", "reached", "t", "x")
 AUDIT_KEYS = ("summary", "nodes", "edges", "runs")
 VERIFY_KEYS = ("summary", "nodes", "edges", "queries")

@@ -15,7 +15,6 @@ converge), so speed is never bought with quality unseen.
 from __future__ import annotations
 
 import dataclasses
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ from .lyapunov import LyapunovNet, Step, lyapunov_risk
 from .node import node_seed, synthesize_node
 from .params import (AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
                      SystemParams)
-from .store import check_output
+from .store import check_output, peek_json
 
 
 def plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
@@ -176,10 +175,7 @@ def check_outputs(folder: Path) -> None:
     """The bench writes bench.json and bench.md into ``folder`` (which may hold other files):
     each absent or one this bench wrote."""
     def ours_json(path: Path) -> bool:
-        try:
-            d = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return False
+        d = peek_json(path)
         return isinstance(d, dict) and bool(d) and set(d) <= BENCH_KEYS
 
     check_output(folder, "folder", True, lambda p: True)

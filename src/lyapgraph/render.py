@@ -5,14 +5,13 @@ Both write atomically: an executed notebook or a report folder appears complete 
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
 from pathlib import Path
 from typing import Any, Mapping
 
-from .store import atomic_dir, check_output, folder_of_kind, write_marker
+from .store import atomic_dir, check_output, folder_of_kind, peek_json, write_marker
 
 REPORT_NAMES = frozenset({"STATUS.txt", ".lyapgraph"})
 LATEX_SUFFIXES = (".pdf", ".aux", ".log", ".fls", ".fdb_latexmk", ".out", ".toc", ".bbl",
@@ -30,9 +29,9 @@ class RenderError(ValueError):
 def _is_executed_notebook(path: Path) -> bool:
     """An .ipynb this module wrote: marked in its metadata, or (written before the mark)
     executed by papermill into this module's temporary name."""
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8")).get("metadata", {})
-    except (OSError, ValueError, AttributeError):
+    nb = peek_json(path)
+    meta = nb.get("metadata") if isinstance(nb, dict) else None
+    if not isinstance(meta, dict):
         return False
     out = str((meta.get("papermill") or {}).get("output_path") or "")
     return "lyapgraph" in meta or out.endswith(".tmp.ipynb")

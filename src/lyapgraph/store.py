@@ -113,19 +113,34 @@ def atomic_dir(path: Path) -> Iterator[Path]:
         raise
 
 
+def _is_leftover(name: str) -> bool:
+    """A temporary name of :func:`write_text` or :func:`atomic_dir`."""
+    return name.startswith(".") and (".tmp." in name or ".old." in name)
+
+
 def clean_stale(folder: Path) -> None:
     """Remove temporary leftovers of runs that were killed mid-write."""
     folder = Path(folder)
     if not folder.is_dir():
         return
     for p in folder.iterdir():
-        if p.name.startswith(".") and (".tmp." in p.name or ".old." in p.name):
+        if _is_leftover(p.name):
             shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
 
 
 # ------------------------------------------------------------------ output checks and locks
 
 MARKER = ".lyapgraph"   # in a folder lyapgraph wrote: {"kind": ...}
+LOCK = ".lyapgraph.lock"   # the OS lock of a folder being written (:func:`locked`)
+
+
+def peek_json(path: Path) -> Any:
+    """A JSON file's content, or None when it is missing or not JSON: for telling whether a
+    file is lyapgraph's, never for loading it (:func:`read_json` says what is wrong)."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
 
 
 def write_marker(folder: Path, kind: str) -> None:
@@ -134,15 +149,8 @@ def write_marker(folder: Path, kind: str) -> None:
 
 
 def marker_kind(folder: Path) -> str | None:
-    try:
-        d = json.loads((Path(folder) / MARKER).read_text())
-    except (OSError, ValueError):
-        return None
+    d = peek_json(Path(folder) / MARKER)
     return d.get("kind") if isinstance(d, dict) else None
-
-
-def _is_leftover(name: str) -> bool:
-    return name.startswith(".") and (".tmp." in name or ".old." in name)
 
 
 def _writable_ancestor(path: Path) -> None:
@@ -199,23 +207,20 @@ def folder_of_kind(kind: str, names: frozenset[str] = frozenset()) -> Callable[[
 def json_with_keys(*keys: str) -> Callable[[Path], bool]:
     """``ours`` for a JSON file: an object holding all of ``keys``."""
     def ours(p: Path) -> bool:
-        try:
-            d = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return False
+        d = peek_json(p)
         return isinstance(d, dict) and all(k in d for k in keys)
     return ours
 
 
 @contextlib.contextmanager
 def locked(folder: Path, what: str) -> Iterator[None]:
-    """Hold an exclusive OS lock on ``folder/.lyapgraph.lock`` while the block runs. A second
+    """Hold an exclusive OS lock on ``folder/LOCK`` while the block runs. A second
     holder is refused with the first one's pid; the lock dies with its process, so a killed
     run never leaves it behind."""
     import fcntl
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / ".lyapgraph.lock"
+    path = folder / LOCK
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
     try:
         try:

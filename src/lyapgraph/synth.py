@@ -4,15 +4,15 @@ A node folder is named by :func:`node_key` (center, system, node params, seed), 
 node is never computed twice: a rerun, a resumed build or another scenario with the same node
 simply loads it. The folder holds ``policy.zip`` (SB3, ``PPO.load``-able; a pickle-bearing
 format, so :func:`load_node` does not read it), ``actor.pt`` and ``lyapunov.pt`` (plain state
-dicts, read with ``weights_only=True``), and ``node.json`` (every number and curve). Syntheses of one batch run serially, in a local process pool, or
-on Ray; the results do not depend on which, nor on the number of workers, because every node's
-seed is fixed by its center and the batches are fixed by the planner, not by the workers.
+dicts, read with ``weights_only=True``), and ``node.json`` (every number and curve).
+Syntheses of one batch run serially, in a local process pool, or on Ray; the results do not
+depend on which, nor on the number of workers, because every node's seed is fixed by its
+center and the batches are fixed by the planner, not by the workers.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from pathlib import Path
@@ -26,7 +26,7 @@ from .nets import make_actor
 from .node import REVISION, Node, node_seed, synthesize_node
 from .params import MAX_SEED, ExecutorParams, NodeParams, SystemParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
-from .store import StoreError, atomic_dir, clean_stale, read_json_object, write_json
+from .store import StoreError, atomic_dir, clean_stale, peek_json, read_json_object, write_json
 
 FORMAT = 1     # the folder's layout (node.json's fields)
 
@@ -68,10 +68,7 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
 
 def is_node_folder(folder: Path) -> bool:
     """Whether ``folder`` holds a node.json that :func:`save_node` wrote (any revision)."""
-    try:
-        meta = json.loads((Path(folder) / "node.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
+    meta = peek_json(Path(folder) / "node.json")
     return isinstance(meta, dict) and "format" in meta and "center" in meta
 
 

@@ -386,6 +386,39 @@ class Proof:
 OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases there
 
 
+def _region(f: Funnel, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """D = [eq - radius, eq + radius]^2 within the box: (lo, hi), each (2,)."""
+    b = f.sys.bound
+    return np.maximum(f.eq - radius, -b), np.minimum(f.eq + radius, b)
+
+
+def _grid(D_lo: np.ndarray, D_hi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """D cut into n x n boxes."""
+    g = np.linspace(0, 1, n + 1)[:-1]
+    gx, gy = np.meshgrid(g, g, indexing="ij")
+    lo = D_lo + np.stack([gx.ravel(), gy.ravel()], -1) * (D_hi - D_lo)
+    return lo, lo + (D_hi - D_lo) / n
+
+
+def _at_border(lo: np.ndarray, hi: np.ndarray, D_lo: np.ndarray, D_hi: np.ndarray,
+               obstacles: Sequence) -> np.ndarray:
+    """(N,) bool: the box touches the border of D or meets an obstacle's disc."""
+    edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
+    for ob in obstacles:
+        c = np.asarray(ob.center)
+        edge |= np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) <= ob.radius
+    return edge
+
+
+def _quarters(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every box split into its four quarters."""
+    mid = (lo + hi) / 2
+    return (np.concatenate([lo, np.stack([mid[:, 0], lo[:, 1]], 1),
+                            np.stack([lo[:, 0], mid[:, 1]], 1), mid]),
+            np.concatenate([mid, np.stack([hi[:, 0], mid[:, 1]], 1),
+                            np.stack([mid[:, 0], hi[:, 1]], 1), hi]))
+
+
 def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
                obstacles: Sequence = (), min_width: float = 2e-3, max_boxes: int = 400_000,
                grid: int = 8, keep_leaves: bool = False, measure: bool = True) -> Proof:
@@ -397,15 +430,11 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
     a box whose centre violates the decrease is a counterexample. ``measure``: also the
     inscribed radius of S_c (refined), the outer radius of S_c0 and the area of S_c."""
     eq = f.eq
-    b = f.sys.bound
-    D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
+    D_lo, D_hi = _region(f, radius)
     zeq, _ = z_and_grad(f, eq[None])
     if not zeq[0] < zc0:
         return Proof(False, zc, zc0, 0, 0.0, math.inf, 0.0, f"z(eq) = {zeq[0]:.3g} >= zc0")
-    g = np.linspace(0, 1, grid + 1)
-    gx, gy = np.meshgrid(g[:-1], g[:-1], indexing="ij")
-    lo = D_lo + np.stack([gx.ravel(), gy.ravel()], -1) * (D_hi - D_lo)
-    hi = lo + (D_hi - D_lo) / grid
+    lo, hi = _grid(D_lo, D_hi, grid)
     leaves: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     boxes = 0
     while len(lo):
@@ -413,11 +442,7 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
         if boxes > max_boxes:
             return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0, "box budget spent")
         zl, zu, _ = f.z_bounds(lo, hi)
-        edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
-        for ob in obstacles:
-            c = np.asarray(ob.center)
-            nearest = np.clip(c, lo, hi)
-            edge |= np.linalg.norm(nearest - c, axis=1) <= ob.radius
+        edge = _at_border(lo, hi, D_lo, D_hi, obstacles)
         out = zl >= zc
         term = (zu < zc0) & ~edge
         band = ~out & ~term & ~edge
@@ -448,11 +473,7 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
                 "decrease undecided"
             return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0,
                          f"{why} near {np.round(ctr[i], 4).tolist()} (min width)")
-        mid = ctr
-        lo = np.concatenate([tl, np.stack([mid[:, 0], tl[:, 1]], 1),
-                             np.stack([tl[:, 0], mid[:, 1]], 1), mid])
-        hi = np.concatenate([mid, np.stack([th[:, 0], mid[:, 1]], 1),
-                             np.stack([mid[:, 0], th[:, 1]], 1), th])
+        lo, hi = _quarters(tl, th)
     L = tuple(np.concatenate(v) for v in zip(*leaves))
     pr = Proof(True, zc, zc0, boxes, 0.0, math.inf, 0.0, leaves=L)
     return measured(f, pr, radius, min_width, keep_leaves) if measure else pr
@@ -463,9 +484,9 @@ def measured(f: Funnel, pr: Proof, radius: float, min_width: float,
     """A proof with its sets measured from its leaves: the radius of a ball around eq inside
     S_c (refined by :func:`inscribed_radius`), of a ball holding S_c0, and S_c's area (a lower
     bound: the boxes where z < zc everywhere)."""
-    eq, b = f.eq, f.sys.bound
+    eq = f.eq
     L_lo, L_hi, _, L_zl, L_zu = pr.leaves
-    D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
+    D_lo, D_hi = _region(f, radius)
     far = np.linalg.norm(np.maximum(np.abs(L_lo - eq), np.abs(L_hi - eq)), axis=1)
     r_in = min(inscribed_radius(f, pr.zc, L_lo[L_zu >= pr.zc], L_hi[L_zu >= pr.zc], min_width),
                float(np.min(np.concatenate([eq - D_lo, D_hi - eq]))))
@@ -492,25 +513,12 @@ def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
         if not pick.any():
             return float(first)
         keep_lo, keep_hi = lo[~pick], hi[~pick]
-        pl, ph = lo[pick], hi[pick]
-        mid = (pl + ph) / 2
-        cl = np.concatenate([pl, np.stack([mid[:, 0], pl[:, 1]], 1),
-                             np.stack([pl[:, 0], mid[:, 1]], 1), mid])
-        ch = np.concatenate([mid, np.stack([ph[:, 0], mid[:, 1]], 1),
-                             np.stack([mid[:, 0], ph[:, 1]], 1), ph])
+        cl, ch = _quarters(lo[pick], hi[pick])
         _, zu, _ = f.z_bounds(cl, ch)
         lo = np.concatenate([keep_lo, cl[zu >= zc]])
         hi = np.concatenate([keep_hi, ch[zu >= zc]])
     return float(np.linalg.norm(np.clip(eq, lo, hi) - eq, axis=1).min()) if len(lo) else \
         math.inf
-
-
-def _quarters(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    mid = (lo + hi) / 2
-    return (np.concatenate([lo, np.stack([mid[:, 0], lo[:, 1]], 1),
-                            np.stack([lo[:, 0], mid[:, 1]], 1), mid]),
-            np.concatenate([mid, np.stack([hi[:, 0], mid[:, 1]], 1),
-                            np.stack([mid[:, 0], hi[:, 1]], 1), hi]))
 
 
 def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
@@ -521,8 +529,8 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
     counterexample's z). Boxes above the current level are done; every other box is kept
     only if it is terminal (z < zc0) or its decrease is proved, so the leaves prove the band
     at the final level. -> the proof (measured) or why no band above zc0 exists."""
-    eq, b = f.eq, f.sys.bound
-    D_lo, D_hi = np.maximum(eq - radius, -b), np.minimum(eq + radius, b)
+    eq = f.eq
+    D_lo, D_hi = _region(f, radius)
     t = np.linspace(0, 1, 400)
     border_pts = np.concatenate(
         [np.stack([D_lo[0] + t * (D_hi[0] - D_lo[0]), np.full_like(t, y)], 1)
@@ -533,19 +541,13 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
     if not z_and_grad(f, eq[None])[0][0] < zc0 < level:
         return Proof(False, level, zc0, 0, 0.0, math.inf, 0.0,
                      "no level above the terminal box")
-    g = np.linspace(0, 1, grid + 1)[:-1]
-    gx, gy = np.meshgrid(g, g, indexing="ij")
-    lo = D_lo + np.stack([gx.ravel(), gy.ravel()], -1) * (D_hi - D_lo)
-    hi = lo + (D_hi - D_lo) / grid
+    lo, hi = _grid(D_lo, D_hi, grid)
     kept: list[tuple[np.ndarray, ...]] = []
     boxes, stop, cex = 0, "the border of D", None
     while len(lo):
         boxes += len(lo)
         zl, zu, _ = f.z_bounds(lo, hi)
-        edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
-        for ob in obstacles:
-            c = np.asarray(ob.center)
-            edge |= np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) <= ob.radius
+        edge = _at_border(lo, hi, D_lo, D_hi, obstacles)
         term = (zu < zc0) & ~edge
         if boxes > max_boxes:
             # the budget is spent: the level drops below every box still open (terminal
