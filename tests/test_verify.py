@@ -185,7 +185,7 @@ def test_a_planted_dip_is_found_and_sampling_misses_it():
     pr = V.prove_band(f, 0.95, 0.05, 2.0, min_width=2e-4)
     assert not pr.proved and pr.reason == "counterexample"
     x = np.asarray(pr.counterexample["x"])
-    assert np.abs(x - [0.5, 0.2]).sum() < 2e-3 and pr.counterexample["grad_z_dot_F"] >= 0
+    assert np.abs(x - [0.5, 0.2]).sum() < 2e-3 and pr.counterexample["derivative"] >= 0
 
     def values(pts):          # the paper's sampled check on the same V = GELU(z)
         z, g = V.z_and_grad(f, pts)
@@ -196,7 +196,7 @@ def test_a_planted_dip_is_found_and_sampling_misses_it():
 
 def test_the_node_prover_finds_the_largest_level():
     f = l1_funnel()
-    pr = V.prove_node(f, 1.5, r0s=(0.05,))
+    pr = V.prove_neural(f, 1.5, r0s=(0.05,))
     assert pr.proved and 0.9 < pr.zc <= 1.0 + 1e-9
 
 
@@ -230,7 +230,7 @@ def test_the_level_stops_below_a_planted_dip():
     f = dip_funnel()
     pr = V.prove_top(f, 0.05, 2.0, min_width=2e-4)
     assert pr.proved and pr.counterexample is not None
-    assert pr.zc <= pr.counterexample["z"] < 0.72
+    assert pr.zc <= pr.counterexample["value"] < 0.72
     assert np.abs(np.asarray(pr.counterexample["x"]) - [0.5, 0.2]).sum() < 2e-3
 
 
@@ -240,3 +240,89 @@ def test_a_spent_box_budget_lowers_the_level_instead_of_failing():
     cut = V.prove_top(f, 0.05, 1.5, max_boxes=600)      # the full proof takes 736
     assert full.proved and cut.proved and cut.reason == "the box budget"
     assert 0.05 < cut.zc <= full.zc <= 1.0 + 1e-9
+
+
+# ------------------------------------------------------------------ the quadratic certificate
+
+def random_quadratic(seed: int) -> tuple[V.Quadratic, nn.Sequential]:
+    f, pol = random_funnel(seed)
+    rng = np.random.default_rng(200 + seed)
+    M = rng.normal(size=(2, 2))
+    return V.Quadratic(M @ M.T + 0.1 * np.eye(2), f.eq + rng.normal(0, 0.5, 2), f), pol
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_quadratic_bounds_enclose_sampled_values(seed):
+    q, _ = random_quadratic(seed)
+    rng = np.random.default_rng(300 + seed)
+    lo, hi = random_boxes(rng, 200)
+    lo[:20] = q.eq - 10.0 ** rng.uniform(-3, 0, (20, 1))     # boxes holding the centre
+    hi[:20] = q.eq + 10.0 ** rng.uniform(-3, 0, (20, 1))
+    X = inside(rng, lo, hi, 24)
+    pts = X.reshape(-1, 2)
+    rep = lambda a: np.repeat(a, X.shape[1], axis=0)      # noqa: E731
+    wl, wu = q.bounds(lo, hi)
+    w, dw = q.at(pts)
+    assert np.all((rep(wl) <= w) & (w <= rep(wu)))
+    assert np.all(wu[:20] >= 0) and np.all(wl[:20] <= 1e-12)
+    cont, euler = q.decrease_bounds(lo, hi)
+    assert np.all(dw <= rep(cont))
+    step = pts + SYSTEM.dt * V.closed_loop(q.loop, pts)
+    assert np.all(q.at(step)[0] - w <= rep(euler) + 1e-12)
+
+
+def test_the_lyapunov_matrix_solves_its_equation_and_refuses_an_unstable_loop():
+    A = np.array([[-1.0, 2.0], [-0.5, -0.3]])
+    P = V.lyapunov_matrix(A)
+    assert np.allclose(A.T @ P + P @ A, -np.eye(2)) and np.all(np.linalg.eigvalsh(P) > 0)
+    assert V.lyapunov_matrix(np.array([[0.1, 0.0], [0.0, -1.0]])) is None
+
+
+def test_the_quadratic_of_a_linear_loop_is_proved_up_to_the_box_and_refused_above():
+    """F = -2x near 0 (saturating at |x_i| = 0.25, still pointing inward): Newton finds 0,
+    A = -2I gives P = I/4, and the largest circle in the box [-1, 1]^2 has W = 1/4."""
+    f = l1_funnel()
+    q = V.quadratic_of(f, np.array([0.003, -0.002]))
+    assert np.abs(q.eq).max() < 1e-12 and np.allclose(q.P, np.eye(2) / 4, atol=1e-6)
+    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0)
+    assert pr.proved and 0.24 < pr.zc < 0.25 and 0.97 < pr.r_in < 1.0
+    assert pr.r_out0 <= 0.01 and abs(pr.area - math.pi * pr.zc * 4) < 1e-9
+    assert not V.prove_band(q, 0.26, pr.zc0, 2.0).proved
+    ob = (Obstacle((0.7, 0.0), 0.1, 0.5),)                # nearest point at |x| = 0.6
+    with_ob = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, ob)
+    assert with_ob.proved and 0.55 < with_ob.r_in < 0.6
+
+
+def test_the_quadratic_euler_step_is_proved_not_assumed():
+    """x' = -3x at dt = 1 maps x to -2x: W = |x|^2 / 6 grows though grad W . F < 0, and
+    only the dt^2 F^T P F term says so."""
+    import dataclasses
+    f = l1_funnel(k=3.0)
+    q = V.quadratic_of(f, np.zeros(2))
+    assert V.prove_band(q, 0.1, 1e-4, 2.0).proved
+    coarse = dataclasses.replace(q, loop=dataclasses.replace(f, sys=dataclasses.replace(
+        FLAT, dt=1.0)))
+    pr = V.prove_band(coarse, 0.1, 1e-4, 2.0, min_width=0.01)
+    assert not pr.proved and "decrease" in pr.reason
+
+
+def test_the_node_proof_links_the_neural_funnel_to_the_switching_ball():
+    f = l1_funnel()
+    pr = V.prove_node(f, 1.5, np.zeros(2), 0.01, r0s=(0.05,))
+    assert pr.proved and pr.neural.proved and pr.quadratic.proved and pr.linked
+    # the union's inscribed ball: the circle's (about 1), larger than the diamond's
+    assert pr.r_in == pytest.approx(pr.quadratic.r_in) and pr.r_in > pr.neural.r_in
+    row = V.proof_row(pr, 0.0)
+    assert row["neural"]["c0"] < row["neural"]["c"] and row["quadratic"]["g0"] < \
+        row["quadratic"]["g"]
+    # a switching ball the equilibrium is not in cannot be reached
+    off = V.prove_node(f, 1.5, np.array([0.02, 0.0]), 0.01, r0s=(0.05,))
+    assert not off.proved and off.r_in == 0.0
+
+
+def test_the_link_fails_when_the_neural_terminal_set_leaves_the_ellipse():
+    f = l1_funnel()
+    neural = V.prove_neural(f, 1.5, r0s=(0.2,), keep_leaves=True)
+    q = V.quadratic_of(f, np.zeros(2))
+    assert V.terminal_inside(neural, q, 0.25)          # {|x|_1 < 0.4} lies in |x| < 1
+    assert not V.terminal_inside(neural, q, 0.01)      # but not in |x| < 0.2

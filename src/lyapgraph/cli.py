@@ -191,10 +191,10 @@ def cmd_verify(a: argparse.Namespace) -> int:
     save_verify(result, out)
     sm = result.summary
     print(f"{name}: nodes proved {sm['nodes_proved']}/{sm['nodes']} (inscribed radius median "
-          f"{sm['r_in_median']:.3f}, sampled eta median {sm['eta_median']:.2f}), edges "
-          f"{sm['edges_proved']}/{sm['edges']}, queries {sm['queries_proved']}/"
-          f"{sm['queries']}, {sm['node_seconds_median']:.1f} s a node (median, one core) "
-          f"-> {out}")
+          f"{sm['r_in_median']:.3f}, sampled eta median {sm['eta_median']:.2f}; the paper's V "
+          f"alone {sm['nodes_neural_proved']}), edges {sm['edges_proved']}/{sm['edges']}, "
+          f"queries {sm['queries_proved']}/{sm['queries']}, {sm['node_seconds_median']:.1f} s "
+          f"a node (median, one core) -> {out}")
     return 0
 
 

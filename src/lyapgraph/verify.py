@@ -255,6 +255,27 @@ class Funnel:
         zl, zu, pre = output_bounds(self.z, lo - self.eq, hi - self.eq)
         return zl[:, 0], zu[:, 0], pre
 
+    # the certificate interface the provers use (shared with :class:`Quadratic`): the value
+    # is z, whose levels are V's (V = GELU(z) is increasing where it matters)
+    def bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of z over the boxes."""
+        zl, zu, _ = self.z_bounds(lo, hi)
+        return zl, zu
+
+    def decreases(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """(N,) bool: V decreases on the box along the flow and along every Euler step."""
+        cont, euler, bzl, szl = decrease_bounds(self, lo, hi)
+        return (cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75)
+
+    def at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """z and grad z . F at points (N, 2), for counterexamples."""
+        z, g = z_and_grad(self, x)
+        return z, (g * closed_loop(self, x)).sum(1)
+
+    @property
+    def loop(self) -> "Funnel":
+        return self
+
 
 def policy_rounding(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray,
                     pre: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -365,6 +386,114 @@ def z_and_grad(f: Funnel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return h[:, 0], g
 
 
+# ---------------------------------------------------------------- the quadratic certificate
+
+@dataclass(frozen=True)
+class Quadratic:
+    """W(x) = (x - eq)^T P (x - eq), P symmetric positive definite: a Lyapunov candidate for
+    the closed loop of ``loop``'s policy, the certificate LyZNet and the classical local
+    argument use near an equilibrium. W is exact arithmetic of our own (no network), so its
+    bounds are exact up to float64 rounding; the closed loop's bounds are the neural ones."""
+
+    P: np.ndarray
+    eq: np.ndarray
+    loop: Funnel
+
+    @property
+    def sys(self) -> SystemParams:
+        return self.loop.sys
+
+    @property
+    def lam(self) -> tuple[float, float]:
+        """P's smallest and largest eigenvalue."""
+        w = np.linalg.eigvalsh(self.P)
+        return float(w[0]), float(w[-1])
+
+    def bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """W over boxes: the upper bound at the worst corner (W is convex), the lower bound
+        by interval arithmetic (exact squares), never below lambda_min |dist(eq, box)|^2."""
+        P = self.P
+        a, b = lo - self.eq, hi - self.eq
+        sq_lo = np.where((a <= 0) & (b >= 0), 0.0, np.minimum(a * a, b * b))
+        cl, ch = _mul(a[:, 0], b[:, 0], a[:, 1], b[:, 1])
+        low = P[0, 0] * sq_lo[:, 0] + P[1, 1] * sq_lo[:, 1] + 2 * np.minimum(P[0, 1] * cl,
+                                                                              P[0, 1] * ch)
+        d = np.clip(0.0, a, b)
+        low = np.maximum(low, self.lam[0] * (d * d).sum(1))
+        corners = np.stack([np.stack([x, y], 1) for x in (a[:, 0], b[:, 0])
+                            for y in (a[:, 1], b[:, 1])])                  # (4, N, 2)
+        up = np.einsum("kni,ij,knj->kn", corners, P, corners).max(0)
+        return _pad(low, up, up)
+
+    def decreases(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """(N,) bool: W decreases on the box along the flow and along every Euler step."""
+        cont, euler = self.decrease_bounds(lo, hi)
+        return (cont < 0) & (euler < 0)
+
+    def decrease_bounds(self, lo: np.ndarray, hi: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Upper bounds over each box of grad W . F and of W(x + dt F) - W(x) = dt grad W . F
+        + dt^2 F^T P F (exact for a quadratic: no mean-value step needed). -> (N,) twice."""
+        P, dt = self.P, self.sys.dt
+        Fl, Fh = closed_loop_bounds(self.loop, lo, hi)
+        c, r = (lo + hi) / 2 - self.eq, (hi - lo) / 2
+        gc, gr = 2 * c @ P, 2 * r @ np.abs(P)
+        gl, gh = _pad(gc - gr, gc + gr, np.abs(gc) + gr)
+        cont = _dot(gl, gh, Fl, Fh)
+        sq = np.maximum(Fl * Fl, Fh * Fh)
+        cl, ch = _mul(Fl[:, 0], Fh[:, 0], Fl[:, 1], Fh[:, 1])
+        fpf = P[0, 0] * sq[:, 0] + P[1, 1] * sq[:, 1] + 2 * np.maximum(P[0, 1] * cl,
+                                                                        P[0, 1] * ch)
+        euler = dt * cont + (dt * dt * fpf) * (1 + PAD) + PAD * dt
+        return cont, euler
+
+    def at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """W and grad W . F at points (N, 2)."""
+        e = x - self.eq
+        return (np.einsum("ni,ij,nj->n", e, self.P, e),
+                2 * np.einsum("ni,ij,nj->n", e, self.P, closed_loop(self.loop, x)))
+
+
+def jacobian(f: Funnel, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """dF/dx at x by central differences (a proof never relies on its accuracy)."""
+    cols = [(closed_loop(f, (x + h * e)[None])[0] - closed_loop(f, (x - h * e)[None])[0])
+            / (2 * h) for e in np.eye(len(x))]
+    return np.stack(cols, 1)
+
+
+def lyapunov_matrix(A: np.ndarray) -> np.ndarray | None:
+    """P solving A^T P + P A = -I (None when A is not Hurwitz: no positive definite P)."""
+    n = len(A)
+    K = np.kron(np.eye(n), A.T) + np.kron(A.T, np.eye(n))
+    try:
+        P = np.linalg.solve(K, -np.eye(n).ravel()).reshape(n, n)
+    except np.linalg.LinAlgError:
+        return None
+    P = (P + P.T) / 2
+    return P if np.linalg.eigvalsh(P)[0] > 0 else None
+
+
+def quadratic_of(f: Funnel, start: np.ndarray, iters: int = 30) -> Quadratic | None:
+    """The quadratic certificate of a node's closed loop: Newton's method from ``start`` for
+    the equilibrium x* (F(x*) = 0 up to rounding), the closed loop's Jacobian A there, and
+    W = (x - x*)^T P (x - x*) with A^T P + P A = -I. None when A is not Hurwitz. Whatever
+    x* and P come out, the proof is about this W as it is: their accuracy only decides how
+    much it can prove."""
+    x = np.asarray(start, dtype=np.float64).copy()
+    for _ in range(iters):
+        try:
+            dx = np.linalg.solve(jacobian(f, x), closed_loop(f, x[None])[0])
+        except np.linalg.LinAlgError:
+            break
+        x = x - dx
+        if np.linalg.norm(dx) < 1e-14 or np.linalg.norm(x - start) > 1.0:
+            break
+    if np.linalg.norm(x - start) > 1.0:       # Newton left: keep the simulated rest point
+        x = np.asarray(start, dtype=np.float64).copy()
+    P = lyapunov_matrix(jacobian(f, x))
+    return None if P is None else Quadratic(P, x, f)
+
+
 # ------------------------------------------------------------------------ branch and bound
 
 @dataclass(frozen=True)
@@ -384,6 +513,14 @@ class Proof:
 
 
 OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases there
+
+Certificate = Any
+"""A :class:`Funnel` (the neural V, valued by z) or a :class:`Quadratic` (W): ``eq``,
+``sys``, ``loop``, ``bounds(lo, hi)``, ``decreases(lo, hi)`` and ``at(x)``."""
+
+
+def _counterexample(x: np.ndarray, v: float, dv: float) -> dict[str, Any]:
+    return {"x": [float(t) for t in x], "value": float(v), "derivative": float(dv)}
 
 
 def _region(f: Funnel, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -419,7 +556,7 @@ def _quarters(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                             np.stack([mid[:, 0], hi[:, 1]], 1), hi]))
 
 
-def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
+def prove_band(f: Certificate, zc: float, zc0: float, radius: float,
                obstacles: Sequence = (), min_width: float = 2e-3, max_boxes: int = 400_000,
                grid: int = 8, keep_leaves: bool = False, measure: bool = True) -> Proof:
     """Branch and bound over D = [eq - radius, eq + radius]^2 within the box, outside
@@ -431,7 +568,7 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
     inscribed radius of S_c (refined), the outer radius of S_c0 and the area of S_c."""
     eq = f.eq
     D_lo, D_hi = _region(f, radius)
-    zeq, _ = z_and_grad(f, eq[None])
+    zeq, _ = f.at(eq[None])
     if not zeq[0] < zc0:
         return Proof(False, zc, zc0, 0, 0.0, math.inf, 0.0, f"z(eq) = {zeq[0]:.3g} >= zc0")
     lo, hi = _grid(D_lo, D_hi, grid)
@@ -441,15 +578,14 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
         boxes += len(lo)
         if boxes > max_boxes:
             return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0, "box budget spent")
-        zl, zu, _ = f.z_bounds(lo, hi)
+        zl, zu = f.bounds(lo, hi)
         edge = _at_border(lo, hi, D_lo, D_hi, obstacles)
         out = zl >= zc
         term = (zu < zc0) & ~edge
         band = ~out & ~term & ~edge
         ok = np.zeros(len(lo), dtype=bool)
         if band.any():
-            cont, euler, bzl, szl = decrease_bounds(f, lo[band], hi[band])
-            ok[band] = (cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75)
+            ok[band] = f.decreases(lo[band], hi[band])
         done = out | term | ok
         kind = np.where(out, OUT, np.where(term, TERMINAL, DECREASE))
         leaves.append((lo[done], hi[done], kind[done], zl[done], zu[done]))
@@ -459,14 +595,12 @@ def prove_band(f: Funnel, zc: float, zc0: float, radius: float,
         tl, th = lo[todo], hi[todo]
         bad = band[todo]
         ctr = (tl + th) / 2
-        cz, cg = z_and_grad(f, ctr)
-        F = closed_loop(f, ctr)
-        viol = bad & (cz >= zc0) & (cz < zc) & ((cg * F).sum(1) >= 0)
+        cz, cd = f.at(ctr)
+        viol = bad & (cz >= zc0) & (cz < zc) & (cd >= 0)
         if viol.any():
             i = int(np.flatnonzero(viol)[0])
             return Proof(False, zc, zc0, boxes, 0.0, math.inf, 0.0, "counterexample",
-                         {"x": ctr[i].tolist(), "z": float(cz[i]),
-                          "grad_z_dot_F": float((cg[i] * F[i]).sum())})
+                         _counterexample(ctr[i], cz[i], cd[i]))
         if np.any(th - tl < min_width):
             i = int(np.flatnonzero(np.any(th - tl < min_width, axis=1))[0])
             why = "undecided at the border of D or an obstacle" if not bad[i] else \
@@ -514,15 +648,16 @@ def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
             return float(first)
         keep_lo, keep_hi = lo[~pick], hi[~pick]
         cl, ch = _quarters(lo[pick], hi[pick])
-        _, zu, _ = f.z_bounds(cl, ch)
+        _, zu = f.bounds(cl, ch)
         lo = np.concatenate([keep_lo, cl[zu >= zc]])
         hi = np.concatenate([keep_hi, ch[zu >= zc]])
     return float(np.linalg.norm(np.clip(eq, lo, hi) - eq, axis=1).min()) if len(lo) else \
         math.inf
 
 
-def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
-              min_width: float = 2e-3, max_boxes: int = 400_000, grid: int = 8) -> Proof:
+def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (),
+              min_width: float = 2e-3, max_boxes: int = 400_000, grid: int = 8,
+              keep_leaves: bool = False) -> Proof:
     """The largest top level in one branch and bound: the same conditions as
     :func:`prove_band`, with zc not fixed but lowered to whatever stops the proof (a border or
     obstacle box that stays below it at the smallest width, an undecided box, a
@@ -537,8 +672,8 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
          for y in (D_lo[1], D_hi[1])]
         + [np.stack([np.full_like(t, x), D_lo[1] + t * (D_hi[1] - D_lo[1])], 1)
            for x in (D_lo[0], D_hi[0])])
-    level = float(z_and_grad(f, border_pts)[0].min())     # no set above it stays in D
-    if not z_and_grad(f, eq[None])[0][0] < zc0 < level:
+    level = float(f.at(border_pts)[0].min())     # no set above it stays in D
+    if not f.at(eq[None])[0][0] < zc0 < level:
         return Proof(False, level, zc0, 0, 0.0, math.inf, 0.0,
                      "no level above the terminal box")
     lo, hi = _grid(D_lo, D_hi, grid)
@@ -546,7 +681,7 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
     boxes, stop, cex = 0, "the border of D", None
     while len(lo):
         boxes += len(lo)
-        zl, zu, _ = f.z_bounds(lo, hi)
+        zl, zu = f.bounds(lo, hi)
         edge = _at_border(lo, hi, D_lo, D_hi, obstacles)
         term = (zu < zc0) & ~edge
         if boxes > max_boxes:
@@ -563,20 +698,18 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
         band = ~term & ~edge & (zl < level)
         ok = np.zeros(len(lo), dtype=bool)
         if band.any():
-            cont, euler, bzl, szl = decrease_bounds(f, lo[band], hi[band])
-            ok[band] = (cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75)
+            ok[band] = f.decreases(lo[band], hi[band])
         narrow = np.any(hi - lo < min_width, axis=1)
         # a failed band box whose centre violates the decrease caps the level at its z
         fail = band & ~ok
         if fail.any():
             ctr = (lo[fail] + hi[fail]) / 2
-            cz, cg = z_and_grad(f, ctr)
-            viol = (cz >= zc0) & ((cg * closed_loop(f, ctr)).sum(1) >= 0)
+            cz, cd = f.at(ctr)
+            viol = (cz >= zc0) & (cd >= 0)
             if viol.any() and cz[viol].min() < level:
                 j = np.flatnonzero(viol)[np.argmin(cz[viol])]
                 level, stop = float(cz[j]), "a counterexample"
-                cex = {"x": ctr[j].tolist(), "z": float(cz[j]),
-                       "grad_z_dot_F": float((cg[j] * closed_loop(f, ctr[j:j + 1])[0]).sum())}
+                cex = _counterexample(ctr[j], cz[j], cd[j])
         # boxes that stay undecided at the smallest width cap the level at their z lower bound
         capped = narrow & ((fail & (zl < level)) | (edge & (zl < level)))
         if capped.any() and zl[capped].min() < level:
@@ -593,20 +726,21 @@ def prove_top(f: Funnel, zc0: float, radius: float, obstacles: Sequence = (),
     L = tuple(np.concatenate(v) for v in zip(*kept))
     # the final level is below every capped box's z: those leaves are outside S_c
     return measured(f, Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop,
-                             counterexample=cex, leaves=L), radius, min_width)
+                             counterexample=cex, leaves=L), radius, min_width, keep_leaves)
 
 
-def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
-               r0s: Sequence[float] = (0.05, 0.1, 0.2), min_width: float = 2e-3,
-               max_boxes: int = 400_000, region_factor: float = 1.5) -> Proof:
-    """The largest proved band in D = [eq +- region_factor * radius]^2 within the box, for
-    the smallest terminal box [eq +- r0] (zc0 = its z upper bound) that admits one
-    (:func:`prove_top`)."""
+def prove_neural(f: Funnel, radius: float, obstacles: Sequence = (),
+                 r0s: Sequence[float] = (0.05, 0.1, 0.2), min_width: float = 2e-3,
+                 max_boxes: int = 400_000, region_factor: float = 1.5,
+                 keep_leaves: bool = False) -> Proof:
+    """The paper's V: the largest proved band in D = [eq +- region_factor * radius]^2 within
+    the box, for the smallest terminal box [eq +- r0] (zc0 = its z upper bound) that admits
+    one (:func:`prove_top`)."""
     last: Proof | None = None
     for r0 in r0s:
-        _, zu, _ = f.z_bounds((f.eq - r0)[None], (f.eq + r0)[None])
+        _, zu = f.bounds((f.eq - r0)[None], (f.eq + r0)[None])
         pr = prove_top(f, float(zu[0]), region_factor * radius, obstacles, min_width,
-                       max_boxes)
+                       max_boxes, keep_leaves=keep_leaves)
         if pr.proved:
             return pr
         last = pr
@@ -614,9 +748,104 @@ def prove_node(f: Funnel, radius: float, obstacles: Sequence = (),
     return last
 
 
+def quadratic_terminal(q: Quadratic, switch_at: np.ndarray, switch_tol: float) -> float:
+    """The level g0 with {W < g0} inside the switching ball |x - switch_at| < switch_tol:
+    lambda_min(P) rho^2 for rho = switch_tol - |x* - switch_at| (0 when x* is outside)."""
+    rho = switch_tol - float(np.linalg.norm(q.eq - switch_at))
+    return q.lam[0] * rho * rho * (1 - 1e-6) if rho > 0 else 0.0
+
+
+def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radius: float,
+                    obstacles: Sequence = (), min_width: float = 2e-3,
+                    max_boxes: int = 400_000, region_factor: float = 1.5) -> Proof:
+    """The quadratic certificate's largest band g0 <= W < g with {W < g0} in the switching
+    ball (:func:`quadratic_terminal`) and {W < g} in D and off the obstacles. The ellipse
+    {W < g} is convex, hence the component: its inscribed ball about x* has radius
+    sqrt(g / lambda_max) and its area is pi g / sqrt(det P), both exact."""
+    g0 = quadratic_terminal(q, switch_at, switch_tol)
+    if g0 <= 0:
+        return Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
+                     "the equilibrium lies outside the switching ball")
+    pr = prove_top(q, g0, region_factor * radius, obstacles, min_width, max_boxes)
+    if not pr.proved:
+        return pr
+    lmin, lmax = q.lam
+    return Proof(True, pr.zc, g0, pr.boxes, math.sqrt(pr.zc / lmax) * (1 - 1e-9),
+                 math.sqrt(g0 / lmin), math.pi * pr.zc / math.sqrt(np.linalg.det(q.P)),
+                 pr.reason, pr.counterexample)
+
+
+def terminal_inside(neural: Proof, q: Quadratic, level: float) -> bool:
+    """Whether every leaf of the neural proof that may hold a point of {z < zc0} lies in
+    {W < level}: then a trajectory that reaches the neural terminal set is inside the
+    quadratic funnel."""
+    if neural.leaves is None:
+        raise ValueError("the neural proof was run without keep_leaves")
+    lo, hi, _, zl, _ = neural.leaves
+    pick = zl < neural.zc0
+    if not pick.any():
+        return True
+    _, wu = q.bounds(lo[pick], hi[pick])
+    return bool(np.all(wu < level))
+
+
+@dataclass(frozen=True)
+class NodeProof:
+    """What is proved of one node, for the paper's switching rule (hand over when
+    |x - x_eq| < switch_tol).
+
+    ``quadratic`` proves that every trajectory from E_g = {W < g} reaches the switching ball
+    without leaving E_g; ``neural`` proves that every trajectory from S_c reaches S_c0 without
+    leaving S_c; ``linked``: S_c0 lies in E_g, so S_c's trajectories go on to the switching
+    ball too. The node is proved when the quadratic part is; its proved set is E_g, joined by
+    S_c when linked, and ``r_in`` is the radius of a ball about the switching centre inside
+    it."""
+
+    neural: Proof
+    quadratic: Proof
+    linked: bool
+    r_in: float
+    center: np.ndarray | None       # x*, W's centre
+    P: np.ndarray | None
+
+    @property
+    def proved(self) -> bool:
+        return self.quadratic.proved
+
+
+def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: float,
+               obstacles: Sequence = (), r0s: Sequence[float] = (0.05, 0.1, 0.2),
+               min_width: float = 2e-3, max_boxes: int = 400_000,
+               region_factor: float = 1.5) -> NodeProof:
+    """Both certificates of a node (:func:`prove_neural`, :func:`prove_quadratic`) and their
+    link (:func:`terminal_inside`); radii are measured about ``switch_at``, the point the
+    execution's switching rule is measured from."""
+    s = np.asarray(switch_at, dtype=np.float64)
+    neural = prove_neural(f, radius, obstacles, r0s, min_width, max_boxes, region_factor,
+                          keep_leaves=True)
+    q = quadratic_of(f, s)
+    if q is None:
+        quad = Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
+                     "the closed loop's Jacobian at the equilibrium is not Hurwitz")
+    else:
+        quad = prove_quadratic(q, s, switch_tol, radius, obstacles, min_width, max_boxes,
+                               region_factor)
+    linked = bool(neural.proved and quad.proved and q is not None
+                  and terminal_inside(neural, q, quad.zc))
+    r_in = 0.0
+    if quad.proved:
+        r_in = quad.r_in - float(np.linalg.norm(q.eq - s))
+        if linked:
+            r_in = max(r_in, neural.r_in - float(np.linalg.norm(f.eq - s)))
+    neural = Proof(*[getattr(neural, k) for k in Proof.__dataclass_fields__ if k != "leaves"])
+    return NodeProof(neural, quad, linked, max(r_in, 0.0),
+                     None if q is None else q.eq, None if q is None else q.P)
+
+
 # ------------------------------------------------------------------------ nodes of a build
 
-REVISION = 1   # part of every stored proof's key: bump when a proof's arithmetic changes
+REVISION = 2   # part of every stored proof's key: bump when a proof's arithmetic changes
+               # (2: the quadratic certificate and the paper's switching rule)
 
 
 def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
@@ -626,32 +855,43 @@ def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
                   delta)
 
 
-def proof_row(pr: Proof, seconds: float) -> dict[str, Any]:
-    """A proof as verify.json holds it: levels in V (c = GELU(zc)) and in z, the proved sets'
-    radii and area, the work done, why it stopped, any counterexample."""
-    return {"proved": pr.proved, "c0": float(gelu(np.asarray(pr.zc0))),
-            "c": float(gelu(np.asarray(pr.zc))), "zc0": pr.zc0, "zc": pr.zc,
-            "r_in": pr.r_in if pr.proved else 0.0,
+def _part(pr: Proof) -> dict[str, Any]:
+    return {"proved": pr.proved, "r_in": pr.r_in if pr.proved else 0.0,
             "r_out0": pr.r_out0 if pr.proved else None, "area": pr.area,
-            "boxes": pr.boxes, "seconds": seconds, "stopped_by": pr.reason,
-            "counterexample": pr.counterexample}
+            "boxes": pr.boxes, "stopped_by": pr.reason, "counterexample": pr.counterexample}
+
+
+def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
+    """A node's proof as verify.json holds it: proved (the paper's rule), the proved set's
+    inscribed radius about the switching centre, the link, then each certificate: the neural
+    V's levels (c = GELU(zc)) and sets, the quadratic's levels, centre and matrix."""
+    n, q = np_.neural, np_.quadratic
+    return {"proved": np_.proved, "r_in": np_.r_in, "linked": np_.linked,
+            "boxes": n.boxes + q.boxes, "seconds": seconds,
+            "neural": {**_part(n), "c0": float(gelu(np.asarray(n.zc0))),
+                       "c": float(gelu(np.asarray(n.zc))), "zc0": n.zc0, "zc": n.zc},
+            "quadratic": {**_part(q), "g0": q.zc0, "g": q.zc,
+                          "center": None if np_.center is None else np_.center.tolist(),
+                          "P": None if np_.P is None else np_.P.tolist()}}
 
 
 def _prove_task(args: tuple) -> dict[str, Any]:
     import time
-    f, radius, obstacles, r0s, min_width, max_boxes, factor = args
+    f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor = args
     torch.set_num_threads(1)
     t0 = time.process_time()
-    pr = prove_node(f, radius, obstacles, r0s, min_width, max_boxes, factor)
+    pr = prove_node(f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor)
     return proof_row(pr, time.process_time() - t0)
 
 
-def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float], obstacles: Sequence,
+def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
+                switch_at: Sequence[np.ndarray], switch_tol: float, obstacles: Sequence,
                 cfg: Any, progress: Any = None) -> list[dict[str, Any]]:
     """:func:`prove_node` for every funnel (with the settings of
     :class:`~lyapgraph.params.VerifyParams`), on ``cfg.workers`` processes; one row each, in
     order. ``seconds`` is each proof's own CPU time (one core)."""
     r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
-    tasks = [(f, float(r), tuple(obstacles), r0s, cfg.min_width, cfg.max_boxes,
-              cfg.region_factor) for f, r in zip(funnels, radii)]
+    tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), r0s,
+              cfg.min_width, cfg.max_boxes, cfg.region_factor)
+             for f, r, s in zip(funnels, radii, switch_at)]
     return run_ordered(_prove_task, tasks, cfg.workers, progress)

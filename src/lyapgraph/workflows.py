@@ -213,39 +213,26 @@ class VerifyResult:
 
 
 def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_dir: Path,
-                 progress: Callable[[int, int], None] | None = None) -> VerifyResult:
-    """Prove every node's funnel (:func:`lyapgraph.verify.prove_node`), then the edges and the
-    scenario's queries under the sequential-funnel rule: an edge j -> i is proved when node
-    j's terminal set lies in a ball inside node i's proved set (|x_j - x_i| + r_out0_j <
-    r_in_i), a query when its start lies in the first node's inscribed ball and every hop is
-    a proved edge. Each node's proof is kept in ``proof_dir`` under a key of everything it
-    depends on (the node's key, the box, the obstacles, dt, the verifier's settings), so a
-    rerun proves only what changed."""
-    from . import verify
-    from .store import read_json, write_json
-    sc = scenario_of(p, scenario or graph.info.get("scenario"))
+                 progress: Callable[[int, int], None] | None = None,
+                 reuse: Sequence[Path] = ()) -> VerifyResult:
+    """Prove every node's funnel (:func:`lyapgraph.verify.prove_node`) for the paper's
+    switching rule, then the edges and the scenario's queries: an edge j -> i is proved when
+    both nodes are and node j's switching ball lies in a ball inside node i's proved set
+    (|x_j - x_i| + switch_tol < r_in_i), a query when its start lies in the first node's
+    inscribed ball and every hop is a proved edge. Each node's proof is kept in ``proof_dir``
+    under a key of everything it depends on (:func:`proof_keys`), so a rerun proves only
+    what changed; ``reuse``: further folders of such proofs, read only."""
     proof_dir = Path(proof_dir)
-    keys = [digest(k, p.system, graph.obstacles, p.verify, verify.REVISION)
-            for k in graph.keys]
-    rows: list[dict[str, Any] | None] = [None] * len(graph.nodes)
-    for i, k in enumerate(keys):
-        if (proof_dir / f"{k}.json").exists():
-            rows[i] = read_json(proof_dir / f"{k}.json")
-    todo = [i for i, r in enumerate(rows) if r is None]
-    fresh = verify.prove_nodes([verify.node_funnel(graph.nodes[i], p.system, p.verify.delta)
-                                for i in todo], [graph.nodes[i].radius for i in todo],
-                               graph.obstacles, p.verify, progress)
-    for i, r in zip(todo, fresh):
-        write_json(proof_dir / f"{keys[i]}.json", r)
-        rows[i] = r
+    sc = scenario_of(p, scenario or graph.info.get("scenario"))
+    rows, fresh = prove_graph_nodes(graph, p, proof_dir, progress, reuse)
     nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r}
              for i, (n, r) in enumerate(zip(graph.nodes, rows))]
-    eq = graph.equilibria
+    eq, tol = graph.equilibria, p.execution.switch_tol
 
     def hop(j: int, i: int) -> bool:
         a, b = nodes[j], nodes[i]
-        return bool(a["proved"] and b["proved"] and np.linalg.norm(eq[j] - eq[i])
-                    + a["r_out0"] < b["r_in"])
+        return bool(a["proved"] and b["proved"]
+                    and np.linalg.norm(eq[j] - eq[i]) + tol < b["r_in"])
 
     edges = [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
     proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
@@ -264,21 +251,69 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
                                                for a, b in zip(path, path[1:]))
             queries.append({"start": list(s), "goal": list(q.goal), "path": path,
                             "proved": ok})
-    secs = [r["seconds"] for r in nodes]
-    ok_nodes = [r for r in nodes if r["proved"]]
-    summary = {
-        "nodes": len(nodes), "nodes_proved": len(ok_nodes),
-        "edges": len(edges), "edges_proved": len(proved_edges),
-        "queries": len(queries), "queries_proved": sum(q["proved"] for q in queries),
-        "node_seconds_median": float(np.median(secs)), "node_seconds_max": float(max(secs)),
-        "boxes_median": float(np.median([r["boxes"] for r in nodes])),
-        "r_in_median": float(np.median([r["r_in"] for r in ok_nodes])) if ok_nodes else 0.0,
-        "eta_median": float(np.median([r["eta"] for r in nodes])),
-        "area_ratio_median": float(np.median([r["area"] / (np.pi * r["eta"] ** 2)
-                                              for r in ok_nodes])) if ok_nodes else 0.0,
-        "proved_now": len(todo),
-    }
+    summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh}
     return VerifyResult(summary, nodes, edges, queries)
+
+
+def proof_keys(graph: ControllerGraph, p: Params) -> list[str]:
+    """Each node's proof key: its node key, the system, the obstacles, the switching
+    tolerance, the verifier's settings and revision."""
+    from . import verify
+    return [digest(k, p.system, graph.obstacles, p.execution.switch_tol, p.verify,
+                   verify.REVISION) for k in graph.keys]
+
+
+def prove_graph_nodes(graph: ControllerGraph, p: Params, proof_dir: Path,
+                      progress: Callable[[int, int], None] | None = None,
+                      reuse: Sequence[Path] = ()) -> tuple[list[dict[str, Any]], int]:
+    """Every node's proof row (:func:`lyapgraph.verify.proof_row`): read from ``proof_dir``
+    or ``reuse`` where stored, proved (and stored in ``proof_dir``) where not. -> the rows
+    and how many were proved now."""
+    from . import verify
+    from .store import read_json, write_json
+    keys = proof_keys(graph, p)
+    rows: list[dict[str, Any] | None] = [None] * len(graph.nodes)
+    for i, k in enumerate(keys):
+        for d in (Path(proof_dir), *map(Path, reuse)):
+            if (d / f"{k}.json").exists():
+                rows[i] = read_json(d / f"{k}.json")
+                break
+    todo = [i for i, r in enumerate(rows) if r is None]
+    fresh = verify.prove_nodes([verify.node_funnel(graph.nodes[i], p.system, p.verify.delta)
+                                for i in todo], [graph.nodes[i].radius for i in todo],
+                               [graph.nodes[i].equilibrium for i in todo],
+                               p.execution.switch_tol, graph.obstacles, p.verify, progress)
+    for i, r in zip(todo, fresh):
+        write_json(Path(proof_dir) / f"{keys[i]}.json", r)
+        rows[i] = r
+    return rows, len(todo)  # type: ignore[return-value]
+
+
+def verify_summary(nodes: Sequence[dict], edges: Sequence[dict], queries: Sequence[dict]
+                   ) -> dict[str, Any]:
+    """The counts and medians verify.json leads with."""
+    secs = [r["seconds"] for r in nodes] or [0.0]
+    ok = [r for r in nodes if r["proved"]]
+    neural = [r for r in nodes if r["neural"]["proved"]]
+
+    def med(xs: Sequence[float]) -> float:
+        return float(np.median(xs)) if len(xs) else 0.0
+
+    return {
+        "nodes": len(nodes), "nodes_proved": len(ok),
+        "nodes_neural_proved": len(neural),
+        "nodes_linked": sum(bool(r["linked"]) for r in nodes),
+        "edges": len(edges), "edges_proved": sum(bool(e["proved"]) for e in edges),
+        "queries": len(queries), "queries_proved": sum(bool(q["proved"]) for q in queries),
+        "node_seconds_median": med(secs), "node_seconds_max": float(max(secs)),
+        "boxes_median": med([r["boxes"] for r in nodes]),
+        "r_in_median": med([r["r_in"] for r in ok]),
+        "r_in_neural_median": med([r["neural"]["r_in"] for r in neural]),
+        "r_in_quadratic_median": med([r["quadratic"]["r_in"] for r in ok]),
+        "eta_median": med([r["eta"] for r in nodes]),
+        "area_ratio_median": med([r["quadratic"]["area"] / (np.pi * r["eta"] ** 2)
+                                  for r in ok]),
+    }
 
 
 def reward_matrix(nodes: Sequence[Node], n: int = 200) -> tuple[np.ndarray, np.ndarray]:
