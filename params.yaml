@@ -127,3 +127,11 @@ scenarios:
     queries:
       - {goal: [4, 4], starts: [[-4, -4], [-3.5, 2.25], [4.5, -3]]}
       - {goal: [-0.75, -1], starts: [[3.75, 4], [3, -3.75], [-4, -3.5]]}
+  gpc_verified:         # ours: the paper's gpc, trusting only formally proved balls
+    kind: graph
+    seed: 3
+    region: verified
+    obstacles: []
+    queries:
+      - {goal: [4, 4], starts: [[-4, -4], [-3.5, 2.25], [4.5, -3]]}
+      - {goal: [-0.75, -1], starts: [[3.75, 4], [3, -3.75], [-4, -3.5]]}

@@ -156,3 +156,47 @@ def test_simulation_detects_collisions(make_node, tiny):
     assert tr.collided and tr.reached
     clear = simulate([0, 1], n, [0.0, 0.0], [4.0, 0.0], tiny.system, ex, ())
     assert not clear.collided
+
+
+def fake_prover(radius=lambda c: 1.3):
+    calls = []
+
+    def prove(nodes, keys):
+        calls.append(list(keys))
+        return [radius(n.center) for n in nodes]
+    prove.calls = calls
+    return prove
+
+
+def test_a_verified_tree_trusts_the_proved_balls_and_rejects_unproved_nodes(make_node, tiny):
+    planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
+    unproved = lambda c: c[0] < -1 and c[1] > 0                      # noqa: E731
+    prove = fake_prover(lambda c: 0.0 if unproved(c) else 1.3 + 0.1 * np.tanh(c[0]))
+    key_of = lambda c: "%.6f,%.6f" % tuple(c)                         # noqa: E731
+    tol = 0.05
+    g = grow(tree_scenario(), 5.0, "verified", planner, fake_synth(make_node),
+             np.random.default_rng(0), key_of, prove=prove, handover=tol)
+    assert g.region == "verified" and g.handover == tol
+    np.testing.assert_allclose(g.radii, [1.3 + 0.1 * np.tanh(c[0]) for c in g.centers])
+    assert set(g.keys) <= {k for call in prove.calls for k in call}    # proved by key
+    assert not any(unproved(c) for c in g.centers)
+    assert any(r["reason"] == "not proved" for r in g.rejected)
+    eq, r = g.equilibria, g.radii
+    for i, p in enumerate(g.parents):       # the parent's proved ball holds the switching ball
+        if p is not None:
+            assert np.linalg.norm(eq[i] - eq[p]) + tol < r[p]
+    # the same draws with the sampled ball: a different, ball-trusting tree; no proofs asked
+    calls = len(prove.calls)
+    b = grow(tree_scenario(), 5.0, "ball", planner, fake_synth(make_node),
+             np.random.default_rng(0), key_of, prove=prove, handover=tol)
+    assert len(prove.calls) == calls and b.handover == 0.0 and np.all(b.radii == 1.8)
+
+
+def test_a_verified_graph_needs_the_switching_ball_inside_for_an_edge(make_node):
+    nodes = [make_node([0, 0], 2.0), make_node([1.0, 0], 2.0)]
+    g = ControllerGraph("graph", 5.0, (), "verified", nodes, [None, None], {}, [],
+                        ["a", "b"], proved=[1.02, 0.99], handover=0.01)
+    assert g.edges() == [(1, 0)]          # 1.0 + 0.01 < 1.02, but not < 0.99
+    with pytest.raises(PlanError, match="could not be proved"):
+        add_goal(g, (3.0, 3.0), lambda cs: [make_node(c, 2.0) for c in cs],
+                 prove=fake_prover(lambda c: 0.0))

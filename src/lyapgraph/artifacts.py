@@ -20,7 +20,7 @@ import numpy as np
 
 from .audit import AuditResult
 from .execute import Trajectory
-from .params import Obstacle, Params, ParamsError, load_params, show
+from .params import Obstacle, Params, ParamsError, load_params, region_of, show
 from .planner import ControllerGraph
 from .node import node_seed
 from .store import (LOCK, MARKER, StoreError, check_output, folder_of_kind, json_with_keys,
@@ -76,6 +76,7 @@ def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
     radii = graph.radii
     return {
         "format": FORMAT, "kind": graph.kind, "bound": graph.bound, "region": graph.region,
+        "handover": graph.handover,
         "obstacles": [{"center": list(o.center), "radius": o.radius, "clearance": o.clearance}
                       for o in graph.obstacles],
         "nodes": [{"id": i, "key": graph.keys[i], "order": i, "center": n.center,
@@ -127,9 +128,21 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     kind, region, bound = d.get("kind"), d.get("region"), d.get("bound")
     if kind not in ("tree", "graph"):
         raise _fail(path, f"kind must be 'tree' or 'graph', got {show(kind)}")
-    if region != p.planner.region:
-        raise _fail(path, f"region {show(region)}, but params' planner.region is "
-                          f"{show(p.planner.region)} (built with other params?)")
+    info = d.get("info")
+    if not isinstance(info, dict):
+        raise _fail(path, "info must be an object")
+    name = scenario or info.get("scenario")
+    sc = p.scenarios.get(name) if isinstance(name, str) else None
+    if name is not None and sc is None:
+        raise _fail(path, f"scenario {show(name)} is not in the params (use --scenario)")
+    want = region_of(p, sc) if sc is not None else p.planner.region
+    if region != want:
+        raise _fail(path, f"region {show(region)}, but the params' region for it is "
+                          f"{show(want)} (built with other params?)")
+    handover = p.execution.switch_tol if region == "verified" else 0.0
+    if d.get("handover", 0.0) != handover:
+        raise _fail(path, f"handover {show(d.get('handover'))}, but the params give "
+                          f"{show(handover)} (built with another execution.switch_tol?)")
     if bound != p.system.bound:
         raise _fail(path, f"bound {show(bound)}, but params' system.bound is "
                           f"{show(p.system.bound)} (built with other params?)")
@@ -143,21 +156,14 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
             raise _fail(path, f"obstacles[{i}]: radius and clearance must be in (0, 1e3)")
         obstacles.append(Obstacle(_points(path, f"obstacles[{i}].center", o["center"], 1e3),
                                   float(r), float(c)))
-    info = d.get("info")
-    if not isinstance(info, dict):
-        raise _fail(path, "info must be an object")
-    name = scenario or info.get("scenario")
-    if name is not None:
-        sc = p.scenarios.get(name) if isinstance(name, str) else None
-        if sc is None:
-            raise _fail(path, f"scenario {show(name)} is not in the params (use --scenario)")
+    if sc is not None:
         if sc.kind != kind or tuple(sc.obstacles) != tuple(obstacles):
             raise _fail(path, f"a {kind} with {len(obstacles)} obstacle(s), but scenario "
                               f"{name} is a {sc.kind} with {len(sc.obstacles)}")
     rows = d.get("nodes")
     if not isinstance(rows, list) or not rows:
         raise _fail(path, "nodes must be a non-empty list")
-    nodes, keys, parents = [], [], []
+    nodes, keys, parents, proved = [], [], [], []
     for i, nd in enumerate(rows):
         if not isinstance(nd, dict) or nd.get("id") != i:
             raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
@@ -185,6 +191,12 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         nodes.append(node)
         keys.append(key)
         parents.append(parent)
+        if region == "verified":
+            r = nd.get("trusted_radius")
+            if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < 1e3:
+                raise _fail(path, f"nodes[{i}].trusted_radius: a verified node's proved "
+                                  f"radius must be in (0, 1e3), got {show(r)}")
+            proved.append(float(r))
     goals = {}
     for j, g in enumerate(d.get("goals") if isinstance(d.get("goals"), list) else [0]):
         ok = isinstance(g, dict) and isinstance(g.get("node"), int) and not isinstance(
@@ -198,7 +210,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     if not isinstance(rejected, list) or not all(isinstance(r, dict) for r in rejected):
         raise _fail(path, "rejected must be a list of objects")
     graph = ControllerGraph(kind, float(bound), tuple(obstacles), region, nodes, parents, goals,
-                            list(rejected), keys, dict(info))
+                            list(rejected), keys, dict(info), proved, handover)
     if d.get("edges") != [list(e) for e in graph.edges()]:
         raise _fail(path, "edges do not match the nodes' regions")
     return graph
@@ -291,7 +303,7 @@ def save_verify(result: VerifyResult, path: Path) -> None:
 
 BUILD_NAMES = frozenset({"nodes", "controller.json", "trajectories.json", "metrics.json",
                          "reward.csv", "lyapunov.csv", "audit.json", "verify.json", "proofs",
-                         MARKER, LOCK})
+                         "build_proofs", MARKER, LOCK})
 QUERY_KEYS = ("start", "goal", "path", "reached", "t", "x")
 AUDIT_KEYS = ("summary", "nodes", "edges", "runs")
 VERIFY_KEYS = ("summary", "nodes", "edges", "queries")

@@ -77,7 +77,7 @@ def cmd_node(a: argparse.Namespace) -> int:
 def cmd_build(a: argparse.Namespace) -> int:
     from .artifacts import check_build_folder, save_build
     from .store import locked, write_marker
-    from .workflows import build, scenario_of
+    from .workflows import BUILD_PROOFS, build, scenario_of
     p = read_params(a.params)
     scenario_of(p, a.scenario)
     out = Path(a.out)
@@ -88,7 +88,8 @@ def cmd_build(a: argparse.Namespace) -> int:
         try:
             b = build(p, a.scenario, out / "nodes", on_node=lambda n: bar.update(1),
                       on_round=lambda g: bar.set_postfix(accepted=len(g.nodes),
-                                                         rejected=len(g.rejected)))
+                                                         rejected=len(g.rejected)),
+                      proof_dir=out / BUILD_PROOFS)
         finally:
             bar.close()
         save_build(b, out)
@@ -183,11 +184,12 @@ def cmd_audit(a: argparse.Namespace) -> int:
 def cmd_verify(a: argparse.Namespace) -> int:
     from .artifacts import check_verify_file, save_verify
     from .store import locked
-    from .workflows import verify_build
+    from .workflows import BUILD_PROOFS, verify_build
     p, out, graph, name = _checked_controller(a, "verify.json", check_verify_file)
     with _task_bar(f"verify {name}", "node") as progress, \
             locked(Path(a.dir), "a build or a verification"):      # it writes DIR/proofs
-        result = verify_build(graph, p, name, Path(a.dir) / "proofs", progress)
+        result = verify_build(graph, p, name, Path(a.dir) / "proofs", progress,
+                              reuse=[Path(a.dir) / BUILD_PROOFS])
     save_verify(result, out)
     sm = result.summary
     print(f"{name}: nodes proved {sm['nodes_proved']}/{sm['nodes']} (inscribed radius median "

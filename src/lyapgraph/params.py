@@ -150,6 +150,9 @@ class NodeParams:
     equilibrium: EquilibriumParams
 
 
+REGIONS = ("ball", "sublevel", "verified")   # what a planner may trust
+
+
 @dataclass(frozen=True)
 class PlannerParams:
     """Tree and graph growth (Algorithms 2 and 3, eq. pcond)."""
@@ -163,8 +166,8 @@ class PlannerParams:
     stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
                             "candidate", 1, 10**8)
     edge_weight: str = _f("Dijkstra edge weight", choices=("distance", "hops"))
-    region: str = _f("region the planner trusts: the paper's 'ball' or the sound 'sublevel' ball",
-                     choices=("ball", "sublevel"))
+    region: str = _f("region the planner trusts: the paper's 'ball', the sampled 'sublevel' "
+                     "ball, or the formally 'verified' ball", choices=REGIONS)
 
 
 @dataclass(frozen=True)
@@ -236,6 +239,7 @@ class Scenario:
     seed: int
     obstacles: tuple[Obstacle, ...]
     queries: tuple[Query, ...]
+    region: str | None = None      # overrides planner.region for this scenario
 
 
 @dataclass(frozen=True)
@@ -369,10 +373,14 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
     if not isinstance(data, Mapping):
         raise ParamsError(f"{key}: expected a mapping")
     allowed = {"kind", "seed", "obstacles", "queries"}
-    unknown = sorted(set(data) - allowed)
+    unknown = sorted(set(data) - allowed - {"region"})
     if unknown:
         raise ParamsError(f"{key}.{_key(unknown[0])}: unknown key (allowed: "
-                          f"{', '.join(sorted(allowed))})")
+                          f"{', '.join(sorted(allowed | {'region'}))})")
+    region = data.get("region")
+    if region is not None and region not in REGIONS:
+        raise ParamsError(f"{key}.region: expected one of {', '.join(REGIONS)}, got "
+                          f"{show(region)}")
     for k in allowed:
         if k not in data:
             raise ParamsError(f"{key}.{k}: missing")
@@ -409,7 +417,12 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
         queries.append(Query(goal, starts))
     if kind == "tree" and (len(queries) != 1 or len(queries[0].starts) != 1):
         raise ParamsError(f"{key}.queries: a tree has exactly one goal and one start")
-    return Scenario(name, kind, seed, tuple(obstacles), tuple(queries))
+    return Scenario(name, kind, seed, tuple(obstacles), tuple(queries), region)
+
+
+def region_of(p: Params, scenario: Scenario) -> str:
+    """The region a scenario's planner trusts: its own, else planner.region."""
+    return scenario.region or p.planner.region
 
 
 def check_point_free(p: tuple[float, float], bound: float, obstacles: typing.Sequence[Obstacle],

@@ -26,6 +26,9 @@ Synth = Callable[[Sequence[Sequence[float]]], list[Node]]
 """centers -> their nodes, in order (synthesized or loaded from the node cache)"""
 KeyOf = Callable[[Sequence[float]], str]
 """center -> the node's cache key, recorded beside each node"""
+Prove = Callable[[Sequence[Node], Sequence[str]], list[float]]
+"""nodes and their keys -> the radius of a proved ball about each equilibrium (0: none);
+what ``region: verified`` trusts"""
 
 
 def _no_key(center: Sequence[float]) -> str:
@@ -50,6 +53,9 @@ class ControllerGraph:
     rejected: list[dict]                       # {'center', 'radius', 'reason'}
     keys: list[str] = field(default_factory=list)   # node folder names, parallel to nodes
     info: dict = field(default_factory=dict)   # draws, coverage, build seconds
+    proved: list[float] = field(default_factory=list)  # 'verified': proved radii, parallel
+    handover: float = 0.0       # 'verified': the switching ball's radius, which an edge's
+                                # target must hold around the source's equilibrium
 
     @property
     def centers(self) -> np.ndarray:
@@ -61,21 +67,28 @@ class ControllerGraph:
 
     @property
     def radii(self) -> np.ndarray:
+        if self.region == "verified":
+            return np.asarray(self.proved, dtype=np.float64).reshape(len(self.nodes))
         return np.array([trusted_radius(n, self.region, self.obstacles) for n in self.nodes])
 
-    def containing(self, x: Sequence[float]) -> np.ndarray:
-        """Ids of the nodes whose trusted ball holds x."""
+    def containing(self, x: Sequence[float], margin: float = 0.0) -> np.ndarray:
+        """Ids of the nodes whose trusted ball holds the ball of radius ``margin`` about x."""
         if not self.nodes:
             return np.zeros(0, dtype=int)
         d = np.linalg.norm(self.equilibria - np.asarray(x), axis=1)
-        return np.flatnonzero(d < self.radii)
+        return np.flatnonzero(d + margin < self.radii)
+
+    def holding(self, node: Node) -> np.ndarray:
+        """Ids of the nodes that can take over from ``node``: their balls hold its equilibrium
+        (Algorithm 3), and for a verified region its whole switching ball."""
+        return self.containing(node.equilibrium, self.handover)
 
     def edges(self) -> list[tuple[int, int]]:
-        """Directed edges j -> i: node j's equilibrium lies in node i's ball (Algorithm 3)."""
+        """Directed edges j -> i: node i can take over from node j (:meth:`holding`)."""
         if self.kind == "tree":
             return [(i, p) for i, p in enumerate(self.parents) if p is not None]
         eq, r = self.equilibria, self.radii
-        d = np.linalg.norm(eq[:, None] - eq[None], axis=-1)
+        d = np.linalg.norm(eq[:, None] - eq[None], axis=-1) + self.handover
         return [(j, i) for j in range(len(eq)) for i in range(len(eq))
                 if i != j and d[j, i] < r[i]]
 
@@ -130,6 +143,8 @@ class CandidateStream:
 
     rng: np.random.Generator
     planner: PlannerParams
+    prove: Prove | None = None      # 'verified' regions: the nodes' proved radii
+    key_of: KeyOf = _no_key
     draws: int = 0
     stall: int = 0
     synthesized: int = 0
@@ -169,20 +184,37 @@ class CandidateStream:
     def synthesize(self, graph: ControllerGraph, candidates: Sequence[np.ndarray],
                    synth: Synth) -> Iterator[tuple[Node, np.ndarray]]:
         """Synthesize a round together, then yield its admissible nodes in draw order with the
-        ids of the nodes whose regions hold their equilibria (their possible parents). A node
-        with eta <= eta_lb, or whose equilibrium lies outside R_k, is recorded as rejected.
-        Lazy: a node yielded and accepted counts for the containment of the next."""
+        ids of the nodes that can take over from them (their possible parents) and their
+        proved radii (verified regions; else 0). A node with eta <= eta_lb, an unproved node
+        (verified regions), or one whose equilibrium lies outside R_k is recorded as
+        rejected. Lazy: a node yielded and accepted counts for the containment of the next."""
         nodes = synth(candidates)
         self.synthesized += len(nodes)
-        for node in nodes:
+        radii = proved_radii(graph, nodes, self.prove, self.key_of)
+        for node, r in zip(nodes, radii):
             if not node.accepted:
                 graph.rejected.append(_rejection(node, "eta <= eta_lb"))
                 continue
-            holders = graph.containing(node.equilibrium)
+            if graph.region == "verified" and r <= 0:
+                graph.rejected.append(_rejection(node, "not proved"))
+                continue
+            holders = graph.holding(node)
             if graph.nodes and len(holders) == 0:
                 graph.rejected.append(_rejection(node, "equilibrium outside R_k"))
                 continue
-            yield node, holders
+            yield node, holders, r
+
+
+def proved_radii(graph: ControllerGraph, nodes: Sequence[Node], prove: Prove | None,
+                 key_of: KeyOf) -> list[float]:
+    """The proved radii of accepted nodes for a verified region (0 for the rest), else 0s."""
+    if graph.region != "verified":
+        return [0.0] * len(nodes)
+    if prove is None:
+        raise ValueError("a verified region needs a prover")
+    ok = [n for n in nodes if n.accepted]
+    radii = iter(prove(ok, [key_of(n.center) for n in ok]) if ok else [])
+    return [float(next(radii)) if n.accepted else 0.0 for n in nodes]
 
 
 def _rejection(node: Node, reason: str) -> dict:
@@ -190,38 +222,54 @@ def _rejection(node: Node, reason: str) -> dict:
             "seconds": node.synthesis_seconds}
 
 
-def _accept(graph: ControllerGraph, node: Node, parent: int | None, key_of: KeyOf) -> int:
+def _accept(graph: ControllerGraph, node: Node, parent: int | None, key_of: KeyOf,
+            proved: float = 0.0) -> int:
     graph.nodes.append(node)
     graph.parents.append(parent)
     graph.keys.append(key_of(node.center))
+    if graph.region == "verified":
+        graph.proved.append(proved)
     return len(graph.nodes) - 1
+
+
+def _goal_node(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
+               prove: Prove | None, key_of: KeyOf) -> tuple[Node, float]:
+    """The node at a goal, with its proved radius; PlanError when rejected or unproved."""
+    (node,) = synth([goal])
+    if not node.accepted:
+        raise PlanError(f"the goal node at {list(goal)} was rejected (eta {node.radius})")
+    (r,) = proved_radii(graph, [node], prove, key_of)
+    if graph.region == "verified" and r <= 0:
+        raise PlanError(f"the goal node at {list(goal)} could not be proved")
+    return node, r
 
 
 def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerParams,
               synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
-              on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
+              on_round: Callable[[ControllerGraph], None] | None = None,
+              prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
     """Algorithm 2 (TPC): a tree rooted at the goal, grown until it holds the start.
 
     Each round draws up to ``planner.batch`` candidates, synthesizes them together, then
     accepts them in draw order, each with the closest node whose region holds its equilibrium
     as parent; the outcome depends on the seed and the batch size only. The build stops as
-    soon as the start is covered (later nodes of that round are dropped, though cached)."""
-    graph = ControllerGraph("tree", bound, scenario.obstacles, region, [], [], {}, [])
+    soon as the start is covered (later nodes of that round are dropped, though cached).
+    A verified region (``prove``) trusts each node's proved ball and admits a child only
+    where its parent's ball holds the child's whole switching ball (``handover``)."""
+    graph = _empty("tree", scenario, bound, region, handover)
     start = np.asarray(scenario.queries[0].starts[0])
     goal = scenario.queries[0].goal
-    (root,) = synth([goal])
-    if not root.accepted:
-        raise PlanError(f"the goal node at {list(goal)} was rejected (eta {root.radius})")
-    graph.goals[tuple(goal)] = _accept(graph, root, None, key_of)
-    draws = CandidateStream(rng, planner)
+    root, r = _goal_node(graph, goal, synth, prove, key_of)
+    graph.goals[tuple(goal)] = _accept(graph, root, None, key_of, r)
+    draws = CandidateStream(rng, planner, prove, key_of)
     done = len(graph.containing(start)) > 0
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=True, stop_on_stall=False)
         if not candidates:
             break
-        for node, holders in draws.synthesize(graph, candidates, synth):
+        for node, holders, r in draws.synthesize(graph, candidates, synth):
             d = np.linalg.norm(graph.equilibria[holders] - node.equilibrium, axis=1)
-            _accept(graph, node, int(holders[np.argmin(d)]), key_of)
+            _accept(graph, node, int(holders[np.argmin(d)]), key_of, r)
             if len(graph.containing(start)) > 0:
                 done = True
                 break
@@ -237,21 +285,23 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
 
 def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerParams,
                synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
-               on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
+               on_round: Callable[[ControllerGraph], None] | None = None,
+               prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
     """Algorithm 3 (GPC): nodes until the box is covered, then one node per query goal.
 
     Rounds as in :func:`grow_tree`; the first node needs no R_k, every later one does. The
     graph stops at full grid coverage, after ``stall_samples`` draws in a row found no valid
-    candidate, or when the budget is spent."""
-    graph = ControllerGraph("graph", bound, scenario.obstacles, region, [], [], {}, [])
-    draws = CandidateStream(rng, planner)
+    candidate, or when the budget is spent. ``prove`` and ``handover``: as for
+    :func:`grow_tree`."""
+    graph = _empty("graph", scenario, bound, region, handover)
+    draws = CandidateStream(rng, planner, prove, key_of)
     done = False
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=len(graph.nodes) > 0, stop_on_stall=True)
         if not candidates:
             break
-        for node, _ in draws.synthesize(graph, candidates, synth):
-            _accept(graph, node, None, key_of)
+        for node, _, r in draws.synthesize(graph, candidates, synth):
+            _accept(graph, node, None, key_of, r)
         if on_round:
             on_round(graph)
         done = coverage(graph, planner.coverage_grid) >= 1.0
@@ -262,28 +312,34 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
                       stopped_by=("full coverage" if covered >= 1 else "stall"
                                   if draws.stall >= planner.stall_samples else "budget"))
     for q in scenario.queries:
-        add_goal(graph, q.goal, synth, key_of)
+        add_goal(graph, q.goal, synth, key_of, prove)
     return graph
+
+
+def _empty(kind: str, scenario: Scenario, bound: float, region: str, handover: float
+           ) -> ControllerGraph:
+    return ControllerGraph(kind, bound, scenario.obstacles, region, [], [], {}, [],
+                           handover=handover if region == "verified" else 0.0)
 
 
 def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, synth: Synth,
          rng: np.random.Generator, key_of: KeyOf = _no_key,
-         on_round: Callable[[ControllerGraph], None] | None = None) -> ControllerGraph:
+         on_round: Callable[[ControllerGraph], None] | None = None,
+         prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
     """:func:`grow_tree` or :func:`grow_graph`, by the scenario's kind."""
     grower = grow_tree if scenario.kind == "tree" else grow_graph
-    return grower(scenario, bound, region, planner, synth, rng, key_of, on_round)
+    return grower(scenario, bound, region, planner, synth, rng, key_of, on_round, prove,
+                  handover)
 
 
 def add_goal(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
-             key_of: KeyOf = _no_key) -> int:
+             key_of: KeyOf = _no_key, prove: Prove | None = None) -> int:
     """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id."""
     g = (float(goal[0]), float(goal[1]))
     if g in graph.goals:
         return graph.goals[g]
-    (node,) = synth([g])
-    if not node.accepted:
-        raise PlanError(f"the goal node at {list(g)} was rejected (eta {node.radius})")
-    graph.goals[g] = _accept(graph, node, None, key_of)
+    node, r = _goal_node(graph, g, synth, prove, key_of)
+    graph.goals[g] = _accept(graph, node, None, key_of, r)
     return graph.goals[g]
 
 

@@ -20,7 +20,8 @@ import numpy as np
 from .audit import AuditResult, audit
 from .execute import Trajectory, simulate
 from .node import Node
-from .params import ExecutionParams, Params, SystemParams, check_point_free, digest, show
+from .params import (ExecutionParams, Params, SystemParams, check_point_free, digest,
+                     region_of, show)
 from .planner import ControllerGraph, PlanError, add_goal, grow, plan
 from .synth import Synthesizer
 
@@ -127,17 +128,27 @@ def scenario_of(p: Params, name: str | None) -> Any:
 
 def build(p: Params, scenario: str, cache_dir: Path,
           on_node: Callable[[Node], None] | None = None,
-          on_round: Callable[[ControllerGraph], None] | None = None) -> Build:
+          on_round: Callable[[ControllerGraph], None] | None = None,
+          proof_dir: Path | None = None) -> Build:
     """Grow a scenario's tree or graph (nodes from the cache in ``cache_dir`` where they are
-    there, synthesized into it where not), then run the scenario's queries on it.
+    there, synthesized into it where not), then run the scenario's queries on it. A
+    scenario whose region is 'verified' proves every node as it comes (proofs kept in
+    ``proof_dir``, as :func:`verify_build` keeps them) and trusts the proved balls.
 
     ``on_node`` is called for every node a round needs, ``on_round`` after every round."""
     sc = scenario_of(p, scenario)
+    region = region_of(p, sc)
+    prove = None
+    if region == "verified":
+        if proof_dir is None:
+            raise WorkflowError(f"scenario {sc.name}: a verified region needs a proof folder")
+        prove = node_prover(p, sc.obstacles, Path(proof_dir))
     synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node)
     t0 = time.perf_counter()
     try:
-        graph = grow(sc, p.system.bound, p.planner.region, p.planner, synth,
-                     np.random.default_rng(sc.seed), synth.key, on_round)
+        graph = grow(sc, p.system.bound, region, p.planner, synth,
+                     np.random.default_rng(sc.seed), synth.key, on_round, prove,
+                     p.execution.switch_tol)
     finally:
         synth.close()
     graph.info.update(build_seconds=time.perf_counter() - t0, computed_nodes=synth.computed,
@@ -178,8 +189,10 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
         if on_new_goal:
             on_new_goal(g)
         synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor)
+        prove = node_prover(p, graph.obstacles, Path(cache_dir).parent / BUILD_PROOFS) \
+            if graph.region == "verified" else None
         try:
-            add_goal(graph, g, synth, synth.key)
+            add_goal(graph, g, synth, synth.key, prove)
         finally:
             synth.close()
     (r,) = run_queries(graph, p.system, p.execution, p.planner.edge_weight, [(start, g)])
@@ -222,9 +235,9 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     inscribed ball and every hop is a proved edge. Each node's proof is kept in ``proof_dir``
     under a key of everything it depends on (:func:`proof_keys`), so a rerun proves only
     what changed; ``reuse``: further folders of such proofs, read only."""
-    proof_dir = Path(proof_dir)
     sc = scenario_of(p, scenario or graph.info.get("scenario"))
-    rows, fresh = prove_graph_nodes(graph, p, proof_dir, progress, reuse)
+    rows, fresh = prove_rows(graph.nodes, graph.keys, graph.obstacles, p, Path(proof_dir),
+                             progress, reuse)
     nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r}
              for i, (n, r) in enumerate(zip(graph.nodes, rows))]
     eq, tol = graph.equilibria, p.execution.switch_tol
@@ -255,34 +268,46 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     return VerifyResult(summary, nodes, edges, queries)
 
 
-def proof_keys(graph: ControllerGraph, p: Params) -> list[str]:
+BUILD_PROOFS = "build_proofs"   # where a verified build keeps its proofs, beside nodes/
+
+
+def proof_keys(node_keys: Sequence[str], obstacles: Sequence, p: Params) -> list[str]:
     """Each node's proof key: its node key, the system, the obstacles, the switching
     tolerance, the verifier's settings and revision."""
     from . import verify
-    return [digest(k, p.system, graph.obstacles, p.execution.switch_tol, p.verify,
-                   verify.REVISION) for k in graph.keys]
+    return [digest(k, p.system, tuple(obstacles), p.execution.switch_tol, p.verify,
+                   verify.REVISION) for k in node_keys]
 
 
-def prove_graph_nodes(graph: ControllerGraph, p: Params, proof_dir: Path,
-                      progress: Callable[[int, int], None] | None = None,
-                      reuse: Sequence[Path] = ()) -> tuple[list[dict[str, Any]], int]:
+def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[float]]:
+    """What a verified region trusts: nodes, keys -> each node's proved radius (0: not
+    proved), the proofs kept in ``proof_dir``."""
+    def prove(nodes: Sequence[Node], keys: Sequence[str]) -> list[float]:
+        rows, _ = prove_rows(nodes, keys, obstacles, p, proof_dir)
+        return [float(r["r_in"]) if r["proved"] else 0.0 for r in rows]
+    return prove
+
+
+def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Sequence,
+               p: Params, proof_dir: Path, progress: Callable[[int, int], None] | None = None,
+               reuse: Sequence[Path] = ()) -> tuple[list[dict[str, Any]], int]:
     """Every node's proof row (:func:`lyapgraph.verify.proof_row`): read from ``proof_dir``
     or ``reuse`` where stored, proved (and stored in ``proof_dir``) where not. -> the rows
     and how many were proved now."""
     from . import verify
     from .store import read_json, write_json
-    keys = proof_keys(graph, p)
-    rows: list[dict[str, Any] | None] = [None] * len(graph.nodes)
+    keys = proof_keys(node_keys, obstacles, p)
+    rows: list[dict[str, Any] | None] = [None] * len(nodes)
     for i, k in enumerate(keys):
         for d in (Path(proof_dir), *map(Path, reuse)):
             if (d / f"{k}.json").exists():
                 rows[i] = read_json(d / f"{k}.json")
                 break
     todo = [i for i, r in enumerate(rows) if r is None]
-    fresh = verify.prove_nodes([verify.node_funnel(graph.nodes[i], p.system, p.verify.delta)
-                                for i in todo], [graph.nodes[i].radius for i in todo],
-                               [graph.nodes[i].equilibrium for i in todo],
-                               p.execution.switch_tol, graph.obstacles, p.verify, progress)
+    fresh = verify.prove_nodes([verify.node_funnel(nodes[i], p.system, p.verify.delta)
+                                for i in todo], [nodes[i].radius for i in todo],
+                               [nodes[i].equilibrium for i in todo],
+                               p.execution.switch_tol, obstacles, p.verify, progress)
     for i, r in zip(todo, fresh):
         write_json(Path(proof_dir) / f"{keys[i]}.json", r)
         rows[i] = r
