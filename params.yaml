@@ -100,6 +100,7 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   terminal_tries: 3
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
   delta: 0.0           # no disturbance
+  robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
   workers: 2
 
 scenarios:

@@ -200,3 +200,20 @@ def test_a_verified_graph_needs_the_switching_ball_inside_for_an_edge(make_node)
     with pytest.raises(PlanError, match="could not be proved"):
         add_goal(g, (3.0, 3.0), lambda cs: [make_node(c, 2.0) for c in cs],
                  prove=fake_prover(lambda c: 0.0))
+
+
+def test_a_verified_graph_does_not_start_from_a_ball_too_small_to_grow(make_node, tiny):
+    """A first node whose proved ball is within rho admits no candidate (each must be >= rho
+    from it and inside its ball): it is rejected and the next draw starts the graph."""
+    planner = dataclasses.replace(tiny.planner, max_nodes=60, max_samples=20000,
+                                  stall_samples=500, coverage_grid=21)
+    sc = Scenario("g", "graph", 3, (), (Query((1.0, 1.0), ((-1.0, -1.0),)),))
+    seen = []
+
+    def small_first(c):                  # the first node proved gets a small ball
+        seen.append(c)
+        return 0.5 if len(seen) == 1 else 1.6
+    g = grow(sc, 5.0, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             prove=fake_prover(small_first), handover=0.01)
+    first = [r for r in g.rejected if r["reason"] == "first node's proved ball within rho"]
+    assert first and g.radii[0] == 1.6 and len(g.nodes) > 5

@@ -326,3 +326,38 @@ def test_the_link_fails_when_the_neural_terminal_set_leaves_the_ellipse():
     q = V.quadratic_of(f, np.zeros(2))
     assert V.terminal_inside(neural, q, 0.25)          # {|x|_1 < 0.4} lies in |x| < 1
     assert not V.terminal_inside(neural, q, 0.01)      # but not in |x| < 0.2
+
+
+# ------------------------------------------------------------------ the paper's claim, robustness
+
+def test_the_papers_claim_is_proved_on_a_true_certificate_and_refuted_on_planted_faults():
+    assert V.prove_claim(l1_funnel(), 0.9, 0.05).status == "proved"
+    dip = V.prove_claim(dip_funnel(), 0.9, 0.05, min_width=2e-4)
+    assert dip.status == "refuted" and dip.counterexample["derivative"] >= 0
+    assert np.abs(np.asarray(dip.counterexample["x"]) - [0.5, 0.2]).sum() < 2e-3
+    # V <= 0 on |x|_1 < 0.1 (z shifted down): refuted inside the annulus, near its inner edge
+    f = l1_funnel()
+    Wt, b, s = f.z[-1]
+    low = V.Funnel(f.z[:-1] + [(Wt, b - 0.1, s)], f.policy, f.eq, f.sys)
+    bad = V.prove_claim(low, 0.9, 0.05)
+    x = np.asarray(bad.counterexample["x"])
+    assert bad.status == "refuted" and bad.counterexample["value"] <= 0
+    assert 0.05 <= np.linalg.norm(x) and np.abs(x).sum() <= 0.1
+
+
+def test_the_tolerated_disturbance_brackets_the_analytic_answer():
+    """F = -2x and W = |x|^2 / 4: a disturbance |w_i| <= delta stops the decrease first on
+    the diagonal of the smallest ring, |x| = 0.01: delta* = 2 |x|^2 / |x|_1 = sqrt 2 / 100."""
+    f = l1_funnel()
+    q = V.quadratic_of(f, np.zeros(2))
+    g0 = V.quadratic_terminal(q, np.zeros(2), 0.01)
+    lo, hi = V.robustness(q, 0.2, g0, 2.0, steps=8)
+    star = math.sqrt(2) * 0.01 * math.sqrt(1 - 1e-6)
+    assert 0.7 * star <= lo <= star * (1 - 1e-9) and star * (1 - 1e-12) <= hi <= star * (1 + 1e-6)
+    assert not V.prove_band(V.Quadratic(q.P, q.eq, dataclasses_replace(f, delta=hi * 1.01)),
+                            0.2, g0, 2.0).proved
+
+
+def dataclasses_replace(obj, **kw):
+    import dataclasses
+    return dataclasses.replace(obj, **kw)

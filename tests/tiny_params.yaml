@@ -58,7 +58,7 @@ execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1}
 audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11, torch_threads: 1}
 verify: {min_width: 0.004, max_boxes: 100000, terminal_radius: 0.05, terminal_tries: 3,
-  region_factor: 1.5, delta: 0.0, workers: 1}
+  region_factor: 1.5, delta: 0.0, robustness_steps: 3, workers: 1}
 scenarios:
   tpc:
     kind: tree

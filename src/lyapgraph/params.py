@@ -214,6 +214,8 @@ class VerifyParams:
     region_factor: float = _f("the proof's region: [x_eq +- factor * eta]^2 within the box",
                               0.0, 1e3, open_lo=True)
     delta: float = _f("disturbance bound: the closed loop F + w, |w_i| <= delta", 0.0, 1e3)
+    robustness_steps: int = _f("bisection steps for the disturbance each node tolerates "
+                               "(0: not measured)", 0, 60)
     workers: int = _f("processes that prove nodes side by side", 1, 1024)
 
 

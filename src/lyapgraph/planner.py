@@ -198,6 +198,10 @@ class CandidateStream:
             if graph.region == "verified" and r <= 0:
                 graph.rejected.append(_rejection(node, "not proved"))
                 continue
+            if graph.region == "verified" and not graph.nodes and r <= self.planner.rho:
+                # every later candidate must be >= rho from it and inside its ball
+                graph.rejected.append(_rejection(node, "first node's proved ball within rho"))
+                continue
             holders = graph.holding(node)
             if graph.nodes and len(holders) == 0:
                 graph.rejected.append(_rejection(node, "equilibrium outside R_k"))

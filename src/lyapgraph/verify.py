@@ -25,7 +25,7 @@ c0 <= V <= c (c0 > 0) the sign of dV is the sign of grad z . F, and {V < c} = {z
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -317,6 +317,24 @@ def _dot(gl: np.ndarray, gh: np.ndarray, fl: np.ndarray, fh: np.ndarray) -> np.n
     return hi.sum(-1) * (1 + PAD) + PAD
 
 
+def flow_bound(f: Funnel, lo: np.ndarray, hi: np.ndarray, Fl: np.ndarray | None = None,
+               Fh: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Over each box: an upper bound of grad z . F (the interval dot product, tightened by
+    the tangent's zonotope where it is not negative), and z's lower and upper bounds.
+    -> three (N,) arrays."""
+    if Fl is None or Fh is None:
+        Fl, Fh = closed_loop_bounds(f, lo, hi)
+    zl, zu, pre = f.z_bounds(lo, hi)
+    gl, gh = gradient_bounds(f.z, pre)
+    cont = _dot(gl, gh, Fl, Fh)
+    loose = np.flatnonzero(cont >= 0)
+    if len(loose):
+        _, dhi = directional_bounds(f.z, [(pl[loose], pu[loose]) for pl, pu in pre],
+                                    Fl[loose], Fh[loose])
+        cont[loose] = np.minimum(cont[loose], dhi)
+    return cont, zl, zu
+
+
 def decrease_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray, pieces: int = 8
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Over each box B: an upper bound of grad z . F (continuous time); an upper bound of
@@ -328,14 +346,7 @@ def decrease_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray, pieces: int = 8
     boxes along the step (s in [k/K, (k+1)/K]), each crossing fewer ReLU kinks, so its
     gradient interval is tighter. -> four (N,) arrays."""
     Fl, Fh = closed_loop_bounds(f, lo, hi)
-    zl, _, pre = f.z_bounds(lo, hi)
-    gl, gh = gradient_bounds(f.z, pre)
-    cont = _dot(gl, gh, Fl, Fh)
-    loose = np.flatnonzero(cont >= 0)
-    if len(loose):
-        _, dhi = directional_bounds(f.z, [(pl[loose], pu[loose]) for pl, pu in pre],
-                                    Fl[loose], Fh[loose])
-        cont[loose] = np.minimum(cont[loose], dhi)
+    cont, zl, _ = flow_bound(f, lo, hi, Fl, Fh)
     dt = f.sys.dt
 
     def swept(s0: float, s1: float, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -748,6 +759,53 @@ def prove_neural(f: Funnel, radius: float, obstacles: Sequence = (),
     return last
 
 
+@dataclass(frozen=True)
+class Claim:
+    """The paper's certificate checked as a proof: V > 0 and dV/dt < 0 on the annulus
+    r0 <= |x - eq| <= eta (Algorithm 1 samples it). ``status``: 'proved', 'refuted' (a
+    counterexample: a point of the annulus where V <= 0 or dV >= 0) or 'undecided' (the box
+    budget or the smallest width was reached first)."""
+
+    status: str
+    boxes: int
+    counterexample: dict | None = None
+
+
+def prove_claim(f: Funnel, eta: float, r0: float, min_width: float = 2e-3,
+                max_boxes: int = 400_000, grid: int = 8) -> Claim:
+    """Branch and bound over the boxes of [eq +- eta]^2 that meet the annulus: a box is done
+    when z > 0 (V > 0) and grad z . F < 0 on it (dV has its sign where V > 0)."""
+    eq = f.eq
+    lo, hi = _grid(eq - eta, eq + eta, grid)
+    boxes = 0
+    while len(lo):
+        near = np.linalg.norm(np.clip(eq, lo, hi) - eq, axis=1)
+        far = np.linalg.norm(np.maximum(np.abs(lo - eq), np.abs(hi - eq)), axis=1)
+        meets = (near <= eta) & (far >= r0)
+        lo, hi = lo[meets], hi[meets]
+        boxes += len(lo)
+        if not len(lo):
+            break
+        if boxes > max_boxes:
+            return Claim("undecided", boxes)
+        cont, zl, _ = flow_bound(f, lo, hi)
+        todo = ~((zl > 0) & (cont < 0))
+        lo, hi = lo[todo], hi[todo]
+        if not len(lo):
+            break
+        ctr = (lo + hi) / 2
+        r = np.linalg.norm(ctr - eq, axis=1)
+        cz, cd = f.at(ctr)
+        bad = (r >= r0) & (r <= eta) & ((cz <= 0) | (cd >= 0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[np.argmin(r[bad])])
+            return Claim("refuted", boxes, _counterexample(ctr[i], cz[i], cd[i]))
+        if np.any(hi - lo < min_width):
+            return Claim("undecided", boxes)
+        lo, hi = _quarters(lo, hi)
+    return Claim("proved", boxes)
+
+
 def quadratic_terminal(q: Quadratic, switch_at: np.ndarray, switch_tol: float) -> float:
     """The level g0 with {W < g0} inside the switching ball |x - switch_at| < switch_tol:
     lambda_min(P) rho^2 for rho = switch_tol - |x* - switch_at| (0 when x* is outside)."""
@@ -773,6 +831,37 @@ def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radi
     return Proof(True, pr.zc, g0, pr.boxes, math.sqrt(pr.zc / lmax) * (1 - 1e-9),
                  math.sqrt(g0 / lmin), math.pi * pr.zc / math.sqrt(np.linalg.det(q.P)),
                  pr.reason, pr.counterexample)
+
+
+def robustness(q: Quadratic, g: float, g0: float, radius: float, obstacles: Sequence = (),
+               min_width: float = 2e-3, max_boxes: int = 400_000, steps: int = 6,
+               samples: int = 720) -> tuple[float, float]:
+    """How much disturbance the quadratic funnel tolerates: the closed loop F + w with
+    |w_i| <= delta, the same levels g0 < g. -> (a delta proved, a delta refuted): the
+    refuted one is the smallest -grad W . F / |grad W|_1 over sampled points of the band
+    (there w = delta sign(grad W) stops the decrease); the proved one comes from ``steps``
+    bisection steps of :func:`prove_band` below it. The largest tolerated delta lies
+    between the two."""
+    lmin, lmax = q.lam
+    th = np.linspace(0, 2 * np.pi, samples, endpoint=False)
+    L = np.linalg.cholesky(np.linalg.inv(q.P))              # e = sqrt(level) L u, |u| = 1
+    u = np.stack([np.cos(th), np.sin(th)], 1)
+    levels = np.geomspace(g0, g, 24)
+    pts = np.concatenate([q.eq + np.sqrt(c) * u @ L.T for c in levels])
+    e = pts - q.eq
+    grad = 2 * e @ q.P
+    margin = -(grad * closed_loop(q.loop, pts)).sum(1) / np.abs(grad).sum(1)
+    refuted = hi = max(float(margin.min()), 0.0)
+    lo = 0.0
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        qd = Quadratic(q.P, q.eq, replace(q.loop, delta=q.loop.delta + mid))
+        if prove_band(qd, g, g0, radius, obstacles, min_width, max_boxes,
+                      measure=False).proved:
+            lo = mid
+        else:
+            hi = mid
+    return lo, refuted
 
 
 def terminal_inside(neural: Proof, q: Quadratic, level: float) -> bool:
@@ -807,6 +896,8 @@ class NodeProof:
     r_in: float
     center: np.ndarray | None       # x*, W's centre
     P: np.ndarray | None
+    claim: Claim | None = None      # the paper's ball of radius eta, proved or refuted
+    delta: tuple[float, float] | None = None   # disturbance proved / refuted (quadratic)
 
     @property
     def proved(self) -> bool:
@@ -816,10 +907,13 @@ class NodeProof:
 def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: float,
                obstacles: Sequence = (), r0s: Sequence[float] = (0.05, 0.1, 0.2),
                min_width: float = 2e-3, max_boxes: int = 400_000,
-               region_factor: float = 1.5) -> NodeProof:
+               region_factor: float = 1.5, claim_r0: float | None = None,
+               robustness_steps: int = 0) -> NodeProof:
     """Both certificates of a node (:func:`prove_neural`, :func:`prove_quadratic`) and their
     link (:func:`terminal_inside`); radii are measured about ``switch_at``, the point the
-    execution's switching rule is measured from."""
+    execution's switching rule is measured from. ``claim_r0``: also check the paper's claim
+    on r0 <= |x - eq| <= radius (:func:`prove_claim`); ``robustness_steps``: also bisect the
+    disturbance the quadratic funnel tolerates (:func:`robustness`)."""
     s = np.asarray(switch_at, dtype=np.float64)
     neural = prove_neural(f, radius, obstacles, r0s, min_width, max_boxes, region_factor,
                           keep_leaves=True)
@@ -838,8 +932,14 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
         if linked:
             r_in = max(r_in, neural.r_in - float(np.linalg.norm(f.eq - s)))
     neural = Proof(*[getattr(neural, k) for k in Proof.__dataclass_fields__ if k != "leaves"])
-    return NodeProof(neural, quad, linked, max(r_in, 0.0),
-                     None if q is None else q.eq, None if q is None else q.P)
+    claim = None if claim_r0 is None else prove_claim(f, radius, claim_r0, min_width,
+                                                      max_boxes)
+    delta = None
+    if robustness_steps and quad.proved and q is not None:
+        delta = robustness(q, quad.zc, quad.zc0, region_factor * radius, obstacles,
+                           min_width, max_boxes, robustness_steps)
+    return NodeProof(neural, quad, linked, max(r_in, 0.0), None if q is None else q.eq,
+                     None if q is None else q.P, claim, delta)
 
 
 # ------------------------------------------------------------------------ nodes of a build
@@ -872,26 +972,33 @@ def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
                        "c": float(gelu(np.asarray(n.zc))), "zc0": n.zc0, "zc": n.zc},
             "quadratic": {**_part(q), "g0": q.zc0, "g": q.zc,
                           "center": None if np_.center is None else np_.center.tolist(),
-                          "P": None if np_.P is None else np_.P.tolist()}}
+                          "P": None if np_.P is None else np_.P.tolist(),
+                          "delta_proved": None if np_.delta is None else np_.delta[0],
+                          "delta_refuted": None if np_.delta is None else np_.delta[1]},
+            "claim": None if np_.claim is None else {
+                "status": np_.claim.status, "boxes": np_.claim.boxes,
+                "counterexample": np_.claim.counterexample}}
 
 
 def _prove_task(args: tuple) -> dict[str, Any]:
     import time
-    f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor = args
+    f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor, r0, steps = args
     torch.set_num_threads(1)
     t0 = time.process_time()
-    pr = prove_node(f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor)
+    pr = prove_node(f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor,
+                    r0, steps)
     return proof_row(pr, time.process_time() - t0)
 
 
 def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
                 switch_at: Sequence[np.ndarray], switch_tol: float, obstacles: Sequence,
-                cfg: Any, progress: Any = None) -> list[dict[str, Any]]:
+                cfg: Any, progress: Any = None, claim_r0: float | None = None
+                ) -> list[dict[str, Any]]:
     """:func:`prove_node` for every funnel (with the settings of
     :class:`~lyapgraph.params.VerifyParams`), on ``cfg.workers`` processes; one row each, in
     order. ``seconds`` is each proof's own CPU time (one core)."""
     r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
     tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), r0s,
-              cfg.min_width, cfg.max_boxes, cfg.region_factor)
-             for f, r, s in zip(funnels, radii, switch_at)]
+              cfg.min_width, cfg.max_boxes, cfg.region_factor, claim_r0,
+              cfg.robustness_steps) for f, r, s in zip(funnels, radii, switch_at)]
     return run_ordered(_prove_task, tasks, cfg.workers, progress)

@@ -307,7 +307,8 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
     fresh = verify.prove_nodes([verify.node_funnel(nodes[i], p.system, p.verify.delta)
                                 for i in todo], [nodes[i].radius for i in todo],
                                [nodes[i].equilibrium for i in todo],
-                               p.execution.switch_tol, obstacles, p.verify, progress)
+                               p.execution.switch_tol, obstacles, p.verify, progress,
+                               p.node.lyapunov.exclude_radius)
     for i, r in zip(todo, fresh):
         write_json(Path(proof_dir) / f"{keys[i]}.json", r)
         rows[i] = r
