@@ -33,8 +33,38 @@ stages:
         - data/${item}/lyapunov.csv:
             cache: false
 
+  # ---- the paper's gpc again, trusting only formally proved balls: every node is proved as
+  # it comes (lyapgraph.verify), so the graph is correct by construction
+  build_verified:
+    cmd: lyapgraph build gpc_verified --out data/gpc_verified
+    deps:
+      - src/lyapgraph
+    params:
+      - seed
+      - system
+      - node
+      - planner
+      - execution
+      - verify
+      - scenarios.gpc_verified
+    outs:
+      - data/gpc_verified/nodes:
+          persist: true
+      - data/gpc_verified/build_proofs:
+          persist: true
+      - data/gpc_verified/controller.json
+      - data/gpc_verified/trajectories.json
+    metrics:
+      - data/gpc_verified/metrics.json:
+          cache: false
+    plots:
+      - data/gpc_verified/reward.csv:
+          cache: false
+      - data/gpc_verified/lyapunov.csv:
+          cache: false
+
   audit:
-    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle]
+    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle, gpc_verified]
     do:
       cmd: lyapgraph audit data/${item} --scenario ${item}
       deps:
@@ -50,10 +80,10 @@ stages:
             cache: false
 
   # ---- the formal verification of every node, edge and query (branch and bound; the paper's
-  # region is kept, so the counts stay comparable; proofs are kept per node in
-  # data/<scenario>/proofs, keyed by everything they depend on)
+  # four scenarios keep the paper's region, so their counts stay comparable; proofs are kept
+  # per node in data/<scenario>/proofs, keyed by everything they depend on)
   verify:
-    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle]
+    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle, gpc_verified]
     do:
       cmd: lyapgraph verify data/${item} --scenario ${item}
       deps:
@@ -63,10 +93,12 @@ stages:
       params:
         - verify
         - system
+        - execution.switch_tol
         - planner.edge_weight
       outs:
         - data/${item}/proofs:
             persist: true
+        - data/${item}/verify_leaves.npz
       metrics:
         - data/${item}/verify.json:
             cache: false
@@ -130,6 +162,7 @@ stages:
     foreach:
       gpc: fig_gf.png
       gpc_obstacle: fig_gof.png
+      gpc_verified: fig_gv.png
     do:
       cmd: >-
         lyapgraph notebook notebooks/graph.py --out data/notebooks/graph_${key}.ipynb
@@ -172,6 +205,28 @@ stages:
       - paper/figures/fig_audit.png
       - paper/tables/audit.tex
       - data/notebooks/audit.ipynb:
+          cache: false
+
+  verify_report:
+    cmd: lyapgraph notebook notebooks/verify.py --out data/notebooks/verify.ipynb
+    deps:
+      - notebooks/verify.py
+      - src/lyapgraph
+      - data/tpc/verify.json
+      - data/tpc_obstacle/verify.json
+      - data/gpc/verify.json
+      - data/gpc_obstacle/verify.json
+      - data/gpc_verified/verify.json
+      - data/tpc/verify_leaves.npz
+      - data/tpc/controller.json
+      - data/tpc/nodes
+      - data/gpc_verified/controller.json
+      - data/gpc_verified/trajectories.json
+      - data/gpc_verified/nodes
+    outs:
+      - paper/figures/fig_verify.png
+      - paper/tables/verify.tex
+      - data/notebooks/verify.ipynb:
           cache: false
 
   report:

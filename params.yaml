@@ -75,6 +75,7 @@ planner:
   coverage_grid: 101
   stall_samples: 5000
   edge_weight: distance
+  bridge_nodes: 8       # ours: verified graphs only, see README
   region: ball          # paper ('sublevel' = the sound region, see lyapgraph audit)
 
 execution:

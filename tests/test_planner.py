@@ -217,3 +217,30 @@ def test_a_verified_graph_does_not_start_from_a_ball_too_small_to_grow(make_node
              prove=fake_prover(small_first), handover=0.01)
     first = [r for r in g.rejected if r["reason"] == "first node's proved ball within rho"]
     assert first and g.radii[0] == 1.6 and len(g.nodes) > 5
+
+
+def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
+    """Proved balls stop at the box's edge, so a goal near a corner has a ball that holds no
+    node's switching ball; bridge nodes drawn in its island join it to the graph."""
+    rim = lambda c: max(min(1.6, 5.0 - max(abs(c[0]), abs(c[1]))), 0.0)   # noqa: E731
+    sc = Scenario("g", "graph", 3, (), (Query((4.2, 4.2), ((-3.0, -3.0), (0.0, 2.0))),))
+    goal = (4.2, 4.2)
+
+    def build(bridge_nodes):
+        planner = dataclasses.replace(tiny.planner, rho=1.1, max_nodes=200, max_samples=50000,
+                                      stall_samples=2000, coverage_grid=21, batch=2,
+                                      bridge_nodes=bridge_nodes)
+        return grow(sc, 5.0, "verified", planner, fake_synth(make_node),
+                    np.random.default_rng(1), prove=fake_prover(rim), handover=0.01)
+    cut = build(0)
+    with pytest.raises(PlanError, match="no path"):
+        plan(cut, (-3.0, -3.0), goal)
+    g = build(12)
+    assert 0 < g.info["bridge_syntheses"] <= 12
+    for s in sc.queries[0].starts:
+        path = plan(g, s, goal)
+        assert path[-1] == g.goals[goal]
+    # the bridge nodes come after the growth's nodes, the goal among them
+    n = len(cut.nodes)
+    assert len(g.nodes) > n
+    np.testing.assert_array_equal(g.centers[:n], cut.centers)

@@ -53,7 +53,7 @@ node:
   roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, n_level: 32}
   equilibrium: {settle_steps: 1000, tol: 0.001}
 planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, batch: 2, coverage_grid: 21,
-  stall_samples: 500, edge_weight: distance, region: ball}
+  stall_samples: 500, edge_weight: distance, bridge_nodes: 4, region: ball}
 execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1}
 audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11, torch_threads: 1}
@@ -102,3 +102,16 @@ scenarios:
     - goal: [1.0, 1.0]
       starts:
       - [1.3, 1.2]
+  gpc_verified:
+    kind: graph
+    seed: 3
+    region: verified
+    obstacles: []
+    queries:
+    - goal: [1.0, 1.0]
+      starts:
+      - [1.3, 1.2]
+      - [0.6, 0.9]
+    - goal: [1.4, 0.7]
+      starts:
+      - [1.2, 1.2]

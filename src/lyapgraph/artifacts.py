@@ -24,7 +24,7 @@ from .params import Obstacle, Params, ParamsError, load_params, region_of, show
 from .planner import ControllerGraph
 from .node import node_seed
 from .store import (LOCK, MARKER, StoreError, check_output, folder_of_kind, json_with_keys,
-                    read_json, read_json_object, write_json, write_text)
+                    read_json, read_json_object, write_bytes, write_json, write_text)
 from .synth import load_node, node_key
 from .workflows import Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
@@ -299,11 +299,29 @@ def save_verify(result: VerifyResult, path: Path) -> None:
     write_json(Path(path), asdict(result))
 
 
+def save_leaves(leaves: dict[str, np.ndarray], path: Path) -> None:
+    """One node's proof boxes (:func:`lyapgraph.workflows.proof_leaves`), atomically."""
+    import io
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **leaves)
+    write_bytes(Path(path), buf.getvalue())
+
+
+def load_leaves(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(Path(path)) as z:
+            return {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise StoreError(f"{path}: missing (run lyapgraph verify)") from None
+    except (OSError, ValueError) as err:
+        raise StoreError(f"{path}: not a proof-boxes file ({err})") from None
+
+
 # ------------------------------------------------------------ which outputs are lyapgraph's
 
 BUILD_NAMES = frozenset({"nodes", "controller.json", "trajectories.json", "metrics.json",
                          "reward.csv", "lyapunov.csv", "audit.json", "verify.json", "proofs",
-                         "build_proofs", MARKER, LOCK})
+                         "build_proofs", "verify_leaves.npz", MARKER, LOCK})
 QUERY_KEYS = ("start", "goal", "path", "reached", "t", "x")
 AUDIT_KEYS = ("summary", "nodes", "edges", "runs")
 VERIFY_KEYS = ("summary", "nodes", "edges", "queries")

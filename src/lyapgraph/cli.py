@@ -182,14 +182,17 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 
 def cmd_verify(a: argparse.Namespace) -> int:
-    from .artifacts import check_verify_file, save_verify
+    from .artifacts import check_verify_file, save_leaves, save_verify
     from .store import locked
-    from .workflows import BUILD_PROOFS, verify_build
+    from .workflows import BUILD_PROOFS, proof_leaves, verify_build
     p, out, graph, name = _checked_controller(a, "verify.json", check_verify_file)
     with _task_bar(f"verify {name}", "node") as progress, \
             locked(Path(a.dir), "a build or a verification"):      # it writes DIR/proofs
         result = verify_build(graph, p, name, Path(a.dir) / "proofs", progress,
                               reuse=[Path(a.dir) / BUILD_PROOFS])
+        # the boxes of one node's proofs, for the figure: the first query's first node
+        first = next((q["path"][0] for q in result.queries if q["path"]), 0)
+        save_leaves(proof_leaves(graph, p, first), out.parent / "verify_leaves.npz")
     save_verify(result, out)
     sm = result.summary
     print(f"{name}: nodes proved {sm['nodes_proved']}/{sm['nodes']} (inscribed radius median "

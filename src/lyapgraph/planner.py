@@ -316,7 +316,7 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
                       stopped_by=("full coverage" if covered >= 1 else "stall"
                                   if draws.stall >= planner.stall_samples else "budget"))
     for q in scenario.queries:
-        add_goal(graph, q.goal, synth, key_of, prove)
+        add_goal(graph, q.goal, synth, key_of, prove, planner, rng)
     return graph
 
 
@@ -337,14 +337,64 @@ def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, 
 
 
 def add_goal(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
-             key_of: KeyOf = _no_key, prove: Prove | None = None) -> int:
-    """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id."""
+             key_of: KeyOf = _no_key, prove: Prove | None = None,
+             planner: PlannerParams | None = None, rng: np.random.Generator | None = None
+             ) -> int:
+    """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id. In a
+    verified graph whose new goal no path reaches, :func:`bridge_goal` adds nodes near it
+    (with ``planner`` and ``rng``)."""
     g = (float(goal[0]), float(goal[1]))
     if g in graph.goals:
         return graph.goals[g]
     node, r = _goal_node(graph, g, synth, prove, key_of)
     graph.goals[g] = _accept(graph, node, None, key_of, r)
+    if graph.region == "verified" and planner is not None and rng is not None:
+        bridge_goal(graph, graph.goals[g], synth, prove, key_of, planner, rng)
     return graph.goals[g]
+
+
+def _core_reach(graph: ControllerGraph) -> set[int]:
+    """The nodes reached from the graph's largest strongly connected component."""
+    dg = graph.digraph()
+    core = max(nx.strongly_connected_components(dg), key=len)
+    return set(core) | nx.descendants(dg, next(iter(core)))
+
+
+def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | None,
+                key_of: KeyOf, planner: PlannerParams, rng: np.random.Generator) -> None:
+    """A verified graph's goal near the box's rim has a small proved ball (its set must stay
+    in the box), which may hold no other node's switching ball: no path from the graph's
+    core (its largest strongly connected component) reaches it. Then rounds of
+    ``planner.batch`` candidates, each drawn in the proved ball of a node of the goal's
+    island (the goal and the nodes that lead to it, none reached from the core) and at
+    least rho / 2 from every center, are synthesized, proved and admitted as ordinary
+    nodes, until the core reaches the goal or ``bridge_nodes`` syntheses are spent."""
+    spent = 0
+    while goal not in _core_reach(graph) and spent < planner.bridge_nodes:
+        dg = graph.digraph()
+        island = sorted((nx.ancestors(dg, goal) | {goal}) - _core_reach(graph))
+        eq, r = graph.equilibria, graph.radii
+        batch: list[np.ndarray] = []
+        for _ in range(planner.stall_samples):
+            if len(batch) >= min(planner.batch, planner.bridge_nodes - spent):
+                break
+            k = island[int(rng.integers(len(island)))]
+            a, d = rng.uniform(0, 2 * np.pi), r[k] * np.sqrt(rng.uniform(0, 1))
+            x = eq[k] + d * np.array([np.cos(a), np.sin(a)])
+            pts = np.vstack([graph.centers] + batch)
+            if candidate_ok(x, pts, np.zeros((0, 2)), planner.rho / 2, graph.bound,
+                            graph.obstacles):
+                batch.append(x[None])
+        if not batch:
+            break
+        nodes = synth([b[0] for b in batch])
+        spent += len(nodes)
+        for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
+            if node.accepted and pr > 0:
+                _accept(graph, node, None, key_of, pr)
+            else:
+                graph.rejected.append(_rejection(node, "bridge node not proved"))
+    graph.info["bridge_syntheses"] = graph.info.get("bridge_syntheses", 0) + spent
 
 
 def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],

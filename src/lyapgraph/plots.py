@@ -13,10 +13,12 @@ from typing import Any, Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.patches import Circle, FancyArrowPatch, Rectangle
+from matplotlib.collections import PatchCollection
+from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Rectangle
 
 from . import system
 from .execute import Trajectory
+from .node import Node
 from .params import SystemParams
 from .planner import ControllerGraph
 
@@ -186,4 +188,55 @@ def plot_audit(ax: Axes, audits: dict[str, dict[str, Any]]) -> list[Any]:
     ax.set(ylabel="share of rollouts that converge\nwithout leaving the region",
            ylim=(-0.05, 1.05), title="Soundness audit per node (bar: mean)")
     ax.legend(loc="lower left", fontsize="small")
+    return arts
+
+
+def lyapunov_values(node: Node, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """The node's Lyapunov net V on a grid (float32, as fitted)."""
+    import torch
+    pts = torch.as_tensor(np.stack([X.ravel(), Y.ravel()], -1), dtype=torch.float32)
+    with torch.no_grad():
+        return node.lyapunov(pts).double().numpy().reshape(X.shape)
+
+
+def plot_boxes(ax: Axes, lo: np.ndarray, hi: np.ndarray, kind: np.ndarray) -> list[Any]:
+    """A proof's branch-and-bound boxes, faint: grey where V >= c (outside the set), green
+    where its decrease is proved, orange in the terminal set."""
+    colors = np.array(["0.75", "tab:green", "tab:orange"], dtype=object)
+    order = {0: 0, 2: 1, 1: 2}                       # verify.OUT, DECREASE, TERMINAL
+    rects = [Rectangle(tuple(a), *(b - a)) for a, b in zip(lo, hi)]
+    pc = PatchCollection(rects, facecolor="none", lw=0.25, alpha=0.5,
+                         edgecolor=[colors[order[int(k)]] for k in kind])
+    ax.add_collection(pc)
+    return [pc]
+
+
+def plot_proof(ax: Axes, node: Node, row: dict[str, Any], boxes: dict[str, np.ndarray] | None
+               = None, color: str = "tab:purple") -> list[Any]:
+    """One node's proof against its claim: the paper's sampled ball of radius eta (dashed),
+    the proved quadratic funnel E_g (ellipse) and the proved set of the paper's V, S_c (the
+    contour V = c, dotted), the inscribed ball the planner may trust (solid), and, with
+    ``boxes`` (keys lo, hi, kind), the branch and bound's boxes."""
+    eq = np.asarray(node.equilibrium)
+    arts: list[Any] = []
+    if boxes is not None:
+        arts += plot_boxes(ax, boxes["lo"], boxes["hi"], boxes["kind"])
+    arts.append(ax.add_patch(Circle(eq, node.radius, fill=False, ec="k", ls="--", lw=1.0)))
+    q = row["quadratic"]
+    if q["proved"]:
+        w, v = np.linalg.eigh(np.asarray(q["P"]))
+        ang = np.degrees(np.arctan2(v[1, 0], v[0, 0]))
+        arts.append(ax.add_patch(Ellipse(q["center"], 2 * np.sqrt(q["g"] / w[0]),
+                                         2 * np.sqrt(q["g"] / w[1]), angle=ang, fill=False,
+                                         ec=color, lw=1.6)))
+    n = row["neural"]
+    if n["proved"]:
+        r = 1.6 * node.radius
+        g = np.linspace(-r, r, 241)
+        X, Y = np.meshgrid(eq[0] + g, eq[1] + g)
+        arts.append(ax.contour(X, Y, lyapunov_values(node, X, Y), levels=[n["c"]],
+                               colors=[color], linestyles=":", linewidths=1.3))
+    if row["r_in"] > 0:
+        arts.append(ax.add_patch(Circle(eq, row["r_in"], color=color, alpha=0.15, lw=0)))
+    arts.append(ax.plot(*eq, "o", color=color, ms=3)[0])
     return arts

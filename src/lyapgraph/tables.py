@@ -141,3 +141,27 @@ def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
                     "(nodes where all pass), edges verified, executions reached, collisions",
                     "tab:audit", ["Scenario", "Nodes", "Ball", "Sublevel", "Edges", "Queries",
                                   "Random", "Collisions"], rows, "lrrrrrrr")
+
+
+def verify_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+    """The formal verification of each scenario: nodes proved (the quadratic funnel to the
+    switching ball; the paper's V alone; linked), the paper's sampled claim checked as a
+    proof, radii, edges, queries, tolerated disturbance and seconds a node."""
+    rows = []
+    for s, v in summaries.items():
+        rows.append([
+            s.replace("_", "\\_"), f"{v['nodes_proved']}/{v['nodes']}",
+            f"{v['nodes_neural_proved']} / {v['nodes_linked']}",
+            f"{v['claims_proved']} / {v['claims_refuted']} / {v['claims_undecided']}",
+            f"{v['r_in_median']:.2f} ({v['eta_median']:.1f})",
+            f"{v['edges_proved']}/{v['edges']}", f"{v['queries_proved']}/{v['queries']}",
+            _sci(v["delta_proved_median"]),
+            f"{v['node_seconds_median']:.1f} / {v['node_seconds_max']:.1f}"])
+    return _tabular("Formal verification (branch and bound): nodes proved to reach the "
+                    "switching ball; proved by the paper's V alone / linked to it; the paper's "
+                    "sampled ball proved / refuted / undecided; median proved radius (sampled "
+                    "eta); edges and queries proved; median disturbance tolerated; CPU seconds "
+                    "a node, median / max",
+                    "tab:verify", ["Scenario", "Nodes", "$V$ / linked", "Ball claim",
+                                   "$r_{in}$ ($\\eta$)", "Edges", "Queries", "$\\delta$",
+                                   "s/node"], rows, "lrrrrrrrr")

@@ -801,9 +801,31 @@ def prove_claim(f: Funnel, eta: float, r0: float, min_width: float = 2e-3,
             i = int(np.flatnonzero(bad)[np.argmin(r[bad])])
             return Claim("refuted", boxes, _counterexample(ctr[i], cz[i], cd[i]))
         if np.any(hi - lo < min_width):
-            return Claim("undecided", boxes)
+            # the smallest boxes left: look for a violation on a grid inside them
+            cex = _claim_violation(f, lo, hi, eta, r0)
+            return Claim("refuted" if cex else "undecided", boxes, cex)
         lo, hi = _quarters(lo, hi)
     return Claim("proved", boxes)
+
+
+def _claim_violation(f: Funnel, lo: np.ndarray, hi: np.ndarray, eta: float, r0: float,
+                     n: int = 9) -> dict | None:
+    """A point of the annulus in one of the boxes where V <= 0 or dV >= 0 (an n x n grid in
+    each box), nearest to the equilibrium; None if the grid finds none."""
+    t = np.linspace(0, 1, n)
+    tx, ty = np.meshgrid(t, t)
+    u = np.stack([tx.ravel(), ty.ravel()], -1)
+    pts = (lo[:, None] + u[None] * (hi - lo)[:, None]).reshape(-1, 2)
+    r = np.linalg.norm(pts - f.eq, axis=1)
+    pts, r = pts[(r >= r0) & (r <= eta)], r[(r >= r0) & (r <= eta)]
+    if not len(pts):
+        return None
+    z, dz = f.at(pts)
+    bad = (z <= 0) | (dz >= 0)
+    if not bad.any():
+        return None
+    i = int(np.flatnonzero(bad)[np.argmin(r[bad])])
+    return _counterexample(pts[i], z[i], dz[i])
 
 
 def quadratic_terminal(q: Quadratic, switch_at: np.ndarray, switch_tol: float) -> float:
@@ -932,7 +954,8 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
         if linked:
             r_in = max(r_in, neural.r_in - float(np.linalg.norm(f.eq - s)))
     neural = Proof(*[getattr(neural, k) for k in Proof.__dataclass_fields__ if k != "leaves"])
-    claim = None if claim_r0 is None else prove_claim(f, radius, claim_r0, min_width,
+    # the claim's margins are thin at its inner edge (V and dV ~ 1e-4 at r0): finer boxes
+    claim = None if claim_r0 is None else prove_claim(f, radius, claim_r0, min_width / 4,
                                                       max_boxes)
     delta = None
     if robustness_steps and quad.proved and q is not None:

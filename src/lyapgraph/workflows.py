@@ -19,7 +19,7 @@ import numpy as np
 
 from .audit import AuditResult, audit
 from .execute import Trajectory, simulate
-from .node import Node
+from .node import Node, node_seed
 from .params import (ExecutionParams, Params, SystemParams, check_point_free, digest,
                      region_of, show)
 from .planner import ControllerGraph, PlanError, add_goal, grow, plan
@@ -192,7 +192,8 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
         prove = node_prover(p, graph.obstacles, Path(cache_dir).parent / BUILD_PROOFS) \
             if graph.region == "verified" else None
         try:
-            add_goal(graph, g, synth, synth.key, prove)
+            add_goal(graph, g, synth, synth.key, prove, p.planner,
+                     np.random.default_rng(node_seed(g, p.seed)))
         finally:
             synth.close()
     (r,) = run_queries(graph, p.system, p.execution, p.planner.edge_weight, [(start, g)])
@@ -315,6 +316,33 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
     return rows, len(todo)  # type: ignore[return-value]
 
 
+def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndarray]:
+    """The boxes of node i's two proofs (the neural band's and the quadratic's), for a
+    figure: lo, hi (N, 2) and the leaf kind (:data:`lyapgraph.verify.OUT`, TERMINAL,
+    DECREASE), keyed ``neural_*`` and ``quadratic_*`` (quadratic ones absent when it has
+    no proof). One node's proofs take a second or two."""
+    from . import verify
+    cfg, node = p.verify, graph.nodes[i]
+    f = verify.node_funnel(node, p.system, cfg.delta)
+    r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
+    out: dict[str, np.ndarray] = {"node": np.array(i)}
+    neural = verify.prove_neural(f, node.radius, graph.obstacles, r0s, cfg.min_width,
+                                 cfg.max_boxes, cfg.region_factor, keep_leaves=True)
+    if neural.leaves is not None:
+        out.update(neural_lo=neural.leaves[0], neural_hi=neural.leaves[1],
+                   neural_kind=neural.leaves[2])
+    q = verify.quadratic_of(f, node.equilibrium)
+    if q is not None:
+        g0 = verify.quadratic_terminal(q, node.equilibrium, p.execution.switch_tol)
+        if g0 > 0:
+            pr = verify.prove_top(q, g0, cfg.region_factor * node.radius, graph.obstacles,
+                                  cfg.min_width, cfg.max_boxes, keep_leaves=True)
+            if pr.leaves is not None:
+                out.update(quadratic_lo=pr.leaves[0], quadratic_hi=pr.leaves[1],
+                           quadratic_kind=pr.leaves[2])
+    return out
+
+
 def verify_summary(nodes: Sequence[dict], edges: Sequence[dict], queries: Sequence[dict]
                    ) -> dict[str, Any]:
     """The counts and medians verify.json leads with."""
@@ -339,6 +367,13 @@ def verify_summary(nodes: Sequence[dict], edges: Sequence[dict], queries: Sequen
         "eta_median": med([r["eta"] for r in nodes]),
         "area_ratio_median": med([r["quadratic"]["area"] / (np.pi * r["eta"] ** 2)
                                   for r in ok]),
+        "claims_proved": sum((r.get("claim") or {}).get("status") == "proved" for r in nodes),
+        "claims_refuted": sum((r.get("claim") or {}).get("status") == "refuted"
+                              for r in nodes),
+        "claims_undecided": sum((r.get("claim") or {}).get("status") == "undecided"
+                                for r in nodes),
+        "delta_proved_median": med([r["quadratic"]["delta_proved"] for r in ok
+                                    if r["quadratic"].get("delta_proved") is not None]),
     }
 
 
