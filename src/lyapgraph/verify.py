@@ -967,8 +967,9 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
 
 # ------------------------------------------------------------------------ nodes of a build
 
-REVISION = 2   # part of every stored proof's key: bump when a proof's arithmetic changes
-               # (2: the quadratic certificate and the paper's switching rule)
+REVISION = 3   # part of every stored proof's key: bump when a proof's arithmetic changes
+               # (2: the quadratic certificate and the paper's switching rule; 3: the claim's
+               # finer boxes)
 
 
 def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
