@@ -96,3 +96,30 @@ def test_plot_functions_return_their_artists(tree):
     # nodes, regions, union outline, bound: the figure holds what the function says it drew
     assert len(ax.patches) >= len(graph.nodes) + 1
     plt.close(fig)
+
+
+def test_the_proof_figure_draws_the_proved_sets_and_the_table_counts_them(graph, tiny,
+                                                                          tmp_path):
+    from matplotlib.patches import Circle, Ellipse
+
+    from lyapgraph import tables
+    g = graph[0]
+    result = workflows.verify_build(g, tiny, "gpc", tmp_path / "proofs")
+    leaves = workflows.proof_leaves(g, tiny, 0)
+    row = result.nodes[0]
+    assert row["proved"] and len(leaves["quadratic_lo"]) == len(leaves["quadratic_kind"])
+    fig, ax = fig_ax()
+    boxes = {"lo": leaves["quadratic_lo"], "hi": leaves["quadratic_hi"],
+             "kind": leaves["quadratic_kind"]}
+    plots.plot_proof(ax, g.nodes[0], row, boxes)
+    (ell,) = [a for a in ax.patches if isinstance(a, Ellipse) and not isinstance(a, Circle)]
+    lam = np.linalg.eigvalsh(np.asarray(row["quadratic"]["P"]))
+    assert ell.width == pytest.approx(2 * np.sqrt(row["quadratic"]["g"] / lam[0]))
+    radii = sorted(c.radius for c in ax.patches if isinstance(c, Circle))
+    assert radii == pytest.approx(sorted([row["r_in"], g.nodes[0].radius]))
+    assert len(ax.collections[0].get_paths()) == len(boxes["lo"])    # every box drawn
+    plt.close(fig)
+    text = tables.verify_table({"gpc": result.summary})
+    sm = result.summary
+    assert f"{sm['nodes_proved']}/{sm['nodes']}" in text and "gpc" in text
+    assert f"{sm['edges_proved']}/{sm['edges']}" in text
