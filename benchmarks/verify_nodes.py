@@ -1,5 +1,6 @@
-"""Run the verifier's node prover (lyapgraph.verify.prove_node) on every node of built
-scenarios and print one row a node and a summary a scenario.
+"""Run the verifier's node prover (lyapgraph.verify.prove_node, without the claim and the
+robustness bisection) on every node of built scenarios and print one row a node and a
+summary a scenario.
 
     python benchmarks/verify_nodes.py [SCENARIO ...] [--params params.yaml] [--workers 2]
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from lyapgraph import paths
 from lyapgraph.artifacts import load_controller, read_params
-from lyapgraph.verify import Funnel, layers_of, prove_node
+from lyapgraph.verify import node_funnel, prove_node
 
 
 def _one(args):
@@ -29,16 +30,19 @@ def _one(args):
     params_file, scenario, i = args
     p = read_params(params_file)
     graph = load_controller(paths.data(scenario), p)
-    node = graph.nodes[i]
-    f = Funnel(layers_of(node.lyapunov.net), layers_of(node.controller.actor),
-               node.equilibrium, p.system)
+    node, cfg = graph.nodes[i], p.verify
+    r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
     t0 = time.process_time()
-    pr = prove_node(f, node.radius, graph.obstacles)
-    return {"scenario": scenario, "id": i, "proved": pr.proved, "zc": pr.zc, "zc0": pr.zc0,
-            "r_in": pr.r_in, "r_out0": pr.r_out0, "eta": node.radius,
-            "sublevel_radius": node.sublevel_radius, "boxes": pr.boxes,
-            "seconds": time.process_time() - t0, "reason": pr.reason,
-            "counterexample": pr.counterexample}
+    pr = prove_node(node_funnel(node, p.system), node.radius, node.equilibrium,
+                    p.execution.switch_tol, graph.obstacles, r0s, cfg.min_width,
+                    cfg.max_boxes, cfg.region_factor)
+    n, q = pr.neural, pr.quadratic
+    return {"scenario": scenario, "id": i, "proved": pr.proved, "r_in": pr.r_in,
+            "linked": pr.linked, "neural_proved": n.proved, "zc": n.zc, "zc0": n.zc0,
+            "r_in_neural": n.r_in, "r_out0": n.r_out0, "r_in_quadratic": q.r_in,
+            "eta": node.radius, "sublevel_radius": node.sublevel_radius,
+            "boxes": n.boxes + q.boxes, "seconds": time.process_time() - t0,
+            "reason": q.reason, "counterexample": n.counterexample or q.counterexample}
 
 
 def main() -> None:
@@ -58,7 +62,8 @@ def main() -> None:
             rows.append(r)
             print(f"{r['scenario']:13s} {r['id']:3d} proved {r['proved']!s:5s} r_in "
                   f"{r['r_in']:.3f} (eta {r['eta']:.2f}, sampled sublevel ball "
-                  f"{r['sublevel_radius']:.3f}) r_out0 {r['r_out0']:.3f} boxes "
+                  f"{r['sublevel_radius']:.3f}) quadratic {r['r_in_quadratic']:.3f} V "
+                  f"{r['r_in_neural']:.3f} linked {r['linked']!s:5s} boxes "
                   f"{r['boxes']:6d} {r['seconds']:5.1f} s {r['reason']}", flush=True)
     print("\n| scenario | nodes | proved | r_in median (min-max) | eta | r_out0 median | "
           "seconds median / max | boxes median |\n|---|---|---|---|---|---|---|---|")
@@ -68,7 +73,7 @@ def main() -> None:
         rin = np.array([r["r_in"] for r in ok]) if ok else np.zeros(1)
         print(f"| {s} | {len(rs)} | {len(ok)} | {np.median(rin):.3f} ({rin.min():.3f}-"
               f"{rin.max():.3f}) | {np.median([r['eta'] for r in rs]):.2f} | "
-              f"{np.median([r['r_out0'] for r in ok] or [np.nan]):.3f} | "
+              f"{np.median([r['r_out0'] for r in rs if r['neural_proved']] or [np.nan]):.3f} | "
               f"{np.median([r['seconds'] for r in rs]):.1f} / "
               f"{max(r['seconds'] for r in rs):.1f} | "
               f"{np.median([r['boxes'] for r in rs]):.0f} |")

@@ -361,3 +361,40 @@ def test_the_tolerated_disturbance_brackets_the_analytic_answer():
 def dataclasses_replace(obj, **kw):
     import dataclasses
     return dataclasses.replace(obj, **kw)
+
+
+# ------------------------------------------------------------------ mutations the tests catch
+
+def enclosure_misses(seed: int = 0) -> dict[str, int]:
+    """How many sampled values fall outside the computed bounds, per bound."""
+    f, _ = random_funnel(seed)
+    rng = np.random.default_rng(500 + seed)
+    lo, hi = random_boxes(rng, 150)
+    X = inside(rng, lo, hi, 24)
+    pts = X.reshape(-1, 2)
+    rep = lambda a: np.repeat(a, X.shape[1], axis=0)      # noqa: E731
+    _, _, pre = f.z_bounds(lo, hi)
+    _, g = V.z_and_grad(f, pts)
+    gl, gh = V.gradient_bounds(f.z, pre)
+    Fl, Fh = V.closed_loop_bounds(f, lo, hi)
+    F = V.closed_loop(f, pts)
+    cont, _, _, _ = V.decrease_bounds(f, lo, hi)
+    return {"gradient": int(np.sum((g < rep(gl)) | (g > rep(gh)))),
+            "closed loop": int(np.sum((F < rep(Fl)) | (F > rep(Fh)))),
+            "decrease": int(np.sum((g * F).sum(1) > rep(cont)))}
+
+
+def test_the_enclosure_check_catches_a_dropped_drift_bound(monkeypatch):
+    assert sum(enclosure_misses().values()) == 0
+    monkeypatch.setattr(system, "drift_bounds",
+                        lambda lo, hi, sys: (np.zeros_like(lo), np.zeros_like(hi)))
+    assert enclosure_misses()["closed loop"] > 0
+
+
+def test_the_enclosure_check_catches_a_gradient_that_ignores_undecided_relus(monkeypatch):
+    real = V._mul
+
+    def one_sided(al, au, bl, bu):           # every undecided ReLU taken as fully on
+        return real(al, au, np.maximum(bl, bu), np.maximum(bl, bu))
+    monkeypatch.setattr(V, "_mul", one_sided)
+    assert enclosure_misses()["gradient"] > 0

@@ -299,10 +299,13 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
     from .store import read_json, write_json
     keys = proof_keys(node_keys, obstacles, p)
     rows: list[dict[str, Any] | None] = [None] * len(nodes)
+    Path(proof_dir).mkdir(parents=True, exist_ok=True)
     for i, k in enumerate(keys):
         for d in (Path(proof_dir), *map(Path, reuse)):
             if (d / f"{k}.json").exists():
                 rows[i] = read_json(d / f"{k}.json")
+                if d != Path(proof_dir):          # proof_dir holds every proof it used
+                    write_json(Path(proof_dir) / f"{k}.json", rows[i])
                 break
     todo = [i for i, r in enumerate(rows) if r is None]
     fresh = verify.prove_nodes([verify.node_funnel(nodes[i], p.system, p.verify.delta)
