@@ -24,6 +24,15 @@ for t in gaussians ppo lyapunov comparison audit verify; do
   [ -s "paper/tables/$t.tex" ] || { echo "smoke: missing paper/tables/$t.tex"; missing=1; }
 done
 [ -s paper/build/STATUS.txt ] || { echo "smoke: the report stage left no status"; missing=1; }
+# every executed notebook holds its figures inline, not only paper/figures
+python - <<'PY' || missing=1
+import json, pathlib, sys
+bare = [p.name for p in sorted(pathlib.Path("data/notebooks").glob("*.ipynb"))
+        if not any("image/png" in o.get("data", {}) for c in json.loads(p.read_text())["cells"]
+                   for o in c.get("outputs", []))]
+if bare:
+    sys.exit(f"smoke: executed notebooks without an inline figure: {', '.join(bare)}")
+PY
 dvc metrics show > /dev/null
 dvc plots show --out plots_html > /dev/null
 [ -s plots_html/index.html ] || { echo "smoke: dvc plots show made no page"; missing=1; }

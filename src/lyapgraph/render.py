@@ -53,6 +53,9 @@ def check_report_folder(out: Path) -> None:
     check_output(out, "report folder", True, _is_report_folder)
 
 
+INLINE = "module://matplotlib_inline.backend_inline"
+
+
 def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: Path) -> None:
     """Run the jupytext notebook ``src`` with ``parameters`` in ``cwd``; write ``out``
     (marked as lyapgraph's in its metadata)."""
@@ -65,7 +68,9 @@ def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: P
         raise RenderError(f"{src}: notebook not found")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp.ipynb")
-    os.environ.setdefault("MPLBACKEND", "Agg")
+    # the kernel draws with matplotlib's inline backend, so every figure a cell makes is in
+    # the executed notebook too (Agg, which make and CI set for scripts, would keep none)
+    os.environ["MPLBACKEND"] = INLINE
     try:
         nb = papermill.execute_notebook(jupytext.read(src), str(tmp),
                                         parameters=dict(parameters), kernel_name="python3",
