@@ -76,7 +76,7 @@ planner:
   stall_samples: 5000
   edge_weight: distance
   bridge_nodes: 8       # ours: verified graphs only, see README
-  region: ball          # paper ('sublevel' = the sound region, see lyapgraph audit)
+  region: ball          # paper ('sublevel': the sampled sublevel ball; 'verified': proved balls)
 
 execution:
   switch_tol: 0.01      # paper
