@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MPLBACKEND := Agg
 
-.PHONY: setup test unit smoke repro paper-strict bench gallery clean-smoke
+.PHONY: setup test unit smoke repro paper-strict bench gallery readme tex clean-smoke
 
 setup: $(VENV)/.installed
 
@@ -29,8 +29,22 @@ repro: setup                ## the default profile: all four scenarios, figures,
 paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node, no early stop
 	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0
 
-gallery:                    ## refresh the README's snapshot of the rendered figures
+gallery: setup              ## refresh the README's snapshot of the figures and the numbers
 	mkdir -p docs/gallery && cp paper/figures/*.png docs/gallery/
+	$(PY) -c "import json, datetime; d = json.load(open('data/results.json')); \
+	  json.dump({'date': datetime.date.today().isoformat(), 'scenarios': d}, \
+	  open('docs/results.json', 'w'), indent=1)"
+	$(MAKE) readme
+
+TEX_PACKAGES := latexmk texlive-latex-recommended texlive-latex-extra texlive-fonts-recommended poppler-utils
+tex:                        ## a TeX distribution for the report's PDF (Debian/Ubuntu, apt)
+	@command -v latexmk > /dev/null && command -v pdftotext > /dev/null || { \
+	  SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $(TEX_PACKAGES); }
+
+readme: setup               ## the README's results block from docs/results.json
+	$(PY) scripts/readme.py
 
 bench: setup                ## reference SB3 setup vs ours, per stage (issue: fast synthesis)
 	$(PY) -m lyapgraph bench --center 0 0 4 4 --workers-nodes 4

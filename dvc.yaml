@@ -229,6 +229,38 @@ stages:
       - data/notebooks/verify.ipynb:
           cache: false
 
+  numbers:
+    cmd: lyapgraph notebook notebooks/numbers.py --out data/notebooks/numbers.ipynb
+    deps:
+      - notebooks/numbers.py
+      - src/lyapgraph
+      - data/tpc/metrics.json
+      - data/tpc_obstacle/metrics.json
+      - data/gpc/metrics.json
+      - data/gpc_obstacle/metrics.json
+      - data/gpc_verified/metrics.json
+      - data/tpc/audit.json
+      - data/tpc_obstacle/audit.json
+      - data/gpc/audit.json
+      - data/gpc_obstacle/audit.json
+      - data/gpc_verified/audit.json
+      - data/tpc/verify.json
+      - data/tpc_obstacle/verify.json
+      - data/gpc/verify.json
+      - data/gpc_obstacle/verify.json
+      - data/gpc_verified/verify.json
+    params:
+      - system
+      - node
+      - planner
+      - execution
+    outs:
+      - paper/tables/numbers.tex
+      - data/results.json:
+          cache: false
+      - data/notebooks/numbers.ipynb:
+          cache: false
+
   report:
     cmd: lyapgraph report paper/report.tex --out paper/build
     deps:

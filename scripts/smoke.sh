@@ -20,16 +20,41 @@ missing=0
 for f in fig_system fig_trv fig_grv fig_t fig_to fig_gf fig_gof fig_gv fig_audit fig_verify; do
   [ -s "paper/figures/$f.png" ] || { echo "smoke: missing paper/figures/$f.png"; missing=1; }
 done
-for t in gaussians ppo lyapunov comparison audit verify; do
+for t in gaussians ppo lyapunov comparison audit verify numbers; do
   [ -s "paper/tables/$t.tex" ] || { echo "smoke: missing paper/tables/$t.tex"; missing=1; }
 done
 [ -s paper/build/STATUS.txt ] || { echo "smoke: the report stage left no status"; missing=1; }
-# every executed notebook holds its figures inline, not only paper/figures
+# the report's PDF: built wherever TeX is (CI requires it), its text holds the generated
+# numbers and every figure is embedded
+if [ -s paper/build/report.pdf ]; then
+  python - <<'PY' || missing=1
+import re, subprocess, sys
+text = " ".join(subprocess.run(["pdftotext", "paper/build/report.pdf", "-"], check=True,
+                               capture_output=True, text=True).stdout.split())
+macros = dict(re.findall(r"\\newcommand\{\\(\w+)\}\{([^}]*)\}", open("paper/tables/numbers.tex").read()))
+want = {k: macros[k].replace("\\%", "%") for k in ("NodesTpc", "NodesGpc", "EdgesProvedGpcVerified",
+                                                   "QueriesProvedGpcVerified", "AuditBallTpc")}
+lost = [f"{k}={v}" for k, v in want.items() if v not in text]
+figures = len(re.findall(r"\\includegraphics", open("paper/report.tex").read()))
+listing = subprocess.run(["pdfimages", "-list", "paper/build/report.pdf"], check=True,
+                         capture_output=True, text=True).stdout.splitlines()[2:]
+images = sum(line.split()[2] == "image" for line in listing)
+if lost or images < figures:
+    sys.exit(f"smoke: report.pdf misses numbers {lost} or figures ({images} of {figures})")
+print(f"smoke: report.pdf holds the generated numbers and all {figures} figures")
+PY
+elif [ "${LYAPGRAPH_REQUIRE_PDF:-0}" = 1 ]; then
+  echo "smoke: no report.pdf, and this run requires one"; missing=1
+fi
+# every executed notebook that draws holds its figures inline, not only paper/figures
 python - <<'PY' || missing=1
 import json, pathlib, sys
+def cells(p):
+    return json.loads(p.read_text())["cells"]
 bare = [p.name for p in sorted(pathlib.Path("data/notebooks").glob("*.ipynb"))
-        if not any("image/png" in o.get("data", {}) for c in json.loads(p.read_text())["cells"]
-                   for o in c.get("outputs", []))]
+        if any("savefig" in "".join(c["source"]) for c in cells(p))
+        and not any("image/png" in o.get("data", {}) for c in cells(p)
+                    for o in c.get("outputs", []))]
 if bare:
     sys.exit(f"smoke: executed notebooks without an inline figure: {', '.join(bare)}")
 PY
@@ -40,4 +65,21 @@ second=$(dvc repro 2>&1)
 echo "$second" | grep -q "Data and pipelines are up to date" ||
   { echo "smoke: a second dvc repro was not a no-op:"; echo "$second"; missing=1; }
 [ $missing -eq 0 ] && echo "smoke: all figures and tables produced; second repro is a no-op"
+
+# a shared cache: push to a temporary local remote, drop the cache and every output, pull, and
+# reproduce: the pulled node caches and proofs are reused, so no node is trained again
+remote=$(mktemp -d -t lyapgraph-remote.XXXXXX)
+dvc remote add --local -d smoke "$remote" > /dev/null
+dvc push -q
+rm -rf .dvc/cache data paper/figures paper/tables paper/build
+dvc pull -q
+third=$(dvc repro 2>&1)
+trained=$(echo "$third" | sed -n 's/.*, \([0-9]*\) trained now).*/\1/p' | awk '{s += $1} END {print s + 0}')
+[ "${trained:-0}" -eq 0 ] ||
+  { echo "smoke: after dvc pull, dvc repro trained $trained node(s)"; missing=1; }
+for f in fig_system fig_verify; do
+  [ -s "paper/figures/$f.png" ] || { echo "smoke: no $f.png after the pull"; missing=1; }
+done
+rm -rf "$remote"
+[ $missing -eq 0 ] && echo "smoke: push, pull and repro reused the shared cache (0 nodes trained)"
 exit $missing

@@ -1,0 +1,39 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # The numbers the report and the README quote
+# Every count, share and radius the report's text states comes from here: the builds'
+# metrics, the audits and the verifications, collected into `data/results.json` (the snapshot
+# `make gallery` commits as `docs/results.json` and `make readme` turns into the README's
+# results table) and written as LaTeX macros to `paper/tables/numbers.tex`.
+
+# %% tags=["parameters"]
+scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "gpc_verified"]
+params_file = "params.yaml"
+
+# %%
+import json
+
+from lyapgraph import paths, tables
+from lyapgraph.artifacts import read_params
+
+p = read_params(paths.root() / params_file)
+metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in scenarios}
+audits = {s: json.loads(paths.data(s, "audit.json").read_text())["summary"] for s in scenarios}
+verifies = {s: json.loads(paths.data(s, "verify.json").read_text())["summary"]
+            for s in scenarios}
+results = tables.results_snapshot(metrics, audits, verifies)
+paths.data("results.json").write_text(json.dumps(results, indent=1) + "\n")
+text = tables.numbers_tex(results, p)
+paths.tables("numbers.tex").write_text(text)
+print(text)
