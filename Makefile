@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MPLBACKEND := Agg
 
-.PHONY: setup test unit smoke repro paper-strict bench gallery readme tex clean-smoke
+.PHONY: setup test unit smoke repro paper-strict bench gallery readme tex lab browser clean-smoke
 
 setup: $(VENV)/.installed
 
@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==2.13.0"   # CPU wheel; an unpinned torch pulls CUDA
-	$(PY) -m pip install -q -e ".[pipeline,test]"
+	$(PY) -m pip install -q -e ".[pipeline,test,lab]"
 	touch $@
 
 unit: setup                 ## fast tests, figure regression included (pytest-mpl)
@@ -42,6 +42,16 @@ tex:                        ## a TeX distribution for the report's PDF (Debian/U
 	  SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $(TEX_PACKAGES); }
+
+LAB_SETTINGS := $(VENV)/share/jupyter/lab/settings
+lab: setup                  ## JupyterLab on the repo: notebooks/*.py open as notebooks (jupytext)
+	mkdir -p $(LAB_SETTINGS) && cp scripts/lab_overrides.json $(LAB_SETTINGS)/overrides.json
+	$(VENV)/bin/jupyter lab --notebook-dir=. $(if $(filter 0,$(shell id -u)),--allow-root,)
+
+browser:                    ## Chromium, for the smoke pipeline's JupyterLab check (Debian, apt)
+	@command -v chromium > /dev/null || { SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends chromium; }
 
 readme: setup               ## the README's results block from docs/results.json
 	$(PY) scripts/readme.py

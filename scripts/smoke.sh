@@ -66,6 +66,31 @@ echo "$second" | grep -q "Data and pipelines are up to date" ||
   { echo "smoke: a second dvc repro was not a no-op:"; echo "$second"; missing=1; }
 [ $missing -eq 0 ] && echo "smoke: all figures and tables produced; second repro is a no-op"
 
+# JupyterLab in a real (headless) browser: explore.py opens as a notebook and renders
+browser=$(command -v chromium || command -v chromium-browser || true)
+if [ -n "$browser" ] && command -v jupyter > /dev/null; then
+  settings="$(python -c 'import sys; print(sys.prefix)')/share/jupyter/lab/settings"
+  mkdir -p "$settings" && cp "$root/scripts/lab_overrides.json" "$settings/overrides.json"
+  port=$(python -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+  root_flag=$([ "$(id -u)" -eq 0 ] && echo --allow-root || true)
+  jupyter lab --no-browser $root_flag --port "$port" --ServerApp.ip=127.0.0.1 \
+    --IdentityProvider.token=smoke --ServerApp.root_dir="$work" > "$work/jupyter.log" 2>&1 &
+  lab_pid=$!
+  for _ in $(seq 60); do
+    python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:$port/api/status?token=smoke', timeout=1)" 2>/dev/null && break
+    sleep 0.5
+  done
+  url="http://127.0.0.1:$port/lab/tree/notebooks/explore.py?token=smoke"
+  flags="--headless --no-sandbox --disable-gpu --window-size=1280,900 --virtual-time-budget=25000"
+  "$browser" $flags --screenshot="$work/jupyter.png" "$url" > /dev/null 2>&1 || true
+  "$browser" $flags --dump-dom "$url" 2> /dev/null | grep -q "Explore: plan and fly" ||
+    { echo "smoke: JupyterLab did not render explore.py's title"; missing=1; }
+  kill $lab_pid 2> /dev/null || true
+  [ -s "$work/jupyter.png" ] && echo "smoke: JupyterLab rendered explore.py ($work/jupyter.png)"
+elif [ "${LYAPGRAPH_REQUIRE_BROWSER:-0}" = 1 ]; then
+  echo "smoke: no chromium or jupyter, and this run requires the browser check"; missing=1
+fi
+
 # a shared cache: push to a temporary local remote, drop the cache and every output, pull, and
 # reproduce: the pulled node caches and proofs are reused, so no node is trained again
 remote=$(mktemp -d -t lyapgraph-remote.XXXXXX)
