@@ -55,8 +55,11 @@ bare = [p.name for p in sorted(pathlib.Path("data/notebooks").glob("*.ipynb"))
         if any("savefig" in "".join(c["source"]) for c in cells(p))
         and not any("image/png" in o.get("data", {}) for c in cells(p)
                     for o in c.get("outputs", []))]
-if bare:
-    sys.exit(f"smoke: executed notebooks without an inline figure: {', '.join(bare)}")
+pageless = [p.name for p in pathlib.Path("data/notebooks").glob("*.ipynb")
+            if not p.with_suffix(".html").is_file()]
+if bare or pageless:
+    sys.exit(f"smoke: executed notebooks without an inline figure: {', '.join(bare)}; "
+             f"without an HTML page: {', '.join(pageless)}")
 PY
 dvc metrics show > /dev/null
 dvc plots show --out plots_html > /dev/null

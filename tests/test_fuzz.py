@@ -367,3 +367,15 @@ def test_a_failed_query_changes_nothing(graph_dir, tmp_path, capsys):
     # a new goal far from an uncovered start: refused before its node is trained
     fails_cleanly(capsys, ["query", graph_dir, "--start", -4.9, -4.9, "--goal", 0.5, 0.5,
                            "--params", TINY], tmp_path, "outside the covered region")
+
+
+def test_a_notebook_page_the_user_owns_beside_out_is_not_replaced(tmp_path):
+    """The executed notebook's HTML page is written beside --out: a file of the user's there
+    stops the run before any work."""
+    from lyapgraph.render import check_notebook_output
+    from lyapgraph.store import StoreError
+    mine = tmp_path / "nb.html"
+    mine.write_text("<html>my notes</html>")
+    with pytest.raises(StoreError, match="refusing to replace"):
+        check_notebook_output(tmp_path / "nb.ipynb")
+    assert mine.read_text() == "<html>my notes</html>"

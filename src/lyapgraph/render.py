@@ -11,7 +11,7 @@ import subprocess
 from pathlib import Path
 from typing import Any, Mapping
 
-from .store import atomic_dir, check_output, folder_of_kind, peek_json, write_marker
+from .store import atomic_dir, check_output, folder_of_kind, peek_json, write_marker, write_text
 
 REPORT_NAMES = frozenset({"STATUS.txt", ".lyapgraph"})
 LATEX_SUFFIXES = (".pdf", ".aux", ".log", ".fls", ".fdb_latexmk", ".out", ".toc", ".bbl",
@@ -38,7 +38,20 @@ def _is_executed_notebook(path: Path) -> bool:
 
 
 def check_notebook_output(out: Path) -> None:
+    """The executed notebook and its HTML page beside it may be written (or replaced: only
+    files lyapgraph wrote)."""
     check_output(out, "executed notebook", False, _is_executed_notebook)
+    check_output(Path(out).with_suffix(".html"), "notebook page", False, _is_notebook_page)
+
+
+def _is_notebook_page(path: Path) -> bool:
+    """An HTML page nbconvert made of a notebook lyapgraph executed."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            head = fh.read(2_000_000)
+    except OSError:
+        return False
+    return "jp-Notebook" in head and "lyapgraph" in head
 
 
 def _is_report_folder(path: Path) -> bool:
@@ -77,9 +90,18 @@ def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: P
                                         language="python", cwd=str(cwd), progress_bar=False)
         nb.metadata["lyapgraph"] = {"source": src.name, "parameters": dict(parameters)}
         nbformat.write(nb, str(tmp))
+        html = notebook_html(nb)
         os.replace(tmp, out)
+        write_text(out.with_suffix(".html"), html)     # to browse without a kernel
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def notebook_html(nb: Any) -> str:
+    """An executed notebook as one self-contained HTML page (nbconvert; figures inline)."""
+    from nbconvert import HTMLExporter
+    body, _ = HTMLExporter(embed_images=True).from_notebook_node(nb)
+    return body
 
 
 def build_report(tex: Path, out: Path) -> Path | None:
