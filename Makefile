@@ -32,7 +32,8 @@ paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node,
 gallery: setup              ## refresh the README's snapshot of the figures and the numbers
 	mkdir -p docs/gallery && cp paper/figures/*.png docs/gallery/
 	$(PY) -c "import json, datetime; d = json.load(open('data/results.json')); \
-	  json.dump({'date': datetime.date.today().isoformat(), 'scenarios': d}, \
+	  t = json.load(open('benchmarks/repro.json')); \
+	  json.dump({'date': datetime.date.today().isoformat(), 'scenarios': d, 'timings': t}, \
 	  open('docs/results.json', 'w'), indent=1)"
 	$(MAKE) readme
 

@@ -19,7 +19,7 @@ BLOCK = re.compile(r"<!-- results: generated .*?<!-- results: end -->", re.S)
 
 
 def rendered(readme: str, snapshot: dict) -> str:
-    block = readme_block(snapshot["scenarios"], snapshot["date"])
+    block = readme_block(snapshot["scenarios"], snapshot["date"], snapshot.get("timings", []))
     if not BLOCK.search(readme):
         raise SystemExit("README.md: no results block (<!-- results: generated ... end -->)")
     return BLOCK.sub(lambda _: block, readme)

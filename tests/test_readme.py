@@ -18,7 +18,8 @@ def test_the_readme_results_block_is_the_snapshots():
     r = subprocess.run([sys.executable, str(ROOT / "scripts" / "readme.py"), "--check"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
-    block = tables.readme_block(snapshot()["scenarios"], snapshot()["date"])
+    block = tables.readme_block(snapshot()["scenarios"], snapshot()["date"],
+                                snapshot().get("timings", []))
     assert block in (ROOT / "README.md").read_text()
 
 
