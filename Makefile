@@ -4,16 +4,23 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MPLBACKEND := Agg
 
-.PHONY: setup test unit smoke repro paper-strict bench gallery readme tex lab browser clean-smoke
+.PHONY: setup test unit smoke repro paper-strict bench gallery readme tex lab browser lock clean-smoke
 
 setup: $(VENV)/.installed
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml requirements.lock
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q "torch==2.13.0"   # CPU wheel; an unpinned torch pulls CUDA
-	$(PY) -m pip install -q -e ".[pipeline,test,lab]"
+	$(PY) -m pip install -q --require-hashes -r requirements.lock   # exact versions, hashes
+	$(PY) -m pip install -q --no-deps -e .
 	touch $@
+
+lock: setup                 ## recompile requirements.lock from pyproject.toml (pip-tools)
+	$(PY) -m pip install -q "pip-tools==7.*"
+	$(VENV)/bin/pip-compile -q --generate-hashes --allow-unsafe --strip-extras \
+	  --extra pipeline --extra test --extra lab -o requirements.lock pyproject.toml
+	$(PY) scripts/lockdigest.py --write
 
 unit: setup                 ## fast tests, figure regression included (pytest-mpl)
 	$(VENV)/bin/pytest

@@ -41,3 +41,11 @@ def test_numbers_tex_defines_every_macro_the_report_uses(tiny):
     assert used <= defined, sorted(used - defined)
     assert "\\newcommand{\\NodesTpc}{" + str(snapshot()["scenarios"]["tpc"]["build"]["nodes"]) \
         + "}" in tex
+
+
+def test_the_lock_file_is_compiled_from_this_pyproject():
+    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "lockdigest.py"), "--check"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout
+    lock = (ROOT / "requirements.lock").read_text()
+    assert "--hash=sha256:" in lock and "\ntorch==" not in lock and "/opt/" not in lock

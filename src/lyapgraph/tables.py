@@ -216,8 +216,8 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
         put(_macro(s, "PathNodes"), ", ".join(str(x["path_nodes"]) for x in q) or "--")
         put(_macro(s, "Reached"), f"{sum(x['reached'] for x in q)}/{len(q)}")
         put(_macro(s, "Collisions"), sum(x["collided"] for x in q))
-        if b.get("build_seconds") is not None:
-            put(_macro(s, "BuildSeconds"), f"{b['build_seconds']:.0f}")
+        if b.get("synthesis_seconds") is not None:
+            put(_macro(s, "SynthesisSeconds"), f"{b['synthesis_seconds']:.0f}")
         if a:
             put(_macro(s, "AuditBall"), f"{100 * a['ball_pass']:.1f}\\%")
             put(_macro(s, "AuditSublevel"), f"{100 * a['sublevel_pass']:.1f}\\%")
@@ -253,7 +253,7 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
     """The README's results table (markdown) from a results snapshot, and the measured wall
     times (``timings``: records of benchmarks/repro.json: what, command, date, seconds)."""
     rows = ["| scenario | nodes (paper) | path nodes (paper) | queries reached | collisions | "
-            "build wall | audit: ball / sublevel | random starts reached | proved: nodes / "
+            "synthesis (node-s) | audit: ball / sublevel | random starts reached | proved: nodes / "
             "edges / queries |", "|---|---|---|---|---|---|---|---|---|"]
     for s, r in results.items():
         b, q, a, v, pp = r["build"], r["queries"], r["audit"], r["verify"], r["paper"]
@@ -265,7 +265,8 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
         rand = f"{a['random_reached']}/{a['random_starts']}" if a else "--"
         proved = (f"{v['nodes_proved']}/{v['nodes']} / {v['edges_proved']}/{v['edges']} / "
                   f"{v['queries_proved']}/{v['queries']}" if v else "--")
-        wall = f"{b['build_seconds']:.0f} s" if b.get("build_seconds") is not None else "--"
+        wall = (f"{b['synthesis_seconds']:.0f}" if b.get("synthesis_seconds") is not None
+                else "--")
         rows.append(f"| {s} | {nodes} | {path} | {sum(x['reached'] for x in q)}/{len(q)} | "
                     f"{sum(x['collided'] for x in q)} | {wall} | {audit} | {rand} | {proved} |")
     if timings:
