@@ -234,6 +234,20 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
             put(_macro(s, "ProofSeconds"), f"{v['node_seconds_median']:.1f}")
         for k, val in r["paper"].items():
             put(_macro(s, "Paper" + k.capitalize()), val)
+    def pt(x: Sequence[float]) -> str:
+        return "$[" + ",".join(f"{v:g}" for v in x) + "]$"
+
+    for s, sc in p.scenarios.items():
+        for k, q in enumerate(sc.queries):
+            tag = "" if k == 0 else "B"
+            put(_macro(s, "Goal" + tag), pt(q.goal))
+            put(_macro(s, "Starts" + tag), ", ".join(pt(x) for x in q.starts))
+        for ob in sc.obstacles[:1]:
+            put(_macro(s, "ObstacleCenter"), pt(ob.center))
+            put(_macro(s, "ObstacleRadius"), f"{ob.radius:g}")
+            put(_macro(s, "ObstacleClearance"), f"{ob.clearance:g}")
+    put("PaperRewardStart", "$-15$")       # the paper's training curves (its figures)
+    put("PaperRewardEnd", "$-5$")
     roa = p.node.roa
     put("EtaUb", f"{roa.eta_ub:g}")
     put("EtaLb", f"{roa.eta_lb:g}")
