@@ -178,9 +178,12 @@ PAPER = {"tpc": {"nodes": 23, "path": 10}, "tpc_obstacle": {"nodes": 18, "path":
 
 def results_snapshot(metrics: Mapping[str, Mapping[str, Any]],
                      audits: Mapping[str, Mapping[str, Any]],
-                     verifies: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+                     verifies: Mapping[str, Mapping[str, Any]],
+                     rewards: Mapping[str, Sequence[float]] | None = None) -> dict[str, Any]:
     """What the report's text and the README's results block quote, per scenario: the build's
-    counts, the audit's and the verifier's summaries (a plain dict, written as results.json)."""
+    counts, the audit's and the verifier's summaries, and the mean episode reward across
+    nodes at the start and the end of training (``rewards``: first and last value of the
+    reward curve) (a plain dict, written as results.json)."""
     keep = ("nodes", "nodes_before_goals", "rejected", "synthesized", "coverage",
             "stopped_by", "build_seconds", "edges", "strongly_connected", "synthesis_seconds",
             "node_seconds_mean")
@@ -192,6 +195,8 @@ def results_snapshot(metrics: Mapping[str, Mapping[str, Any]],
                               for q in m.get("queries", [])],
                   "audit": dict(audits.get(s, {})), "verify": dict(verifies.get(s, {})),
                   "paper": PAPER.get(s, {})}
+        if rewards and s in rewards:
+            out[s]["reward"] = [float(v) for v in rewards[s]]
     return out
 
 
@@ -232,6 +237,9 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
             put(_macro(s, "ClaimsProved"), v["claims_proved"])
             put(_macro(s, "DeltaProved"), _sci(v["delta_proved_median"]))
             put(_macro(s, "ProofSeconds"), f"{v['node_seconds_median']:.1f}")
+        if r.get("reward"):
+            put(_macro(s, "RewardStart"), f"${r['reward'][0]:.1f}$")
+            put(_macro(s, "RewardEnd"), f"${r['reward'][-1]:.1f}$")
         for k, val in r["paper"].items():
             put(_macro(s, "Paper" + k.capitalize()), val)
     def pt(x: Sequence[float]) -> str:
