@@ -45,11 +45,11 @@ gallery: setup              ## refresh the README's snapshot of the figures and 
 	$(MAKE) readme
 
 TEX_PACKAGES := latexmk texlive-latex-recommended texlive-latex-extra texlive-fonts-recommended poppler-utils
+APT_INSTALL = SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); $$SUDO apt-get update -qq && \
+  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends
 tex:                        ## a TeX distribution for the report's PDF (Debian/Ubuntu, apt)
-	@command -v latexmk > /dev/null && command -v pdftotext > /dev/null || { \
-	  SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends $(TEX_PACKAGES); }
+	@command -v latexmk > /dev/null && command -v pdftotext > /dev/null || \
+	  { $(APT_INSTALL) $(TEX_PACKAGES); }
 
 LAB_SETTINGS := $(VENV)/share/jupyter/lab/settings
 lab: setup                  ## JupyterLab on the repo: notebooks/*.py open as notebooks (jupytext)
@@ -57,9 +57,7 @@ lab: setup                  ## JupyterLab on the repo: notebooks/*.py open as no
 	$(VENV)/bin/jupyter lab --notebook-dir=. $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 browser:                    ## Chromium, for the smoke pipeline's JupyterLab check (Debian, apt)
-	@command -v chromium > /dev/null || { SUDO=$$( [ "$$(id -u)" -eq 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends chromium; }
+	@command -v chromium > /dev/null || { $(APT_INSTALL) chromium; }
 
 readme: setup               ## the README's results block from docs/results.json
 	$(PY) scripts/readme.py

@@ -24,7 +24,7 @@ import numpy as np
 from lyapgraph import paths
 from lyapgraph.artifacts import read_params
 from lyapgraph.synth import Synthesizer
-from lyapgraph.verify import node_funnel, proof_row, prove_node
+from lyapgraph.verify import node_funnel, proof_row, prove_node, terminal_boxes
 
 
 def main() -> None:
@@ -50,7 +50,7 @@ def main() -> None:
         finally:
             synth.close()
         cfg = p.verify
-        r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
+        r0s = terminal_boxes(cfg)
         for c, node in zip(centers, nodes):
             t0 = time.process_time()
             pr = prove_node(node_funnel(node, p.system), node.radius, node.equilibrium,

@@ -21,7 +21,7 @@ import numpy as np
 
 from lyapgraph import paths
 from lyapgraph.artifacts import load_controller, read_params
-from lyapgraph.verify import node_funnel, prove_node
+from lyapgraph.verify import node_funnel, prove_node, terminal_boxes
 
 
 def _one(args):
@@ -31,7 +31,7 @@ def _one(args):
     p = read_params(params_file)
     graph = load_controller(paths.data(scenario), p)
     node, cfg = graph.nodes[i], p.verify
-    r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
+    r0s = terminal_boxes(cfg)
     t0 = time.process_time()
     pr = prove_node(node_funnel(node, p.system), node.radius, node.equilibrium,
                     p.execution.switch_tol, graph.obstacles, r0s, cfg.min_width,

@@ -668,7 +668,7 @@ def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
 
 def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (),
               min_width: float = 2e-3, max_boxes: int = 400_000, grid: int = 8,
-              keep_leaves: bool = False) -> Proof:
+              keep_leaves: bool = False, measure: bool = True) -> Proof:
     """The largest top level in one branch and bound: the same conditions as
     :func:`prove_band`, with zc not fixed but lowered to whatever stops the proof (a border or
     obstacle box that stays below it at the smallest width, an undecided box, a
@@ -736,8 +736,11 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (
         lo, hi = _quarters(lo[~done], hi[~done])
     L = tuple(np.concatenate(v) for v in zip(*kept))
     # the final level is below every capped box's z: those leaves are outside S_c
-    return measured(f, Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop,
-                             counterexample=cex, leaves=L), radius, min_width, keep_leaves)
+    pr = Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop, counterexample=cex,
+               leaves=L)
+    if not measure:
+        return pr if keep_leaves else replace(pr, leaves=None)
+    return measured(f, pr, radius, min_width, keep_leaves)
 
 
 def prove_neural(f: Funnel, radius: float, obstacles: Sequence = (),
@@ -846,7 +849,8 @@ def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radi
     if g0 <= 0:
         return Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
                      "the equilibrium lies outside the switching ball")
-    pr = prove_top(q, g0, region_factor * radius, obstacles, min_width, max_boxes)
+    pr = prove_top(q, g0, region_factor * radius, obstacles, min_width, max_boxes,
+                   measure=False)     # the ellipse's radii and area are exact, below
     if not pr.proved:
         return pr
     lmin, lmax = q.lam
@@ -953,7 +957,7 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
         r_in = quad.r_in - float(np.linalg.norm(q.eq - s))
         if linked:
             r_in = max(r_in, neural.r_in - float(np.linalg.norm(f.eq - s)))
-    neural = Proof(*[getattr(neural, k) for k in Proof.__dataclass_fields__ if k != "leaves"])
+    neural = replace(neural, leaves=None)
     # the claim's margins are thin at its inner edge (V and dV ~ 1e-4 at r0): finer boxes
     claim = None if claim_r0 is None else prove_claim(f, radius, claim_r0, min_width / 4,
                                                       max_boxes)
@@ -1004,6 +1008,12 @@ def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
                 "counterexample": np_.claim.counterexample}}
 
 
+def terminal_boxes(cfg: Any) -> tuple[float, ...]:
+    """The terminal boxes' half-widths a neural proof tries (VerifyParams): terminal_radius,
+    then twice that, terminal_tries in all."""
+    return tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
+
+
 def _prove_task(args: tuple) -> dict[str, Any]:
     import time
     f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor, r0, steps = args
@@ -1021,7 +1031,7 @@ def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
     """:func:`prove_node` for every funnel (with the settings of
     :class:`~lyapgraph.params.VerifyParams`), on ``cfg.workers`` processes; one row each, in
     order. ``seconds`` is each proof's own CPU time (one core)."""
-    r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
+    r0s = terminal_boxes(cfg)
     tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), r0s,
               cfg.min_width, cfg.max_boxes, cfg.region_factor, claim_r0,
               cfg.robustness_steps) for f, r, s in zip(funnels, radii, switch_at)]

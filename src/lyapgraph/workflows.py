@@ -327,10 +327,10 @@ def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndar
     from . import verify
     cfg, node = p.verify, graph.nodes[i]
     f = verify.node_funnel(node, p.system, cfg.delta)
-    r0s = tuple(cfg.terminal_radius * 2 ** k for k in range(cfg.terminal_tries))
     out: dict[str, np.ndarray] = {"node": np.array(i)}
-    neural = verify.prove_neural(f, node.radius, graph.obstacles, r0s, cfg.min_width,
-                                 cfg.max_boxes, cfg.region_factor, keep_leaves=True)
+    neural = verify.prove_neural(f, node.radius, graph.obstacles, verify.terminal_boxes(cfg),
+                                 cfg.min_width, cfg.max_boxes, cfg.region_factor,
+                                 keep_leaves=True)
     if neural.leaves is not None:
         out.update(neural_lo=neural.leaves[0], neural_hi=neural.leaves[1],
                    neural_kind=neural.leaves[2])
@@ -339,7 +339,8 @@ def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndar
         g0 = verify.quadratic_terminal(q, node.equilibrium, p.execution.switch_tol)
         if g0 > 0:
             pr = verify.prove_top(q, g0, cfg.region_factor * node.radius, graph.obstacles,
-                                  cfg.min_width, cfg.max_boxes, keep_leaves=True)
+                                  cfg.min_width, cfg.max_boxes, keep_leaves=True,
+                                  measure=False)
             if pr.leaves is not None:
                 out.update(quadratic_lo=pr.leaves[0], quadratic_hi=pr.leaves[1],
                            quadratic_kind=pr.leaves[2])
