@@ -35,7 +35,9 @@ node:
     vf_arch: [128, 64]  # paper
     activation: leaky_relu  # paper
     vec_env: numpy      # ours: all 8 envs in one numpy step ('dummy' = SB3 reference)
-    update: fused       # ours: SB3's update written out, own rounding ('sb3' = SB3's own)
+    update: batched     # ours: many nodes' PPO as one stack per process ('fused' = one node's
+                        # update written out, 'sb3' = SB3's own)
+    stack: 16           # ours: 'batched' trains at most this many nodes at once in a process
     torch_threads: 1    # ours: one thread per process (tiny matrices; benchmarks/README.md)
     early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
     eval_starts: 64
@@ -71,7 +73,9 @@ planner:
   rho: 1.1              # ours, inside the paper's eta_ub/2 < rho < eta_lb
   max_samples: 20000    # K
   max_nodes: 80
-  batch: 2
+  tree_batch: 8         # ours: candidates per round (benchmarks/README.md, "Round size")
+  graph_batch: 16
+  round_stall: 500      # a round closes after this many fruitless draws in a row
   coverage_grid: 101
   stall_samples: 5000
   edge_weight: distance
@@ -85,6 +89,8 @@ execution:
 executor:
   kind: process
   workers: 2
+  address: ""           # 'ray' only: a cluster to join ('auto', host:port); empty = local
+  retries: 3            # 'ray' only: reruns of a pack whose worker died
 
 audit:
   rollouts: 200

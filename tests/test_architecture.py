@@ -13,7 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "src" / "lyapgraph"
 
 LAYERS = [
-    "store", "pool", "params", "system", "nets", "envs", "fastppo", "ppo", "lyapunov", "node",
+    "store", "pool", "params", "system", "nets", "envs", "fastppo", "ppo", "batchppo", "lyapunov",
+    "node",
     "synth", "planner", "execute", "audit", "verify", "workflows", "artifacts", "plots", "tables",
     "render", "bench", "paths", "cli", "__main__",
 ]

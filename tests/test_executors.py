@@ -42,3 +42,23 @@ def test_ray_equals_serial(tiny, tmp_path, serial):
     finally:
         ray.shutdown()
     assert a == b
+
+
+def test_batched_pool_equals_serial(tiny, tmp_path):
+    """Three batched nodes: one stack of three in the serial run, packs of one and two on
+    two workers; the same nodes, so the stack is the executor's choice alone."""
+    import dataclasses
+    cfg = dataclasses.replace(tiny.node, ppo=dataclasses.replace(
+        tiny.node.ppo, update="batched", stack=4, total_timesteps=4 * 2048))
+    centers = CENTERS + [(0.5, -1.5)]
+    runs = []
+    for name, ex in (("serial", ExecutorParams("serial", 1)), ("pool", ExecutorParams("process", 2))):
+        s = Synthesizer(tiny.system, cfg, tiny.seed, tmp_path / name, ex)
+        try:
+            s(centers)
+        finally:
+            s.close()
+        runs.append([{**json.loads((s.folder(c) / "node.json").read_text()), "seconds": None}
+                     for c in centers]
+                    + [(s.folder(c) / "actor.pt").read_bytes() for c in centers])
+    assert runs[0] == runs[1]

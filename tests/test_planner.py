@@ -129,7 +129,7 @@ def test_tree_growth_is_deterministic_and_blocks_rejected(make_node, tiny):
 
 def test_graph_covers_the_box_and_adds_goals(make_node, tiny):
     planner = dataclasses.replace(tiny.planner, max_nodes=300, max_samples=50000,
-                                  stall_samples=3000, coverage_grid=41, batch=3)
+                                  stall_samples=3000, coverage_grid=41, graph_batch=3)
     sc = Scenario("g", "graph", 3, (), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
     synth = fake_synth(make_node)
     g = grow(sc, 5.0, "ball", planner, synth, np.random.default_rng(0))
@@ -228,7 +228,7 @@ def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
 
     def build(bridge_nodes):
         planner = dataclasses.replace(tiny.planner, rho=1.1, max_nodes=200, max_samples=50000,
-                                      stall_samples=2000, coverage_grid=21, batch=2,
+                                      stall_samples=2000, coverage_grid=21, graph_batch=2,
                                       bridge_nodes=bridge_nodes)
         return grow(sc, 5.0, "verified", planner, fake_synth(make_node),
                     np.random.default_rng(1), prove=fake_prover(rim), handover=0.01)

@@ -88,12 +88,53 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
     """Algorithm 1 for one center. Returns the Node and the SB3 model (for saving).
     ``progress(timesteps, reward)`` follows PPO; ``fit_step`` replaces the Lyapunov fit's
     optimizer step (:func:`lyapgraph.lyapunov.fit_lyapunov`)."""
+    if cfg.ppo.update == "batched":
+        ((node, model),) = synthesize_nodes([center], sys, cfg, [seed], fit_step=fit_step)
+        return node, model
     c = np.asarray(center, dtype=np.float64)
-    secs: dict[str, float] = {}
     t0 = time.perf_counter()
     model, policy, curve = train_policy(c, sys, cfg.env, cfg.ppo, seed, progress)
-    secs["ppo"] = time.perf_counter() - t0
+    return certify_node(c, policy, curve, sys, cfg, seed, time.perf_counter() - t0,
+                        fit_step), model
 
+
+def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+                     seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
+                     fit_step: StepFactory | None = None) -> list[tuple[Node, Any]]:
+    """Algorithm 1 for several centers: with ``ppo.update: batched`` their policies train as
+    one stack (:mod:`lyapgraph.batchppo`; each node equals its synthesis alone), otherwise one
+    after another. A batched node's PPO seconds are its share of the stack's wall time (the
+    stack's seconds times its share of the member-rollouts trained). ``progress(done,
+    total)`` counts policies trained."""
+    if cfg.ppo.update != "batched":
+        out = []
+        for k, (c, s) in enumerate(zip(centers, seeds)):
+            out.append(synthesize_node(c, sys, cfg, s, fit_step=fit_step))
+            if progress is not None:
+                progress(k + 1, len(centers))
+        return out
+    from .batchppo import train_policies
+    from .ppo import PolicyController, actor_from_model
+    t0 = time.perf_counter()
+    models, curves, rollouts = train_policies(centers, seeds, sys, cfg.env, cfg.ppo, progress)
+    wall = time.perf_counter() - t0
+    total = max(sum(rollouts), 1)
+    out = []
+    for c, s, model, curve, n in zip(centers, seeds, models, curves, rollouts):
+        policy = PolicyController(actor_from_model(model, cfg.ppo.pi_arch, cfg.ppo.activation),
+                                  sys)
+        node = certify_node(np.asarray(c, dtype=np.float64), policy, curve, sys, cfg, s,
+                            wall * n / total, fit_step)
+        out.append((node, model))
+    return out
+
+
+def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
+                 sys: SystemParams, cfg: NodeParams, seed: int, ppo_seconds: float,
+                 fit_step: StepFactory | None = None) -> Node:
+    """Algorithm 1 after PPO: the equilibrium, the Lyapunov fit (with restarts), the radius
+    search and the sublevel set of a trained policy."""
+    secs: dict[str, float] = {"ppo": ppo_seconds}
     t0 = time.perf_counter()
     eq, speed = find_equilibrium(policy, c, sys, cfg.equilibrium.settle_steps)
     secs["equilibrium"] = time.perf_counter() - t0
@@ -127,6 +168,5 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
         eta = 0.0   # the policy does not come to rest: nothing to certify around
     sub = sublevel_region(lambda x: values(x)[0], eq, eta, cfg.roa.n_level, lc.exclude_radius)
     secs["radius"] += time.perf_counter() - t0
-    node = Node(c, eq, eta, sub.level, sub.radius, eta > cfg.roa.eta_lb, seed, speed, curve,
+    return Node(c, eq, eta, sub.level, sub.radius, eta > cfg.roa.eta_lb, seed, speed, curve,
                 losses, secs, policy, V, attempt + 1)
-    return node, model

@@ -80,9 +80,12 @@ class PPOParams:
     vec_env: str = _f("'numpy': one vectorized step for all envs (ours); 'dummy': SB3 "
                       "DummyVecEnv over gymnasium envs (the reference)",
                       choices=("numpy", "dummy"))
-    update: str = _f("'fused': the same PPO update written out by hand (float32 rounding "
-                     "differs; lyapgraph.fastppo.FusedPPO); 'sb3': SB3's own PPO.train "
-                     "(the paper's path)", choices=("fused", "sb3"))
+    update: str = _f("'batched': many nodes' PPO as one stack in one process "
+                     "(lyapgraph.batchppo); 'fused': one node's update written out by hand "
+                     "(float32 rounding differs; lyapgraph.fastppo.FusedPPO); 'sb3': SB3's own "
+                     "PPO.train (the paper's path)", choices=("batched", "fused", "sb3"))
+    stack: int = _f("'batched': at most this many nodes train together in one process (not "
+                    "in the cache key: a node's result does not depend on its stack)", 1, 4096)
     torch_threads: int = _f("torch intra-op threads while training (the matrices are small: "
                             "one thread per process suits them)", 1, 256)
     early_stop: bool = _f("stop once the deterministic policy's reward has saturated "
@@ -161,7 +164,11 @@ class PlannerParams:
                     0.0, 1e3, open_lo=True)
     max_samples: int = _f("K: candidate draws before giving up", 1, 10**8)
     max_nodes: int = _f("hard cap on synthesized nodes per build", 1, 10**5)
-    batch: int = _f("candidates synthesized per round; results do not depend on workers", 1, 1024)
+    tree_batch: int = _f("trees: candidates synthesized per round (results depend on it, "
+                         "never on the workers)", 1, 4096)
+    graph_batch: int = _f("graphs: candidates synthesized per round", 1, 4096)
+    round_stall: int = _f("a round holding a candidate closes after this many draws in a row "
+                          "found none (its region is full)", 1, 10**8)
     coverage_grid: int = _f("coverage test grid points per axis", 2, 501)
     stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
                             "candidate", 1, 10**8)
@@ -187,7 +194,11 @@ class ExecutorParams:
 
     kind: str = _f("'serial', local 'process' pool, or 'ray'", choices=("serial", "process",
                                                                          "ray"))
-    workers: int = _f("parallel workers", 1, 1024)
+    workers: int = _f("parallel workers (processes; with Ray, the packs a round is split into "
+                      "at least)", 1, 1024)
+    address: str = _f("'ray': the cluster to join ('auto', host:port or ray://host:port); "
+                      "empty: a private local instance of `workers` CPUs", default="")
+    retries: int = _f("'ray': times a pack is rerun when its worker dies", 0, 100, default=3)
 
 
 @dataclass(frozen=True)
@@ -489,11 +500,14 @@ def _check_paper_constraints(p: Params) -> None:
                           f"({roa.eta_ub}) so every checked state is in the training disc")
     if lyap.exclude_radius >= roa.eta_lb:
         raise ParamsError("node.lyapunov.exclude_radius: must be < node.roa.eta_lb")
+    if p.planner.round_stall > p.planner.stall_samples:
+        raise ParamsError(f"planner.round_stall: must be <= stall_samples "
+                          f"({p.planner.stall_samples}), or a full round would stop the graph")
     if ppo.batch_size > ppo.n_steps * ppo.n_envs:
         raise ParamsError(f"node.ppo.batch_size: must be <= n_steps * n_envs "
                           f"({ppo.n_steps * ppo.n_envs})")
-    if ppo.update == "fused" and ppo.pi_arch != ppo.vf_arch:
-        raise ParamsError(f"node.ppo.vf_arch: update 'fused' runs both nets as one stack and "
+    if ppo.update in ("fused", "batched") and ppo.pi_arch != ppo.vf_arch:
+        raise ParamsError(f"node.ppo.vf_arch: update '{ppo.update}' runs both nets as one stack and "
                           f"needs vf_arch == pi_arch ({list(ppo.pi_arch)}); use update 'sb3' "
                           f"for different widths")
     for s in p.scenarios.values():

@@ -156,15 +156,19 @@ class CandidateStream:
 
     def round(self, graph: ControllerGraph, need_rk: bool, stop_on_stall: bool
               ) -> list[np.ndarray]:
-        """Up to ``planner.batch`` valid candidates, mutually >= rho apart, in draw order.
+        """Up to ``size`` valid candidates (the scenario kind's ``planner.tree_batch`` or
+        ``graph_batch``), mutually >= rho apart, in draw order.
 
         ``need_rk``: each must lie in R_k (the tree always, the graph after its first node);
-        without it the first valid candidate ends the round. ``stop_on_stall``: the round also
-        ends after ``stall_samples`` fruitless draws in a row (the graph's stopping rule)."""
+        without it the first valid candidate ends the round. A round holding a candidate
+        closes after ``round_stall`` fruitless draws in a row: R_k has no room left for
+        another until the round's nodes join it. ``stop_on_stall``: an empty round also ends
+        after ``stall_samples`` fruitless draws in a row (the graph's stopping rule)."""
         p = self.planner
         batch: list[np.ndarray] = []
         blocked = np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
-        limit = min(p.batch, p.max_nodes - self.synthesized)
+        size = p.tree_batch if graph.kind == "tree" else p.graph_batch
+        limit = min(size, p.max_nodes - self.synthesized)
         while len(batch) < limit and self.draws < p.max_samples:
             x = self.rng.uniform(-graph.bound, graph.bound, size=2)
             self.draws += 1
@@ -176,6 +180,8 @@ class CandidateStream:
             else:
                 self.stall += 1
             if not need_rk and batch:
+                break
+            if batch and self.stall >= p.round_stall:
                 break
             if stop_on_stall and self.stall >= p.stall_samples:
                 break
@@ -254,7 +260,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
               prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
     """Algorithm 2 (TPC): a tree rooted at the goal, grown until it holds the start.
 
-    Each round draws up to ``planner.batch`` candidates, synthesizes them together, then
+    Each round draws up to ``planner.tree_batch`` candidates, synthesizes them together, then
     accepts them in draw order, each with the closest node whose region holds its equilibrium
     as parent; the outcome depends on the seed and the batch size only. The build stops as
     soon as the start is covered (later nodes of that round are dropped, though cached).
@@ -365,7 +371,7 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
     """A verified graph's goal near the box's rim has a small proved ball (its set must stay
     in the box), which may hold no other node's switching ball: no path from the graph's
     core (its largest strongly connected component) reaches it. Then rounds of
-    ``planner.batch`` candidates, each drawn in the proved ball of a node of the goal's
+    ``planner.graph_batch`` candidates, each drawn in the proved ball of a node of the goal's
     island (the goal and the nodes that lead to it, none reached from the core) and at
     least rho / 2 from every center, are synthesized, proved and admitted as ordinary
     nodes, until the core reaches the goal or ``bridge_nodes`` syntheses are spent."""
@@ -376,7 +382,7 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
         eq, r = graph.equilibria, graph.radii
         batch: list[np.ndarray] = []
         for _ in range(planner.stall_samples):
-            if len(batch) >= min(planner.batch, planner.bridge_nodes - spent):
+            if len(batch) >= min(planner.graph_batch, planner.bridge_nodes - spent):
                 break
             k = island[int(rng.integers(len(island)))]
             a, d = rng.uniform(0, 2 * np.pi), r[k] * np.sqrt(rng.uniform(0, 1))

@@ -5,16 +5,19 @@ node is never computed twice: a rerun, a resumed build or another scenario with 
 simply loads it. The folder holds ``policy.zip`` (SB3, ``PPO.load``-able; a pickle-bearing
 format, so :func:`load_node` does not read it), ``actor.pt`` and ``lyapunov.pt`` (plain state
 dicts, read with ``weights_only=True``), and ``node.json`` (every number and curve).
-Syntheses of one batch run serially, in a local process pool, or on Ray; the results do not
-depend on which, nor on the number of workers, because every node's seed is fixed by its
-center and the batches are fixed by the planner, not by the workers.
+Syntheses of one round run serially, in a local process pool, or on Ray (a local instance or
+a cluster joined by address); the results do not depend on which, nor on the number of
+workers, because every node's seed is fixed by its center, the rounds are fixed by the
+planner, not by the workers, and a batched node does not depend on the others trained with
+it. A job synthesizes a *pack* of nodes (several with ``ppo.update: batched``, one otherwise)
+and returns each node folder's files as bytes; the driver writes the cache, so workers need
+no shared file system.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -23,9 +26,10 @@ import torch
 
 from .lyapunov import LyapunovNet
 from .nets import make_actor
-from .node import REVISION, Node, node_seed, synthesize_node
+from .node import REVISION, Node, node_seed, synthesize_nodes
 from .params import MAX_SEED, ExecutorParams, NodeParams, SystemParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
+from .batchppo import BATCHED_REVISION
 from .store import StoreError, atomic_dir, clean_stale, peek_json, read_json_object, write_json
 
 FORMAT = 1     # the folder's layout (node.json's fields)
@@ -35,12 +39,15 @@ def node_key(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
     """The cache key: everything that decides the node.
 
     ``ppo.update: sb3`` leaves the update out of the key (SB3's own update is the reference
-    the key always meant); 'fused' rounds differently and keys its own nodes, with its
-    revision (``ppo.FUSED_REVISION``)."""
+    the key always meant); 'fused' and 'batched' round and draw differently and key their own
+    nodes, with their revisions (``ppo.FUSED_REVISION``, ``batchppo.BATCHED_REVISION``). The
+    stack size is not in the key: a batched node does not depend on its stack."""
     ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items()
-           if k != "update" or v != "sb3"}
+           if (k != "update" or v != "sb3") and k != "stack"}
     if cfg.ppo.update == "fused":
         ppo["update"] = f"fused/{FUSED_REVISION}"
+    elif cfg.ppo.update == "batched":
+        ppo["update"] = f"batched/{BATCHED_REVISION}"
     return digest([float(center[0]), float(center[1])], sys,
                   {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT, REVISION)
 
@@ -171,14 +178,39 @@ def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
                 loss, seconds, PolicyController(actor.eval(), sys), V.eval(), int(fits))
 
 
-def _job(center: tuple[float, float], sys: SystemParams, cfg: NodeParams, seed: int,
-         folder: str) -> str:
-    """Synthesize one node into ``folder`` (runs in a worker)."""
-    import torch
+Files = dict[str, bytes]
+"""a node folder's files by name"""
+
+
+def _pack_job(centers: list[tuple[float, float]], sys: SystemParams, cfg: NodeParams,
+              seeds: list[int]) -> list[Files]:
+    """Synthesize a pack of nodes (runs in a worker) -> each node folder's files."""
+    import tempfile
     torch.set_num_threads(cfg.ppo.torch_threads)
-    node, model = synthesize_node(center, sys, cfg, seed)
-    save_node(node, model, Path(folder))
-    return folder
+    out = []
+    with tempfile.TemporaryDirectory(prefix="lyapgraph-pack-") as tmp:
+        for k, (node, model) in enumerate(synthesize_nodes(centers, sys, cfg, seeds)):
+            folder = Path(tmp) / str(k)
+            save_node(node, model, folder)
+            out.append({f.name: f.read_bytes() for f in sorted(folder.iterdir())})
+    return out
+
+
+def write_files(files: Files, folder: Path) -> None:
+    """Write a node folder received from a worker, atomically."""
+    with atomic_dir(Path(folder)) as tmp:
+        for name, data in files.items():
+            if Path(name).name != name or name.startswith("."):
+                raise StoreError(f"{folder}: a worker sent the file name {name!r}")
+            (tmp / name).write_bytes(data)
+
+
+def packs(todo: Sequence, workers: int, stack: int) -> list[list]:
+    """Split a round's syntheses into jobs: at least one per worker while there are enough,
+    none larger than ``stack``, sizes as equal as they can be, in order."""
+    n = max(min(workers, len(todo)), math.ceil(len(todo) / stack)) if todo else 0
+    bounds = np.linspace(0, len(todo), n + 1).round().astype(int)
+    return [list(todo[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
 class Synthesizer:
@@ -214,32 +246,55 @@ class Synthesizer:
         return nodes
 
     def _run(self, todo: list[tuple[float, float]]) -> None:
-        args = [(c, self.sys, self.cfg, node_seed(c, self.base_seed), str(self.folder(c)))
-                for c in todo]
         kind, workers = self.executor.kind, self.executor.workers
-        if kind == "serial" or (kind == "process" and (workers == 1 or len(todo) == 1)):
-            for a in args:
-                _job(*a)
+        stack = self.cfg.ppo.stack if self.cfg.ppo.update == "batched" else 1
+        jobs = [(p, self.sys, self.cfg, [node_seed(c, self.base_seed) for c in p])
+                for p in packs(todo, 1 if kind == "serial" else workers, stack)]
+
+        def store(pack: list, results: list[Files]) -> None:
+            for c, files in zip(pack, results):
+                write_files(files, self.folder(c))
+
+        if kind == "serial" or (kind == "process" and len(jobs) == 1):
+            for job in jobs:
+                store(job[0], _pack_job(*job))
         elif kind == "process":
             import concurrent.futures as cf
             import multiprocessing as mp
             if self._pool is None:
                 self._pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
-            for f in [self._pool.submit(_job, *a) for a in args]:
-                f.result()
+            futures = {self._pool.submit(_pack_job, *job): job[0] for job in jobs}
+            for f in cf.as_completed(futures):      # each pack is kept as soon as it is done
+                store(futures[f], f.result())
         else:
-            import ray
-            if not ray.is_initialized():
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                         runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(
-                             [str(Path(__file__).resolve().parents[1])])}})
-            remote = ray.remote(num_cpus=1)(_job)
-            ray.get([remote.remote(*a) for a in args])
+            ray = ray_session(self.executor)
+            remote = ray.remote(num_cpus=1, max_retries=self.executor.retries)(_pack_job)
+            refs = {remote.remote(*job): job[0] for job in jobs}
+            pending = list(refs)
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                store(refs[done[0]], ray.get(done[0]))
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
+
+
+def ray_session(executor: ExecutorParams):
+    """The ray module, connected: to the cluster at ``executor.address`` ('auto', an address
+    host:port or ray://host:port), or to a private local instance of ``workers`` CPUs when it
+    is empty. Workers import this package from the driver's source tree (PYTHONPATH), so a
+    cluster's machines need the same environment, not the same files."""
+    import ray
+    if not ray.is_initialized():
+        env = {"env_vars": {"PYTHONPATH": str(Path(__file__).resolve().parents[1])}}
+        if executor.address:
+            ray.init(address=executor.address, runtime_env=env, log_to_driver=False)
+        else:
+            ray.init(num_cpus=executor.workers, include_dashboard=False, log_to_driver=False,
+                     runtime_env=env)
+    return ray
 
 
 def synthesize_many(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
