@@ -19,7 +19,7 @@ $(VENV)/.installed: pyproject.toml requirements.lock
 lock: setup                 ## recompile requirements.lock from pyproject.toml (pip-tools)
 	$(PY) -m pip install -q "pip-tools==7.*"
 	$(VENV)/bin/pip-compile -q --generate-hashes --allow-unsafe --strip-extras \
-	  --extra pipeline --extra test --extra lab -o requirements.lock pyproject.toml
+	  --extra pipeline --extra test --extra lab --extra ray -o requirements.lock pyproject.toml
 	$(PY) scripts/lockdigest.py --write
 
 unit: setup                 ## fast tests, figure regression included (pytest-mpl)
@@ -63,4 +63,4 @@ readme: setup               ## the README's results block from docs/results.json
 	$(PY) scripts/readme.py
 
 bench: setup                ## reference SB3 setup vs ours, per stage (issue: fast synthesis)
-	$(PY) -m lyapgraph bench --center 0 0 4 4 --workers-nodes 4
+	$(PY) -m lyapgraph bench --center 0 0 4 4 --workers-nodes 4 --stack-nodes 8

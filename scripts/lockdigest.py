@@ -3,7 +3,7 @@
     python scripts/lockdigest.py [--write | --check]
 
 The digest is a sha256 of pyproject.toml's dependencies and of the extras the lock holds
-(pipeline, test, lab). `make lock` writes it into requirements.lock's header (--write); the
+(pipeline, test, lab, ray). `make lock` writes it into requirements.lock's header (--write); the
 test suite checks that it is still the pyproject's (--check): a changed dependency without a
 recompiled lock fails."""
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "requirements.lock"
-EXTRAS = ("pipeline", "test", "lab")
+EXTRAS = ("pipeline", "test", "lab", "ray")
 TAG = "# pyproject-digest: "
 
 

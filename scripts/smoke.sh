@@ -110,4 +110,13 @@ for f in fig_system fig_verify; do
 done
 rm -rf "$remote"
 [ $missing -eq 0 ] && echo "smoke: push, pull and repro reused the shared cache (0 nodes trained)"
+
+# a real Ray cluster on loopback (head and two worker nodes, one worker killed mid-build),
+# slower to start than the unit tests allow: run here, on every CI run
+if python -c "import ray" 2> /dev/null; then
+  (cd "$root" && python -m pytest -q -p no:cacheprovider -m cluster tests/test_cluster.py) ||
+    { echo "smoke: the loopback Ray cluster test failed"; missing=1; }
+else
+  echo "smoke: ray is not installed (make setup installs it)"; missing=1
+fi
 exit $missing

@@ -20,10 +20,12 @@ def test_reference_is_the_papers_setup(tiny):
 def test_bench_runs_every_setup(tmp_path, capsys):
     out = tmp_path / "b"
     assert main(["bench", "--params", str(TINY), "--center", "0.5", "0.5",
-                 "--ablation-steps", "1024", "--out", str(out)]) == 0
+                 "--ablation-steps", "1024", "--stack-nodes", "2", "--out", str(out)]) == 0
     res = json.loads((out / "bench.json").read_text())
     ab = {(r["update"], r["vec_env"]): r for r in res["ablation"]}
-    assert set(ab) == {(u, v) for u in ("sb3", "fused") for v in ("dummy", "numpy")}
+    stack = [k for k in ab if k[0].startswith("batched")]
+    assert len(stack) == 1 and ab[stack[0]]["steps_per_second"] > 0
+    assert set(ab) - set(stack) == {(u, v) for u in ("sb3", "fused") for v in ("dummy", "numpy")}
     assert ab["sb3", "dummy"]["same_policy_as_sb3"] is None
     assert ab["fused", "dummy"]["same_policy_as_sb3"] is False   # its own rounding
     assert all(r["deterministic_return"] < 0 for r in ab.values())
@@ -31,6 +33,10 @@ def test_bench_runs_every_setup(tmp_path, capsys):
     assert set(rows) == {"reference", "ours"}
     for r in rows.values():
         assert r["wall"] > 0 and r["ppo"] > 0 and 0 <= r["audit_pass"] <= 1
+    st = {r["update"]: r for r in res["stack"]}
+    assert set(st) == {"fused", "batched"} and all(r["nodes"] == 2 for r in st.values())
+    assert all(not r["audit_pass_min"] < 0 and not r["audit_pass_min"] > 1   # or NaN: no ball
+               and r["wall_per_node"] > 0 for r in st.values())
     md = (out / "bench.md").read_text()
-    assert "ratio b/a" in md and "bit-identical" in md
+    assert "ratio b/a" in md and "bit-identical" in md and "x fused" in md
     assert "ratio b/a" in capsys.readouterr().out

@@ -15,6 +15,7 @@ converge), so speed is never bought with quality unseen.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -111,20 +112,100 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
         rows.append({"update": update, "vec_env": vec_env, "seconds": wall,
                      "steps_per_second": timesteps / wall, "same_policy_as_sb3": same,
                      "deterministic_return": ret})
+    # the batched trainer: this center and stack - 1 others in one stack, the same budget each
+    from .batchppo import train_policies
+    from .ppo import PolicyController, actor_from_model
+    K = cfg.ppo.stack
+    others = stack_centers(K, sys.bound)[1:]
+    conf = dataclasses.replace(cfg.ppo, update="batched", early_stop=False,
+                               total_timesteps=timesteps)
+    t0 = time.perf_counter()
+    models, _, _ = train_policies([target] + others, [seed] + [seed + 1 + k for k in
+                                                             range(len(others))],
+                                  sys, cfg.env, conf)
+    wall = time.perf_counter() - t0
+    policy = PolicyController(actor_from_model(models[0], cfg.ppo.pi_arch, cfg.ppo.activation),
+                              sys)
+    rows.append({"update": f"batched x{K}", "vec_env": "numpy", "seconds": wall / K,
+                 "steps_per_second": K * timesteps / wall, "same_policy_as_sb3": False,
+                 "deterministic_return": float(rollout_return(policy, starts, target, sys,
+                                                              cfg.env).mean())})
     return rows
 
 
 def ablation_table(rows: list[dict[str, Any]]) -> str:
     base = rows[0]["seconds"]
-    lines = ["| update | vec_env | PPO s | steps/s | speed-up | det. return | policy "
+    lines = ["| update | vec_env | PPO s (a node) | steps/s | speed-up | det. return | policy "
              "bit-identical to update=sb3 |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         same = {True: "yes", False: "no", None: "(reference)"}[r["same_policy_as_sb3"]]
-        if r["update"] == "fused":
+        if r["update"] == "fused" or r["update"].startswith("batched"):
             same += " (own rounding, by design)"
         lines.append(f"| {r['update']} | {r['vec_env']} | {r['seconds']:.1f} | "
                      f"{r['steps_per_second']:.0f} | x{base / r['seconds']:.2f} | "
                      f"{r['deterministic_return']:.2f} | {same} |")
+    return "\n".join(lines)
+
+
+def stack_centers(n: int, bound: float) -> list[tuple[float, float]]:
+    """n fixed centers spread over the box (a ring and its center), for the stack bench."""
+    if n == 1:
+        return [(0.0, 0.0)]
+    return [(0.0, 0.0)] + [(round(0.6 * bound * math.cos(2 * math.pi * k / (n - 1)), 3),
+                             round(0.6 * bound * math.sin(2 * math.pi * k / (n - 1)), 3))
+                            for k in range(n - 1)]
+
+
+def _nan_stat(fn: Any, xs: Sequence[float]) -> float:
+    x = np.asarray(xs, dtype=np.float64)
+    return float(fn(x)) if np.isfinite(x).any() else float("nan")
+
+
+def stack_compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+                  base_seed: int, audit: AuditParams) -> list[dict[str, Any]]:
+    """Whole node syntheses on one core, ``update: fused`` one node at a time against
+    ``update: batched`` with all centers in one stack, in the same run: wall seconds per
+    node, and the quality of each (the mean deterministic return, eta and audit pass over
+    the centers, and the least audit pass)."""
+    from .node import synthesize_nodes
+    seeds = [node_seed(c, base_seed) for c in centers]
+    rows = []
+    for update in ("fused", "batched"):
+        conf = dataclasses.replace(cfg, ppo=dataclasses.replace(
+            cfg.ppo, update=update, stack=max(len(centers), 1)))
+        t0 = time.perf_counter()
+        nodes = [n for n, _ in synthesize_nodes(centers, sys, conf, seeds)]
+        wall = time.perf_counter() - t0
+        q = [_quality(n, sys, audit) for n in nodes]
+        rows.append({"update": update, "nodes": len(nodes), "wall": wall,
+                     "wall_per_node": wall / len(nodes),
+                     "ppo_per_node": float(np.mean([n.seconds["ppo"] for n in nodes])),
+                     "timesteps_mean": float(np.mean([x["timesteps"] for x in q])),
+                     "deterministic_return_mean": float(np.mean(
+                         [x["deterministic_return"] for x in q])),
+                     "eta_mean": float(np.mean([x["eta"] for x in q])),
+                     # over the nodes with a ball to audit (an eta of 0 has none)
+                     "audit_pass_mean": _nan_stat(np.nanmean, [x["audit_pass"] for x in q]),
+                     "audit_pass_min": _nan_stat(np.nanmin, [x["audit_pass"] for x in q]),
+                     "accepted": int(sum(n.accepted for n in nodes))})
+    return rows
+
+
+def stack_table(rows: list[dict[str, Any]], reference_per_node: float | None) -> str:
+    base = rows[0]["wall_per_node"]
+    ref = " | x reference" if reference_per_node else ""
+    lines = [f"| update | nodes | wall s | s per node | PPO s per node | steps (mean) | det. "
+             f"return (mean) | eta (mean) | audit pass (mean / min) | accepted | x fused{ref} |",
+             "|" + "---|" * (11 + bool(reference_per_node))]
+    for r in rows:
+        x_ref = (f" | x{reference_per_node / r['wall_per_node']:.1f}"
+                 if reference_per_node else "")
+        lines.append(f"| {r['update']} | {r['nodes']} | {r['wall']:.1f} | "
+                     f"{r['wall_per_node']:.2f} | {r['ppo_per_node']:.2f} | "
+                     f"{r['timesteps_mean']:.0f} | {r['deterministic_return_mean']:.2f} | "
+                     f"{r['eta_mean']:.2f} | {r['audit_pass_mean']:.3f} / "
+                     f"{r['audit_pass_min']:.3f} | {r['accepted']} | "
+                     f"x{base / r['wall_per_node']:.2f}{x_ref} |")
     return "\n".join(lines)
 
 
@@ -168,7 +249,8 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-BENCH_KEYS = frozenset({"ablation", "rows", "workers_seconds", "workers_same_nodes"})
+BENCH_KEYS = frozenset({"ablation", "rows", "stack", "workers_seconds",
+                        "workers_same_nodes"})
 
 
 def check_outputs(folder: Path) -> None:
@@ -186,9 +268,11 @@ def check_outputs(folder: Path) -> None:
 
 
 def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, compare_setups: bool,
-        workers_nodes: int, echo: Any = None) -> tuple[dict[str, Any], str]:
+        workers_nodes: int, echo: Any = None, stack_nodes: int = 0
+        ) -> tuple[dict[str, Any], str]:
     """The whole benchmark: the PPO switches at the first center (``ablation_steps`` > 0),
-    reference vs ours at every center, and ``workers_nodes`` nodes on 1 and 2 workers.
+    reference vs ours at every center, ``stack_nodes`` nodes fused one at a time against one
+    batched stack, and ``workers_nodes`` nodes on 1 and 2 workers.
     -> (JSON-ready results, the markdown text); ``echo(text)`` sees each part as it is done."""
     result: dict[str, Any] = {}
     text = ""
@@ -204,6 +288,19 @@ def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, comp
         rows = compare(centers, p.system, p.node, p.seed, p.audit)
         text += "Node synthesis, reference (a) vs ours (b):\n\n" + table(rows)
         result["rows"] = rows
+        if echo:
+            echo(text)
+    if stack_nodes:
+        sc = stack_centers(stack_nodes, p.system.bound)
+        st = stack_compare(sc, p.system, p.node, p.seed + 2, p.audit)
+        result["stack"] = st
+        refs = [r["wall"] for r in result.get("rows", []) if r["setup"] == "reference"]
+        text += (f"\n\nWhole syntheses on one core, {stack_nodes} nodes, fused one at a time "
+                 f"vs one batched stack (x reference: the reference rows' mean wall per node "
+                 f"over ours):\n\n"
+                 + stack_table(st, float(np.mean(refs)) if refs else None))
+        if echo:
+            echo(text)
     if workers_nodes:
         extra = [(-3.0 + 1.5 * k, -1.0) for k in range(workers_nodes)]
         sp, same = workers_speedup(extra, p.system, p.node, p.seed + 1)

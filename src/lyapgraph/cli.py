@@ -214,7 +214,7 @@ def cmd_bench(a: argparse.Namespace) -> int:
         check_point_free(c, p.system.bound, (), f"--center[{i}]")
     bench.check_outputs(Path(a.out))
     result, text = bench.run(p, centers, a.ablation_steps, a.compare, a.workers_nodes,
-                             echo=lambda t: print(t, flush=True))
+                             echo=lambda t: print(t, flush=True), stack_nodes=a.stack_nodes)
     print(text)
     out = Path(a.out)
     write_json(out / "bench.json", result)
@@ -325,6 +325,9 @@ def parser() -> argparse.ArgumentParser:
                     help="skip the reference-vs-ours synthesis (the long part)")
     be.add_argument("--workers-nodes", type=_count(64), default=0,
                     help="also time this many nodes with 1 and with 2 workers")
+    be.add_argument("--stack-nodes", type=_count(256), default=0,
+                    help="also time this many whole syntheses, fused one at a time against "
+                         "one batched stack, on one core")
     be.add_argument("--out", default="benchmarks", help="folder for bench.json / bench.md")
     be.set_defaults(func=cmd_bench)
 

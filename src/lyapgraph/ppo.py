@@ -98,7 +98,11 @@ def eval_starts(target: np.ndarray, env: EnvParams, cfg: PPOParams, seed: int) -
 def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
                  seed: int, progress: Callable[[int, float], None] | None = None
                  ) -> tuple["PPO", PolicyController, TrainingCurve]:
-    """Train a PPO policy that stabilizes ``target``; deterministic for a given seed."""
+    """Train a PPO policy that stabilizes ``target``; deterministic for a given seed.
+    ``update: batched`` trains through :func:`lyapgraph.batchppo.train_policies` (called by
+    :func:`lyapgraph.node.synthesize_nodes`), not here."""
+    if cfg.update == "batched":
+        raise ValueError("update 'batched' trains with lyapgraph.batchppo.train_policies")
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
