@@ -1,7 +1,8 @@
 """The batched trainer's stack size: where one core's time goes, and what a stack buys.
 
     python benchmarks/stack.py update [--sizes 1 2 3 4 6 8 16] [--json FILE]
-    python benchmarks/stack.py nodes  [--build data/tpc] [--n 8] [--sizes 2 4 8] [--json FILE]
+    python benchmarks/stack.py nodes  [--build data/tpc] [--n 8] [--sizes 2 4 8] [--strict]
+                                      [--json FILE]
 
 ``update``: one PPO minibatch step (the hand-written gradient, the clip and Adam) of a stack
 of K members with the default networks and minibatch, timed alone on one thread: ms per call
@@ -10,7 +11,8 @@ matrices) and the step's arithmetic (2 x 3 x 2 multiply-adds per weight and samp
 nets), which give the floor a perfectly efficient step would reach.
 
 ``nodes``: the PPO training of the first ``n`` nodes of a stored build (their centers and
-seeds, default params, saturation stop), on one core: ``update: fused`` one node after
+seeds, default params, saturation stop; ``--strict``: the paper's full budget instead), on
+one core: ``update: fused`` one node after
 another, and ``update: batched`` in stacks of each size, in the same run; wall seconds and
 PPO steps per second.
 """
@@ -75,12 +77,12 @@ def update(p, sizes: list[int]) -> dict:
     return {"rows": rows, "gemm_gflops": peak, "flop_per_member_step": flop}
 
 
-def nodes(p, build: Path, n: int, sizes: list[int]) -> dict:
+def nodes(p, build: Path, n: int, sizes: list[int], strict: bool = False) -> dict:
     metas = [json.loads(Path(f).read_text())
              for f in sorted(glob.glob(str(build / "nodes" / "*" / "node.json")))[:n]]
     centers, seeds = [m["center"] for m in metas], [m["seed"] for m in metas]
-    cfg = p.node.ppo
-    out: dict = {"centers": centers, "batched": {}}
+    cfg = dataclasses.replace(p.node.ppo, early_stop=False) if strict else p.node.ppo
+    out: dict = {"centers": centers, "strict": strict, "batched": {}}
     for K in sizes:
         t0, steps = time.perf_counter(), 0
         for i in range(0, len(centers), K):
@@ -110,13 +112,14 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=None)
     ap.add_argument("--build", default=str(paths.data("tpc")))
     ap.add_argument("--n", type=int, default=8)
+    ap.add_argument("--strict", action="store_true", help="nodes: the paper's 1e6 steps")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     p = read_params(a.params)
     if a.what == "update":
         res = update(p, a.sizes or [1, 2, 3, 4, 6, 8, 16])
     else:
-        res = nodes(p, Path(a.build), a.n, a.sizes or [2, 4, 8])
+        res = nodes(p, Path(a.build), a.n, a.sizes or [2, 4, 8], a.strict)
     res = {"what": a.what, "date": time.strftime("%Y-%m-%d"), **res}
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1) + "\n")
