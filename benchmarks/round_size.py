@@ -1,7 +1,8 @@
 """Round size: node counts, wasted syntheses and build time against the planner's round size.
 
     python benchmarks/round_size.py [--scenarios tpc gpc] [--sizes 2 4 8 16]
-                                    [--baseline] [--cache data/rounds] [--json FILE]
+                                    [--baseline] [--workers N] [--strict]
+                                    [--cache data/rounds] [--json FILE]
 
 Each (scenario, round size) is a build with the default params except planner.tree_batch and
 graph_batch, from an empty node cache of its own (so every wall time is a cold build's), on
@@ -9,7 +10,9 @@ the default executor. ``--baseline`` adds the previous default beside them: ``up
 (one node per process) with rounds of 2. Per build: accepted nodes, syntheses, wasted
 syntheses (synthesized but not in the graph: rejected, or dropped when a tree reached its
 start mid-round), path nodes, rounds, coverage, wall seconds and wall seconds per accepted
-node. The JSON keeps every row; the table goes to stdout.
+node. ``--workers`` overrides executor.workers (how a build scales); ``--strict`` runs the
+paper-strict profile (1e6 PPO steps a node, one Lyapunov fit). The JSON keeps every row; the
+table goes to stdout.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ def row(p, scenario: str, size: int, cache: Path, label: str) -> dict:
     wall = time.perf_counter() - t0
     m = b.metrics
     return {"scenario": scenario, "setup": label, "round_size": size,
+            "strict": not q.node.ppo.early_stop,
             "update": q.node.ppo.update, "workers": q.executor.workers,
             "nodes": m["nodes"], "synthesized": m["synthesized"],
             "wasted": m["synthesized"] - m["nodes"], "rejected": m["rejected"],
@@ -52,9 +56,17 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 8, 16])
     ap.add_argument("--baseline", action="store_true")
     ap.add_argument("--cache", default=str(paths.data("rounds")))
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--strict", action="store_true")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     p = read_params(a.params)
+    if a.workers:
+        p = dataclasses.replace(p, executor=dataclasses.replace(p.executor, workers=a.workers))
+    if a.strict:
+        p = dataclasses.replace(p, node=dataclasses.replace(
+            p.node, ppo=dataclasses.replace(p.node.ppo, early_stop=False),
+            lyapunov=dataclasses.replace(p.node.lyapunov, restarts=0)))
     rows = []
     fused = dataclasses.replace(p, node=dataclasses.replace(
         p.node, ppo=dataclasses.replace(p.node.ppo, update="fused")))
