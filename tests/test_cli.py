@@ -47,6 +47,8 @@ BAD_PARAMS = [
     ("system.dt", -0.1, "system.dt: must be > 0, got -0.1"),
     ("planner.max_nodes", 0, "planner.max_nodes: must be >= 1"),
     ("node.ppo.vf_arch", [16], "node.ppo.vf_arch: update 'fused' runs both nets as one stack"),
+    ("planner.round_stall", 10 ** 6, "planner.round_stall: must be <= stall_samples"),
+    ("executor.retries", -1, "executor.retries: must be >= 0"),
     ("scenarios.tpc_obstacle.obstacles", [{"center": [2.5, 0], "radius": 0.3,
                                            "clearance": 0.6}],
      "clearance: the paper requires alpha > eta_ub/2 + r_obs"),
@@ -64,6 +66,15 @@ def test_bad_params_name_the_key(tmp_path, tiny_dict, capsys, key, value, messag
     assert err.startswith("lyapgraph: error: ") and message in err
     assert "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_batched_needs_whole_vector_widths(tmp_path, tiny_dict, capsys):
+    def edit(d):
+        d["node"]["ppo"].update(update="batched", pi_arch=[12, 8], vf_arch=[12, 8])
+    p = write_params(tmp_path, tiny_dict, edit)
+    assert run("node", "--center", 0, 0, "--out", tmp_path / "out", "--params", p) == 2
+    assert "node.ppo.pi_arch: update 'batched' needs hidden widths that are multiples of 8" \
+        in capsys.readouterr().err
 
 
 def test_missing_and_malformed_params_files(tmp_path, capsys):

@@ -52,7 +52,8 @@ def test_batched_pool_equals_serial(tiny, tmp_path):
         tiny.node.ppo, update="batched", stack=4, total_timesteps=4 * 2048))
     centers = CENTERS + [(0.5, -1.5)]
     runs = []
-    for name, ex in (("serial", ExecutorParams("serial", 1)), ("pool", ExecutorParams("process", 2))):
+    for name, ex in (("serial", ExecutorParams("serial", 1)),
+                     ("pool", ExecutorParams("process", 2))):
         s = Synthesizer(tiny.system, cfg, tiny.seed, tmp_path / name, ex)
         try:
             s(centers)

@@ -289,25 +289,30 @@ def _reset(member: Member, i: int, env: EnvParams) -> np.ndarray:
 
 def train_policies(targets: Sequence[Sequence[float]], seeds: Sequence[int],
                    sys: SystemParams, env: EnvParams, cfg: PPOParams,
-                   progress: Callable[[int, int], None] | None = None
+                   progress: Callable[[int, int], None] | None = None,
+                   on_rollout: Callable[[int, list[float]], None] | None = None
                    ) -> tuple[list, list[TrainingCurve], list[int]]:
     """Train one PPO policy per target, all in one stack; deterministic for the seeds, and a
     member's result independent of the others. -> (SB3 models holding the trained policies,
     training curves, rollouts each member was trained on). ``progress(done, total)``
-    counts members finished."""
+    counts members finished; ``on_rollout(timesteps, rewards)`` follows every rollout (the
+    mean episode reward of each member still training)."""
+    if not len(targets):
+        return [], [], []
     torch.set_num_threads(cfg.torch_threads)
     with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
-        return _train(targets, seeds, sys, env, cfg, progress)
+        return _train(targets, seeds, sys, env, cfg, progress, on_rollout)
 
 
-def _train(targets, seeds, sys, env, cfg, progress):
+def _train(targets, seeds, sys, env, cfg, progress, on_rollout):
     n, T = cfg.n_envs, cfg.n_steps
     members = []
     for tgt, seed in zip(targets, seeds):
         tgt = np.asarray(tgt, dtype=np.float64)
         model = member_model(tgt, sys, env, cfg, seed)
         ss = np.random.SeedSequence(seed, spawn_key=(NOISE_STREAM,))
-        members.append(Member(tgt, int(seed), model,
+        seed = int(seed)
+        members.append(Member(tgt, seed, model,
                               [seeding.np_random(seed + i)[0] for i in range(n)],
                               np.random.Generator(np.random.PCG64(ss)),
                               eval_starts(tgt, env, cfg, seed)))
@@ -352,8 +357,8 @@ def _train(targets, seeds, sys, env, cfg, progress):
         targets_k = np.repeat(np.stack([m.target for m in active]), n, 0)
         noise = np.stack([m.rng.standard_normal((T, n, 2), dtype=np.float32) for m in active],
                          1)                                           # (T, K, n, 2)
-        std = np.exp(stack.log_std.numpy())[:, None, :2]
-        lp_const = (stack.log_std.numpy().sum(1) + 2 * LOG_SQRT_2PI).astype(np.float32)
+        std = np.exp(stack.log_std.numpy())[:, None, :stack.d]
+        lp_const = (stack.log_std.numpy().sum(1) + stack.d * LOG_SQRT_2PI).astype(np.float32)
         obs_b = np.empty((T, K, n, 2), np.float32)
         act_b = np.empty((T, K, n, 2), np.float32)
         rew_b = np.empty((T, K, n), np.float32)
@@ -400,6 +405,8 @@ def _train(targets, seeds, sys, env, cfg, progress):
             m.t.append(timesteps)
             m.r.append(float(np.mean(episodes[k])) if episodes[k] else float("nan"))
             m.rollouts += 1
+        if on_rollout is not None:
+            on_rollout(timesteps, [m.r[-1] for m in active])
         # (T, K, n, c) -> (K, n * T, c) in SB3's env-major flattening
         table = np.concatenate([obs_b, act_b, adv[..., None], ret[..., None],
                                 logp[..., None]], -1)

@@ -27,7 +27,7 @@ import torch
 from .audit import audit_node
 from .lyapunov import LyapunovNet, Step, lyapunov_risk
 from .node import node_seed, synthesize_node
-from .params import (AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
+from .params import (MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
                      SystemParams)
 from .store import check_output, peek_json
 
@@ -120,9 +120,8 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
     conf = dataclasses.replace(cfg.ppo, update="batched", early_stop=False,
                                total_timesteps=timesteps)
     t0 = time.perf_counter()
-    models, _, _ = train_policies([target] + others, [seed] + [seed + 1 + k for k in
-                                                             range(len(others))],
-                                  sys, cfg.env, conf)
+    seeds = [seed] + [(seed + 1 + k) % (MAX_SEED + 1) for k in range(len(others))]
+    models, _, _ = train_policies([target] + others, seeds, sys, cfg.env, conf)
     wall = time.perf_counter() - t0
     policy = PolicyController(actor_from_model(models[0], cfg.ppo.pi_arch, cfg.ppo.activation),
                               sys)

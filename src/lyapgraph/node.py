@@ -89,7 +89,9 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
     ``progress(timesteps, reward)`` follows PPO; ``fit_step`` replaces the Lyapunov fit's
     optimizer step (:func:`lyapgraph.lyapunov.fit_lyapunov`)."""
     if cfg.ppo.update == "batched":
-        ((node, model),) = synthesize_nodes([center], sys, cfg, [seed], fit_step=fit_step)
+        ((node, model),) = synthesize_nodes(
+            [center], sys, cfg, [seed], fit_step=fit_step,
+            on_rollout=None if progress is None else lambda t, r: progress(t, r[0]))
         return node, model
     c = np.asarray(center, dtype=np.float64)
     t0 = time.perf_counter()
@@ -100,12 +102,15 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
 
 def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
                      seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
-                     fit_step: StepFactory | None = None) -> list[tuple[Node, Any]]:
-    """Algorithm 1 for several centers: with ``ppo.update: batched`` their policies train as
-    one stack (:mod:`lyapgraph.batchppo`; each node equals its synthesis alone), otherwise one
-    after another. A batched node's PPO seconds are its share of the stack's wall time (the
-    stack's seconds times its share of the member-rollouts trained). ``progress(done,
-    total)`` counts policies trained."""
+                     fit_step: StepFactory | None = None,
+                     on_rollout: Callable[[int, list[float]], None] | None = None
+                     ) -> list[tuple[Node, Any]]:
+    """Algorithm 1 for several centers: with ``ppo.update: batched`` their policies train in
+    stacks of up to ``ppo.stack`` (:mod:`lyapgraph.batchppo`; each node equals its synthesis
+    alone), otherwise one after another. A batched node's PPO seconds are its share of its
+    stack's wall time (the stack's seconds times its share of the member-rollouts trained).
+    ``progress(done, total)`` counts policies trained; ``on_rollout(timesteps, rewards)``
+    follows a stack's rollouts (the mean episode reward of each member still training)."""
     if cfg.ppo.update != "batched":
         out = []
         for k, (c, s) in enumerate(zip(centers, seeds)):
@@ -113,10 +118,27 @@ def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg:
             if progress is not None:
                 progress(k + 1, len(centers))
         return out
+    out: list[tuple[Node, Any]] = []
+    for lo in range(0, len(centers), cfg.ppo.stack):
+        part = slice(lo, lo + cfg.ppo.stack)
+        done = len(out)
+        out += _synthesize_stack(
+            centers[part], sys, cfg, seeds[part], fit_step, on_rollout,
+            None if progress is None else lambda k, n: progress(done + k, len(centers)))
+    return out
+
+
+def _synthesize_stack(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+                      seeds: Sequence[int], fit_step: StepFactory | None,
+                      on_rollout: Callable[[int, list[float]], None] | None,
+                      progress: Callable[[int, int], None] | None) -> list[tuple[Node, Any]]:
+    """One stack's PPO (:func:`lyapgraph.batchppo.train_policies`), then each node's
+    certificate."""
     from .batchppo import train_policies
     from .ppo import PolicyController, actor_from_model
     t0 = time.perf_counter()
-    models, curves, rollouts = train_policies(centers, seeds, sys, cfg.env, cfg.ppo, progress)
+    models, curves, rollouts = train_policies(centers, seeds, sys, cfg.env, cfg.ppo, progress,
+                                              on_rollout)
     wall = time.perf_counter() - t0
     total = max(sum(rollouts), 1)
     out = []

@@ -500,6 +500,11 @@ def _check_paper_constraints(p: Params) -> None:
                           f"({roa.eta_ub}) so every checked state is in the training disc")
     if lyap.exclude_radius >= roa.eta_lb:
         raise ParamsError("node.lyapunov.exclude_radius: must be < node.roa.eta_lb")
+    if ppo.update == "batched" and any(w % 8 for w in ppo.pi_arch):
+        raise ParamsError(f"node.ppo.pi_arch: update 'batched' needs hidden widths that are "
+                          f"multiples of 8 (each member's block of a tensor then fills whole "
+                          f"SIMD vectors, which keeps a member independent of its stack); got "
+                          f"{list(ppo.pi_arch)}")
     if p.planner.round_stall > p.planner.stall_samples:
         raise ParamsError(f"planner.round_stall: must be <= stall_samples "
                           f"({p.planner.stall_samples}), or a full round would stop the graph")
@@ -507,9 +512,9 @@ def _check_paper_constraints(p: Params) -> None:
         raise ParamsError(f"node.ppo.batch_size: must be <= n_steps * n_envs "
                           f"({ppo.n_steps * ppo.n_envs})")
     if ppo.update in ("fused", "batched") and ppo.pi_arch != ppo.vf_arch:
-        raise ParamsError(f"node.ppo.vf_arch: update '{ppo.update}' runs both nets as one stack and "
-                          f"needs vf_arch == pi_arch ({list(ppo.pi_arch)}); use update 'sb3' "
-                          f"for different widths")
+        raise ParamsError(f"node.ppo.vf_arch: update '{ppo.update}' runs both nets as one stack "
+                          f"and needs vf_arch == pi_arch ({list(ppo.pi_arch)}); use update "
+                          f"'sb3' for different widths")
     for s in p.scenarios.values():
         for i, ob in enumerate(s.obstacles):
             need = roa.eta_ub / 2 + ob.radius

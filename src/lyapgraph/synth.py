@@ -252,28 +252,47 @@ class Synthesizer:
                 for p in packs(todo, 1 if kind == "serial" else workers, stack)]
 
         def store(pack: list, results: list[Files]) -> None:
+            if len(results) != len(pack):
+                raise StoreError(f"a worker returned {len(results)} node folders for a pack "
+                                 f"of {len(pack)}")
             for c, files in zip(pack, results):
                 write_files(files, self.folder(c))
 
         if kind == "serial" or (kind == "process" and len(jobs) == 1):
             for job in jobs:
                 store(job[0], _pack_job(*job))
-        elif kind == "process":
+            return
+        # Every pack is kept as soon as it is done; a failed pack does not discard the others
+        # (they finish and are stored), and the first failure is raised once all are in.
+        failure: BaseException | None = None
+        if kind == "process":
             import concurrent.futures as cf
             import multiprocessing as mp
+            from concurrent.futures.process import BrokenProcessPool
             if self._pool is None:
                 self._pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
             futures = {self._pool.submit(_pack_job, *job): job[0] for job in jobs}
-            for f in cf.as_completed(futures):      # each pack is kept as soon as it is done
-                store(futures[f], f.result())
+            for f in cf.as_completed(futures):
+                try:
+                    store(futures[f], f.result())
+                except BaseException as err:            # noqa: BLE001 (re-raised below)
+                    failure = failure or err
+            if isinstance(failure, BrokenProcessPool):   # a dead worker: a fresh pool next
+                self.close()
         else:
             ray = ray_session(self.executor)
-            remote = ray.remote(num_cpus=1, max_retries=self.executor.retries)(_pack_job)
+            remote = ray.remote(num_cpus=self.cfg.ppo.torch_threads,
+                                max_retries=self.executor.retries)(_pack_job)
             refs = {remote.remote(*job): job[0] for job in jobs}
             pending = list(refs)
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
-                store(refs[done[0]], ray.get(done[0]))
+                try:
+                    store(refs[done[0]], ray.get(done[0]))
+                except Exception as err:                # noqa: BLE001 (re-raised below)
+                    failure = failure or err
+        if failure is not None:
+            raise failure
 
     def close(self) -> None:
         if self._pool is not None:
@@ -284,11 +303,13 @@ class Synthesizer:
 def ray_session(executor: ExecutorParams):
     """The ray module, connected: to the cluster at ``executor.address`` ('auto', an address
     host:port or ray://host:port), or to a private local instance of ``workers`` CPUs when it
-    is empty. Workers import this package from the driver's source tree (PYTHONPATH), so a
-    cluster's machines need the same environment, not the same files."""
+    is empty (a session already open is used as it is). The driver's own ``lyapgraph``
+    package travels to the workers with the job (Ray's ``py_modules``), so every worker runs
+    the driver's code, whatever its machine has installed; the machines need the same
+    dependencies (``make setup``), not the same files."""
     import ray
     if not ray.is_initialized():
-        env = {"env_vars": {"PYTHONPATH": str(Path(__file__).resolve().parents[1])}}
+        env = {"py_modules": [str(Path(__file__).resolve().parent)]}
         if executor.address:
             ray.init(address=executor.address, runtime_env=env, log_to_driver=False)
         else:
