@@ -38,11 +38,13 @@ def row(p, scenario: str, size: int, cache: Path, label: str) -> dict:
     b = build(q, scenario, cache, on_round=lambda g: rounds.append(len(g.nodes)))
     wall = time.perf_counter() - t0
     m = b.metrics
+    # every synthesis of this build (the cache started empty): the graph's goal nodes too
+    synthesized = b.graph.info["computed_nodes"]
     return {"scenario": scenario, "setup": label, "round_size": size,
             "strict": not q.node.ppo.early_stop,
             "update": q.node.ppo.update, "workers": q.executor.workers,
-            "nodes": m["nodes"], "synthesized": m["synthesized"],
-            "wasted": m["synthesized"] - m["nodes"], "rejected": m["rejected"],
+            "nodes": m["nodes"], "synthesized": synthesized,
+            "wasted": synthesized - m["nodes"], "rejected": m["rejected"],
             "path_nodes": max(x["path_nodes"] for x in m["queries"]),
             "all_reached": m["all_reached"], "rounds": len(rounds),
             "coverage": m["coverage"], "wall_s": wall,
