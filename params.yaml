@@ -37,7 +37,7 @@ node:
     vec_env: numpy      # ours: all 8 envs in one numpy step ('dummy' = SB3 reference)
     update: batched     # ours: many nodes' PPO as one stack per process ('fused' = one node's
                         # update written out, 'sb3' = SB3's own)
-    stack: 16           # ours: 'batched' trains at most this many nodes at once in a process
+    stack: 8            # ours: 'batched' trains at most this many nodes at once in a process
     torch_threads: 1    # ours: one thread per process (tiny matrices; benchmarks/README.md)
     early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
     eval_starts: 64
@@ -73,8 +73,8 @@ planner:
   rho: 1.1              # ours, inside the paper's eta_ub/2 < rho < eta_lb
   max_samples: 20000    # K
   max_nodes: 80
-  tree_batch: 8         # ours: candidates per round (benchmarks/README.md, "Round size")
-  graph_batch: 16
+  tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
+  graph_batch: 4
   round_stall: 500      # a round closes after this many fruitless draws in a row
   coverage_grid: 101
   stall_samples: 5000
