@@ -244,3 +244,24 @@ def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
     n = len(cut.nodes)
     assert len(g.nodes) > n
     np.testing.assert_array_equal(g.centers[:n], cut.centers)
+
+
+def test_a_round_closes_when_its_region_is_full(make_node, tiny):
+    """A round of 50 around one node of radius 1.8 (rho 1.1): few candidates fit, and the round
+    closes after round_stall fruitless draws instead of spending the draw budget."""
+    from lyapgraph.planner import CandidateStream
+    planner = dataclasses.replace(tiny.planner, rho=1.1, tree_batch=50, round_stall=200,
+                                  max_samples=50000, max_nodes=100)
+    g = graph_of([make_node([0, 0], radius=1.8)], "tree", parents=[None])
+    stream = CandidateStream(np.random.default_rng(0), planner)
+    got = stream.round(g, need_rk=True, stop_on_stall=False)
+    assert 1 <= len(got) < 12          # the ball's area holds no more points rho apart
+    assert stream.stall == 200 and stream.draws < 5000
+    pts = np.array(got)
+    assert np.all(np.linalg.norm(pts, axis=1) < 1.8)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + 10 * np.eye(len(pts))
+    assert d.min() >= 1.1 and np.all(np.linalg.norm(pts, axis=1) >= 1.1)
+    # the next round starts afresh: its first valid draw resets the count
+    g2 = graph_of([make_node([0, 0], radius=1.8), make_node([3.0, 0], radius=1.8)], "tree",
+                  parents=[None, 0])
+    assert stream.round(g2, need_rk=True, stop_on_stall=False)
