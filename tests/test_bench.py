@@ -5,7 +5,6 @@ import json
 from lyapgraph.bench import reference_config
 from lyapgraph.cli import main
 
-from conftest import TINY
 
 
 def test_reference_is_the_papers_setup(tiny):
@@ -17,9 +16,14 @@ def test_reference_is_the_papers_setup(tiny):
     assert ref.lyapunov.hidden == tiny.node.lyapunov.hidden and ref.roa == tiny.node.roa
 
 
-def test_bench_runs_every_setup(tmp_path, capsys):
+def test_bench_runs_every_setup(tmp_path, capsys, tiny_dict):
+    import yaml
+    d = {**tiny_dict, "node": {**tiny_dict["node"], "ppo": {**tiny_dict["node"]["ppo"],
+                                                           "update": "batched", "stack": 2}}}
+    params = tmp_path / "params.yaml"          # the default update, as params.yaml has it
+    params.write_text(yaml.safe_dump(d))
     out = tmp_path / "b"
-    assert main(["bench", "--params", str(TINY), "--center", "0.5", "0.5",
+    assert main(["bench", "--params", str(params), "--center", "0.5", "0.5",
                  "--ablation-steps", "1024", "--stack-nodes", "2", "--out", str(out)]) == 0
     res = json.loads((out / "bench.json").read_text())
     ab = {(r["update"], r["vec_env"]): r for r in res["ablation"]}

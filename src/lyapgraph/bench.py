@@ -92,7 +92,7 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
     from .ppo import eval_starts, rollout_return, train_policy
     target = np.asarray(center, dtype=np.float64)
     starts = eval_starts(target, cfg.env, cfg.ppo, seed)   # the ones training scores on
-    warm = dataclasses.replace(cfg.ppo, early_stop=False,
+    warm = dataclasses.replace(cfg.ppo, update="fused", early_stop=False,
                                total_timesteps=cfg.ppo.n_steps * cfg.ppo.n_envs)
     train_policy(center, sys, cfg.env, warm, seed)     # imports and first-call costs
     rows = []
