@@ -38,9 +38,8 @@ from threadpoolctl import threadpool_limits
 
 from . import system
 from .envs import NodeVecEnv, control_from_action, reward
-from .nets import ACTIVATIONS
 from .params import EnvParams, PPOParams, SystemParams
-from .ppo import TrainingCurve, eval_starts
+from .ppo import TrainingCurve, eval_starts, ppo_kwargs
 
 BATCHED_REVISION = 1   # part of a batched node's cache key: bump when this module's arithmetic
                        # or draws change
@@ -66,12 +65,7 @@ def member_model(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     policy receives the trained weights (so ``policy.zip`` is plain SB3)."""
     from stable_baselines3 import PPO
     venv = NodeVecEnv(np.asarray(target, dtype=np.float64), sys, env, cfg.n_envs)
-    return PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
-               batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
-               gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
-               vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",
-               policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_arch), vf=list(cfg.vf_arch)),
-                                  activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
+    return PPO("MlpPolicy", venv, **ppo_kwargs(cfg, seed))
 
 
 def _linears(model) -> tuple[list, list]:

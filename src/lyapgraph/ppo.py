@@ -95,6 +95,16 @@ def eval_starts(target: np.ndarray, env: EnvParams, cfg: PPOParams, seed: int) -
                               cfg.eval_starts)
 
 
+def ppo_kwargs(cfg: PPOParams, seed: int) -> dict:
+    """SB3 PPO's constructor arguments for these params (the paper's hyperparameters)."""
+    return dict(learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+                batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
+                gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
+                vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",
+                policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_arch), vf=list(cfg.vf_arch)),
+                                   activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
+
+
 def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
                  seed: int, progress: Callable[[int, float], None] | None = None
                  ) -> tuple["PPO", PolicyController, TrainingCurve]:
@@ -118,12 +128,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     if cfg.update == "fused":
         from .fastppo import FusedPPO
         algo = FusedPPO
-    model = algo("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
-                batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma,
-                gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range, ent_coef=cfg.ent_coef,
-                vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm, seed=seed, device="cpu",
-                policy_kwargs=dict(net_arch=dict(pi=list(cfg.pi_arch), vf=list(cfg.vf_arch)),
-                                   activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
+    model = algo("MlpPolicy", venv, **ppo_kwargs(cfg, seed))
     starts = eval_starts(tgt, env, cfg, seed)
     pol = model.policy
     # 'fused' scores its policy with a numpy forward (its own rounding already) on views of the
