@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MPLBACKEND := Agg
 
-.PHONY: setup test unit smoke repro paper-strict bench gallery readme tex lab browser lock clean-smoke
+.PHONY: setup test unit smoke repro studies paper-strict bench gallery readme tex lab browser lock clean-smoke
 
 setup: $(VENV)/.installed
 
@@ -32,6 +32,9 @@ test: unit smoke            ## what CI runs
 
 repro: setup                ## the default profile: all four scenarios, figures, report
 	dvc repro
+
+studies: setup              ## the seed spread (every paper scenario over 3 seeds) and the single-policy baseline
+	dvc repro studies/dvc.yaml
 
 paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node, no early stop
 	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0

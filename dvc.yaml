@@ -103,6 +103,23 @@ stages:
         - data/${item}/verify.json:
             cache: false
 
+  # ---- the radius and density sweep: the planner with every node at its cap (node counts
+  # against rho, eta_ub and the coverage rim, over draw seeds), minutes, no training
+  sweep:
+    cmd: lyapgraph sweep --out data/sweep/density.json
+    deps:
+      - src/lyapgraph
+    params:
+      - system.bound
+      - planner
+      - sweep
+      - scenarios.tpc
+      - scenarios.tpc_obstacle
+      - scenarios.gpc
+      - scenarios.gpc_obstacle
+    outs:
+      - data/sweep/density.json
+
   # ---- notebooks: they only load the outputs above and call lyapgraph.plots / tables
   system:
     cmd: lyapgraph notebook notebooks/system.py --out data/notebooks/system.ipynb
@@ -178,6 +195,39 @@ stages:
         - data/notebooks/graph_${key}.ipynb:
             cache: false
 
+  funnel:
+    cmd: lyapgraph notebook notebooks/funnel.py --out data/notebooks/funnel.ipynb
+    deps:
+      - notebooks/funnel.py
+      - src/lyapgraph
+      - data/tpc/controller.json
+      - data/tpc/trajectories.json
+      - data/tpc/nodes
+    outs:
+      - paper/figures/fig_funnel.png
+      - data/notebooks/funnel.ipynb:
+          cache: false
+
+  density:
+    cmd: lyapgraph notebook notebooks/density.py --out data/notebooks/density.ipynb
+    deps:
+      - notebooks/density.py
+      - src/lyapgraph
+      - data/sweep/density.json
+      - data/tpc/verify.json
+      - data/tpc_obstacle/verify.json
+      - data/gpc/verify.json
+      - data/gpc_obstacle/verify.json
+    params:
+      - node.roa.eta_ub
+      - planner.rho
+      - planner.coverage_rim
+    outs:
+      - paper/figures/fig_density.png
+      - paper/tables/density.tex
+      - data/notebooks/density.ipynb:
+          cache: false
+
   comparison:
     cmd: lyapgraph notebook notebooks/comparison.py --out data/notebooks/comparison.ipynb
     deps:
@@ -189,6 +239,7 @@ stages:
       - data/gpc_obstacle/metrics.json
     outs:
       - paper/tables/comparison.tex
+      - paper/tables/spread.tex
       - data/notebooks/comparison.ipynb:
           cache: false
 

@@ -15,7 +15,7 @@ system:
 node:
   env:
     episode_steps: 600  # ours (6 s of system time)
-    init_radius: 2.0    # ours: >= eta_ub, so the policy is trained where it will be certified
+    init_radius: 2.3    # ours: >= eta_ub, so the policy is trained where it will be certified
     state_weight: 0.01  # paper
     control_weight: 0.01  # paper
   ppo:
@@ -53,30 +53,33 @@ node:
     n_samples: 1000     # paper
     sampling: radius    # ours: uniform in distance; by area leaves the equilibrium's
                         # neighbourhood almost empty and V < 0 there (README, "Lyapunov fit")
-    sample_radius: 2.2  # ours: covers the whole radius search (eta_ub) and a margin
+    sample_radius: 2.5  # ours: covers the whole radius search (eta_ub) and a margin
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
     exclude_radius: 0.05  # ours: V and dV vanish at the equilibrium
     restarts: 2         # ours: a rejected node gets up to 2 fresh Lyapunov fits (0 = paper)
     derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
     fd_step: 0.001      # paper
   roa:
-    eta_ub: 2.0         # ours
-    eta_lb: 1.2         # ours
+    eta_ub: 2.3         # ours: from the density sweep (README, "Radius and density")
+    eta_lb: 1.5         # ours: between rho and eta_ub
     d_eta: 0.05         # ours
     n_check: 1000       # paper
     n_level: 64
   equilibrium:
     settle_steps: 3000
     tol: 0.001
+    aim_tol: 0.002      # ours: a node rests within this of its center (below switch_tol)
+    aim_iterations: 6   # ours: re-aims of the trained policy (0 = paper: rest where PPO left it)
 
 planner:
-  rho: 1.1              # ours, inside the paper's eta_ub/2 < rho < eta_lb
+  rho: 1.3              # ours, inside the paper's eta_ub/2 < rho < eta_lb (the density sweep)
   max_samples: 20000    # K
   max_nodes: 80
   tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
   graph_batch: 4
   round_stall: 500      # a round closes after this many fruitless draws in a row
   coverage_grid: 101
+  coverage_rim: 0.25    # ours: the 0.25 about an obstacle no admissible ball reaches does not count
   stall_samples: 5000
   edge_weight: distance
   bridge_nodes: 8       # ours: verified graphs only, see README
@@ -109,6 +112,21 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   delta: 0.0           # no disturbance
   robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
   workers: 2
+
+sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
+  eta_ub: [2.0, 2.3, 2.6, 2.9]
+  rho_step: 0.1         # rho over (eta_ub / 2, eta_ub)
+  rim: [0.0, 0.25, 0.5]
+  seeds: 6
+  workers: 2
+
+baseline:              # ours: one PPO policy for the whole box, beside TPC and GPC (lyapgraph baseline)
+  goal: [4, 4]
+  init_radius: 12.8     # the far corner [-5, -5] is 12.73 from the goal
+  episode_steps: 2500   # 25 s: crossing the box at |u| <= 0.5 takes ~23 s
+  eta_ub: 12.8
+  early_stop: false     # the tree's whole PPO budget is spent
+  max_steps: 20000
 
 scenarios:
   tpc:

@@ -3,6 +3,7 @@ eta_ub is lifted? (issue #12, item 5; the fidelity work uses the answer.)
 
     python benchmarks/probe_nodes.py [--eta-ub 2 3 4] [--centers "0,0" "4,4" "-3,2"]
                                      [--workers 2] [--cache data/probes] [--json FILE]
+                                     [--init-follows]
 
 Each probe is a node synthesized with the default params except node.roa.eta_ub (and the
 Lyapunov samples' radius, sample_radius = eta_ub + 0.2, so the fit sees the whole claim),
@@ -35,6 +36,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache", default=str(paths.data("probes")))
     ap.add_argument("--json", default=None)
+    ap.add_argument("--init-follows", action="store_true",
+                    help="train over the claim too: node.env.init_radius = max(default, eta_ub)")
     a = ap.parse_args()
     p = read_params(a.params)
     centers = [tuple(float(v) for v in c.split(",")) for c in a.centers]
@@ -43,6 +46,9 @@ def main() -> None:
         node_p = dataclasses.replace(
             p.node, roa=dataclasses.replace(p.node.roa, eta_ub=ub),
             lyapunov=dataclasses.replace(p.node.lyapunov, sample_radius=ub + 0.2))
+        if a.init_follows:
+            node_p = dataclasses.replace(node_p, env=dataclasses.replace(
+                p.node.env, init_radius=max(p.node.env.init_radius, ub)))
         ex = dataclasses.replace(p.executor, workers=a.workers)
         synth = Synthesizer(p.system, node_p, p.seed, paths.root() / a.cache, ex)
         try:
@@ -57,7 +63,8 @@ def main() -> None:
                             p.execution.switch_tol, (), r0s, cfg.min_width, cfg.max_boxes,
                             cfg.region_factor, p.node.lyapunov.exclude_radius)
             r = proof_row(pr, time.process_time() - t0)
-            row = {"eta_ub": ub, "center": list(c), "eta": node.radius,
+            row = {"eta_ub": ub, "init_radius": node_p.env.init_radius, "center": list(c),
+                   "eta": node.radius, "offset": node.offset,
                    "sublevel_radius": node.sublevel_radius, "accepted": node.accepted,
                    "r_in": r["r_in"], "r_in_quadratic": r["quadratic"]["r_in"],
                    "quadratic_stopped_by": r["quadratic"]["stopped_by"],

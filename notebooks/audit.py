@@ -12,9 +12,12 @@
 
 # %% [markdown]
 # # Soundness audit (ours; not in the paper)
-# For every node, the share of closed-loop rollouts from uniform states inside each claimed
-# region that converge without leaving it: the paper's ball versus the sublevel set
-# {V < c}. Plus graph edges verified, queries and random starts reached, collisions.
+# (a) Over all nodes of a scenario, the share of closed-loop rollouts from uniform states
+# inside each claimed region that converge without leaving it (the paper's ball versus the
+# sublevel set {V < c}), with its one-sided 95% Clopper-Pearson lower bound: n of n passing
+# shows a share of at least 0.05^(1/n). (b) How long a rollout from the ball takes to come
+# within the audit's tolerance of the equilibrium. The table adds graph edges verified,
+# queries and random starts reached, and collisions.
 
 # %% tags=["parameters"]
 scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
@@ -29,8 +32,10 @@ from lyapgraph import paths, plots, tables
 audits = {s: json.loads(paths.data(s, "audit.json").read_text()) for s in scenarios}
 
 # %%
-fig, ax = plt.subplots(figsize=(8, 4), layout="constrained")
-plots.plot_audit(ax, audits)
+fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
+plots.plot_audit(a, b, audits)
+a.set_title("(a) pooled pass share, one-sided 95% lower bound")
+b.set_title("(b) time to converge from the ball")
 fig.savefig(paths.figures("fig_audit.png"), dpi=120)
 
 # %%

@@ -12,7 +12,8 @@
 
 # %% [markdown]
 # # TPC vs GPC (tab:comparison)
-# The paper's qualitative comparison with the numbers measured by the four builds beside it.
+# The paper's qualitative comparison with the numbers measured by the four builds beside it,
+# and the same builds over several seeds (tab:spread).
 
 # %% tags=["parameters"]
 scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
@@ -23,10 +24,29 @@ import json
 from lyapgraph import paths, tables
 
 metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in scenarios}
-text = tables.comparison_table(metrics)
+# the single-policy baseline (`make studies`), where this checkout holds it
+baseline_file = paths.data("baseline", "metrics.json")
+baseline = json.loads(baseline_file.read_text()) if baseline_file.is_file() else None
+text = tables.comparison_table(metrics, baseline)
 paths.tables("comparison.tex").parent.mkdir(parents=True, exist_ok=True)
 paths.tables("comparison.tex").write_text(text)
 print(text)
+
+# %% [markdown]
+# The seed spread (tab:spread) comes from `make studies` (`dvc repro studies/dvc.yaml`), which
+# builds every scenario again with other seeds. It is not a dependency of this stage (the
+# default `dvc repro` builds one seed): the table shows the spread the repository holds, as
+# of the last `make studies`, and says so when there is none.
+
+# %%
+spread_file = paths.data("spread", "summary.json")
+if spread_file.is_file():
+    spread_text = tables.spread_table(json.loads(spread_file.read_text()))
+else:
+    spread_text = ("\\par\\emph{No seed spread in this checkout: run \\texttt{make studies}.}"
+                   "\\par\n")
+paths.tables("spread.tex").write_text(spread_text)
+print(spread_text)
 
 # %%
 for s, m in metrics.items():

@@ -14,7 +14,8 @@
 # # Graph-structured controller (fig:gf, fig:gof)
 # (a) snapshot while the graph spans the box; (b) the final graph with its directed edges
 # (j -> i when node j's equilibrium lies in node i's region); (c), (d) the two query
-# experiments, three starts each, with the Dijkstra node path highlighted and the trajectories.
+# experiments, three starts each: the Dijkstra node path dashed through its nodes (hollow
+# circles), the closed-loop trajectory solid, in the start's color, over the grey edges.
 
 # %% tags=["parameters"]
 params_file = "params.yaml"
@@ -45,7 +46,7 @@ plots.plot_controller(b, graph, arrows=True,
 k = 0
 for ax, tag, q in zip((c, d), ("(c)", "(d)"), queries):
     plots.plot_controller(ax, graph, arrows=False, goal=q.goal, starts=q.starts,
-                          title=f"{tag} goal {list(q.goal)}")
+                          title=f"{tag} goal {list(q.goal)}", muted=True)
     for i, s in enumerate(q.starts):
         plots.plot_path(ax, graph, trajs[k].path, plots.START_COLORS[i % 3])
         plots.plot_trajectory(ax, trajs[k], plots.START_COLORS[i % 3])

@@ -24,8 +24,6 @@ params_file = "params.yaml"
 # %%
 import json
 
-import numpy as np
-
 from lyapgraph import paths, tables
 from lyapgraph.artifacts import read_params
 
@@ -34,10 +32,10 @@ metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in sce
 audits = {s: json.loads(paths.data(s, "audit.json").read_text())["summary"] for s in scenarios}
 verifies = {s: json.loads(paths.data(s, "verify.json").read_text())["summary"]
             for s in scenarios}
-curves = {s: np.loadtxt(paths.data(s, "reward.csv"), delimiter=",", skiprows=1, ndmin=2)[:, 1]
-          for s in scenarios}
+# the reward curves' ends: the mean over a build's nodes of its first and last rollout's reward
 results = tables.results_snapshot(metrics, audits, verifies,
-                                  {s: (c[0], c[-1]) for s, c in curves.items()})
+                                  {s: (m["reward_start"], m["reward_end"])
+                                   for s, m in metrics.items()})
 paths.data("results.json").write_text(json.dumps(results, indent=1) + "\n")
 text = tables.numbers_tex(results, p)
 paths.tables("numbers.tex").write_text(text)

@@ -44,7 +44,8 @@ for ax, k, tag in ((a, snapshots[0], "(a)"), (b, snapshots[1], "(b)")):
 plots.plot_controller(c, graph, path=list(tr.path), goal=goal, starts=[start],
                       title=f"(c) {len(graph.nodes)} nodes; pruned path of {len(tr.path)} nodes")
 plots.plot_controller(d, graph, path=list(tr.path), goal=goal, starts=[start],
-                      title=f"(d) trajectory (reached: {tr.reached}, collided: {tr.collided})")
+                      title="(d) closed-loop trajectory", muted=True)
+plots.plot_path(d, graph, tr.path, plots.START_COLORS[0])
 plots.plot_trajectory(d, tr)
 fig.savefig(paths.figures(figure), dpi=110)
 metrics

@@ -17,10 +17,10 @@ start=$(date +%s)
 dvc repro
 echo "smoke: dvc repro took $(( $(date +%s) - start )) s in $work"
 missing=0
-for f in fig_system fig_trv fig_grv fig_t fig_to fig_gf fig_gof fig_gv fig_audit fig_verify; do
+for f in fig_system fig_trv fig_grv fig_t fig_to fig_gf fig_gof fig_gv fig_audit fig_verify fig_funnel fig_density; do
   [ -s "paper/figures/$f.png" ] || { echo "smoke: missing paper/figures/$f.png"; missing=1; }
 done
-for t in gaussians ppo lyapunov comparison audit verify numbers; do
+for t in gaussians ppo lyapunov comparison audit verify numbers density; do
   [ -s "paper/tables/$t.tex" ] || { echo "smoke: missing paper/tables/$t.tex"; missing=1; }
 done
 [ -s paper/build/STATUS.txt ] || { echo "smoke: the report stage left no status"; missing=1; }

@@ -15,7 +15,8 @@ PKG = ROOT / "src" / "lyapgraph"
 LAYERS = [
     "store", "pool", "params", "system", "nets", "envs", "fastppo", "ppo", "batchppo", "lyapunov",
     "node",
-    "synth", "planner", "execute", "audit", "verify", "workflows", "artifacts", "plots", "tables",
+    "synth", "planner", "density", "execute", "audit", "verify", "workflows", "artifacts", "plots",
+    "tables",
     "render", "bench", "paths", "cli", "__main__",
 ]
 NOTEBOOK_API = {"lyapgraph", "lyapgraph.artifacts", "lyapgraph.workflows", "lyapgraph.plots",

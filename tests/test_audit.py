@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 from lyapgraph.audit import audit
 from lyapgraph.params import Query, Scenario
@@ -48,3 +49,31 @@ def test_audit_does_not_depend_on_workers(params):
     one = audit(graph, sc, params.system, params.execution, cfg, "distance", workers=1)
     two = audit(graph, sc, params.system, params.execution, cfg, "distance", workers=2)
     assert one == two
+
+
+def test_lower_bound_is_clopper_pearson():
+    from math import comb
+    from lyapgraph.audit import lower_bound
+    assert lower_bound(200, 200) == pytest.approx(0.05 ** (1 / 200))
+    assert lower_bound(200, 200) == pytest.approx(0.98513, abs=1e-5)
+    assert lower_bound(9, 10) == pytest.approx(0.60584, abs=1e-4)   # beta.ppf(0.05, 9, 2)
+    assert lower_bound(0, 10) == 0.0
+    for k, n in ((3, 7), (48, 50), (180, 200)):
+        p = lower_bound(k, n)
+        tail = sum(comb(n, j) * p ** j * (1 - p) ** (n - j) for j in range(k, n + 1))
+        assert tail == pytest.approx(0.05, abs=1e-6) and p < k / n
+
+
+def test_convergence_times_are_the_linear_decay(params):
+    """u = -k (x - c) - f(x) unsaturated: x_n - c = (1 - k dt)^n (x_0 - c) exactly, so the
+    first step within tol is ceil(log(tol / r0) / log(1 - k dt))."""
+    from lyapgraph.audit import rollout_region
+    node = fake_node([0.5, -0.5], radius=0.2)
+    r0 = np.array([0.01, 0.05, 0.1, 0.15])
+    starts = node.equilibrium + np.stack([r0, np.zeros(4)], 1)
+    tol, k, dt = 0.02, 2.0, params.system.dt
+    ok, entered = rollout_region(node, starts, params.system, 800, tol,
+                                 lambda x: np.ones(len(x), bool))
+    expect = [0 if r < tol else int(np.ceil(np.log(tol / r) / np.log(1 - k * dt))) for r in r0]
+    assert ok.all()
+    np.testing.assert_array_equal(entered, expect)

@@ -63,7 +63,8 @@ def numeric_fields():
                 "node.lyapunov": P.LyapunovParams, "node.roa": P.RoAParams,
                 "node.equilibrium": P.EquilibriumParams, "planner": P.PlannerParams,
                 "execution": P.ExecutionParams, "executor": P.ExecutorParams,
-                "audit": P.AuditParams, "verify": P.VerifyParams}
+                "audit": P.AuditParams, "verify": P.VerifyParams, "sweep": P.SweepParams,
+                "baseline": P.BaselineParams}
     out = [("seed", 0, P.MAX_SEED, False, True), ("scenarios.tpc.seed", 0, P.MAX_SEED, False,
                                                    True)]
     for prefix, cls in sections.items():
@@ -75,7 +76,8 @@ def numeric_fields():
                 out.append((f"{prefix}.{f.name}", lo, hi, open_lo, hints[f.name] is int))
     out += [("node.ppo.pi_arch.0", 1, 4096, False, True),
             ("node.lyapunov.hidden.0", 1, 4096, False, True),
-            ("system.gaussians.0.3", 0, 1e3, True, False)]
+            ("system.gaussians.0.3", 0, 1e3, True, False),
+            ("sweep.eta_ub.0", 0, 1e3, True, False), ("sweep.rim.0", 0, 1e3, False, False)]
     return out
 
 

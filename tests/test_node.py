@@ -121,3 +121,58 @@ def test_a_model_file_that_would_run_code_is_refused(tmp_path, tiny, synthesized
     with pytest.raises(StoreError, match="refused"):
         load_node(tmp_path / "n", tiny.system, tiny.node)
     assert not marker.exists()
+
+
+# ---- the re-aim (node.equilibrium.aim_*): a goal node rests where it was asked
+
+def _linear_policy(sys, gain, at):
+    """mu(x / bound) = -gain (x - at) / u_max as one Linear layer: a policy-shaped controller
+    whose rest point sits off ``at`` by the drift (u must cancel f there)."""
+    lin = torch.nn.Linear(2, 2)
+    with torch.no_grad():
+        lin.weight.copy_(torch.eye(2) * (-gain * sys.bound / sys.u_max))
+        lin.bias.copy_(torch.as_tensor(gain * np.asarray(at) / sys.u_max, dtype=torch.float32))
+    return PolicyController(torch.nn.Sequential(lin), sys)
+
+
+def test_shifted_controller_is_the_input_shift(tiny):
+    torch.manual_seed(0)
+    from lyapgraph.nets import make_actor
+    pc = PolicyController(make_actor([16, 8], "leaky_relu"), tiny.system)
+    s = np.array([0.031, -0.047])
+    x = np.random.default_rng(0).uniform(-5, 5, (200, 2))
+    np.testing.assert_allclose(pc.shifted(s)(x), pc(x + s), atol=1e-5)
+    assert not np.allclose(pc.shifted(s)(x), pc(x), atol=1e-4)      # the shift is visible
+
+
+def test_aim_policy_brings_the_rest_point_onto_the_target(tiny):
+    from lyapgraph.node import aim_policy, find_equilibrium
+    import dataclasses
+    sys = tiny.system
+    target = np.array([-2.0, 1.5])
+    pc = _linear_policy(sys, 0.8, target)
+    cfg = dataclasses.replace(tiny.node.equilibrium, settle_steps=4000, aim_tol=1e-4,
+                              aim_iterations=8)
+    eq0, _ = find_equilibrium(pc, target, sys, cfg.settle_steps)
+    assert np.linalg.norm(eq0 - target) > 0.02            # the drift moves the rest point
+    aimed, eq, speed, shift = aim_policy(pc, target, sys, cfg)
+    assert np.linalg.norm(eq - target) <= cfg.aim_tol
+    again, _ = find_equilibrium(aimed, np.zeros(2), sys, 20000)   # from elsewhere: the same
+    np.testing.assert_allclose(again, eq, atol=1e-5)
+    ratio = np.linalg.norm(shift) / np.linalg.norm(eq0 - target)
+    assert 0.5 < ratio < 2.0                                       # about the first offset
+    off = dataclasses.replace(cfg, aim_iterations=0)              # the paper: no re-aim
+    _, eq_off, _, s_off = aim_policy(pc, target, sys, off)
+    np.testing.assert_array_equal(eq_off, eq0)
+    np.testing.assert_array_equal(s_off, np.zeros(2))
+
+
+def test_synthesized_node_rests_within_aim_tol(tiny, synthesized):
+    node, model = synthesized
+    if node.rest_speed <= tiny.node.equilibrium.tol:
+        assert node.offset <= tiny.node.equilibrium.aim_tol
+    # policy.zip acts as the re-aimed controller
+    obs = np.random.default_rng(1).uniform(-1, 1, (50, 2)).astype(np.float32)
+    a, _ = model.predict(obs, deterministic=True)
+    mu = node.controller.actor(torch.as_tensor(obs)).detach().numpy()
+    np.testing.assert_allclose(np.clip(a, -1, 1), np.clip(mu, -1, 1), atol=1e-6)

@@ -265,3 +265,30 @@ def test_a_round_closes_when_its_region_is_full(make_node, tiny):
     g2 = graph_of([make_node([0, 0], radius=1.8), make_node([3.0, 0], radius=1.8)], "tree",
                   parents=[None, 0])
     assert stream.round(g2, need_rk=True, stop_on_stall=False)
+
+
+def test_the_last_hop_ends_at_the_requested_goal(make_node, tiny):
+    """A goal node resting within switch_tol of the goal: the run ends within switch_tol of
+    the goal itself; one resting farther: it ends at the node's rest point, as every hop."""
+    tol = tiny.execution.switch_tol
+    near = make_node([1.0, 1.0], equilibrium=[1.0 + 0.4 * tol, 1.0])
+    tr = simulate([0], [near], [0.0, 0.5], [1.0, 1.0], tiny.system, tiny.execution)
+    assert tr.reached and tr.goal_error < tol
+    assert np.linalg.norm(tr.x[-2] - [1.0, 1.0]) >= tol       # it stopped as it entered
+    far = make_node([1.0, 1.0], equilibrium=[1.0 + 3 * tol, 1.0])
+    tr = simulate([0], [far], [0.0, 0.5], [1.0, 1.0], tiny.system, tiny.execution)
+    assert tr.reached and np.linalg.norm(tr.x[-1] - far.equilibrium) < tol
+    assert tr.goal_error > 2 * tol
+
+
+def test_the_coverage_rim_leaves_out_the_ring_about_an_obstacle(make_node):
+    ob = Obstacle((0.0, 0.0), 1.0, 2.5)
+    nodes = [make_node([3.5, 0.0], radius=2.4)]
+    g = ControllerGraph("graph", 5.0, (ob,), "ball", nodes, [None], {}, [])
+    full, rim = coverage(g, 101), coverage(g, 101, rim=0.5)
+    # the grid points the rim drops are the ones between r and r + 0.5 about the obstacle
+    pts = np.stack(np.meshgrid(*[np.linspace(-5, 5, 101)] * 2), -1).reshape(-1, 2)
+    d = np.linalg.norm(pts, axis=1)
+    ball = np.linalg.norm(pts - g.equilibria[0], axis=1) < g.radii[0]
+    assert full == pytest.approx(ball[d > 1.0].mean())
+    assert rim == pytest.approx(ball[d > 1.5].mean())

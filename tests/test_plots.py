@@ -81,10 +81,64 @@ def test_fig_graph_queries(graph, tiny):
 
 
 @pytest.mark.mpl_image_compare
+def test_fig_funnel(tree):
+    graph, trajs, *_ = tree
+    fig = plt.figure(figsize=(9, 4), dpi=80)
+    a = fig.add_subplot(1, 2, 1, projection="3d")
+    b = fig.add_subplot(1, 2, 2)
+    plots.plot_funnels(a, b, graph, trajs[0], range(len(trajs[0].path)), n=31)
+    return fig
+
+
+DENSITY = [{"scenario": "tpc", "eta_ub": eta, "rho": rho, "rim": 0.0,
+            "nodes_mean": 40 / rho / eta, "nodes_min": 36 / rho / eta,
+            "nodes_max": 44 / rho / eta} for eta in (2.0, 2.9)
+           for rho in np.round(np.arange(eta / 2 + 0.1, eta, 0.1), 2)]
+
+
+@pytest.mark.mpl_image_compare
+def test_fig_density():
+    fig, ax = fig_ax(5, 4)
+    plots.plot_density(ax, DENSITY, "tpc", paper=12, chosen=(2.0, 1.5, 0.0))
+    return fig
+
+
+def test_density_marks_the_default_and_the_paper():
+    fig, ax = fig_ax()
+    plots.plot_density(ax, DENSITY, "tpc", paper=12, chosen=(2.0, 1.5, 0.0))
+    labels = ax.get_legend_handles_labels()[1]
+    assert "default" in labels and "paper: 12" in labels
+    star = [ln for ln in ax.lines if ln.get_marker() == "*"][0]
+    assert star.get_xdata()[0] == 1.5 and star.get_ydata()[0] == pytest.approx(40 / 1.5 / 2.0)
+    plt.close(fig)
+
+
+def test_reward_band_ends_where_training_stopped():
+    """A curve is NaN past its node's last rollout (not held flat), so the band and the mean
+    are over the nodes still training."""
+    from conftest import fake_node
+    import dataclasses
+    from lyapgraph.ppo import TrainingCurve
+    a, b = fake_node([0.0, 0.0]), fake_node([1.0, 0.0])
+    a = dataclasses.replace(a, curve=TrainingCurve(np.array([1.0, 2.0]), np.array([-4.0, -2.0]),
+                                                   np.zeros(1), np.zeros(1), True))
+    b = dataclasses.replace(b, curve=TrainingCurve(np.array([1.0, 2.0, 3.0, 4.0]),
+                                                   np.array([-6.0, -4.0, -2.0, -1.0]),
+                                                   np.zeros(1), np.zeros(1), False))
+    grid, R = workflows.reward_matrix([a, b], n=7)          # 0, 2/3, ..., 4
+    np.testing.assert_array_equal(np.isfinite(R[0]), (grid >= 1) & (grid <= 2))
+    np.testing.assert_array_equal(np.isfinite(R[1]), grid >= 1)
+    fig, ax = fig_ax()
+    plots.plot_rewards(ax, grid, R, budget=10.0)
+    assert ax.get_xlim() == (0.0, 10.0)
+    plt.close(fig)
+
+
+@pytest.mark.mpl_image_compare
 def test_fig_audit():
     audits = {s: read_json(FIX / s / "audit.json") for s in ("tpc", "gpc")}
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=80)
-    plots.plot_audit(ax, audits)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(8, 3.5), dpi=80, layout="constrained")
+    plots.plot_audit(a, b, audits)
     return fig
 
 

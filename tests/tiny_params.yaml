@@ -52,14 +52,17 @@ node:
     derivative: autograd
     fd_step: 0.001
   roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, n_level: 32}
-  equilibrium: {settle_steps: 1000, tol: 0.001}
-planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, tree_batch: 2, graph_batch: 2, round_stall: 500, coverage_grid: 21,
+  equilibrium: {settle_steps: 1000, tol: 0.001, aim_tol: 0.002, aim_iterations: 6}
+planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, tree_batch: 2, graph_batch: 2, round_stall: 500, coverage_grid: 21, coverage_rim: 0.0,
   stall_samples: 500, edge_weight: distance, bridge_nodes: 4, region: ball}
 execution: {switch_tol: 0.01, max_steps_per_node: 1500}
 executor: {kind: serial, workers: 1, address: "", retries: 3}
 audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11, torch_threads: 1}
 verify: {min_width: 0.004, max_boxes: 100000, terminal_radius: 0.05, terminal_tries: 3,
   region_factor: 1.5, delta: 0.0, robustness_steps: 3, workers: 1}
+sweep: {eta_ub: [1.0, 2.0], rho_step: 0.3, rim: [0.0, 0.25], seeds: 2, workers: 1}
+baseline: {goal: [1.0, 1.0], init_radius: 2.0, episode_steps: 300, eta_ub: 2.0,
+  early_stop: false, max_steps: 3000}
 scenarios:
   tpc:
     kind: tree

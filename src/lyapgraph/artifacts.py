@@ -251,9 +251,10 @@ def curves_csv(graph: ControllerGraph) -> tuple[str, str]:
     """reward.csv and lyapunov.csv texts: mean/min/max across nodes, for `dvc plots`."""
     grid, R = reward_matrix(graph.nodes)
     L = np.array([n.lyapunov_loss for n in graph.nodes])
-    reward = ["timesteps,reward_mean,reward_min,reward_max"] + [
-        f"{t:.0f},{np.nanmean(c):.6g},{np.nanmin(c):.6g},{np.nanmax(c):.6g}"
-        for t, c in zip(grid, R.T)]
+    reward = ["timesteps,reward_mean,reward_min,reward_max,nodes_training"] + [
+        f"{t:.0f},{np.nanmean(c):.6g},{np.nanmin(c):.6g},{np.nanmax(c):.6g},"
+        f"{int(np.isfinite(c).sum())}"
+        for t, c in zip(grid, R.T) if np.isfinite(c).any()]   # the nodes still training
     risk = ["epoch,risk_mean,risk_min,risk_max"] + [
         f"{e + 1},{c.mean():.6g},{c.min():.6g},{c.max():.6g}" for e, c in enumerate(L.T)]
     return "\n".join(reward) + "\n", "\n".join(risk) + "\n"

@@ -14,6 +14,7 @@ system:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -45,14 +46,37 @@ def _V(node: Node, x: np.ndarray) -> np.ndarray:
 
 
 def rollout_region(node: Node, starts: np.ndarray, sys: SystemParams, steps: int, tol: float,
-                   inside: Any) -> np.ndarray:
-    """Bool (batch,): from each start, the node's closed loop stays ``inside`` and converges."""
+                   inside: Any) -> tuple[np.ndarray, np.ndarray]:
+    """From each start, the node's closed loop: bool (batch,) whether it stays ``inside`` and
+    converges, and (batch,) the step it first came within ``tol`` of the equilibrium (-1:
+    never)."""
     x = starts.copy()
     stayed = np.ones(len(x), dtype=bool)
-    for _ in range(steps):
+    entered = np.where(np.linalg.norm(x - node.equilibrium, axis=1) < tol, 0, -1)
+    for k in range(steps):
         x = system.step(x, node.controller(x), sys)
         stayed &= inside(x)
-    return stayed & (np.linalg.norm(x - node.equilibrium, axis=1) < tol)
+        entered[(entered < 0) & (np.linalg.norm(x - node.equilibrium, axis=1) < tol)] = k + 1
+    return stayed & (np.linalg.norm(x - node.equilibrium, axis=1) < tol), entered
+
+
+def lower_bound(passed: int, n: int, confidence: float = 0.95) -> float:
+    """The one-sided Clopper-Pearson lower confidence bound of a pass share: the smallest p
+    with P(Binomial(n, p) >= passed) >= 1 - confidence (0 when nothing passed). For all of n
+    passing it is (1 - confidence)^(1/n): 200 of 200 shows >= 98.5% at 95%."""
+    if n <= 0 or passed <= 0:
+        return 0.0
+    if passed >= n:
+        return float((1 - confidence) ** (1 / n))
+
+    def tail(p: float) -> float:      # P(X >= passed), increasing in p
+        return float(sum(math.comb(n, k) * p ** k * (1 - p) ** (n - k)
+                         for k in range(passed, n + 1)))
+    lo, hi = 0.0, passed / n
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if tail(mid) >= 1 - confidence else (mid, hi)
+    return hi
 
 
 def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
@@ -79,11 +103,17 @@ def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
         return np.concatenate([in_ball, in_sub])
 
     if nb + len(sub):
-        ok = rollout_region(node, np.vstack([ball, sub]), sys, cfg.steps, cfg.tol, inside)
+        ok, entered = rollout_region(node, np.vstack([ball, sub]), sys, cfg.steps, cfg.tol,
+                                     inside)
         if nb:
             out["ball_pass"] = float(ok[:nb].mean())
+            out["ball_passed"], out["ball_samples"] = int(ok[:nb].sum()), int(nb)
+            # seconds to come within tol of the equilibrium, for the audit figure (-1: never)
+            out["ball_seconds"] = [round(float(k) * sys.dt, 4) if k >= 0 else -1.0
+                                   for k in entered[:nb]]
         if len(sub):
             out["sublevel_pass"] = float(ok[nb:].mean())
+            out["sublevel_passed"] = int(ok[nb:].sum())
             out["sublevel_samples"] = int(len(sub))
     return out
 
@@ -98,8 +128,8 @@ def edge_starts(graph: ControllerGraph, switch_tol: float, rng: np.random.Genera
 def audit_edges_into(node: Node, starts: Sequence[np.ndarray], sys: SystemParams,
                      cfg: AuditParams) -> list[float]:
     """Pass share of each start set under ``node``'s controller (one batch for all of them)."""
-    ok = rollout_region(node, np.vstack(starts), sys, cfg.steps, cfg.tol,
-                        lambda x: np.ones(len(x), bool))
+    ok, _ = rollout_region(node, np.vstack(starts), sys, cfg.steps, cfg.tol,
+                           lambda x: np.ones(len(x), bool))
     return [float(part.mean()) for part in np.split(ok, len(starts))]
 
 
@@ -202,6 +232,11 @@ def audit(graph: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: Exe
         vals = [r[key] for r in rows if key in r]
         return float(np.mean(vals)) if vals else None
 
+    def pooled(key: str) -> tuple[int, int]:
+        return (int(sum(r.get(f"{key}_passed", 0) for r in nodes)),
+                int(sum(r.get(f"{key}_samples", 0) for r in nodes)))
+
+    (bp, bn), (sp, sn) = pooled("ball"), pooled("sublevel")
     q = [r for r in runs if r["kind"] == "query"]
     rnd = [r for r in runs if r["kind"] == "random"]
     summary = {
@@ -210,6 +245,11 @@ def audit(graph: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: Exe
         "ball_nodes_all_pass": int(sum(r.get("ball_pass", 0) == 1.0 for r in nodes)),
         "sublevel_pass": share(nodes, "sublevel_pass"),
         "sublevel_nodes_all_pass": int(sum(r.get("sublevel_pass", 0) == 1.0 for r in nodes)),
+        # every rollout pooled, with its one-sided 95% lower bound (the rollouts are
+        # independent draws, each node's from its own stream)
+        "ball_rollouts": bn, "ball_passed": bp, "ball_pass_lower95": lower_bound(bp, bn),
+        "sublevel_rollouts": sn, "sublevel_passed": sp,
+        "sublevel_pass_lower95": lower_bound(sp, sn),
         "edges": len(edge_rows),
         "edges_verified": int(sum(e["pass"] == 1.0 for e in edge_rows)),
         "queries": len(q), "queries_reached": int(sum(r["reached"] for r in q)),

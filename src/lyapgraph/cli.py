@@ -77,9 +77,10 @@ def cmd_node(a: argparse.Namespace) -> int:
 def cmd_build(a: argparse.Namespace) -> int:
     from .artifacts import check_build_folder, save_build
     from .store import locked, write_marker
-    from .workflows import BUILD_PROOFS, build, scenario_of
+    from .workflows import BUILD_PROOFS, build, replicate, scenario_of
     p = read_params(a.params)
     scenario_of(p, a.scenario)
+    p = replicate(p, a.scenario, a.replicate)
     out = Path(a.out)
     check_build_folder(out)
     with locked(out, "a build"):
@@ -178,6 +179,80 @@ def cmd_audit(a: argparse.Namespace) -> int:
           f"{sm['edges_verified']}/{sm['edges']}, queries reached {sm['queries_reached']}/"
           f"{sm['queries']}, random {sm['random_reached']}/{sm['random_starts']}, collisions "
           f"{sm['collisions']} -> {out}")
+    return 0
+
+
+def cmd_sweep(a: argparse.Namespace) -> int:
+    from .density import paper_fit, summarize, sweep
+    from .store import write_json
+    from .tables import PAPER
+    p = read_params(a.params)
+    names = a.scenarios or [s for s in p.scenarios if s in PAPER]
+    scenarios = [p.scenarios[s] for s in names if s in p.scenarios]
+    if len(scenarios) != len(names):
+        raise UsageError(f"unknown scenario among {names} (params has {list(p.scenarios)})")
+    out = Path(a.out)
+    with _task_bar("density sweep", "build") as progress:
+        rows = sweep(scenarios, p.system.bound, p.planner, p.sweep, progress)
+    summary = summarize(rows)
+    fit = paper_fit(summary, {s: PAPER[s]["nodes"] for s in names if s in PAPER})
+    write_json(out, {"settings": {"eta_ub": list(p.sweep.eta_ub), "rho_step": p.sweep.rho_step,
+                                  "rim": list(p.sweep.rim), "seeds": p.sweep.seeds},
+                     "rows": rows, "summary": summary, "paper_fit": fit})
+    inside = [f for f in fit if f["inside"]]
+    print(f"{len(rows)} builds; {len(inside)} settings hold every paper count inside the "
+          f"seeds' range" + (f", closest: eta_ub {inside[0]['eta_ub']}, rho "
+                             f"{inside[0]['rho']}, rim {inside[0]['rim']}" if inside else "")
+          + f" -> {out}")
+    return 0
+
+
+def cmd_baseline(a: argparse.Namespace) -> int:
+    from .store import locked, read_json, write_json
+    from .workflows import baseline
+    p = read_params(a.params)
+    if a.budget is not None:
+        budget = a.budget
+    else:
+        spent = read_json(Path(a.budget_from)).get("ppo_timesteps_total")
+        if not isinstance(spent, int) or spent <= 0:
+            raise UsageError(f"{a.budget_from}: no ppo_timesteps_total (a build's metrics)")
+        budget = spent
+    goal = tuple(p.baseline.goal)
+    # every start the paper's scenarios without obstacles send to this goal
+    starts = sorted({tuple(s) for sc in p.scenarios.values() if not sc.obstacles
+                     for q in sc.queries if tuple(q.goal) == goal for s in q.starts})
+    out = Path(a.out)
+    with locked(out, "a baseline"):
+        with _task_bar("baseline", "node") as progress:
+            progress(0, 1)
+            node, m = baseline(p, budget, out / "nodes", starts)
+            progress(1, 1)
+        write_json(out / "metrics.json", m)
+    print(f"baseline {list(goal)}: {m['timesteps']} PPO steps (budget {budget}), eta "
+          f"{m['eta']:.2f}, certified share of the box {m['certified_share']:.3f}"
+          + (f", proved {m['proved_share']:.3f}" if "proved_share" in m else "")
+          + f"; {m['converged_share']:.3f} of {m['box_starts']} box starts converge; queries "
+          f"reached {sum(q['reached'] for q in m['queries'])}/{len(m['queries'])} -> {out}")
+    return 0
+
+
+def cmd_spread(a: argparse.Namespace) -> int:
+    from .store import read_json, write_json
+    from .workflows import spread
+    p = read_params(a.params)
+    out: dict[str, Any] = {"replicates": a.replicates, "scenarios": {}}
+    for s in a.scenarios:
+        if s not in p.scenarios:
+            raise UsageError(f"unknown scenario {s!r} (params has {list(p.scenarios)})")
+        files = [Path(a.data) / s / "metrics.json"] + [
+            Path(a.data) / "spread" / f"{s}-{k}" / "metrics.json"
+            for k in range(1, a.replicates + 1)]
+        out["scenarios"][s] = spread([read_json(f) for f in files])
+        n = out["scenarios"][s]["nodes"]
+        print(f"{s}: nodes {n['mean']:.1f} ({n['min']:.0f}-{n['max']:.0f}) over "
+              f"{len(files)} seeds")
+    write_json(Path(a.out), out)
     return 0
 
 
@@ -304,6 +379,9 @@ def parser() -> argparse.ArgumentParser:
     n.set_defaults(func=cmd_node)
 
     b = sub.add_parser("build", parents=[common], help="build a scenario's TPC or GPC")
+    b.add_argument("--replicate", type=_count(1000), default=0, metavar="K",
+                   help="replicate K of the scenario: other draw and node seeds (0: as in "
+                        "the params)")
     b.add_argument("scenario", help="tpc | tpc_obstacle | gpc | gpc_obstacle | ...")
     b.add_argument("--out", required=True, help="controller folder (resumable)")
     b.set_defaults(func=cmd_build)
@@ -336,6 +414,31 @@ def parser() -> argparse.ArgumentParser:
     au.add_argument("--scenario", default=None, help="scenario (default: the one built)")
     au.add_argument("--out", default=None, help="audit JSON (default DIR/audit.json)")
     au.set_defaults(func=cmd_audit)
+
+    bl = sub.add_parser("baseline", parents=[common],
+                        help="one PPO policy over the whole box, certified like a node")
+    src = bl.add_mutually_exclusive_group(required=True)
+    src.add_argument("--budget-from", metavar="METRICS",
+                     help="a build's metrics.json: its PPO steps are the budget")
+    src.add_argument("--budget", type=_count(10 ** 9), help="PPO steps")
+    bl.add_argument("--out", required=True, help="folder (nodes/ and metrics.json)")
+    bl.set_defaults(func=cmd_baseline)
+
+    sp = sub.add_parser("spread", parents=[common],
+                        help="summarize a scenario's builds over its replicates (seeds)")
+    sp.add_argument("--scenarios", nargs="+", required=True)
+    sp.add_argument("--replicates", type=_count(1000), required=True,
+                    help="replicates 1..K beside the default build")
+    sp.add_argument("--data", default="data", help="folder of the builds (data)")
+    sp.add_argument("--out", required=True, help="JSON file to write")
+    sp.set_defaults(func=cmd_spread)
+
+    sw = sub.add_parser("sweep", parents=[common],
+                        help="node counts against rho, eta_ub and the coverage rim (geometry)")
+    sw.add_argument("--scenarios", nargs="+", default=None,
+                    help="scenarios (default: those the paper reports)")
+    sw.add_argument("--out", required=True, help="JSON file to write")
+    sw.set_defaults(func=cmd_sweep)
 
     ve = sub.add_parser("verify", parents=[common],
                         help="prove every node's funnel, edge and query (branch and bound)")

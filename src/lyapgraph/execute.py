@@ -3,7 +3,8 @@
 The active node's deterministic policy runs on the true system (:func:`lyapgraph.system.step`);
 when |x - x_eq| < switch_tol for the active node (paper: 0.01), the next node on the path takes
 over. The switch is measured from the node's closed-loop equilibrium, which the policy really
-converges to, not from its nominal center (the two differ by a few hundredths).
+converges to. A re-aimed node (``node.equilibrium.aim_*``) rests within aim_tol of its center;
+the last hop then ends within switch_tol of the requested goal itself.
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ class Trajectory:
     u: np.ndarray
     active: np.ndarray
     path: tuple[int, ...]
-    reached: bool        # every hop converged, ending within switch_tol of the goal node's x_eq
+    reached: bool        # every hop converged, the last within switch_tol of the goal (of the
+                         # goal node's x_eq when that rests farther than switch_tol from it)
     collided: bool       # some sample lies inside an obstacle
     goal_error: float    # |x_final - goal| in raw units (goal = nominal goal point)
 
@@ -40,10 +42,16 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
     x = np.asarray(start, dtype=np.float64)[None].copy()
     xs, us, act = [x[0].copy()], [], []
     reached = True
-    for k in path:
+    g = np.asarray(goal, dtype=np.float64)
+    for hop, k in enumerate(path):
         node = nodes[k]
+        # the last hop ends at the requested goal where its node rests within switch_tol of
+        # it (a re-aimed goal node, lyapgraph.node.aim_policy), else at the node's rest point
+        target = node.equilibrium
+        if hop == len(path) - 1 and np.linalg.norm(node.equilibrium - g) < cfg.switch_tol:
+            target = g
         for _ in range(cfg.max_steps_per_node):
-            if np.linalg.norm(x[0] - node.equilibrium) < cfg.switch_tol:
+            if np.linalg.norm(x[0] - target) < cfg.switch_tol:
                 break
             u = node.controller(x)
             x = system.step(x, u, sys)
@@ -58,4 +66,4 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
     A = np.array(act + [act[-1] if act else (path[0] if path else -1)])
     collided = bool(np.any(system.obstacle_distance(X, obstacles) < 0)) if obstacles else False
     return Trajectory(np.arange(len(X)) * sys.dt, X, U, A, tuple(int(p) for p in path), reached,
-                      collided, float(np.linalg.norm(X[-1] - np.asarray(goal))))
+                      collided, float(np.linalg.norm(X[-1] - g)))

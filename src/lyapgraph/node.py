@@ -19,11 +19,12 @@ import numpy as np
 from . import system
 from .lyapunov import (LyapunovNet, StepFactory, certify_radius, fit_lyapunov, lyapunov_check,
                        sublevel_region)
-from .params import NodeParams, SystemParams
-from .ppo import PolicyController, TrainingCurve, train_policy
+from .params import EquilibriumParams, NodeParams, SystemParams
+from .ppo import PolicyController, TrainingCurve, actor_into_model, train_policy
 
-REVISION = 2   # the computation, part of every cache key (lyapgraph.synth.node_key): bump
-               # when a node's arithmetic changes (2: the Lyapunov fit's written-out gradient)
+REVISION = 3   # the computation, part of every cache key (lyapgraph.synth.node_key): bump
+               # when a node's arithmetic changes (2: the Lyapunov fit's written-out gradient;
+               # 3: the re-aimed policy, aim_policy)
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +45,8 @@ class Node:
     controller: PolicyController = field(repr=False)
     lyapunov: LyapunovNet = field(repr=False)
     lyapunov_fits: int = 1      # fits tried (1 + restarts used)
+    aim_shift: np.ndarray = field(default_factory=lambda: np.zeros(2))
+                                # s of the re-aimed controller u(x) = pi(x + s) (aim_policy)
 
     def region_radius(self, region: str) -> float:
         """Radius of the ball the planner uses: 'ball' (paper) or 'sublevel' (sound)."""
@@ -82,6 +85,32 @@ def find_equilibrium(policy: Callable[[np.ndarray], np.ndarray], start: np.ndarr
     return x[0], speed
 
 
+def aim_policy(policy: PolicyController, target: np.ndarray, sys: SystemParams,
+               cfg: EquilibriumParams) -> tuple[PolicyController, np.ndarray, float, np.ndarray]:
+    """Re-aim a trained policy so that it rests at ``target``: the controller pi(x + s), with
+    s moved by the rest point's offset until |x_eq - target| <= ``cfg.aim_tol``.
+
+    A PPO policy rests a few hundredths from the point it was trained for (its reward only
+    pays for being close). Shifting its input by s moves the rest point by about -s, because
+    the drift changes little over such a distance, so a few fixed-point steps
+    s <- s + (x_eq - target) bring it onto the target; no training is repeated. The step
+    stops early when the policy does not come to rest, and the closest aim is kept.
+    -> the controller, its rest point and speed, and s."""
+    shift = np.zeros(2)
+    eq, speed = find_equilibrium(policy, target, sys, cfg.settle_steps)
+    best = (float(np.linalg.norm(eq - target)), policy, eq, speed, shift)
+    for _ in range(cfg.aim_iterations):
+        if best[0] <= cfg.aim_tol or speed > cfg.tol:
+            break
+        shift = shift + (eq - target)
+        aimed = policy.shifted(shift)
+        eq, speed = find_equilibrium(aimed, target, sys, cfg.settle_steps)
+        err = float(np.linalg.norm(eq - target))
+        if speed <= cfg.tol and err < best[0]:
+            best = (err, aimed, eq, speed, shift)
+    return best[1], best[2], best[3], best[4]
+
+
 def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
                     progress: Callable[[int, float], None] | None = None,
                     fit_step: StepFactory | None = None) -> tuple[Node, Any]:
@@ -96,8 +125,9 @@ def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams,
     c = np.asarray(center, dtype=np.float64)
     t0 = time.perf_counter()
     model, policy, curve = train_policy(c, sys, cfg.env, cfg.ppo, seed, progress)
-    return certify_node(c, policy, curve, sys, cfg, seed, time.perf_counter() - t0,
-                        fit_step), model
+    node = certify_node(c, policy, curve, sys, cfg, seed, time.perf_counter() - t0, fit_step)
+    actor_into_model(node.controller.actor, model)
+    return node, model
 
 
 def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
@@ -147,6 +177,7 @@ def _synthesize_stack(centers: Sequence[Sequence[float]], sys: SystemParams, cfg
                                   sys)
         node = certify_node(np.asarray(c, dtype=np.float64), policy, curve, sys, cfg, s,
                             wall * n / total, fit_step)
+        actor_into_model(node.controller.actor, model)
         out.append((node, model))
     return out
 
@@ -158,7 +189,7 @@ def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
     search and the sublevel set of a trained policy."""
     secs: dict[str, float] = {"ppo": ppo_seconds}
     t0 = time.perf_counter()
-    eq, speed = find_equilibrium(policy, c, sys, cfg.equilibrium.settle_steps)
+    policy, eq, speed, shift = aim_policy(policy, c, sys, cfg.equilibrium)
     secs["equilibrium"] = time.perf_counter() - t0
 
     lc = cfg.lyapunov
@@ -191,4 +222,4 @@ def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
     sub = sublevel_region(lambda x: values(x)[0], eq, eta, cfg.roa.n_level, lc.exclude_radius)
     secs["radius"] += time.perf_counter() - t0
     return Node(c, eq, eta, sub.level, sub.radius, eta > cfg.roa.eta_lb, seed, speed, curve,
-                losses, secs, policy, V, attempt + 1)
+                losses, secs, policy, V, attempt + 1, shift)

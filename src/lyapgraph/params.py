@@ -140,6 +140,10 @@ class EquilibriumParams:
 
     settle_steps: int = _f("simulation steps from x* to rest", 1, 10**7)
     tol: float = _f("largest closed-loop speed accepted as 'at rest'", 0.0, 1e3, open_lo=True)
+    aim_tol: float = _f("re-aim the policy until its rest point is this close to x_k", 0.0, 1.0,
+                        open_lo=True)
+    aim_iterations: int = _f("most re-aims of one policy (0: rest where PPO left it, as the "
+                             "paper)", 0, 100)
 
 
 @dataclass(frozen=True)
@@ -170,6 +174,8 @@ class PlannerParams:
     round_stall: int = _f("a round holding a candidate closes after this many draws in a row "
                           "found none (its region is full)", 1, 10**8)
     coverage_grid: int = _f("coverage test grid points per axis", 2, 501)
+    coverage_rim: float = _f("grid points closer than this to an obstacle's edge do not count "
+                             "toward coverage (no admissible ball reaches them)", 0.0, 1e3)
     stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
                             "candidate", 1, 10**8)
     edge_weight: str = _f("Dijkstra edge weight", choices=("distance", "hops"))
@@ -233,6 +239,33 @@ class VerifyParams:
 
 
 @dataclass(frozen=True)
+class SweepParams:
+    """The radius and density sweep (lyapgraph sweep, :mod:`lyapgraph.density`): the planner
+    run with every node at its cap over a grid of choices, for the report's density figure."""
+
+    eta_ub: tuple[float, ...] = _f("caps eta_ub swept", 0.0, 1e3, open_lo=True)
+    rho_step: float = _f("rho swept over (eta_ub / 2, eta_ub) at this spacing", 0.01, 10.0)
+    rim: tuple[float, ...] = _f("coverage rims swept (graphs with obstacles)", 0.0, 1e3)
+    seeds: int = _f("draw seeds per setting (1 to seeds)", 1, 1000)
+    workers: int = _f("processes that run the builds side by side", 1, 1024)
+
+
+@dataclass(frozen=True)
+class BaselineParams:
+    """The single-policy baseline (lyapgraph baseline): one PPO policy for one goal, trained
+    over the whole box with the PPO steps a tree spent, certified as a node is."""
+
+    goal: tuple[float, float] = _f("the goal the one policy stabilizes")
+    init_radius: float = _f("initial states uniform in a disc of this radius about the goal "
+                            "(the box's far corner: the whole box)", 0.0, 1e3, open_lo=True)
+    episode_steps: int = _f("steps per training episode (crossing the box takes ~25 s)", 1,
+                            10**7)
+    eta_ub: float = _f("cap of the radius search", 0.0, 1e3, open_lo=True)
+    early_stop: bool = _f("stop at saturation (false: spend the whole budget)")
+    max_steps: int = _f("simulation steps a query may take", 1, 10**8)
+
+
+@dataclass(frozen=True)
 class Obstacle:
     center: tuple[float, float]
     radius: float
@@ -268,6 +301,8 @@ class Params:
     audit: AuditParams
     verify: VerifyParams
     scenarios: Mapping[str, Scenario]
+    sweep: SweepParams | None = None    # the density sweep (lyapgraph sweep)
+    baseline: BaselineParams | None = None   # the single-policy baseline (lyapgraph baseline)
 
 
 # ----------------------------------------------------------------------------- validation
@@ -356,6 +391,13 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
             if len(value) > 16:
                 raise ParamsError(f"{key}: at most 16 hidden layers, got {len(value)}")
             out[f.name] = tuple(_check_number(f"{key}[{i}]", v, int, {"lo": 1, "hi": 4096})
+                                for i, v in enumerate(value))
+        elif tp == tuple[float, float]:
+            out[f.name] = _point(key, value)
+        elif tp == tuple[float, ...]:
+            if not isinstance(value, list) or not 1 <= len(value) <= 64:
+                raise ParamsError(f"{key}: expected a list of 1 to 64 numbers")
+            out[f.name] = tuple(_check_number(f"{key}[{i}]", v, float, f.metadata)
                                 for i, v in enumerate(value))
         elif f.name == "gaussians":
             if not isinstance(value, list) or not value or len(value) > 64:
@@ -457,7 +499,7 @@ def load_params(data: Any) -> Params:
     if not isinstance(data, Mapping):
         raise ParamsError("params: expected a mapping at the top level")
     top = {"seed", "system", "node", "planner", "execution", "executor", "audit", "verify",
-           "scenarios"}
+           "sweep", "baseline", "scenarios"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ParamsError(f"{_key(unknown[0])}: unknown top-level key (allowed: "
@@ -473,6 +515,9 @@ def load_params(data: Any) -> Params:
     executor = _build(ExecutorParams, data["executor"], "executor")
     audit = _build(AuditParams, data["audit"], "audit")
     verify = _build(VerifyParams, data["verify"], "verify")
+    sweep = _build(SweepParams, data["sweep"], "sweep")
+    baseline = _build(BaselineParams, data["baseline"], "baseline")
+    check_point_free(baseline.goal, system.bound, (), "baseline.goal")
     if not isinstance(data["scenarios"], Mapping) or not data["scenarios"]:
         raise ParamsError("scenarios: expected a mapping of scenario name to scenario")
     if len(data["scenarios"]) > 256:
@@ -482,7 +527,8 @@ def load_params(data: Any) -> Params:
             raise ParamsError(f"scenarios: a scenario name is 1-64 letters, digits, _ or -; "
                               f"got {show(name)}")
     scenarios = {name: _scenario(name, s, system.bound) for name, s in data["scenarios"].items()}
-    params = Params(seed, system, node, planner, execution, executor, audit, verify, scenarios)
+    params = Params(seed, system, node, planner, execution, executor, audit, verify, scenarios,
+                    sweep, baseline)
     _check_paper_constraints(params)
     return params
 
@@ -505,6 +551,11 @@ def _check_paper_constraints(p: Params) -> None:
                           f"multiples of 8 (each member's block of a tensor then fills whole "
                           f"SIMD vectors, which keeps a member independent of its stack); got "
                           f"{list(ppo.pi_arch)}")
+    eqp = p.node.equilibrium
+    if eqp.aim_iterations and not eqp.aim_tol < p.execution.switch_tol:
+        raise ParamsError(f"node.equilibrium.aim_tol: must be < execution.switch_tol "
+                          f"({p.execution.switch_tol}) so an aimed goal node rests inside the "
+                          f"goal's switching ball; got {eqp.aim_tol}")
     if p.planner.round_stall > p.planner.stall_samples:
         raise ParamsError(f"planner.round_stall: must be <= stall_samples "
                           f"({p.planner.stall_samples}), or a full round would stop the graph")

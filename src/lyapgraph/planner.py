@@ -122,12 +122,18 @@ def candidate_ok(x: np.ndarray, centers: np.ndarray, blocked: np.ndarray, rho: f
     return all(math.dist(x, ob.center) >= ob.clearance for ob in obstacles)
 
 
-def coverage(graph: ControllerGraph, n: int) -> float:
-    """Share of an n x n grid over the box, outside obstacles, inside some trusted ball."""
+def coverage(graph: ControllerGraph, n: int, rim: float = 0.0) -> float:
+    """Share of an n x n grid over the box, outside obstacles and the ``rim`` about each,
+    inside some trusted ball.
+
+    The rim: a ball's center keeps the clearance alpha from an obstacle's center and its
+    radius stops at the obstacle's edge, so a point just outside the edge is covered only by
+    a center on the ray through it, which random draws at spacing rho never hit; a graph
+    that must cover it stalls instead of finishing (``planner.coverage_rim``)."""
     g = np.linspace(-graph.bound, graph.bound, n)
     pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     for ob in graph.obstacles:
-        pts = pts[np.linalg.norm(pts - np.asarray(ob.center), axis=1) > ob.radius]
+        pts = pts[np.linalg.norm(pts - np.asarray(ob.center), axis=1) > ob.radius + rim]
     if not graph.nodes:
         return 0.0
     d = np.linalg.norm(pts[:, None] - graph.equilibria[None], axis=-1)
@@ -289,7 +295,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
         raise PlanError(f"the tree did not reach the start {list(start)} within "
                         f"{planner.max_samples} draws / {planner.max_nodes} nodes")
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized + 1,
-                      coverage=coverage(graph, planner.coverage_grid), stopped_by="start covered")
+                      coverage=coverage(graph, planner.coverage_grid, planner.coverage_rim), stopped_by="start covered")
     return graph
 
 
@@ -314,10 +320,10 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
             _accept(graph, node, None, key_of, r)
         if on_round:
             on_round(graph)
-        done = coverage(graph, planner.coverage_grid) >= 1.0
+        done = coverage(graph, planner.coverage_grid, planner.coverage_rim) >= 1.0
         if draws.stall >= planner.stall_samples:
             break
-    covered = coverage(graph, planner.coverage_grid)
+    covered = coverage(graph, planner.coverage_grid, planner.coverage_rim)
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized, coverage=covered,
                       stopped_by=("full coverage" if covered >= 1 else "stall"
                                   if draws.stall >= planner.stall_samples else "budget"))

@@ -9,9 +9,11 @@ dashed, edges black, obstacle red circle, clearance dashed black circle, bound b
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Sequence
 
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Rectangle
@@ -51,25 +53,49 @@ def plot_vector_field(ax: Axes, sys: SystemParams, n: int = 21) -> list[Any]:
 
 
 def _band(ax: Axes, x: np.ndarray, ys: np.ndarray, label: str) -> list[Any]:
-    mean, lo, hi = np.nanmean(ys, 0), np.nanmin(ys, 0), np.nanmax(ys, 0)
+    """Mean line and min-max band over the rows, NaN ignored (an all-NaN column: a gap)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # all-NaN columns give NaN
+        mean, lo, hi = np.nanmean(ys, 0), np.nanmin(ys, 0), np.nanmax(ys, 0)
     fill = ax.fill_between(x, lo, hi, color="0.6", alpha=0.5, lw=0, label="min-max")
     (line,) = ax.plot(x, mean, color="k", lw=1.5, label=label)
     return [fill, line]
 
 
-def plot_rewards(ax: Axes, grid: np.ndarray, rewards: np.ndarray, title: str = "") -> list[Any]:
-    """fig:tr / fig:gr: mean episode reward across nodes, with the min-max band."""
-    arts = _band(ax, grid, rewards, f"mean of {len(rewards)} nodes")
+def plot_rewards(ax: Axes, grid: np.ndarray, rewards: np.ndarray, title: str = "",
+                 budget: float | None = None) -> list[Any]:
+    """fig:tr / fig:gr: mean episode reward across the nodes still training (NaN past a
+    node's last rollout: an early-stopped curve ends where it stopped), the min-max band, and
+    on a second axis how many nodes are still training. ``budget``: the x axis runs to the
+    paper's budget of PPO steps, so the early stop shows as curves that end."""
+    arts = _band(ax, grid, rewards, f"mean over the nodes training ({len(rewards)} nodes)")
     ax.set(xlabel="timesteps", ylabel="episode reward", title=title)
-    ax.legend(loc="lower right", fontsize="small")
+    if budget is not None:
+        ax.set_xlim(0, budget)
+    twin = ax.twinx()
+    training = np.sum(np.isfinite(rewards), axis=0)
+    arts += twin.plot(grid, training, color="tab:purple", lw=1.0, ls=":",
+                      label="nodes training (right axis)")
+    twin.set(ylabel="nodes training", ylim=(0, len(rewards) * 1.05))
+    twin.tick_params(axis="y", colors="tab:purple")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = twin.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="center right", fontsize="small")
     return arts
 
 
+LOSS_LINTHRESH = 1e-4
+"""The Lyapunov risk is drawn on a symlog axis, linear below this: an exact zero (the risk
+is a sum of hinge terms) shows as zero, and float32 rounding noise far below it does not fill
+decades of a log axis."""
+
+
 def plot_losses(ax: Axes, losses: np.ndarray, title: str = "") -> list[Any]:
-    """fig:tv / fig:gv: Lyapunov risk per epoch across nodes (log scale), mean and band."""
-    floor = np.where(losses > 0, losses, np.nan)
-    arts = _band(ax, np.arange(1, losses.shape[1] + 1), floor, f"mean of {len(losses)} nodes")
-    ax.set(xlabel="epoch", ylabel="Lyapunov risk", yscale="log", title=title)
+    """fig:tv / fig:gv: Lyapunov risk per epoch across nodes, mean and min-max band, on a
+    symlog axis (:data:`LOSS_LINTHRESH`); zeros count in the mean as the zeros they are."""
+    arts = _band(ax, np.arange(1, losses.shape[1] + 1), losses, f"mean of {len(losses)} nodes")
+    ax.set_yscale("symlog", linthresh=LOSS_LINTHRESH)
+    ax.set(xlabel="epoch", ylabel="Lyapunov risk", title=title, ylim=(0, None))
     ax.legend(loc="upper right", fontsize="small")
     return arts
 
@@ -112,82 +138,129 @@ def plot_regions(ax: Axes, graph: ControllerGraph, ids: Sequence[int]) -> list[A
 
 
 def plot_edges(ax: Axes, graph: ControllerGraph, ids: Sequence[int], arrows: bool = False,
-               highlight: Sequence[int] = ()) -> list[Any]:
-    """Black tree/graph edges among ``ids``; the node path ``highlight`` drawn thick."""
+               highlight: Sequence[int] = (), muted: bool = False) -> list[Any]:
+    """Black tree/graph edges among ``ids``; the node path ``highlight`` drawn thick.
+    ``muted``: thin grey edges, a backdrop for paths and trajectories drawn over them."""
     keep = set(ids)
     eq = graph.equilibria
     arts: list[Any] = []
     hl = set(zip(highlight[:-1], highlight[1:]))
+    color, lw = ("0.55", 0.4) if muted else ("k", 0.8)
     for j, i in graph.edges():
         if j in keep and i in keep:
             on = (j, i) in hl
             if arrows:
                 arts.append(ax.add_patch(FancyArrowPatch(
                     eq[j], eq[i], arrowstyle="-|>", mutation_scale=6 if not on else 9,
-                    color="k", lw=0.4 if not on else 2.2, shrinkA=2, shrinkB=2, zorder=3)))
+                    color=color, lw=lw / 2 if not on else 2.2, shrinkA=2, shrinkB=2,
+                    zorder=3)))
             else:
-                arts.append(ax.plot(*zip(eq[j], eq[i]), color="k", lw=0.8 if not on else 2.4,
-                                    zorder=3)[0])
+                arts.append(ax.plot(*zip(eq[j], eq[i]), color=color,
+                                    lw=lw if not on else 2.4, zorder=3)[0])
     return arts
 
 
 def plot_points(ax: Axes, goal: Sequence[float] | None, starts: Sequence[Sequence[float]] = ()
                 ) -> list[Any]:
+    """The goal (red cross) and the starts (crosses in their colors), white-edged so they
+    stay visible over shaded regions and lines."""
     arts: list[Any] = []
+    edge = [patheffects.withStroke(linewidth=4.5, foreground="white")]
     if goal is not None:
-        arts.append(ax.plot(goal[0], goal[1], "x", color="tab:red", ms=9, mew=2.5, zorder=6)[0])
+        arts.append(ax.plot(goal[0], goal[1], "x", color="tab:red", ms=11, mew=2.8, zorder=7,
+                            path_effects=edge)[0])
     for k, s in enumerate(starts):
-        arts.append(ax.plot(s[0], s[1], "x", color=START_COLORS[k % 3], ms=9, mew=2.5,
-                            zorder=6)[0])
+        arts.append(ax.plot(s[0], s[1], "x", color=START_COLORS[k % 3], ms=10, mew=2.6,
+                            zorder=7, path_effects=edge)[0])
     return arts
 
 
 def plot_path(ax: Axes, graph: ControllerGraph, path: Sequence[int], color: str = "k"
               ) -> list[Any]:
-    """A planned node path as a thick line through the equilibria, in the start's color."""
+    """A planned (Dijkstra) node path: a wide translucent band through the equilibria with
+    hollow circles at its nodes, in the start's color; the trajectory
+    (:func:`plot_trajectory`) is the thin solid line drawn over it."""
     eq = graph.equilibria[list(path)]
-    return ax.plot(eq[:, 0], eq[:, 1], "-", color=color, lw=3.0, alpha=0.45, zorder=3)
+    return (ax.plot(eq[:, 0], eq[:, 1], "-", color=color, lw=7.0, alpha=0.3,
+                    solid_capstyle="round", zorder=4)
+            + ax.plot(eq[:, 0], eq[:, 1], "o", color=color, ms=6.5, mfc="white", mew=1.6,
+                      zorder=4))
 
 
 def plot_trajectory(ax: Axes, tr: Trajectory, color: str = "tab:green") -> list[Any]:
-    (line,) = ax.plot(tr.x[:, 0], tr.x[:, 1], color=color, lw=1.8, zorder=5)
+    """The closed-loop trajectory: a thin solid line, dark-edged so it reads over its path."""
+    (line,) = ax.plot(tr.x[:, 0], tr.x[:, 1], color=color, lw=1.5, zorder=5,
+                      path_effects=[patheffects.withStroke(linewidth=2.6, foreground="0.15")])
     return [line]
 
 
 def plot_controller(ax: Axes, graph: ControllerGraph, upto: int | None = None,
                     path: Sequence[int] | None = None, arrows: bool = False,
                     goal: Sequence[float] | None = None, starts: Sequence[Sequence[float]] = (),
-                    title: str = "") -> list[Any]:
+                    title: str = "", muted: bool = False) -> list[Any]:
     """A snapshot of the first ``upto`` nodes (all by default). With ``path``, only the path's
-    nodes and edges are drawn for a tree (pruned), or the path is highlighted on a graph."""
+    nodes and edges are drawn for a tree (pruned), or the path is highlighted on a graph.
+    ``muted``: grey edges, for panels whose paths and trajectories are drawn on top."""
     n = len(graph.nodes) if upto is None else min(upto, len(graph.nodes))
     ids = list(range(n))
     if path is not None and graph.kind == "tree":
         ids = list(path)
     arts = plot_bound(ax, graph.bound) + plot_obstacles(ax, graph) + plot_regions(ax, graph, ids)
-    arts += plot_edges(ax, graph, ids, arrows, highlight=path or ())
+    arts += plot_edges(ax, graph, ids, arrows, highlight=path or (), muted=muted)
     arts += plot_points(ax, goal, starts)
     ax.set_title(title)
     return arts
 
 
-def plot_audit(ax: Axes, audits: dict[str, dict[str, Any]]) -> list[Any]:
-    """Per-node pass shares (ball vs sublevel set) of each scenario's audit, as strip plots."""
+def _pooled(a: dict[str, Any], key: str) -> tuple[int, int, float] | None:
+    """(passed, rollouts, one-sided 95% lower bound) of a region's pooled audit, or None."""
+    sm = a["summary"]
+    if not sm.get(f"{key}_rollouts"):
+        return None
+    return sm[f"{key}_passed"], sm[f"{key}_rollouts"], sm[f"{key}_pass_lower95"]
+
+
+def plot_audit(ax_share: Axes, ax_time: Axes, audits: dict[str, dict[str, Any]]) -> list[Any]:
+    """The soundness audit of each scenario. ``ax_share``: the pooled share of rollouts that
+    converge without leaving the region (the paper's ball, the sublevel set) with its
+    one-sided 95% lower confidence bound, labelled passed/rollouts. ``ax_time``: the
+    distribution of the time a ball rollout takes to come within the audit's tol of the
+    equilibrium (violins: all rollouts of all nodes; bar: the median)."""
     arts: list[Any] = []
-    rng = np.random.default_rng(0)   # jitter only: a fixed draw keeps the figure reproducible
-    for k, (name, a) in enumerate(audits.items()):
-        for off, key, color in ((-0.15, "ball_pass", BLUE), (0.15, "sublevel_pass", "tab:orange")):
-            v = np.array([n[key] for n in a["nodes"] if key in n])
-            if len(v):
-                x = k + off + rng.uniform(-0.06, 0.06, len(v))
-                arts.append(ax.plot(x, v, "o", color=color, ms=3, alpha=0.7,
-                                    label=key.replace("_pass", "") if k == 0 else None)[0])
-                arts.append(ax.plot([k + off - 0.1, k + off + 0.1], [v.mean()] * 2, "-",
-                                    color="k", lw=2)[0])
-    ax.set_xticks(range(len(audits)), list(audits))
-    ax.set(ylabel="share of rollouts that converge\nwithout leaving the region",
-           ylim=(-0.05, 1.05), title="Soundness audit per node (bar: mean)")
-    ax.legend(loc="lower left", fontsize="small")
+    names = list(audits)
+    lowest = 0.96
+    for k, name in enumerate(names):
+        for off, key, color in ((-0.12, "ball", BLUE), (0.12, "sublevel", "tab:orange")):
+            pooled = _pooled(audits[name], key)
+            if pooled is None:
+                continue
+            passed, n, lo = pooled
+            share = passed / n
+            lowest = min(lowest, lo - 0.01)
+            arts.append(ax_share.errorbar([k + off], [share], yerr=[[share - lo], [0]],
+                                          fmt="o", color=color, capsize=4, ms=5,
+                                          label=key if k == 0 else None))
+            arts.append(ax_share.annotate(f"{passed}/{n}\n$\\geq${100 * lo:.2f}%",
+                                          (k + off, lo), textcoords="offset points",
+                                          xytext=(-4 if off < 0 else 4, -2), va="top",
+                                          ha="right" if off < 0 else "left", fontsize=7,
+                                          color=color))
+    ax_share.set_xticks(range(len(names)), names, fontsize="small")
+    ax_share.set(ylabel="share of rollouts that converge\nwithout leaving the region",
+                 ylim=(lowest, 1.004), xlim=(-0.6, len(names) - 0.4))
+    ax_share.legend(loc="lower right", fontsize="small")
+    times = [np.array([t for nd in audits[name]["nodes"] for t in nd.get("ball_seconds", ())
+                       if t >= 0]) for name in names]
+    shown = [(k, t) for k, t in enumerate(times) if len(t)]
+    if shown:
+        parts = ax_time.violinplot([t for _, t in shown], positions=[k for k, _ in shown],
+                                   showmedians=True, showextrema=True, widths=0.7)
+        for body in parts["bodies"]:
+            body.set(facecolor=BLUE, alpha=0.35)
+        arts.append(parts)
+    ax_time.set_xticks(range(len(names)), names, fontsize="small")
+    ax_time.set(ylabel="seconds to reach the equilibrium\n(ball rollouts)", ylim=(0, None),
+                xlim=(-0.6, len(names) - 0.4))
     return arts
 
 
@@ -240,3 +313,100 @@ def plot_proof(ax: Axes, node: Node, row: dict[str, Any], boxes: dict[str, np.nd
         arts.append(ax.add_patch(Circle(eq, row["r_in"], color=color, alpha=0.15, lw=0)))
     arts.append(ax.plot(*eq, "o", color=color, ms=3)[0])
     return arts
+
+
+FUNNEL_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")
+
+
+def _funnel_grid(node: Node, half: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """V / c on an n x n grid of half-width ``half`` about the node's equilibrium."""
+    g = np.linspace(-half, half, n)
+    X, Y = np.meshgrid(node.equilibrium[0] + g, node.equilibrium[1] + g)
+    return X, Y, lyapunov_values(node, X, Y) / node.level
+
+
+def plot_funnels(ax3d: Any, ax: Axes, graph: ControllerGraph, tr: Trajectory,
+                 hops: Sequence[int], n: int = 61) -> list[Any]:
+    """fig:funnel, drawn from real nodes: the funnels of consecutive hops of an execution.
+
+    ``ax3d`` (a 3-D axes): each node's V / c over its sublevel set {V < c} as a surface, a
+    funnel whose rim is the set's boundary; the trajectory rides the active node's surface
+    (z = V_active(x) / c_active) and drops into the next funnel at each switch. ``ax``: the
+    same funnels as nested sublevel sets {V < s c}, s = 1/4, 1/2, 1, over the plane, and the
+    trajectory colored by the node in control, with the switching points (dots).
+    ``hops``: indices into the trajectory's path."""
+    arts: list[Any] = []
+    ids = [tr.path[h] for h in hops]
+    last: tuple[float, float, float] | None = None
+    for k, i in enumerate(ids):
+        node, color = graph.nodes[i], FUNNEL_COLORS[k % len(FUNNEL_COLORS)]
+        X, Y, Z = _funnel_grid(node, 1.05 * node.radius, n)
+        Zm = np.where(Z < 1.0, Z, np.nan)
+        arts.append(ax3d.plot_surface(X, Y, Zm, color=color, alpha=0.22, lw=0,
+                                      antialiased=False, rstride=1, cstride=1))
+        arts.append(ax.contour(X, Y, Z, levels=[0.25, 0.5, 1.0], colors=[color],
+                               linewidths=[0.8, 1.1, 1.8]))
+        arts.append(ax.plot(*node.equilibrium, "o", color=color, ms=4, zorder=5)[0])
+        on = tr.active == i
+        if on.any():
+            xs = tr.x[on]
+            v = _values_at(node, xs) / node.level
+            z = np.where(v <= 1.0, v, np.nan)      # on the funnel: inside its sublevel set
+            arts.append(ax3d.plot(xs[:, 0], xs[:, 1], z, color="k", lw=2.0, zorder=10)[0])
+            if last is not None and np.isfinite(z[0]):   # the handover: a drop to V_next
+                arts.append(ax3d.plot([last[0], xs[0, 0]], [last[1], xs[0, 1]],
+                                      [last[2], z[0]], color="k", ls=":", lw=1.4)[0])
+            fin = np.flatnonzero(np.isfinite(z))
+            last = (xs[-1, 0], xs[-1, 1], float(z[fin[-1]])) if len(fin) else None
+            arts.append(ax.plot(xs[:, 0], xs[:, 1], color=color, lw=2.0, zorder=6)[0])
+            arts.append(ax.plot(*xs[0], "o", color="k", ms=4, zorder=7)[0])
+    ax3d.set(xlabel="$x_1$", ylabel="$x_2$", zlabel="$V / c$", zlim=(0, 1.05))
+    ax3d.view_init(elev=32, azim=-60)
+    ax.set(xlabel="$x_1$", ylabel="$x_2$", aspect="equal")
+    return arts
+
+
+def _values_at(node: Node, x: np.ndarray) -> np.ndarray:
+    import torch
+    with torch.no_grad():
+        return node.lyapunov(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
+
+
+def plot_density(ax: Axes, summary: Sequence[dict[str, Any]], scenario: str,
+                 paper: float | None = None, chosen: tuple[float, float, float] | None = None,
+                 rim: float = 0.0) -> list[Any]:
+    """The density sweep of one scenario: nodes against rho, one line per eta_ub (mean over
+    the draw seeds, band: min-max), at coverage rim ``rim`` (graphs with obstacles); the
+    paper's count (dashed) and the chosen (eta_ub, rho, rim) (star)."""
+    arts: list[Any] = []
+    rows = [r for r in summary if r["scenario"] == scenario and r["nodes_mean"] is not None]
+    rims = {r["rim"] for r in rows}
+    use = rim if rim in rims else 0.0
+    etas = sorted({r["eta_ub"] for r in rows})
+    cmap = plt_colormap(len(etas))
+    for k, eta in enumerate(etas):
+        rr = sorted((r for r in rows if r["eta_ub"] == eta and r["rim"] == use),
+                    key=lambda r: r["rho"])
+        x = np.array([r["rho"] for r in rr])
+        arts.append(ax.fill_between(x, [r["nodes_min"] for r in rr],
+                                    [r["nodes_max"] for r in rr], color=cmap[k], alpha=0.15,
+                                    lw=0))
+        arts += ax.plot(x, [r["nodes_mean"] for r in rr], "-o", color=cmap[k], ms=2.5,
+                        lw=1.4, label=f"$\\eta_{{ub}}$ = {eta:g}")
+    if paper is not None:
+        arts.append(ax.axhline(paper, color="k", ls="--", lw=1.0, label=f"paper: {paper:g}"))
+    if chosen is not None:
+        match = [r for r in rows if (r["eta_ub"], r["rho"]) == chosen[:2] and r["rim"] == use]
+        if match:
+            arts += ax.plot([chosen[1]], [match[0]["nodes_mean"]], "*", color="k", ms=12,
+                            label="default", zorder=6)
+    ax.set(xlabel="$\\rho$", ylabel="nodes", ylim=(0, None))
+    ax.legend(fontsize="x-small", loc="upper right")
+    return arts
+
+
+def plt_colormap(n: int) -> list[Any]:
+    """n colors of viridis, dark to light (one per eta_ub of the density figure)."""
+    from matplotlib import colormaps
+    cm = colormaps["viridis"]
+    return [cm(0.1 + 0.75 * k / max(n - 1, 1)) for k in range(n)]

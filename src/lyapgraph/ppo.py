@@ -11,6 +11,7 @@ the deterministic score are both kept.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 
@@ -55,6 +56,32 @@ class PolicyController:
         with torch.no_grad():
             a = mlp_forward(obs, self._layers).numpy()
         return control_from_action(a, self.sys)
+
+    def shifted(self, s: np.ndarray) -> "PolicyController":
+        """The controller x -> self(x + s): the same policy aimed at a target moved by -s.
+
+        The shift folds into the first layer's bias (W (x + s) / bound + b), so the result is
+        an actor of the same shape that every consumer (the store, the audit, the verifier)
+        reads like any other."""
+        actor = copy.deepcopy(self.actor)
+        first = next(m for m in actor if isinstance(m, nn.Linear))
+        with torch.no_grad():
+            W = first.weight.double()
+            shift = torch.as_tensor(system.normalize(np.asarray(s, dtype=np.float64), self.sys))
+            first.bias.copy_((first.bias.double() + W @ shift).float())
+        return PolicyController(actor, self.sys)
+
+
+def actor_into_model(actor: nn.Sequential, model: "PPO") -> None:
+    """Copy a controller's mean network (re-aimed: :func:`lyapgraph.node.aim_policy`) into
+    the SB3 model's, so the model (``policy.zip``) acts as the node's controller does; the
+    inverse of :func:`actor_from_model`."""
+    dst = list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
+    with torch.no_grad():
+        for d, s in zip([m for m in dst if isinstance(m, nn.Linear)],
+                        [m for m in actor if isinstance(m, nn.Linear)]):
+            d.weight.copy_(s.weight)
+            d.bias.copy_(s.bias)
 
 
 def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.Sequential:

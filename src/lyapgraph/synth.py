@@ -65,7 +65,7 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
             "radius": node.radius, "level": node.level, "sublevel_radius": node.sublevel_radius,
             "accepted": node.accepted, "seed": node.seed, "rest_speed": node.rest_speed,
             "seconds": node.seconds, "lyapunov_fits": node.lyapunov_fits,
-            "lyapunov_loss": node.lyapunov_loss,
+            "lyapunov_loss": node.lyapunov_loss, "aim_shift": node.aim_shift,
             "curve": {"timesteps": node.curve.timesteps,
                       "episode_reward": node.curve.episode_reward,
                       "eval_timesteps": node.curve.eval_timesteps,
@@ -166,6 +166,8 @@ def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
                           _series(cv, "eval_timesteps", where, True),
                           _series(cv, "eval_reward", where, True), cv["stopped_early"])
     loss = _series(meta, "lyapunov_loss", where, True)
+    shift = (_vector(meta, "aim_shift", where, cfg.roa.eta_ub) if "aim_shift" in meta
+             else np.zeros(2))     # folders from before the re-aim hold none
     actor = make_actor(cfg.ppo.pi_arch, cfg.ppo.activation)
     V = LyapunovNet(cfg.lyapunov.hidden, eq)
     for net, name in ((actor, "actor.pt"), (V, "lyapunov.pt")):
@@ -175,7 +177,7 @@ def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
             raise StoreError(f"{folder / name}: does not fit the params' network "
                              f"({str(err).splitlines()[0][:100]})") from None
     return Node(center, eq, radius, level, sublevel, bool(meta["accepted"]), seed, speed, curve,
-                loss, seconds, PolicyController(actor.eval(), sys), V.eval(), int(fits))
+                loss, seconds, PolicyController(actor.eval(), sys), V.eval(), int(fits), shift)
 
 
 Files = dict[str, bytes]

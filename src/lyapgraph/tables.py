@@ -69,10 +69,13 @@ def parameter_tables(p: Params) -> dict[str, str]:
     }
 
 
-def comparison_table(metrics: Mapping[str, Mapping[str, Any]]) -> str:
+def comparison_table(metrics: Mapping[str, Mapping[str, Any]],
+                     baseline: Mapping[str, Any] | None = None) -> str:
     """tab:comparison: the paper's qualitative rows with our measured numbers beside them.
 
-    ``metrics`` maps scenario name (tpc, tpc_obstacle, gpc, gpc_obstacle) to its metrics.json.
+    ``metrics`` maps scenario name (tpc, tpc_obstacle, gpc, gpc_obstacle) to its metrics.json;
+    ``baseline``, the single-policy baseline's metrics (``lyapgraph baseline``), adds its
+    column: one PPO policy for the whole box with the tree's PPO steps.
     """
     def m(s: str, key: str, fmt: str = "{}") -> str:
         v = metrics.get(s, {}).get(key)
@@ -121,8 +124,91 @@ def comparison_table(metrics: Mapping[str, Mapping[str, Any]]) -> str:
          f"\\textbf{{none}} (planning {start_ms('gpc')})"],
         ["Pathfinding", "none (parents)", "Dijkstra (networkx)"],
     ]
-    return _tabular("Comparison of TPC and GPC: the paper's rows and our measurements",
-                    "tab:comparison", ["Attribute", "TPC", "GPC"], rows, "lll")
+    rows.insert(7, ["Certified share of the box (ours)",
+                    f"{m('tpc', 'coverage', '{:.3f}')} / {m('tpc_obstacle', 'coverage', '{:.3f}')}",
+                    f"{m('gpc', 'coverage', '{:.3f}')} / {m('gpc_obstacle', 'coverage', '{:.3f}')}"])
+    if baseline is None:
+        return _tabular("Comparison of TPC and GPC: the paper's rows and our measurements",
+                        "tab:comparison", ["Attribute", "TPC", "GPC"], rows, "lll")
+    b = baseline
+    q = b.get("queries", [])
+    extra = {
+        "Controller structure": "One policy", "Node controllers": "PPO",
+        "Nodes: ours": "1",
+        "Queries reached (ours)": f"{sum(x['reached'] for x in q)}/{len(q)} (to {b['goal']})",
+        "Certified share of the box (ours)":
+            f"{b['certified_share']:.3f}" + (f" (proved {b['proved_share']:.3f})"
+                                              if "proved_share" in b else ""),
+        "Synthesis time, node-seconds (ours)": f"{b['synthesis_seconds']:.0f}",
+        "Upfront cost": f"{b['timesteps']:.2g} PPO steps (the tree's)",
+        "Initial-goal states": f"{100 * b['converged_share']:.0f}\\% of the box to 1 goal",
+    }
+    rows = [r + [extra.get(r[0], "--")] for r in rows]
+    return _tabular("Comparison of TPC, GPC and one PPO policy for the whole box: the paper's "
+                    "rows and our measurements (the policy: trained from states over the whole "
+                    "box with the PPO steps the tree spent, certified as a node is; its share of "
+                    "box starts that converge is simulated)", "tab:comparison",
+                    ["Attribute", "TPC", "GPC", "One policy"], rows, "llll",
+                    size="\\small\n")
+
+
+SPREAD_ROWS = (("nodes", "Nodes", "{:.1f}", "{:.0f}"), ("path_nodes", "Path nodes", "{:.1f}", "{:.1f}"),
+               ("edges", "Edges", "{:.0f}", "{:.0f}"), ("coverage", "Coverage", "{:.3f}", "{:.3f}"),
+               ("rejected", "Rejected nodes", "{:.1f}", "{:.0f}"),
+               ("reward_start", "Reward, first rollout", "{:.1f}", "{:.1f}"),
+               ("reward_end", "Reward, last rollout", "{:.1f}", "{:.1f}"),
+               ("goal_error_max", "Largest goal error", "{:.4f}", "{:.4f}"))
+"""(metric, row label, format of the mean, format of the range) of the spread table"""
+
+
+def spread_table(spread: Mapping[str, Any]) -> str:
+    """tab:spread: each scenario's metrics over its seeds (mean and range), beside the paper's
+    numbers where it reports them; ``spread`` is ``lyapgraph spread``'s output."""
+    names = list(spread["scenarios"])
+    rows = []
+    for key, label, fm, fr in SPREAD_ROWS:
+        cells = []
+        for n in names:
+            v = spread["scenarios"][n].get(key)
+            cells.append("--" if v is None else
+                         f"{fm.format(v['mean'])} [{fr.format(v['min'])}, {fr.format(v['max'])}]")
+        rows.append([label] + cells)
+        if key in ("nodes", "path_nodes"):
+            pk = "nodes" if key == "nodes" else "path"
+            rows.append([f"{label}: paper"] + [str(PAPER.get(n, {}).get(pk, "--"))
+                                                 for n in names])
+    k = 1 + spread["replicates"]
+    return _tabular(f"Every scenario over {k} seeds (the default build and {k - 1} replicates "
+                    "with other draw and node seeds): mean [min, max], beside the paper's "
+                    "counts; rewards are the mean over a build's nodes of the episode reward "
+                    "in its first and last rollout", "tab:spread",
+                    ["Metric"] + [n.replace("_", "\\_") for n in names], rows,
+                    "l" + "r" * len(names), size="\\small\n")
+
+
+def density_table(fit: Sequence[Mapping[str, Any]], chosen: tuple[float, float, float],
+                  top: int = 6) -> str:
+    """The density sweep's settings closest to the paper's four counts (mean over the draw
+    seeds; a check mark where the paper's count lies within the seeds' range), and the
+    defaults' row wherever it ranks."""
+    names = list(PAPER)
+    rows = []
+    picked = list(fit[:top])
+    mine = [f for f in fit if (f["eta_ub"], f["rho"], f["rim"]) == tuple(chosen)]
+    if mine and mine[0] not in picked:
+        picked.append(mine[0])
+    for f in picked:
+        tag = " (default)" if (f["eta_ub"], f["rho"], f["rim"]) == tuple(chosen) else ""
+        rows.append([f"{f['eta_ub']:g} / {f['rho']:g} / {f['rim']:g}{tag}"]
+                    + [f"{f['nodes'][n]:.1f}" + (r" $\checkmark$" if f["inside_by"][n] else "")
+                       for n in names] + [f"{100 * f['gap']:.0f}\\%"])
+    return _tabular("The density sweep's settings closest to the paper's node counts "
+                    f"(paper: {', '.join(str(PAPER[n]['nodes']) for n in names)}): mean nodes "
+                    "over the draw seeds, $\\checkmark$ where the paper's count lies within "
+                    "the seeds' range, and the mean relative gap to the paper",
+                    "tab:density", ["$\\eta_{ub}$ / $\\rho$ / rim"]
+                    + [n.replace("_", "\\_") for n in names] + ["gap"], rows,
+                    "l" + "r" * (len(names) + 1))
 
 
 def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
@@ -130,16 +216,22 @@ def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     def pct(v: Any) -> str:
         return "--" if v is None else f"{100 * v:.1f}\\%"
 
+    def bound(a: Mapping[str, Any], key: str) -> str:
+        lo = a.get(f"{key}_pass_lower95")
+        return "" if lo is None else f", $\\geq${100 * lo:.2f}\\%"
+
     rows = []
     for s, a in summaries.items():
         rows.append([s.replace("_", "\\_"), a["nodes"],
-                     f"{pct(a['ball_pass'])} ({a['ball_nodes_all_pass']})",
-                     f"{pct(a['sublevel_pass'])} ({a['sublevel_nodes_all_pass']})",
+                     f"{pct(a['ball_pass'])} ({a['ball_nodes_all_pass']}{bound(a, 'ball')})",
+                     f"{pct(a['sublevel_pass'])} ({a['sublevel_nodes_all_pass']}"
+                     f"{bound(a, 'sublevel')})",
                      f"{a['edges_verified']}/{a['edges']}" if a["edges"] else "--",
                      f"{a['queries_reached']}/{a['queries']}",
                      f"{a['random_reached']}/{a['random_starts']}", a["collisions"]])
     return _tabular("Soundness audit by closed-loop simulation: share of converging rollouts "
-                    "(nodes where all pass), edges verified, executions reached, collisions",
+                    "(nodes where all pass, one-sided 95\\% lower confidence bound of the "
+                    "share), edges verified, executions reached, collisions",
                     "tab:audit", ["Scenario", "Nodes", "Ball", "Sublevel", "Edges", "Queries",
                                   "Random", "Collisions"], rows, "lrrrrrrr")
 

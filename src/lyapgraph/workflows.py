@@ -8,6 +8,7 @@ the CLI and the notebooks call the same functions.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -17,11 +18,12 @@ from typing import Any, Callable, Sequence
 import networkx as nx
 import numpy as np
 
+from . import system
 from .audit import AuditResult, audit
 from .execute import Trajectory, simulate
 from .node import Node, node_seed
-from .params import (ExecutionParams, Params, SystemParams, check_point_free, digest,
-                     region_of, show)
+from .params import (ExecutionParams, NodeParams, Params, SystemParams, check_point_free,
+                     digest, region_of, show)
 from .planner import ControllerGraph, PlanError, add_goal, grow, plan
 from .synth import Synthesizer
 
@@ -106,7 +108,10 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
         "strongly_connected": bool(nx.is_strongly_connected(dg)) if len(dg) else False,
         "queries": [{"start": list(r.start), "goal": list(r.goal), "path_nodes": len(r.path),
                      "reached": r.reached, "collided": r.trajectory.collided,
-                     "goal_error": r.trajectory.goal_error, "plan_ms": 1e3 * r.plan_seconds,
+                     "goal_error": r.trajectory.goal_error,
+                     # where the goal node's closed loop rests, from the requested goal
+                     "goal_rest_error": _rest_error(graph, r.goal),
+                     "plan_ms": 1e3 * r.plan_seconds,
                      "simulate_ms": 1e3 * r.simulate_seconds,
                      **({"error": r.error} if r.error is not None else {})} for r in runs],
         # compute cost of the controller, whether or not its nodes came from the cache:
@@ -117,7 +122,62 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
                              if graph.kind == "graph" else None),
         "all_reached": all(r.reached for r in runs),
         "any_collided": any(r.trajectory.collided for r in runs),
+        "goal_error_max": max((r.trajectory.goal_error for r in runs), default=None),
+        # the training curves' ends (the paper's -15 -> -5), mean over nodes
+        "reward_start": _curve_end(graph.nodes, 0), "reward_end": _curve_end(graph.nodes, -1),
+        "ppo_timesteps_mean": float(np.mean([n.curve.timesteps[-1] for n in graph.nodes])),
+        "ppo_timesteps_total": int(sum(int(n.curve.timesteps[-1]) for n in graph.nodes)),
     }
+
+
+def _rest_error(graph: ControllerGraph, goal: Sequence[float]) -> float | None:
+    """|x_eq - goal| of the goal's node (None: the goal has no node)."""
+    i = graph.goals.get((float(goal[0]), float(goal[1])))
+    return None if i is None else float(np.linalg.norm(graph.nodes[i].equilibrium
+                                                       - np.asarray(goal, dtype=float)))
+
+
+def _curve_end(nodes: Sequence[Node], k: int) -> float | None:
+    """Mean over nodes of the first (k = 0) or last (k = -1) finite episode reward."""
+    ends = [r[np.isfinite(r)][k] for r in (n.curve.episode_reward for n in nodes)
+            if np.isfinite(r).any()]
+    return float(np.mean(ends)) if ends else None
+
+
+REPLICATE_DRAW_STEP = 1000
+"""Replicate k of a scenario draws its candidates with seed ``seed + 1000 k``."""
+
+
+def replicate(p: Params, scenario: str, k: int) -> Params:
+    """The params of replicate k of a scenario, another draw of the same method: the
+    planner's draw seed moved by ``REPLICATE_DRAW_STEP * k`` and the nodes' base seed by k
+    (so every node trains from other seeds); replicate 0 is ``p`` itself."""
+    if k == 0:
+        return p
+    sc = scenario_of(p, scenario)
+    scenarios = {**p.scenarios, scenario: dataclasses.replace(
+        sc, seed=sc.seed + REPLICATE_DRAW_STEP * k)}
+    return dataclasses.replace(p, seed=p.seed + k, scenarios=scenarios)
+
+
+SPREAD_KEYS = ("nodes", "path_nodes", "edges", "coverage", "rejected", "reward_start",
+               "reward_end", "goal_error_max", "build_seconds", "synthesis_seconds")
+"""The metrics a seed spread summarizes (path_nodes: the mean over a build's queries)."""
+
+
+def spread(metrics: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Mean, min and max over the replicates' metrics of each of :data:`SPREAD_KEYS`, and
+    the count of replicates."""
+    out: dict[str, Any] = {"replicates": len(metrics)}
+    for k in SPREAD_KEYS:
+        if k == "path_nodes":
+            vals = [float(np.mean([q["path_nodes"] for q in m["queries"]])) for m in metrics
+                    if m.get("queries")]
+        else:
+            vals = [float(m[k]) for m in metrics if m.get(k) is not None]
+        out[k] = ({"mean": float(np.mean(vals)), "min": float(np.min(vals)),
+                   "max": float(np.max(vals)), "values": vals} if vals else None)
+    return out
 
 
 def scenario_of(p: Params, name: str | None) -> Any:
@@ -384,13 +444,92 @@ def verify_summary(nodes: Sequence[dict], edges: Sequence[dict], queries: Sequen
 def reward_matrix(nodes: Sequence[Node], n: int = 200) -> tuple[np.ndarray, np.ndarray]:
     """Episode-reward curves of all nodes on one timestep grid, (n,) and (nodes, n).
 
-    A node whose training stopped early (saturation) holds its last value: its policy is final.
-    """
+    A curve is interpolated between its rollouts and NaN outside them: a node whose training
+    stopped early (saturation) has no value past its last rollout, so a band over the nodes
+    is a band over the nodes still training."""
     t_max = max(float(nd.curve.timesteps[-1]) for nd in nodes)
     grid = np.linspace(0.0, t_max, n)
     rows = []
     for nd in nodes:
         t, r = nd.curve.timesteps.astype(float), nd.curve.episode_reward
         ok = np.isfinite(r)
-        rows.append(np.interp(grid, t[ok], r[ok]) if ok.any() else np.full(n, np.nan))
+        rows.append(np.interp(grid, t[ok], r[ok], left=np.nan, right=np.nan) if ok.any()
+                    else np.full(n, np.nan))
     return grid, np.array(rows)
+
+
+# ------------------------------------------------------------------ the single-policy baseline
+
+def baseline_node_params(p: Params, budget: int) -> NodeParams:
+    """The node params of the single-policy baseline (``p.baseline``): the node's method with
+    initial states over the whole box, episodes long enough to cross it, ``budget`` PPO steps
+    and the radius search (and the Lyapunov samples) out to ``baseline.eta_ub``."""
+    b = p.baseline
+    if b is None:
+        raise WorkflowError("params: no baseline section")
+    n = p.node
+    return dataclasses.replace(
+        n, env=dataclasses.replace(n.env, init_radius=b.init_radius,
+                                   episode_steps=b.episode_steps),
+        ppo=dataclasses.replace(n.ppo, total_timesteps=int(budget), early_stop=b.early_stop),
+        roa=dataclasses.replace(n.roa, eta_ub=b.eta_ub),
+        lyapunov=dataclasses.replace(n.lyapunov, sample_radius=b.eta_ub + 0.2))
+
+
+def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[float]],
+             box_starts: int = 400, prove: bool = True) -> tuple[Node, dict[str, Any]]:
+    """One PPO policy for ``p.baseline.goal``, trained over the whole box with ``budget``
+    steps (a tree's), certified as every node is (the sampled ball, and the verifier's proof
+    with ``prove``). -> the node and its metrics: the certified (and proved) share of the box,
+    the share of ``box_starts`` uniform starts in the box its closed loop brings within
+    switch_tol of the goal in ``baseline.max_steps`` steps, and each of ``starts`` run."""
+    b = p.baseline
+    assert b is not None
+    cfg = baseline_node_params(p, budget)
+    synth = Synthesizer(p.system, cfg, p.seed, cache_dir, p.executor)
+    try:
+        (node,) = synth([b.goal])
+    finally:
+        synth.close()
+    ex = dataclasses.replace(p.execution, max_steps_per_node=b.max_steps)
+    bound = p.system.bound
+    g = np.linspace(-bound, bound, p.planner.coverage_grid)
+    grid = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+
+    def share(r: float) -> float:
+        return float(np.mean(np.linalg.norm(grid - node.equilibrium, axis=1) < r))
+
+    rng = np.random.default_rng([p.audit.seed, 3])
+    x = rng.uniform(-bound, bound, (box_starts, 2))
+    goal = np.asarray(b.goal, dtype=np.float64)
+    for _ in range(b.max_steps):
+        x = system.step(x, node.controller(x), p.system)
+    converged = np.linalg.norm(x - goal, axis=1) < p.execution.switch_tol
+    runs = []
+    for s in starts:
+        tr = simulate([0], [node], s, b.goal, p.system, ex)
+        runs.append({"start": list(map(float, s)), "reached": tr.reached,
+                     "seconds": float(tr.t[-1]), "goal_error": tr.goal_error,
+                     "inside_certificate": bool(np.linalg.norm(np.asarray(s)
+                                                              - node.equilibrium)
+                                                < node.radius)})
+    metrics: dict[str, Any] = {
+        "goal": list(b.goal), "budget": int(budget),
+        "timesteps": int(node.curve.timesteps[-1]), "eta": node.radius,
+        "sublevel_radius": node.sublevel_radius, "accepted": node.accepted,
+        "offset": node.offset, "certified_share": share(node.radius),
+        "sublevel_share": share(node.sublevel_radius),
+        "converged_share": float(converged.mean()), "box_starts": box_starts,
+        "synthesis_seconds": node.synthesis_seconds, "queries": runs,
+        "reward_start": _curve_end([node], 0), "reward_end": _curve_end([node], -1)}
+    if prove and node.radius > 0:
+        from . import verify
+        t0 = time.process_time()
+        pr = verify.prove_node(verify.node_funnel(node, p.system, p.verify.delta), node.radius,
+                               node.equilibrium, p.execution.switch_tol, (),
+                               verify.terminal_boxes(p.verify), p.verify.min_width,
+                               p.verify.max_boxes, p.verify.region_factor)
+        row = verify.proof_row(pr, time.process_time() - t0)
+        metrics.update(proved=row["proved"], r_in=row["r_in"], proved_share=share(row["r_in"]),
+                       proof_seconds=row["seconds"])
+    return node, metrics
