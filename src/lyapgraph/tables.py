@@ -283,7 +283,8 @@ def results_snapshot(metrics: Mapping[str, Mapping[str, Any]],
     for s, m in metrics.items():
         out[s] = {"build": {k: m.get(k) for k in keep},
                   "queries": [{"path_nodes": q["path_nodes"], "reached": q["reached"],
-                               "collided": q["collided"], "goal_error": q["goal_error"]}
+                               "collided": q["collided"], "goal_error": q["goal_error"],
+                               "goal_rest_error": q.get("goal_rest_error")}
                               for q in m.get("queries", [])],
                   "audit": dict(audits.get(s, {})), "verify": dict(verifies.get(s, {})),
                   "paper": PAPER.get(s, {})}
@@ -313,11 +314,19 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
         put(_macro(s, "PathNodes"), ", ".join(str(x["path_nodes"]) for x in q) or "--")
         put(_macro(s, "Reached"), f"{sum(x['reached'] for x in q)}/{len(q)}")
         put(_macro(s, "Collisions"), sum(x["collided"] for x in q))
+        if q:
+            put(_macro(s, "GoalErrorMax"), f"{max(x['goal_error'] for x in q):.4f}")
+            rest = [x["goal_rest_error"] for x in q if x.get("goal_rest_error") is not None]
+            if rest:
+                put(_macro(s, "GoalRestMax"), f"{max(rest):.4f}")
         if b.get("synthesis_seconds") is not None:
             put(_macro(s, "SynthesisSeconds"), f"{b['synthesis_seconds']:.0f}")
         if a:
             put(_macro(s, "AuditBall"), f"{100 * a['ball_pass']:.1f}\\%")
             put(_macro(s, "AuditSublevel"), f"{100 * a['sublevel_pass']:.1f}\\%")
+            if a.get("ball_pass_lower95") is not None:
+                put(_macro(s, "AuditBallLower"), f"{100 * a['ball_pass_lower95']:.2f}\\%")
+                put(_macro(s, "AuditBallRollouts"), f"{a['ball_passed']}/{a['ball_rollouts']}")
             put(_macro(s, "RandomReached"), f"{a['random_reached']}/{a['random_starts']}")
         if v:
             put(_macro(s, "NodesProved"), f"{v['nodes_proved']}/{v['nodes']}")
@@ -352,6 +361,8 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
     put("EtaUb", f"{roa.eta_ub:g}")
     put("EtaLb", f"{roa.eta_lb:g}")
     put("Rho", f"{p.planner.rho:g}")
+    put("CoverageRim", f"{p.planner.coverage_rim:g}")
+    put("AimTol", f"{p.node.equilibrium.aim_tol:g}")
     put("SwitchTol", f"{p.execution.switch_tol:g}")
     put("Umax", f"{p.system.u_max:g}")
     put("Bound", f"{p.system.bound:g}")
