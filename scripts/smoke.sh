@@ -100,7 +100,7 @@ remote=$(mktemp -d -t lyapgraph-remote.XXXXXX)
 dvc remote add --local -d smoke "$remote" > /dev/null
 dvc push -q
 rm -rf .dvc/cache data paper/figures paper/tables paper/build
-dvc pull -q
+dvc pull -q dvc.yaml   # the reproduction's outputs (studies/ has its own pipeline)
 third=$(dvc repro 2>&1)
 trained=$(echo "$third" | sed -n 's/.*, \([0-9]*\) trained now).*/\1/p' | awk '{s += $1} END {print s + 0}')
 [ "${trained:-0}" -eq 0 ] ||
