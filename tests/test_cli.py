@@ -210,7 +210,8 @@ def test_verify_proves_the_fixture_graph_and_keeps_its_proofs(tmp_path, capsys):
     shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
     assert run("verify", d, "--params", TINY) == 0
     v = json.loads((d / "verify.json").read_text())
-    assert v["summary"]["nodes"] == 3 and v["summary"]["proved_now"] == 3
+    n = len(json.loads((d / "controller.json").read_text())["nodes"])
+    assert v["summary"]["nodes"] == n and v["summary"]["proved_now"] == n
     assert all(n["proved"] and 0 < n["r_in"] and n["neural"]["c0"] < n["neural"]["c"]
                and n["quadratic"]["g0"] < n["quadratic"]["g"] for n in v["nodes"])
     assert len(v["edges"]) == v["summary"]["edges"] and len(v["queries"]) == 3

@@ -69,8 +69,21 @@ def test_paper_fit_ranks_the_settings_that_hold_the_paper():
 
 def test_summarize_skips_failed_builds():
     rows = [{"scenario": "a", "eta_ub": 2.0, "rho": 1.1, "rim": 0.0, "seed": s,
-             "nodes": n, "path_nodes": p, "failed": n is None}
-            for s, n, p in ((1, 10, 4.0), (2, None, None), (3, 14, 6.0))]
+             "nodes": n, "path_nodes": p, "failed": n is None, "queries_planned": q}
+            for s, n, p, q in ((1, 10, 4.0, 1.0), (2, None, None, 0.0), (3, 14, 6.0, 0.5))]
     (s,) = summarize(rows)
     assert (s["nodes_mean"], s["nodes_min"], s["nodes_max"], s["failed"]) == (12, 10, 14, 1)
-    assert s["path_mean"] == 5.0
+    assert s["path_mean"] == 5.0 and s["unplanned"] == 1
+
+
+def test_an_island_goal_is_bridged_in_every_region(params):
+    """The default gpc_obstacle draw at the sweep's first setting (eta_ub 2.3, rho 1.3, rim
+    0.25) leaves the goal [4, 4] on an island that the core does not reach unless it is
+    bridged; with bridging every query plans."""
+    sc = params.scenarios["gpc_obstacle"]
+    pl = dataclasses.replace(params.planner, rho=1.3, coverage_rim=0.25)
+    bridged = capped_build(sc, params.system.bound, pl, 2.3, seed=4)
+    assert bridged["queries_planned"] == 1.0 and bridged["bridge_syntheses"] > 0
+    alone = capped_build(sc, params.system.bound, dataclasses.replace(pl, bridge_nodes=0),
+                         2.3, seed=4)
+    assert alone["queries_planned"] < 1.0 and alone["bridge_syntheses"] == 0

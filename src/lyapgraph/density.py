@@ -45,15 +45,18 @@ def capped_build(scenario: Scenario, bound: float, planner: PlannerParams, eta: 
         g = grow(scenario, bound, "ball", planner, synth, np.random.default_rng(seed))
     except PlanError:
         return {"nodes": None, "path_nodes": None, "edges": None, "coverage": None,
-                "draws": None, "failed": True}
-    paths = []
+                "draws": None, "queries_planned": 0.0, "bridge_syntheses": 0, "failed": True}
+    paths, asked = [], 0
     for q in scenario.queries:
         for s in q.starts:
+            asked += 1
             try:
                 paths.append(len(plan(g, s, q.goal)))
             except PlanError:
                 pass
     return {"nodes": len(g.nodes), "path_nodes": float(np.mean(paths)) if paths else None,
+            "queries_planned": len(paths) / asked,
+            "bridge_syntheses": g.info.get("bridge_syntheses", 0),
             "edges": len(g.edges()), "coverage": g.info["coverage"], "draws": g.info["draws"],
             "stopped_by": g.info["stopped_by"], "failed": False}
 
@@ -103,8 +106,11 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         n = np.array([r["nodes"] for r in grp if not r["failed"]], dtype=float)
         pn = np.array([r["path_nodes"] for r in grp if r["path_nodes"] is not None],
                       dtype=float)
+        planned = [r["queries_planned"] for r in grp if not r["failed"]]
         out.append({"scenario": k[0], "eta_ub": k[1], "rho": k[2], "rim": k[3],
                     "seeds": len(grp), "failed": int(sum(r["failed"] for r in grp)),
+                    # builds in which some query found no path
+                    "unplanned": int(sum(q < 1 for q in planned)),
                     "nodes_mean": float(n.mean()) if len(n) else None,
                     "nodes_min": float(n.min()) if len(n) else None,
                     "nodes_max": float(n.max()) if len(n) else None,

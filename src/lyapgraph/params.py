@@ -179,8 +179,8 @@ class PlannerParams:
     stall_samples: int = _f("graph: stop after this many draws in a row with no valid "
                             "candidate", 1, 10**8)
     edge_weight: str = _f("Dijkstra edge weight", choices=("distance", "hops"))
-    bridge_nodes: int = _f("verified graphs: syntheses at most to join a goal no path "
-                           "reaches", 0, 10**4)
+    bridge_nodes: int = _f("graphs: syntheses at most to join a goal no path from the "
+                           "graph's core reaches", 0, 10**4)
     region: str = _f("region the planner trusts: the paper's 'ball', the sampled 'sublevel' "
                      "ball, or the formally 'verified' ball", choices=REGIONS)
 

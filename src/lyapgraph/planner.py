@@ -352,15 +352,15 @@ def add_goal(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
              key_of: KeyOf = _no_key, prove: Prove | None = None,
              planner: PlannerParams | None = None, rng: np.random.Generator | None = None
              ) -> int:
-    """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id. In a
-    verified graph whose new goal no path reaches, :func:`bridge_goal` adds nodes near it
+    """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id. When no
+    path from the graph's core reaches the new goal, :func:`bridge_goal` adds nodes near it
     (with ``planner`` and ``rng``)."""
     g = (float(goal[0]), float(goal[1]))
     if g in graph.goals:
         return graph.goals[g]
     node, r = _goal_node(graph, g, synth, prove, key_of)
     graph.goals[g] = _accept(graph, node, None, key_of, r)
-    if graph.region == "verified" and planner is not None and rng is not None:
+    if planner is not None and rng is not None:
         bridge_goal(graph, graph.goals[g], synth, prove, key_of, planner, rng)
     return graph.goals[g]
 
@@ -374,12 +374,14 @@ def _core_reach(graph: ControllerGraph) -> set[int]:
 
 def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | None,
                 key_of: KeyOf, planner: PlannerParams, rng: np.random.Generator) -> None:
-    """A verified graph's goal near the box's rim has a small proved ball (its set must stay
-    in the box), which may hold no other node's switching ball: no path from the graph's
-    core (its largest strongly connected component) reaches it. Then rounds of
-    ``planner.graph_batch`` candidates, each drawn in the proved ball of a node of the goal's
-    island (the goal and the nodes that lead to it, none reached from the core) and at
-    least rho / 2 from every center, are synthesized, proved and admitted as ordinary
+    """A goal no path from the graph's core (its largest strongly connected component)
+    reaches gets bridge nodes. It happens where trusted balls are small: a verified graph's
+    goal near the box's rim (its proved set must stay in the box) may hold no other node's
+    switching ball, and beside an obstacle the balls shrink to its edge, so a ring of nodes
+    about it may lead only away from itself. Then rounds of ``planner.graph_batch``
+    candidates, each drawn in the trusted ball of a node of the goal's island (the goal and
+    the nodes that lead to it, none reached from the core) and at least rho / 2 from every
+    center, are synthesized (and proved, for a verified region) and admitted as ordinary
     nodes, until the core reaches the goal or ``bridge_nodes`` syntheses are spent."""
     spent = 0
     while goal not in _core_reach(graph) and spent < planner.bridge_nodes:
@@ -402,10 +404,11 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
         nodes = synth([b[0] for b in batch])
         spent += len(nodes)
         for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
-            if node.accepted and pr > 0:
+            if node.accepted and (pr > 0 or graph.region != "verified"):
                 _accept(graph, node, None, key_of, pr)
             else:
-                graph.rejected.append(_rejection(node, "bridge node not proved"))
+                graph.rejected.append(_rejection(
+                    node, "bridge node not proved" if node.accepted else "eta <= eta_lb"))
     graph.info["bridge_syntheses"] = graph.info.get("bridge_syntheses", 0) + spent
 
 

@@ -377,9 +377,10 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
                  timings: Sequence[Mapping[str, Any]] = ()) -> str:
     """The README's results table (markdown) from a results snapshot, and the measured wall
     times (``timings``: records of benchmarks/repro.json: what, command, date, seconds)."""
-    rows = ["| scenario | nodes (paper) | path nodes (paper) | queries reached | collisions | "
-            "synthesis (node-s) | audit: ball / sublevel | random starts reached | proved: nodes / "
-            "edges / queries |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| scenario | nodes (paper) | path nodes (paper) | queries reached | largest goal "
+            "error | collisions | synthesis (node-s) | audit: ball / sublevel | random starts "
+            "reached | proved: nodes / edges / queries |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for s, r in results.items():
         b, q, a, v, pp = r["build"], r["queries"], r["audit"], r["verify"], r["paper"]
         nodes = f"{b['nodes']}" + (f" ({pp['nodes']})" if "nodes" in pp else "")
@@ -392,8 +393,10 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
                   f"{v['queries_proved']}/{v['queries']}" if v else "--")
         wall = (f"{b['synthesis_seconds']:.0f}" if b.get("synthesis_seconds") is not None
                 else "--")
+        err = f"{max(x['goal_error'] for x in q):.4f}" if q else "--"
         rows.append(f"| {s} | {nodes} | {path} | {sum(x['reached'] for x in q)}/{len(q)} | "
-                    f"{sum(x['collided'] for x in q)} | {wall} | {audit} | {rand} | {proved} |")
+                    f"{err} | {sum(x['collided'] for x in q)} | {wall} | {audit} | {rand} | "
+                    f"{proved} |")
     if timings:
         rows += ["", "| measured | wall | command | date |", "|---|---|---|---|"]
         for t in timings:
