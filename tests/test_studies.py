@@ -59,10 +59,11 @@ def test_comparison_table_takes_the_baseline_column(params):
          for s in ("tpc", "tpc_obstacle", "gpc", "gpc_obstacle")}
     assert "One policy" not in tables.comparison_table(m)
     b = {"goal": [4, 4], "queries": [{"reached": True}, {"reached": False}],
-         "certified_share": 0.25, "proved_share": 0.125, "synthesis_seconds": 300.0,
+         "certified_share": 0.25, "proved_share": 0.125, "eta": 2.5, "r_in": 1.75,
+         "synthesis_seconds": 300.0,
          "timesteps": 8_000_000, "converged_share": 0.5}
     text = tables.comparison_table(m, b)
     assert "One policy" in text and "1/2 (to [4, 4])" in text
-    assert "0.250 (proved 0.125)" in text and "50\\% of the box" in text
+    assert "0.25 ($\\eta$ 2.50; proved $r_{in}$ 1.75)" in text and "50\\% of the box" in text
     with pytest.raises(KeyError):
         tables.comparison_table(m, {"goal": [4, 4]})

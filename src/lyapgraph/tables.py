@@ -137,8 +137,8 @@ def comparison_table(metrics: Mapping[str, Mapping[str, Any]],
         "Nodes: ours": "1",
         "Queries reached (ours)": f"{sum(x['reached'] for x in q)}/{len(q)} (to {b['goal']})",
         "Certified share of the box (ours)":
-            f"{b['certified_share']:.3f}" + (f" (proved {b['proved_share']:.3f})"
-                                              if "proved_share" in b else ""),
+            f"{b['certified_share']:.3g} ($\\eta$ {b['eta']:.2f}"
+            + (f"; proved $r_{{in}}$ {b['r_in']:.2f})" if "r_in" in b else ")"),
         "Synthesis time, node-seconds (ours)": f"{b['synthesis_seconds']:.0f}",
         "Upfront cost": f"{b['timesteps']:.2g} PPO steps (the tree's)",
         "Initial-goal states": f"{100 * b['converged_share']:.0f}\\% of the box to 1 goal",
@@ -157,7 +157,7 @@ SPREAD_ROWS = (("nodes", "Nodes", "{:.1f}", "{:.0f}"), ("path_nodes", "Path node
                ("rejected", "Rejected nodes", "{:.1f}", "{:.0f}"),
                ("reward_start", "Reward, first rollout", "{:.1f}", "{:.1f}"),
                ("reward_end", "Reward, last rollout", "{:.1f}", "{:.1f}"),
-               ("goal_error_max", "Largest goal error", "{:.4f}", "{:.4f}"))
+               ("goal_error_max", "Largest goal error", "{:.5f}", "{:.5f}"))
 """(metric, row label, format of the mean, format of the range) of the spread table"""
 
 
@@ -315,7 +315,7 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
         put(_macro(s, "Reached"), f"{sum(x['reached'] for x in q)}/{len(q)}")
         put(_macro(s, "Collisions"), sum(x["collided"] for x in q))
         if q:
-            put(_macro(s, "GoalErrorMax"), f"{max(x['goal_error'] for x in q):.4f}")
+            put(_macro(s, "GoalErrorMax"), f"{max(x['goal_error'] for x in q):.5f}")
             rest = [x["goal_rest_error"] for x in q if x.get("goal_rest_error") is not None]
             if rest:
                 put(_macro(s, "GoalRestMax"), f"{max(rest):.4f}")
@@ -393,7 +393,7 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
                   f"{v['queries_proved']}/{v['queries']}" if v else "--")
         wall = (f"{b['synthesis_seconds']:.0f}" if b.get("synthesis_seconds") is not None
                 else "--")
-        err = f"{max(x['goal_error'] for x in q):.4f}" if q else "--"
+        err = f"{max(x['goal_error'] for x in q):.5f}" if q else "--"
         rows.append(f"| {s} | {nodes} | {path} | {sum(x['reached'] for x in q)}/{len(q)} | "
                     f"{err} | {sum(x['collided'] for x in q)} | {wall} | {audit} | {rand} | "
                     f"{proved} |")
