@@ -350,7 +350,7 @@ def plot_funnels(ax3d: Any, ax: Axes, graph: ControllerGraph, tr: Trajectory,
         on = tr.active == i
         if on.any():
             xs = tr.x[on]
-            v = _values_at(node, xs) / node.level
+            v = lyapunov_values(node, xs[:, 0], xs[:, 1]) / node.level
             z = np.where(v <= 1.0, v, np.nan)      # on the funnel: inside its sublevel set
             arts.append(ax3d.plot(xs[:, 0], xs[:, 1], z, color="k", lw=2.0, zorder=10)[0])
             if last is not None and np.isfinite(z[0]):   # the handover: a drop to V_next
@@ -366,11 +366,6 @@ def plot_funnels(ax3d: Any, ax: Axes, graph: ControllerGraph, tr: Trajectory,
     return arts
 
 
-def _values_at(node: Node, x: np.ndarray) -> np.ndarray:
-    import torch
-    with torch.no_grad():
-        return node.lyapunov(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
-
 
 def plot_density(ax: Axes, summary: Sequence[dict[str, Any]], scenario: str,
                  paper: float | None = None, chosen: tuple[float, float, float] | None = None,
@@ -383,7 +378,7 @@ def plot_density(ax: Axes, summary: Sequence[dict[str, Any]], scenario: str,
     rims = {r["rim"] for r in rows}
     use = rim if rim in rims else 0.0
     etas = sorted({r["eta_ub"] for r in rows})
-    cmap = plt_colormap(len(etas))
+    cmap = _shades(len(etas))
     for k, eta in enumerate(etas):
         rr = sorted((r for r in rows if r["eta_ub"] == eta and r["rim"] == use),
                     key=lambda r: r["rho"])
@@ -405,7 +400,7 @@ def plot_density(ax: Axes, summary: Sequence[dict[str, Any]], scenario: str,
     return arts
 
 
-def plt_colormap(n: int) -> list[Any]:
+def _shades(n: int) -> list[Any]:
     """n colors of viridis, dark to light (one per eta_ub of the density figure)."""
     from matplotlib import colormaps
     cm = colormaps["viridis"]
