@@ -33,8 +33,10 @@ test: unit smoke            ## what CI runs
 repro: setup                ## the default profile: all four scenarios, figures, report
 	dvc repro
 
-studies: setup              ## the seed spread (every paper scenario over 3 seeds) and the single-policy baseline
+studies: setup              ## the seed spread (every paper scenario over 3 seeds), the single-policy baseline, the density sweep
 	dvc repro studies/dvc.yaml
+	dvc repro --force --single-item density comparison   # the notebooks that draw the studies' results
+	dvc repro
 
 paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node, no early stop
 	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0

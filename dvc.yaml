@@ -103,23 +103,6 @@ stages:
         - data/${item}/verify.json:
             cache: false
 
-  # ---- the radius and density sweep: the planner with every node at its cap (node counts
-  # against rho, eta_ub and the coverage rim, over draw seeds), minutes, no training
-  sweep:
-    cmd: lyapgraph sweep --out data/sweep/density.json
-    deps:
-      - src/lyapgraph
-    params:
-      - system.bound
-      - planner
-      - sweep
-      - scenarios.tpc
-      - scenarios.tpc_obstacle
-      - scenarios.gpc
-      - scenarios.gpc_obstacle
-    outs:
-      - data/sweep/density.json
-
   # ---- notebooks: they only load the outputs above and call lyapgraph.plots / tables
   system:
     cmd: lyapgraph notebook notebooks/system.py --out data/notebooks/system.ipynb
@@ -213,7 +196,6 @@ stages:
     deps:
       - notebooks/density.py
       - src/lyapgraph
-      - data/sweep/density.json
       - data/tpc/verify.json
       - data/tpc_obstacle/verify.json
       - data/gpc/verify.json

@@ -18,6 +18,9 @@
 # trained node measures (e). Dashed: the paper's count; star: the defaults. For the graph
 # with the obstacle the sweep's coverage rim is the default's. (e) The sampled radius eta and
 # the proved inscribed radius r_in of every node of the four builds.
+#
+# The sweep is a study (`dvc repro studies/dvc.yaml:sweep`, part of `make studies`): its result
+# is kept in git, so the default `dvc repro` draws it without running the sweep.
 
 # %% tags=["parameters"]
 params_file = "params.yaml"
@@ -33,7 +36,11 @@ from lyapgraph import paths, plots, tables
 from lyapgraph.artifacts import read_params
 
 p = read_params(paths.root() / params_file)
-sweep = json.loads(paths.data("sweep", "density.json").read_text())
+sweep_file = paths.data("sweep", "density.json")
+if not sweep_file.is_file():
+    raise FileNotFoundError(f"no density sweep at {sweep_file}: run `dvc repro "
+                            "studies/dvc.yaml:sweep` (or `make studies`)")
+sweep = json.loads(sweep_file.read_text())
 verify = {s: json.loads(paths.data(s, "verify.json").read_text()) for s in scenarios}
 chosen = (p.node.roa.eta_ub, p.planner.rho, p.planner.coverage_rim)
 

@@ -14,6 +14,7 @@ cd "$work"
 git init -q && git add -A && git -c user.name=smoke -c user.email=smoke@localhost commit -qm smoke
 export MPLBACKEND=Agg LYAPGRAPH_ROOT="$work"
 start=$(date +%s)
+dvc repro studies/dvc.yaml:sweep   # the one study the default notebooks draw from (tiny here)
 dvc repro
 echo "smoke: dvc repro took $(( $(date +%s) - start )) s in $work"
 missing=0

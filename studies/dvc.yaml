@@ -5,7 +5,12 @@
 #   (replicate 0, the main pipeline's). Adding a replicate to the matrix (and to the
 #   summary's --replicates and deps) builds only the new one;
 # - the single-policy baseline: one PPO policy for the goal [4, 4] over the whole box, with
-#   the PPO steps the default tpc build spent, certified and proved as a node is.
+#   the PPO steps the default tpc build spent, certified and proved as a node is;
+# - the radius and density sweep: the planner with every node at its cap (node counts against
+#   rho, eta_ub and the coverage rim, over draw seeds), minutes, no training.
+# Their results are kept in git (cache: false), so the default pipeline's notebooks draw them
+# (tab:spread, the baseline column, fig_density) without a dependency that would pull these
+# stages into the default `dvc repro`; `make studies` runs them and then redraws those notebooks.
 stages:
   build:
     matrix:
@@ -75,4 +80,21 @@ stages:
           persist: true
     metrics:
       - data/baseline/metrics.json:
+          cache: false
+
+  sweep:
+    wdir: ..
+    cmd: lyapgraph sweep --out data/sweep/density.json
+    deps:
+      - src/lyapgraph
+    params:
+      - system.bound
+      - planner
+      - sweep
+      - scenarios.tpc
+      - scenarios.tpc_obstacle
+      - scenarios.gpc
+      - scenarios.gpc_obstacle
+    outs:
+      - data/sweep/density.json:
           cache: false
