@@ -1,6 +1,6 @@
 """The batched trainer's stack size: where one core's time goes, and what a stack buys.
 
-    python benchmarks/stack.py update [--sizes 1 2 3 4 6 8 16] [--json FILE]
+    python benchmarks/stack.py update [--sizes 1 2 3 4 6 8 16] [--compile] [--bf16] [--json FILE]
     python benchmarks/stack.py nodes  [--build data/tpc] [--n 8] [--sizes 2 4 8] [--strict]
                                       [--json FILE]
 
@@ -8,7 +8,13 @@
 of K members with the default networks and minibatch, timed alone on one thread: ms per call
 and per member, beside the machine's single-thread float32 GEMM rate (torch.mm on square
 matrices) and the step's arithmetic (2 x 3 x 2 multiply-adds per weight and sample, both
-nets), which give the floor a perfectly efficient step would reach.
+nets), which give the floor a perfectly efficient step would reach. Beside it, the step's own
+eight matmuls alone (the same bmm calls on the same shapes: three forward, three weight
+gradients, two input gradients): what the step costs if everything else in it (activations,
+bias sums, the loss, the clip, Adam, Python) were free. ``--compile`` times the gradient
+compiled by TorchInductor (its compile seconds too); ``--bf16`` times the eight matmuls in
+bfloat16 (on a CPU with AMX tiles, the one hardware path faster than float32 here, but with
+an 8-bit mantissa: a different method's arithmetic, which is why it is measured, not used).
 
 ``nodes``: the PPO training of the first ``n`` nodes of a stored build (their centers and
 seeds, default params, saturation stop; ``--strict``: the paper's full budget instead), on
@@ -43,7 +49,43 @@ def gemm_rate(n: int, reps: int) -> float:
     return 2 * n ** 3 * reps / (time.perf_counter() - t0) / 1e9
 
 
-def update(p, sizes: list[int]) -> dict:
+def step_matmuls(S: batchppo.Stack, obs: torch.Tensor, dtype=torch.float32):
+    """The step's matmuls alone, on its shapes: a function of no arguments to time."""
+    K = obs.shape[0]
+    W = [w.to(dtype) for w in S.W]
+    x = obs.to(dtype)[:, None].expand(K, 2, *obs.shape[1:]).reshape(2 * K, *obs.shape[1:])
+    with torch.no_grad():
+        hs = [x]
+        for w in W:
+            hs.append(torch.bmm(hs[-1], w))
+
+    def run() -> None:
+        with torch.no_grad():
+            h = x
+            for w in W:                                   # forward
+                h = torch.bmm(h, w)
+            g = hs[-1]
+            for layer in range(len(W) - 1, -1, -1):       # backward
+                torch.bmm(hs[layer].transpose(1, 2), g)
+                if layer:
+                    g = torch.bmm(g, W[layer].transpose(1, 2))
+    return run
+
+
+def timed(f, n: int = 100) -> float:
+    """The best of three mean times of ``n`` calls of ``f``, after a warm-up."""
+    for _ in range(20):
+        f()
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            f()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def update(p, sizes: list[int], compile_: bool = False, bf16: bool = False) -> dict:
     torch.set_num_threads(1)
     cfg = p.node.ppo
     B = cfg.batch_size
@@ -70,8 +112,23 @@ def update(p, sizes: list[int]) -> dict:
             return (time.perf_counter() - t0) / n
         run(20)
         t = min(run(100) for _ in range(3))
-        rows.append({"stack": K, "ms_per_call": 1e3 * t, "ms_per_member": 1e3 * t / K,
-                     "gflops": K * flop / t / 1e9})
+        mm = timed(step_matmuls(S, obs))
+        row = {"stack": K, "ms_per_call": 1e3 * t, "ms_per_member": 1e3 * t / K,
+               "gflops": K * flop / t / 1e9, "matmul_ms_per_member": 1e3 * mm / K,
+               "matmul_share": mm / t}
+        if bf16:
+            row["bf16_matmul_ms_per_member"] = 1e3 * timed(step_matmuls(S, obs, torch.bfloat16)) / K
+        if compile_:
+            grad = torch.compile(batchppo.gradient, dynamic=False)
+            t0 = time.perf_counter()
+            grad(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef, cfg.ent_coef)
+            row["compile_s"] = time.perf_counter() - t0
+
+            def compiled() -> None:
+                grad(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef, cfg.ent_coef)
+                batchppo.clip_and_step(S, cfg.max_grad_norm, 0.0, (0.9, 0.999), 1e-5)
+            row["compiled_ms_per_member"] = 1e3 * timed(compiled) / K
+        rows.append(row)
         print(json.dumps(rows[-1]), flush=True)
     peak = {n: gemm_rate(n, 50 if n <= 512 else 5) for n in (256, 512, 1024, 2048)}
     return {"rows": rows, "gemm_gflops": peak, "flop_per_member_step": flop}
@@ -113,11 +170,13 @@ def main() -> None:
     ap.add_argument("--build", default=str(paths.data("tpc")))
     ap.add_argument("--n", type=int, default=8)
     ap.add_argument("--strict", action="store_true", help="nodes: the paper's 1e6 steps")
+    ap.add_argument("--compile", action="store_true", help="update: TorchInductor's gradient too")
+    ap.add_argument("--bf16", action="store_true", help="update: the matmuls in bfloat16 too")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     p = read_params(a.params)
     if a.what == "update":
-        res = update(p, a.sizes or [1, 2, 3, 4, 6, 8, 16])
+        res = update(p, a.sizes or [1, 2, 3, 4, 6, 8, 16], a.compile, a.bf16)
     else:
         res = nodes(p, Path(a.build), a.n, a.sizes or [2, 4, 8], a.strict)
     res = {"what": a.what, "date": time.strftime("%Y-%m-%d"), **res}
