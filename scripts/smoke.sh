@@ -15,6 +15,8 @@ git init -q && git add -A && git -c user.name=smoke -c user.email=smoke@localhos
 export MPLBACKEND=Agg LYAPGRAPH_ROOT="$work"
 start=$(date +%s)
 dvc repro studies/dvc.yaml:sweep   # the one study the default notebooks draw from (tiny here)
+git add data/sweep studies/dvc.lock  # kept in git, as a user keeps a study's result
+git -c user.name=smoke -c user.email=smoke@localhost commit -qm "smoke: the tiny sweep"
 dvc repro
 echo "smoke: dvc repro took $(( $(date +%s) - start )) s in $work"
 missing=0
@@ -101,6 +103,7 @@ remote=$(mktemp -d -t lyapgraph-remote.XXXXXX)
 dvc remote add --local -d smoke "$remote" > /dev/null
 dvc push -q
 rm -rf .dvc/cache data paper/figures paper/tables paper/build
+git checkout -- data   # what a clone has: the studies' results kept in git
 dvc pull -q dvc.yaml   # the reproduction's outputs (studies/ has its own pipeline)
 third=$(dvc repro 2>&1)
 trained=$(echo "$third" | sed -n 's/.*, \([0-9]*\) trained now).*/\1/p' | awk '{s += $1} END {print s + 0}')
