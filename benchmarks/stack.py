@@ -103,15 +103,10 @@ def update(p, sizes: list[int], compile_: bool = False, bf16: bool = False) -> d
         adv, ret = torch.randn(K, B, generator=g), torch.randn(K, B, generator=g)
         lp = torch.full((K, B), -2.0)
 
-        def run(n: int) -> float:
-            t0 = time.perf_counter()
-            for _ in range(n):
-                batchppo.gradient(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef,
-                                  cfg.ent_coef)
-                batchppo.clip_and_step(S, cfg.max_grad_norm, 0.0, (0.9, 0.999), 1e-5)
-            return (time.perf_counter() - t0) / n
-        run(20)
-        t = min(run(100) for _ in range(3))
+        def step(grad=batchppo.gradient) -> None:
+            grad(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef, cfg.ent_coef)
+            batchppo.clip_and_step(S, cfg.max_grad_norm, 0.0, (0.9, 0.999), 1e-5)
+        t = timed(step)
         mm = timed(step_matmuls(S, obs))
         row = {"stack": K, "ms_per_call": 1e3 * t, "ms_per_member": 1e3 * t / K,
                "gflops": K * flop / t / 1e9, "matmul_ms_per_member": 1e3 * mm / K,
@@ -121,13 +116,9 @@ def update(p, sizes: list[int], compile_: bool = False, bf16: bool = False) -> d
         if compile_:
             grad = torch.compile(batchppo.gradient, dynamic=False)
             t0 = time.perf_counter()
-            grad(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef, cfg.ent_coef)
+            step(grad)
             row["compile_s"] = time.perf_counter() - t0
-
-            def compiled() -> None:
-                grad(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef, cfg.ent_coef)
-                batchppo.clip_and_step(S, cfg.max_grad_norm, 0.0, (0.9, 0.999), 1e-5)
-            row["compiled_ms_per_member"] = 1e3 * timed(compiled) / K
+            row["compiled_ms_per_member"] = 1e3 * timed(lambda: step(grad)) / K
         rows.append(row)
         print(json.dumps(rows[-1]), flush=True)
     peak = {n: gemm_rate(n, 50 if n <= 512 else 5) for n in (256, 512, 1024, 2048)}
