@@ -366,7 +366,6 @@ def plot_funnels(ax3d: Any, ax: Axes, graph: ControllerGraph, tr: Trajectory,
     return arts
 
 
-
 def plot_density(ax: Axes, summary: Sequence[dict[str, Any]], scenario: str,
                  paper: float | None = None, chosen: tuple[float, float, float] | None = None,
                  rim: float = 0.0) -> list[Any]:
