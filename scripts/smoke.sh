@@ -46,6 +46,9 @@ if lost or images < figures:
     sys.exit(f"smoke: report.pdf misses numbers {lost} or figures ({images} of {figures})")
 print(f"smoke: report.pdf holds the generated numbers and all {figures} figures")
 PY
+  # the pages as a reader sees them: every page rasterised, nothing drawn outside the text
+  # block (the report stage already refuses an overfull box in LaTeX's log)
+  python scripts/margins.py paper/build/report.pdf --log paper/build/report.log || missing=1
 elif [ "${LYAPGRAPH_REQUIRE_PDF:-0}" = 1 ]; then
   echo "smoke: no report.pdf, and this run requires one"; missing=1
 fi

@@ -8,12 +8,35 @@ from .params import Params
 
 
 def _tabular(caption: str, label: str, header: list[str], rows: list[list[Any]],
-             align: str, size: str = "") -> str:
-    """A booktabs table; ``size``: LaTeX before the tabular (e.g. a smaller font)."""
-    body = "\n".join(" & ".join(str(c) for c in r) + r" \\" for r in rows)
+             align: str, size: str = "", width: str = "") -> str:
+    """A booktabs table; ``size``: LaTeX before the tabular (e.g. a smaller font); ``width``:
+    the table's width (e.g. ``\\linewidth``), set as a tabularx whose ``X`` columns in
+    ``align`` share what the others leave, so the table fits the text block by construction
+    (long cells wrap; the document loads tabularx). A cell with line breaks ("\\n") is
+    stacked, its lines aligned as its column is: what keeps a column of "share (count,
+    bound)" cells narrow. An empty row is a little vertical space (booktabs' addlinespace)."""
+    import re
+    # each column's alignment: its letter, or what its >{...} prefix sets (X and p wrap left)
+    cols = ["r" if "raggedleft" in pre else "c" if "centering" in pre else
+            col if col in "lcr" else "l"
+            for pre, col in re.findall(r"(>\{(?:[^{}]|\{[^{}]*\})*\})?([lcrX]|p\{[^}]*\})",
+                                       align)]
+
+    def cell(c: Any, k: int) -> str:
+        lines = str(c).split("\n")
+        if len(lines) == 1:
+            return lines[0]
+        a = cols[k] if k < len(cols) else "l"
+        # \\relax: a line that opens with "[" is not the break's optional argument
+        return f"\\begin{{tabular}}[t]{{@{{}}{a}@{{}}}}" + " \\\\\\relax ".join(lines) + \
+            "\\end{tabular}"
+
+    body = "\n".join("\\addlinespace" if not r else
+                     " & ".join(cell(c, k) for k, c in enumerate(r)) + r" \\" for r in rows)
+    env, arg = ("tabularx", f"{{{width}}}") if width else ("tabular", "")
     return (f"\\begin{{table}}[H]\n\\centering\n{size}\\caption{{{caption}}}\n\\label{{{label}}}\n"
-            f"\\begin{{tabular}}{{@{{}}{align}@{{}}}}\n\\toprule\n{' & '.join(header)} \\\\\n"
-            f"\\midrule\n{body}\n\\bottomrule\n\\end{{tabular}}\n\\end{{table}}\n")
+            f"\\begin{{{env}}}{arg}{{@{{}}{align}@{{}}}}\n\\toprule\n{' & '.join(header)} \\\\\n"
+            f"\\midrule\n{body}\n\\bottomrule\n\\end{{{env}}}\n\\end{{table}}\n")
 
 
 def _sci(x: float) -> str:
@@ -127,9 +150,13 @@ def comparison_table(metrics: Mapping[str, Mapping[str, Any]],
     rows.insert(7, ["Certified share of the box (ours)",
                     f"{m('tpc', 'coverage', '{:.3f}')} / {m('tpc_obstacle', 'coverage', '{:.3f}')}",
                     f"{m('gpc', 'coverage', '{:.3f}')} / {m('gpc_obstacle', 'coverage', '{:.3f}')}"])
+    # every column wraps: the table is the text block's width whatever the numbers' length
+    # (a build's six query paths, the baseline's certificate), never past it
+    col = "\\raggedright\\arraybackslash"
     if baseline is None:
         return _tabular("Comparison of TPC and GPC: the paper's rows and our measurements",
-                        "tab:comparison", ["Attribute", "TPC", "GPC"], rows, "lll")
+                        "tab:comparison", ["Attribute", "TPC", "GPC"], rows,
+                        f">{{{col}}}X" * 3, width="\\linewidth")
     b = baseline
     q = b.get("queries", [])
     extra = {
@@ -148,8 +175,8 @@ def comparison_table(metrics: Mapping[str, Mapping[str, Any]],
                     "rows and our measurements (the policy: trained from states over the whole "
                     "box with the PPO steps the tree spent, certified as a node is; its share of "
                     "box starts that converge is simulated)", "tab:comparison",
-                    ["Attribute", "TPC", "GPC", "One policy"], rows, "llll",
-                    size="\\small\n")
+                    ["Attribute", "TPC", "GPC", "One policy"], rows, f">{{{col}}}X" * 4,
+                    size="\\small\n", width="\\linewidth")
 
 
 SPREAD_ROWS = (("nodes", "Nodes", "{:.1f}", "{:.0f}"), ("path_nodes", "Path nodes", "{:.1f}", "{:.1f}"),
@@ -165,25 +192,32 @@ def spread_table(spread: Mapping[str, Any]) -> str:
     """tab:spread: each scenario's metrics over its seeds (mean and range), beside the paper's
     numbers where it reports them; ``spread`` is ``lyapgraph spread``'s output."""
     names = list(spread["scenarios"])
-    rows = []
+    rows: list[list[Any]] = []
     for key, label, fm, fr in SPREAD_ROWS:
         cells = []
         for n in names:
             v = spread["scenarios"][n].get(key)
+            # the mean, and the range stacked below it: four scenarios of "mean [min, max]"
+            # side by side run past the text block
             cells.append("--" if v is None else
-                         f"{fm.format(v['mean'])} [{fr.format(v['min'])}, {fr.format(v['max'])}]")
+                         f"{fm.format(v['mean'])}\n{{\\footnotesize "
+                         f"[{fr.format(v['min'])}, {fr.format(v['max'])}]}}")
         rows.append([label] + cells)
         if key in ("nodes", "path_nodes"):
             pk = "nodes" if key == "nodes" else "path"
             rows.append([f"{label}: paper"] + [str(PAPER.get(n, {}).get(pk, "--"))
                                                  for n in names])
+        rows.append([])
+    rows.pop()
     k = 1 + spread["replicates"]
     return _tabular(f"Every scenario over {k} seeds (the default build and {k - 1} replicates "
                     "with other draw and node seeds): mean [min, max], beside the paper's "
                     "counts; rewards are the mean over a build's nodes of the episode reward "
                     "in its first and last rollout", "tab:spread",
-                    ["Metric"] + [n.replace("_", "\\_") for n in names], rows,
-                    "l" + "r" * len(names), size="\\small\n")
+                    ["Metric"] + ["\\multicolumn{1}{r}{" + n.replace("_", "\\_") + "}"
+                                  for n in names], rows,
+                    "l" + ">{\\raggedleft\\arraybackslash}X" * len(names),
+                    size="\\small\n", width="\\linewidth")
 
 
 def density_table(fit: Sequence[Mapping[str, Any]], chosen: tuple[float, float, float],
