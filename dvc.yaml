@@ -33,38 +33,41 @@ stages:
         - data/${item}/lyapunov.csv:
             cache: false
 
-  # ---- the paper's gpc again, trusting only formally proved balls: every node is proved as
-  # it comes (lyapgraph.verify), so the graph is correct by construction
+  # ---- each of the paper's four scenarios again, trusting only formally proved balls: every
+  # node is proved as it comes (lyapgraph.verify), with a step bound within the executor's
+  # budget, so the tree or graph is correct by construction
   build_verified:
-    cmd: lyapgraph build gpc_verified --out data/gpc_verified
-    deps:
-      - src/lyapgraph
-    params:
-      - seed
-      - system
-      - node
-      - planner
-      - execution
-      - verify
-      - scenarios.gpc_verified
-    outs:
-      - data/gpc_verified/nodes:
-          persist: true
-      - data/gpc_verified/build_proofs:
-          persist: true
-      - data/gpc_verified/controller.json
-      - data/gpc_verified/trajectories.json
-    metrics:
-      - data/gpc_verified/metrics.json:
-          cache: false
-    plots:
-      - data/gpc_verified/reward.csv:
-          cache: false
-      - data/gpc_verified/lyapunov.csv:
-          cache: false
+    foreach: [tpc_verified, tpc_obstacle_verified, gpc_verified, gpc_obstacle_verified]
+    do:
+      cmd: lyapgraph build ${item} --out data/${item}
+      deps:
+        - src/lyapgraph
+      params:
+        - seed
+        - system
+        - node
+        - planner
+        - execution
+        - verify
+        - scenarios.${item}
+      outs:
+        - data/${item}/nodes:
+            persist: true
+        - data/${item}/build_proofs:
+            persist: true
+        - data/${item}/controller.json
+        - data/${item}/trajectories.json
+      metrics:
+        - data/${item}/metrics.json:
+            cache: false
+      plots:
+        - data/${item}/reward.csv:
+            cache: false
+        - data/${item}/lyapunov.csv:
+            cache: false
 
   audit:
-    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle, gpc_verified]
+    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle, tpc_verified, tpc_obstacle_verified, gpc_verified, gpc_obstacle_verified]
     do:
       cmd: lyapgraph audit data/${item} --scenario ${item}
       deps:
@@ -83,7 +86,7 @@ stages:
   # four scenarios keep the paper's region, so their counts stay comparable; proofs are kept
   # per node in data/<scenario>/proofs, keyed by everything they depend on)
   verify:
-    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle, gpc_verified]
+    foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle, tpc_verified, tpc_obstacle_verified, gpc_verified, gpc_obstacle_verified]
     do:
       cmd: lyapgraph verify data/${item} --scenario ${item}
       deps:
@@ -93,7 +96,9 @@ stages:
       params:
         - verify
         - system
+        - node.lyapunov.exclude_radius
         - execution.switch_tol
+        - execution.max_steps_per_node
         - planner.edge_weight
       outs:
         - data/${item}/proofs:
@@ -249,7 +254,10 @@ stages:
       - data/tpc_obstacle/verify.json
       - data/gpc/verify.json
       - data/gpc_obstacle/verify.json
+      - data/tpc_verified/verify.json
+      - data/tpc_obstacle_verified/verify.json
       - data/gpc_verified/verify.json
+      - data/gpc_obstacle_verified/verify.json
       - data/tpc/verify_leaves.npz
       - data/tpc/controller.json
       - data/tpc/nodes
@@ -271,17 +279,26 @@ stages:
       - data/tpc_obstacle/metrics.json
       - data/gpc/metrics.json
       - data/gpc_obstacle/metrics.json
+      - data/tpc_verified/metrics.json
+      - data/tpc_obstacle_verified/metrics.json
       - data/gpc_verified/metrics.json
+      - data/gpc_obstacle_verified/metrics.json
       - data/tpc/audit.json
       - data/tpc_obstacle/audit.json
       - data/gpc/audit.json
       - data/gpc_obstacle/audit.json
+      - data/tpc_verified/audit.json
+      - data/tpc_obstacle_verified/audit.json
       - data/gpc_verified/audit.json
+      - data/gpc_obstacle_verified/audit.json
       - data/tpc/verify.json
       - data/tpc_obstacle/verify.json
       - data/gpc/verify.json
       - data/gpc_obstacle/verify.json
+      - data/tpc_verified/verify.json
+      - data/tpc_obstacle_verified/verify.json
       - data/gpc_verified/verify.json
+      - data/gpc_obstacle_verified/verify.json
     params:
       - system
       - node
@@ -298,6 +315,9 @@ stages:
     cmd: lyapgraph report paper/report.tex --out paper/build
     deps:
       - paper/report.tex
+      - paper/references.bib
+      - paper/layout.tex
+      - src/lyapgraph/render.py
       - paper/figures
       - paper/tables
     outs:

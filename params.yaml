@@ -111,6 +111,7 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
   delta: 0.0           # no disturbance
   robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
+  step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
@@ -149,6 +150,26 @@ scenarios:
   gpc_obstacle:
     kind: graph
     seed: 4
+    obstacles: [{center: [2, 0], radius: 1.0, clearance: 2.5}]
+    queries:
+      - {goal: [4, 4], starts: [[-4, -4], [-3.5, 2.25], [4.5, -3]]}
+      - {goal: [-0.75, -1], starts: [[3.75, 4], [3, -3.75], [-4, -3.5]]}
+  tpc_verified:         # ours: the paper's tpc, trusting only formally proved balls
+    kind: tree
+    seed: 1
+    region: verified
+    obstacles: []
+    queries: [{goal: [4, 4], starts: [[-4, -4]]}]
+  tpc_obstacle_verified:  # ours: the paper's tpc with its obstacle, proved balls only
+    kind: tree
+    seed: 2
+    region: verified
+    obstacles: [{center: [2, 0], radius: 1.0, clearance: 2.5}]
+    queries: [{goal: [4, 4], starts: [[-4, -4]]}]
+  gpc_obstacle_verified:  # ours: the paper's gpc with its obstacle, proved balls only
+    kind: graph
+    seed: 4
+    region: verified
     obstacles: [{center: [2, 0], radius: 1.0, clearance: 2.5}]
     queries:
       - {goal: [4, 4], starts: [[-4, -4], [-3.5, 2.25], [4.5, -3]]}

@@ -18,7 +18,8 @@
 # results table) and written as LaTeX macros to `paper/tables/numbers.tex`.
 
 # %% tags=["parameters"]
-scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "gpc_verified"]
+scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "tpc_verified",
+             "tpc_obstacle_verified", "gpc_verified", "gpc_obstacle_verified"]
 params_file = "params.yaml"
 
 # %%

@@ -20,7 +20,8 @@
 # is proved. The table counts what is proved in each scenario.
 
 # %% tags=["parameters"]
-scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "gpc_verified"]
+scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "tpc_verified",
+             "tpc_obstacle_verified", "gpc_verified", "gpc_obstacle_verified"]
 funnels = "tpc"
 proved_graph = "gpc_verified"
 params_file = "params.yaml"

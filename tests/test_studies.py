@@ -37,7 +37,7 @@ def test_spread_table_shows_the_range_beside_the_paper():
     sp = {"replicates": 2, "scenarios": {
         "tpc": spread([_metrics(20, [9]), _metrics(26, [11]), _metrics(23, [10])])}}
     text = tables.spread_table(sp)
-    assert "23.0 [20, 26]" in text and "over 3 seeds" in text
+    assert "23.0 \\\\\\relax {\\footnotesize [20, 26]}" in text and "over 3 seeds" in text
     row = [ln for ln in text.splitlines() if ln.startswith("Nodes: paper")][0]
     assert "23" in row
 

@@ -55,11 +55,11 @@ node:
   equilibrium: {settle_steps: 1000, tol: 0.001, aim_tol: 0.002, aim_iterations: 6}
 planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, tree_batch: 2, graph_batch: 2, round_stall: 500, coverage_grid: 21, coverage_rim: 0.0,
   stall_samples: 500, edge_weight: distance, bridge_nodes: 4, region: ball}
-execution: {switch_tol: 0.01, max_steps_per_node: 1500}
+execution: {switch_tol: 0.01, max_steps_per_node: 5000}
 executor: {kind: serial, workers: 1, address: "", retries: 3}
 audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11, torch_threads: 1}
 verify: {min_width: 0.004, max_boxes: 100000, terminal_radius: 0.05, terminal_tries: 3,
-  region_factor: 1.5, delta: 0.0, robustness_steps: 3, workers: 1}
+  region_factor: 1.5, delta: 0.0, robustness_steps: 3, step_boxes: 4000, workers: 1}
 sweep: {eta_ub: [1.0, 2.0], rho_step: 0.3, rim: [0.0, 0.25], seeds: 2, workers: 1}
 baseline: {goal: [1.0, 1.0], init_radius: 2.0, episode_steps: 300, eta_ub: 2.0,
   early_stop: false, max_steps: 3000}
@@ -119,3 +119,36 @@ scenarios:
     - goal: [1.4, 0.7]
       starts:
       - [1.2, 1.2]
+  tpc_verified:
+    kind: tree
+    seed: 1
+    region: verified
+    obstacles: []
+    queries:
+    - goal: [1.0, 1.0]
+      starts:
+      - [0.2, 0.3]
+  tpc_obstacle_verified:
+    kind: tree
+    seed: 2
+    region: verified
+    obstacles:
+    - center: [2.5, 0.0]
+      radius: 0.3
+      clearance: 0.9
+    queries:
+    - goal: [1.0, 1.0]
+      starts:
+      - [0.2, 0.3]
+  gpc_obstacle_verified:
+    kind: graph
+    seed: 4
+    region: verified
+    obstacles:
+    - center: [2.5, 0.0]
+      radius: 0.3
+      clearance: 0.9
+    queries:
+    - goal: [1.0, 1.0]
+      starts:
+      - [1.3, 1.2]

@@ -468,8 +468,19 @@ def one_line(err: Exception, limit: int = 300) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def _warning_line(message: Warning | str, category: type, filename: str, lineno: int,
+                  line: str | None = None) -> str:
+    """lyapgraph's warnings as one line each on stderr (a refused stored proof, ...)."""
+    return f"lyapgraph: warning: {one_line(Exception(str(message)), 400)}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
+    from .store import ProofWarning
     args = parser().parse_args(argv)
+    warnings.formatwarning = _warning_line
+    warnings.simplefilter("always", ProofWarning)
     try:
         return int(args.func(args) or 0)
     except (ParamsError, StoreError, PlanError, UsageError, WorkflowError, RenderError) as err:

@@ -235,6 +235,8 @@ class VerifyParams:
     delta: float = _f("disturbance bound: the closed loop F + w, |w_i| <= delta", 0.0, 1e3)
     robustness_steps: int = _f("bisection steps for the disturbance each node tolerates "
                                "(0: not measured)", 0, 60)
+    step_boxes: int = _f("boxes split per band to tighten its proved step bound (0: the "
+                         "branch and bound's own leaves)", 0, 10 ** 8)
     workers: int = _f("processes that prove nodes side by side", 1, 1024)
 
 

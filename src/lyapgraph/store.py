@@ -26,6 +26,11 @@ class StoreError(ValueError):
     """A stored file or folder is missing or malformed. The message names it."""
 
 
+class ProofWarning(UserWarning):
+    """A stored proof was refused (malformed, or not the proof of its key): it is proved
+    anew, never reported."""
+
+
 def _default(o: Any) -> Any:
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -97,16 +102,66 @@ def read_json_object(path: Path) -> dict[str, Any]:
     return d
 
 
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (Linux renameat2 with RENAME_EXCHANGE): a kill at any
+    instant leaves each name holding one of the two folders. -> False where the system or
+    the file system does not offer it."""
+    import ctypes
+    import ctypes.util
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                   ctypes.c_uint]
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    if ctypes.get_errno() in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()), str(b))
+
+
+def recover(path: Path) -> None:
+    """Undo what a kill left of an earlier :func:`atomic_dir` at ``path``: where the path is
+    gone and the old copy waits under its temporary name, the old copy goes back (only
+    systems without an atomic exchange take the two-rename route that can leave this); then
+    every temporary leftover of the path is removed."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return
+    olds = sorted(p for p in path.parent.glob(f".{path.name}.old.*") if p.is_dir())
+    if not path.exists() and not path.is_symlink():
+        for old in olds:
+            inner = old / "x"
+            if inner.exists():
+                os.replace(inner, path)
+                break
+    for p in path.parent.iterdir():
+        if p.name.startswith(f".{path.name}.tmp.") or p.name.startswith(f".{path.name}.old."):
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() and not p.is_symlink() \
+                else p.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def atomic_dir(path: Path) -> Iterator[Path]:
-    """Yield a temporary folder; on success it replaces ``path`` whole, on error it is removed."""
+    """Yield a temporary folder; on success it replaces ``path`` whole, on error it is removed.
+
+    The replacement is one atomic exchange where the system offers it, so a kill at any
+    instant leaves the old or the new folder at ``path``; elsewhere it is two renames, and a
+    kill between them is undone by :func:`recover`, which runs first (it also removes the
+    leftovers of earlier killed runs)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    recover(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp.", dir=path.parent))
     os.chmod(tmp, 0o777 & ~_umask())   # mkdtemp makes 0700; the result is an ordinary folder
     try:
         yield tmp
-        if path.exists():
+        if path.is_dir() and not path.is_symlink() and _exchange(tmp, path):
+            shutil.rmtree(tmp, ignore_errors=True)          # now the old folder
+        elif path.exists() or path.is_symlink():
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old.", dir=path.parent))
             os.replace(path, old / "x")
             os.replace(tmp, path)

@@ -256,9 +256,11 @@ def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
 
     rows = []
     for s, a in summaries.items():
+        # the share, and below it the nodes where all pass and the bound (stacked: side by
+        # side the two columns run past the text block)
         rows.append([s.replace("_", "\\_"), a["nodes"],
-                     f"{pct(a['ball_pass'])} ({a['ball_nodes_all_pass']}{bound(a, 'ball')})",
-                     f"{pct(a['sublevel_pass'])} ({a['sublevel_nodes_all_pass']}"
+                     f"{pct(a['ball_pass'])}\n({a['ball_nodes_all_pass']}{bound(a, 'ball')})",
+                     f"{pct(a['sublevel_pass'])}\n({a['sublevel_nodes_all_pass']}"
                      f"{bound(a, 'sublevel')})",
                      f"{a['edges_verified']}/{a['edges']}" if a["edges"] else "--",
                      f"{a['queries_reached']}/{a['queries']}",

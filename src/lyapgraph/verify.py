@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -33,8 +34,9 @@ import torch
 from torch import nn
 
 from . import system
-from .params import SystemParams
+from .params import SystemParams, show
 from .pool import run_ordered
+from .store import ProofWarning
 
 PAD = 1e-9          # relative and absolute widening of every computed bound (float64 rounding)
 EPS32 = 2.0 ** -24  # float32's unit roundoff
@@ -80,8 +82,17 @@ def forward(layers: Sequence[Layer], x: np.ndarray) -> np.ndarray:
 
 
 def _pad(lo: np.ndarray, hi: np.ndarray, mag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[lo, hi] widened by PAD (1 + mag), ``mag`` a bound on the magnitudes that went into
+    them: float64's rounding error is relative to those magnitudes, whatever the sign."""
     m = PAD * (1.0 + mag)
     return lo - m, hi + m
+
+
+def _up(s: np.ndarray, mag: np.ndarray) -> np.ndarray:
+    """An upper bound of a computed sum ``s`` whose terms have magnitudes summing to at most
+    ``mag``: s + PAD (1 + mag), sound for sums of either sign and any size (a relative pad
+    s (1 + PAD) moves a negative sum the wrong way)."""
+    return s + PAD * (1.0 + mag)
 
 
 def ibp(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
@@ -264,8 +275,15 @@ class Funnel:
 
     def decreases(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """(N,) bool: V decreases on the box along the flow and along every Euler step."""
+        return self.decrease_step(lo, hi)[0]
+
+    def decrease_step(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) bool as :meth:`decreases`, and an upper bound of z(x + dt F(x)) - z(x) over
+        each box (dt times the Euler step's mean-value bound), for the step count."""
         cont, euler, bzl, szl = decrease_bounds(self, lo, hi)
-        return (cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75)
+        dt = self.sys.dt
+        return ((cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75),
+                _up(dt * euler, dt * np.abs(euler)))
 
     def at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """z and grad z . F at points (N, 2), for counterexamples."""
@@ -314,7 +332,7 @@ def closed_loop_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray
 def _dot(gl: np.ndarray, gh: np.ndarray, fl: np.ndarray, fh: np.ndarray) -> np.ndarray:
     """An upper bound of g . F over g in [gl, gh], F in [fl, fh], (N,)."""
     _, hi = _mul(gl, gh, fl, fh)
-    return hi.sum(-1) * (1 + PAD) + PAD
+    return _up(hi.sum(-1), np.abs(hi).sum(-1))
 
 
 def flow_bound(f: Funnel, lo: np.ndarray, hi: np.ndarray, Fl: np.ndarray | None = None,
@@ -438,8 +456,12 @@ class Quadratic:
 
     def decreases(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """(N,) bool: W decreases on the box along the flow and along every Euler step."""
+        return self.decrease_step(lo, hi)[0]
+
+    def decrease_step(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) bool as :meth:`decreases`, and an upper bound of W(x + dt F(x)) - W(x)."""
         cont, euler = self.decrease_bounds(lo, hi)
-        return (cont < 0) & (euler < 0)
+        return (cont < 0) & (euler < 0), euler
 
     def decrease_bounds(self, lo: np.ndarray, hi: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
@@ -455,7 +477,9 @@ class Quadratic:
         cl, ch = _mul(Fl[:, 0], Fh[:, 0], Fl[:, 1], Fh[:, 1])
         fpf = P[0, 0] * sq[:, 0] + P[1, 1] * sq[:, 1] + 2 * np.maximum(P[0, 1] * cl,
                                                                         P[0, 1] * ch)
-        euler = dt * cont + (dt * dt * fpf) * (1 + PAD) + PAD * dt
+        fmag = (P[0, 0] * sq[:, 0] + P[1, 1] * sq[:, 1]
+                + 2 * abs(P[0, 1]) * np.maximum(np.abs(cl), np.abs(ch)))
+        euler = _up(dt * cont + dt * dt * fpf, dt * np.abs(cont) + dt * dt * fmag)
         return cont, euler
 
     def at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -520,14 +544,119 @@ class Proof:
     area: float                      # a lower bound of the area of S_c
     reason: str = ""                 # why not proved
     counterexample: dict | None = None
-    leaves: tuple[np.ndarray, ...] | None = None   # lo, hi, kind code, z lower, z upper
+    leaves: tuple[np.ndarray, ...] | None = None   # lo, hi, kind code, z lower, z upper,
+                                                   # step change upper bound (decrease leaves)
+    steps: float = math.inf          # Euler steps that take S_c into S_c0, at most
 
 
 OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases there
 
 Certificate = Any
 """A :class:`Funnel` (the neural V, valued by z) or a :class:`Quadratic` (W): ``eq``,
-``sys``, ``loop``, ``bounds(lo, hi)``, ``decreases(lo, hi)`` and ``at(x)``."""
+``sys``, ``loop``, ``bounds(lo, hi)``, ``decreases(lo, hi)``, ``decrease_step(lo, hi)`` and
+``at(x)``."""
+
+SLABS = 48    # level slabs of the step count (:func:`band_steps`)
+
+
+def _slab_edges(zc0: float, zc: float, slabs: int) -> np.ndarray:
+    """Slab edges over [zc0, zc]: geometric in the value when zc0 > 0 (a value that shrinks
+    like itself, as a quadratic's does near its centre, then spends about as many steps in
+    each slab), else geometric in the distance above zc0."""
+    if zc0 > 0:
+        e = np.geomspace(zc0, zc, slabs + 1)
+    else:
+        e = zc0 + (zc - zc0) * np.concatenate([[0.0], np.geomspace(1e-6, 1.0, slabs)])
+    e[0], e[-1] = zc0, zc
+    return e
+
+
+def _slab_min(zl: np.ndarray, zu: np.ndarray, d: np.ndarray, edges: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slab [a_j, a_{j+1}): the least d over the leaves meeting it (zl < a_{j+1}, zu >=
+    a_j; inf where none does) and the index of that leaf (-1 where none)."""
+    S = len(edges) - 1
+    jlo = np.clip(np.searchsorted(edges, zl, side="right") - 1, 0, S - 1)
+    jhi = np.clip(np.searchsorted(edges, zu, side="right") - 1, 0, S - 1)
+    keep = (zl < edges[-1]) & (zu >= edges[0])
+    idx = np.flatnonzero(keep)
+    cnt = jhi[idx] - jlo[idx] + 1
+    leaf = np.repeat(idx, cnt)
+    slab = np.repeat(jlo[idx], cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt,
+                                                                         cnt))
+    best = np.full(S, np.inf)
+    np.minimum.at(best, slab, d[leaf])
+    arg = np.full(S, -1)
+    hit = d[leaf] == best[slab]
+    arg[slab[hit]] = leaf[hit]
+    return best, arg
+
+
+def _slab_steps(best: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Steps spent in each slab, at most: m steps in a slab of width w lower the value by
+    (m - 1) d_j < w, so m <= ceil(w / d_j) (0 where no leaf meets it: the slab holds no
+    point of the proof's region)."""
+    w = np.diff(edges)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = np.maximum(np.ceil(w / best * (1 + 1e-9)), 1.0)
+    return np.where(np.isfinite(best), n, 0.0)
+
+
+def band_steps(f: "Certificate", leaves: tuple[np.ndarray, ...], zc0: float, zc: float,
+               max_boxes: int = 4000, slabs: int = SLABS) -> float:
+    """A proved bound on the Euler steps a trajectory spends in the band zc0 <= value < zc,
+    from a proof's leaves. Every point of the band lies in a decrease leaf, where one step
+    lowers the value by at least d_i = -(the leaf's step bound) > 0. The band is cut into
+    level slabs [a_j, a_{j+1}) (:func:`_slab_edges`); a trajectory's value falls, so its steps
+    with a value in slab j are consecutive and at most ceil((a_{j+1} - a_j) / d_j), d_j the
+    least decrease over the leaves meeting the slab. The sum over slabs bounds the steps
+    before the value drops below zc0.
+
+    A leaf's d is loose where the branch and bound stopped as soon as the sign was decided,
+    so the leaves that set the costliest slabs' d_j are split (the children's bounds, each
+    also capped by the parent's, replace them) while that lowers the bound, up to
+    ``max_boxes`` boxes. -> steps (inf when a leaf's decrease is not positive)."""
+    if not zc > zc0:
+        return 0.0
+    lo, hi, kind, zl, zu, step = leaves
+    dec = (kind == DECREASE) & (zl < zc) & (zu >= zc0)
+    lo, hi, zl, zu, d = lo[dec], hi[dec], zl[dec], zu[dec], -step[dec]
+    if not len(d):
+        return 0.0          # the band holds no point of the proof's region
+    if np.any(~(d > 0)):
+        return math.inf
+    edges = _slab_edges(zc0, zc, slabs)
+    best, _ = _slab_min(zl, zu, d, edges)
+    total = float(_slab_steps(best, edges).sum())
+    spent = 0
+    while spent < max_boxes:
+        cost = _slab_steps(best, edges)
+        worst = np.argsort(cost)[::-1]
+        worst = worst[cost[worst] > 1]
+        if not len(worst):
+            break
+        # the leaves that hold a slab's least decrease (within 1%), the smallest first
+        meet = np.zeros(len(d), dtype=bool)
+        for j in worst:
+            meet |= (zl < edges[j + 1]) & (zu >= edges[j]) & (d <= 1.01 * best[j])
+        pick = np.flatnonzero(meet)
+        pick = pick[np.argsort(d[pick])][:max(1, min(512, (max_boxes - spent) // 4))]
+        cl, ch = _quarters(lo[pick], hi[pick])
+        czl, czu = f.bounds(cl, ch)
+        ok, cstep = f.decrease_step(cl, ch)
+        parent = np.tile(np.arange(len(pick)), 4)
+        czl = np.maximum(czl, zl[pick][parent])
+        czu = np.minimum(czu, zu[pick][parent])
+        cd = np.maximum(np.where(ok, -cstep, 0.0), d[pick][parent])
+        spent += len(cl)
+        rest = np.ones(len(d), dtype=bool)
+        rest[pick] = False
+        lo, hi = np.concatenate([lo[rest], cl]), np.concatenate([hi[rest], ch])
+        zl, zu = np.concatenate([zl[rest], czl]), np.concatenate([zu[rest], czu])
+        d = np.concatenate([d[rest], cd])
+        best, _ = _slab_min(zl, zu, d, edges)
+        total = min(total, float(_slab_steps(best, edges).sum()))
+    return total
 
 
 def _counterexample(x: np.ndarray, v: float, dv: float) -> dict[str, Any]:
@@ -569,21 +698,24 @@ def _quarters(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def prove_band(f: Certificate, zc: float, zc0: float, radius: float,
                obstacles: Sequence = (), min_width: float = 2e-3, max_boxes: int = 400_000,
-               grid: int = 8, keep_leaves: bool = False, measure: bool = True) -> Proof:
+               grid: int = 8, keep_leaves: bool = False, measure: bool = True,
+               step_boxes: int | None = 4000) -> Proof:
     """Branch and bound over D = [eq - radius, eq + radius]^2 within the box, outside
     obstacles. Proves: z >= zc on every box at the border of D or meeting an obstacle (so the
     component S_c of {z < zc} around eq stays in D and off the obstacles), z(eq) < zc0, and
     on every box that meets zc0 <= z < zc, grad z . F < 0 both at each point and along each
     Euler step from it. A box that cannot be decided is split in four down to ``min_width``;
     a box whose centre violates the decrease is a counterexample. ``measure``: also the
-    inscribed radius of S_c (refined), the outer radius of S_c0 and the area of S_c."""
+    inscribed radius of S_c (refined), the outer radius of S_c0 and the area of S_c;
+    ``step_boxes``: also the step bound (:func:`band_steps`, tightened with that many boxes;
+    None: not counted)."""
     eq = f.eq
     D_lo, D_hi = _region(f, radius)
     zeq, _ = f.at(eq[None])
     if not zeq[0] < zc0:
         return Proof(False, zc, zc0, 0, 0.0, math.inf, 0.0, f"z(eq) = {zeq[0]:.3g} >= zc0")
     lo, hi = _grid(D_lo, D_hi, grid)
-    leaves: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    leaves: list[tuple[np.ndarray, ...]] = []
     boxes = 0
     while len(lo):
         boxes += len(lo)
@@ -595,11 +727,12 @@ def prove_band(f: Certificate, zc: float, zc0: float, radius: float,
         term = (zu < zc0) & ~edge
         band = ~out & ~term & ~edge
         ok = np.zeros(len(lo), dtype=bool)
+        step = np.full(len(lo), np.nan)
         if band.any():
-            ok[band] = f.decreases(lo[band], hi[band])
+            ok[band], step[band] = f.decrease_step(lo[band], hi[band])
         done = out | term | ok
         kind = np.where(out, OUT, np.where(term, TERMINAL, DECREASE))
-        leaves.append((lo[done], hi[done], kind[done], zl[done], zu[done]))
+        leaves.append((lo[done], hi[done], kind[done], zl[done], zu[done], step[done]))
         todo = ~done
         if not todo.any():
             break
@@ -620,8 +753,12 @@ def prove_band(f: Certificate, zc: float, zc0: float, radius: float,
                          f"{why} near {np.round(ctr[i], 4).tolist()} (min width)")
         lo, hi = _quarters(tl, th)
     L = tuple(np.concatenate(v) for v in zip(*leaves))
-    pr = Proof(True, zc, zc0, boxes, 0.0, math.inf, 0.0, leaves=L)
-    return measured(f, pr, radius, min_width, keep_leaves) if measure else pr
+    pr = Proof(True, zc, zc0, boxes, 0.0, math.inf, 0.0, leaves=L,
+               steps=math.inf if step_boxes is None else band_steps(f, L, zc0, zc,
+                                                                      step_boxes))
+    if not measure:
+        return pr if keep_leaves else replace(pr, leaves=None)
+    return measured(f, pr, radius, min_width, keep_leaves)
 
 
 def measured(f: Funnel, pr: Proof, radius: float, min_width: float,
@@ -630,15 +767,15 @@ def measured(f: Funnel, pr: Proof, radius: float, min_width: float,
     S_c (refined by :func:`inscribed_radius`), of a ball holding S_c0, and S_c's area (a lower
     bound: the boxes where z < zc everywhere)."""
     eq = f.eq
-    L_lo, L_hi, _, L_zl, L_zu = pr.leaves
+    L_lo, L_hi, _, L_zl, L_zu, _ = pr.leaves
     D_lo, D_hi = _region(f, radius)
     far = np.linalg.norm(np.maximum(np.abs(L_lo - eq), np.abs(L_hi - eq)), axis=1)
     r_in = min(inscribed_radius(f, pr.zc, L_lo[L_zu >= pr.zc], L_hi[L_zu >= pr.zc], min_width),
                float(np.min(np.concatenate([eq - D_lo, D_hi - eq]))))
     r_out0 = float(far[L_zl < pr.zc0].max()) if np.any(L_zl < pr.zc0) else 0.0
     area = float(np.prod(L_hi - L_lo, axis=1)[L_zu < pr.zc].sum())
-    return Proof(True, pr.zc, pr.zc0, pr.boxes, r_in, r_out0, area, pr.reason,
-                 pr.counterexample, pr.leaves if keep_leaves else None)
+    return replace(pr, r_in=r_in, r_out0=r_out0, area=area,
+                   leaves=pr.leaves if keep_leaves else None)
 
 
 def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
@@ -668,7 +805,8 @@ def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
 
 def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (),
               min_width: float = 2e-3, max_boxes: int = 400_000, grid: int = 8,
-              keep_leaves: bool = False, measure: bool = True) -> Proof:
+              keep_leaves: bool = False, measure: bool = True,
+              step_boxes: int | None = 4000) -> Proof:
     """The largest top level in one branch and bound: the same conditions as
     :func:`prove_band`, with zc not fixed but lowered to whatever stops the proof (a border or
     obstacle box that stays below it at the smallest width, an undecided box, a
@@ -704,12 +842,14 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (
             if level <= zc0:
                 return Proof(False, level, zc0, boxes, 0.0, math.inf, 0.0,
                              "box budget spent at or below zc0", cex)
-            kept.append((lo, hi, np.where(term, TERMINAL, OUT), zl, zu))
+            kept.append((lo, hi, np.where(term, TERMINAL, OUT), zl, zu,
+                         np.full(len(lo), np.nan)))
             break
         band = ~term & ~edge & (zl < level)
         ok = np.zeros(len(lo), dtype=bool)
+        step = np.full(len(lo), np.nan)
         if band.any():
-            ok[band] = f.decreases(lo[band], hi[band])
+            ok[band], step[band] = f.decrease_step(lo[band], hi[band])
         narrow = np.any(hi - lo < min_width, axis=1)
         # a failed band box whose centre violates the decrease caps the level at its z
         fail = band & ~ok
@@ -732,12 +872,13 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (
                          f"stopped at or below zc0 by {stop}", cex)
         done = term | ok | (zl >= level) | capped
         kept.append((lo[done], hi[done], np.where(ok[done], DECREASE, np.where(
-            term[done], TERMINAL, OUT)), zl[done], zu[done]))
+            term[done], TERMINAL, OUT)), zl[done], zu[done], step[done]))
         lo, hi = _quarters(lo[~done], hi[~done])
     L = tuple(np.concatenate(v) for v in zip(*kept))
     # the final level is below every capped box's z: those leaves are outside S_c
     pr = Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop, counterexample=cex,
-               leaves=L)
+               leaves=L, steps=math.inf if step_boxes is None else band_steps(
+                   f, L, zc0, level, step_boxes))
     if not measure:
         return pr if keep_leaves else replace(pr, leaves=None)
     return measured(f, pr, radius, min_width, keep_leaves)
@@ -746,7 +887,7 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (
 def prove_neural(f: Funnel, radius: float, obstacles: Sequence = (),
                  r0s: Sequence[float] = (0.05, 0.1, 0.2), min_width: float = 2e-3,
                  max_boxes: int = 400_000, region_factor: float = 1.5,
-                 keep_leaves: bool = False) -> Proof:
+                 keep_leaves: bool = False, step_boxes: int | None = 4000) -> Proof:
     """The paper's V: the largest proved band in D = [eq +- region_factor * radius]^2 within
     the box, for the smallest terminal box [eq +- r0] (zc0 = its z upper bound) that admits
     one (:func:`prove_top`)."""
@@ -754,7 +895,7 @@ def prove_neural(f: Funnel, radius: float, obstacles: Sequence = (),
     for r0 in r0s:
         _, zu = f.bounds((f.eq - r0)[None], (f.eq + r0)[None])
         pr = prove_top(f, float(zu[0]), region_factor * radius, obstacles, min_width,
-                       max_boxes, keep_leaves=keep_leaves)
+                       max_boxes, keep_leaves=keep_leaves, step_boxes=step_boxes)
         if pr.proved:
             return pr
         last = pr
@@ -840,7 +981,8 @@ def quadratic_terminal(q: Quadratic, switch_at: np.ndarray, switch_tol: float) -
 
 def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radius: float,
                     obstacles: Sequence = (), min_width: float = 2e-3,
-                    max_boxes: int = 400_000, region_factor: float = 1.5) -> Proof:
+                    max_boxes: int = 400_000, region_factor: float = 1.5,
+                    step_boxes: int | None = 4000) -> Proof:
     """The quadratic certificate's largest band g0 <= W < g with {W < g0} in the switching
     ball (:func:`quadratic_terminal`) and {W < g} in D and off the obstacles. The ellipse
     {W < g} is convex, hence the component: its inscribed ball about x* has radius
@@ -850,13 +992,13 @@ def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radi
         return Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
                      "the equilibrium lies outside the switching ball")
     pr = prove_top(q, g0, region_factor * radius, obstacles, min_width, max_boxes,
-                   measure=False)     # the ellipse's radii and area are exact, below
+                   measure=False, step_boxes=step_boxes)   # radii and area: exact, below
     if not pr.proved:
         return pr
     lmin, lmax = q.lam
-    return Proof(True, pr.zc, g0, pr.boxes, math.sqrt(pr.zc / lmax) * (1 - 1e-9),
-                 math.sqrt(g0 / lmin), math.pi * pr.zc / math.sqrt(np.linalg.det(q.P)),
-                 pr.reason, pr.counterexample)
+    return replace(pr, zc0=g0, r_in=math.sqrt(pr.zc / lmax) * (1 - 1e-9),
+                   r_out0=math.sqrt(g0 / lmin),
+                   area=math.pi * pr.zc / math.sqrt(np.linalg.det(q.P)))
 
 
 def robustness(q: Quadratic, g: float, g0: float, radius: float, obstacles: Sequence = (),
@@ -883,7 +1025,7 @@ def robustness(q: Quadratic, g: float, g0: float, radius: float, obstacles: Sequ
         mid = (lo + hi) / 2
         qd = Quadratic(q.P, q.eq, replace(q.loop, delta=q.loop.delta + mid))
         if prove_band(qd, g, g0, radius, obstacles, min_width, max_boxes,
-                      measure=False).proved:
+                      measure=False, step_boxes=None).proved:
             lo = mid
         else:
             hi = mid
@@ -896,7 +1038,7 @@ def terminal_inside(neural: Proof, q: Quadratic, level: float) -> bool:
     quadratic funnel."""
     if neural.leaves is None:
         raise ValueError("the neural proof was run without keep_leaves")
-    lo, hi, _, zl, _ = neural.leaves
+    lo, hi, _, zl, _, _ = neural.leaves
     pick = zl < neural.zc0
     if not pick.any():
         return True
@@ -929,12 +1071,20 @@ class NodeProof:
     def proved(self) -> bool:
         return self.quadratic.proved
 
+    @property
+    def steps(self) -> float:
+        """Euler steps from anywhere in the proved set into the switching ball, at most: the
+        quadratic band's, plus the neural band's when S_c is joined (inf when not proved)."""
+        if not self.proved:
+            return math.inf
+        return self.quadratic.steps + (self.neural.steps if self.linked else 0.0)
+
 
 def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: float,
                obstacles: Sequence = (), r0s: Sequence[float] = (0.05, 0.1, 0.2),
                min_width: float = 2e-3, max_boxes: int = 400_000,
                region_factor: float = 1.5, claim_r0: float | None = None,
-               robustness_steps: int = 0) -> NodeProof:
+               robustness_steps: int = 0, step_boxes: int | None = 4000) -> NodeProof:
     """Both certificates of a node (:func:`prove_neural`, :func:`prove_quadratic`) and their
     link (:func:`terminal_inside`); radii are measured about ``switch_at``, the point the
     execution's switching rule is measured from. ``claim_r0``: also check the paper's claim
@@ -942,14 +1092,14 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
     disturbance the quadratic funnel tolerates (:func:`robustness`)."""
     s = np.asarray(switch_at, dtype=np.float64)
     neural = prove_neural(f, radius, obstacles, r0s, min_width, max_boxes, region_factor,
-                          keep_leaves=True)
+                          keep_leaves=True, step_boxes=step_boxes)
     q = quadratic_of(f, s)
     if q is None:
         quad = Proof(False, 0.0, 0.0, 0, 0.0, math.inf, 0.0,
                      "the closed loop's Jacobian at the equilibrium is not Hurwitz")
     else:
         quad = prove_quadratic(q, s, switch_tol, radius, obstacles, min_width, max_boxes,
-                               region_factor)
+                               region_factor, step_boxes)
     linked = bool(neural.proved and quad.proved and q is not None
                   and terminal_inside(neural, q, quad.zc))
     r_in = 0.0
@@ -971,9 +1121,8 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
 
 # ------------------------------------------------------------------------ nodes of a build
 
-REVISION = 3   # part of every stored proof's key: bump when a proof's arithmetic changes
-               # (2: the quadratic certificate and the paper's switching rule; 3: the claim's
-               # finer boxes)
+REVISION = 4   # part of every stored proof's key: bump when a proof's arithmetic or its
+               # row changes (CHANGELOG.md lists the revisions)
 
 
 def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
@@ -983,9 +1132,15 @@ def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
                   delta)
 
 
+def _steps(n: float) -> int | None:
+    """A step bound as JSON holds it: an integer, None for no bound."""
+    return int(n) if math.isfinite(n) else None
+
+
 def _part(pr: Proof) -> dict[str, Any]:
     return {"proved": pr.proved, "r_in": pr.r_in if pr.proved else 0.0,
             "r_out0": pr.r_out0 if pr.proved else None, "area": pr.area,
+            "steps": _steps(pr.steps) if pr.proved else None,
             "boxes": pr.boxes, "stopped_by": pr.reason, "counterexample": pr.counterexample}
 
 
@@ -995,7 +1150,7 @@ def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
     V's levels (c = GELU(zc)) and sets, the quadratic's levels, centre and matrix."""
     n, q = np_.neural, np_.quadratic
     return {"proved": np_.proved, "r_in": np_.r_in, "linked": np_.linked,
-            "boxes": n.boxes + q.boxes, "seconds": seconds,
+            "steps": _steps(np_.steps), "boxes": n.boxes + q.boxes, "seconds": seconds,
             "neural": {**_part(n), "c0": float(gelu(np.asarray(n.zc0))),
                        "c": float(gelu(np.asarray(n.zc))), "zc0": n.zc0, "zc": n.zc},
             "quadratic": {**_part(q), "g0": q.zc0, "g": q.zc,
@@ -1016,11 +1171,12 @@ def terminal_boxes(cfg: Any) -> tuple[float, ...]:
 
 def _prove_task(args: tuple) -> dict[str, Any]:
     import time
-    f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor, r0, steps = args
+    f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor, r0, steps, \
+        step_boxes = args
     torch.set_num_threads(1)
     t0 = time.process_time()
     pr = prove_node(f, radius, switch_at, tol, obstacles, r0s, min_width, max_boxes, factor,
-                    r0, steps)
+                    r0, steps, step_boxes)
     return proof_row(pr, time.process_time() - t0)
 
 
@@ -1034,5 +1190,134 @@ def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
     r0s = terminal_boxes(cfg)
     tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), r0s,
               cfg.min_width, cfg.max_boxes, cfg.region_factor, claim_r0,
-              cfg.robustness_steps) for f, r, s in zip(funnels, radii, switch_at)]
+              cfg.robustness_steps, cfg.step_boxes) for f, r, s in zip(funnels, radii, switch_at)]
     return run_ordered(_prove_task, tasks, cfg.workers, progress)
+
+
+def funnel_digest(f: Funnel, radius: float, switch_at: np.ndarray) -> str:
+    """A digest of everything of a node a proof reads: the bytes of both nets' weights and
+    biases (float32 values, held exactly as float64), their activation slopes, V's
+    equilibrium, the ball radius eta and the switching centre. A proof stored under it is
+    reused only for these very nets (:func:`lyapgraph.workflows.proof_keys`)."""
+    import hashlib
+    h = hashlib.sha256()
+    for name, layers in (("z", f.z), ("policy", f.policy)):
+        h.update(name.encode())
+        for Wt, b, slope in layers:
+            for a in (Wt, b):
+                a = np.ascontiguousarray(a, dtype=np.float64)
+                h.update(repr(a.shape).encode())
+                h.update(a.tobytes())
+            h.update(repr(slope).encode())
+    for a in (f.eq, np.asarray(switch_at, dtype=np.float64), np.float64(radius)):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch_tol: float,
+                   radius: float, obstacles: Sequence, cfg: Any) -> dict[str, Any]:
+    """The last hop of a query, into the goal's own ball |x - goal| < switch_tol (the
+    executor's target when the goal node rests within switch_tol of the goal): the node's
+    quadratic certificate (its P, centre and top level, from ``row``, a :func:`proof_row`)
+    proved again down to the level whose ellipse lies in that ball. -> proved, steps (from the
+    node's proved set into the goal's ball: the neural band's when linked, plus this band's),
+    and why not."""
+    qd = row.get("quadratic") or {}
+    if not row.get("proved") or qd.get("P") is None:
+        return {"proved": False, "steps": None, "reason": "the goal node is not proved"}
+    q = Quadratic(np.asarray(qd["P"], dtype=np.float64),
+                  np.asarray(qd["center"], dtype=np.float64), f)
+    g0 = quadratic_terminal(q, np.asarray(goal, dtype=np.float64), switch_tol)
+    if g0 <= 0:
+        return {"proved": False, "steps": None,
+                "reason": "the goal node's rest point lies outside the goal's ball"}
+    pr = prove_band(q, float(qd["g"]), g0, cfg.region_factor * radius, obstacles,
+                    cfg.min_width, cfg.max_boxes, measure=False, step_boxes=cfg.step_boxes)
+    if not pr.proved:
+        return {"proved": False, "steps": None, "reason": pr.reason}
+    before = (row["neural"].get("steps") or 0) if row.get("linked") else 0
+    return {"proved": True, "steps": _steps(pr.steps + before), "reason": ""}
+
+
+# ------------------------------------------------------------------ stored proofs
+
+def save_proof(folder: Path, key: str, row: dict[str, Any]) -> None:
+    """A node's proof row as ``folder/KEY.json``, atomically."""
+    from .store import write_json
+    write_json(Path(folder) / f"{key}.json", row)
+
+
+def _num(v: Any, lo: float, hi: float) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v <= hi
+
+
+def proof_problem(row: Any, key: str, limit: float) -> str | None:
+    """What is wrong with a stored proof row, or None: it must be an object lyapgraph wrote
+    for this key (``key`` inside it), with the types and ranges a proof can have; its radii
+    lie within ``limit`` (the half-width of the proof's region, region_factor * eta), and a
+    proved node has a finite step bound and its quadratic certificate (centre and a positive
+    definite 2 x 2 P) for the goal hop's proof."""
+    if not isinstance(row, dict):
+        return "not a JSON object"
+    if row.get("key") != key:
+        return f"holds the proof of key {show(row.get('key'))[:40]}, not {key}"
+    proved, linked = row.get("proved"), row.get("linked")
+    if not isinstance(proved, bool) or not isinstance(linked, bool):
+        return "proved and linked must be true or false"
+    if not _num(row.get("r_in"), 0.0, limit) or (not proved and row["r_in"] != 0):
+        return f"r_in must be in [0, {limit:.6g}] (0 when not proved), got " \
+               f"{show(row.get('r_in'))[:40]}"
+    steps = row.get("steps")
+    if proved != (steps is not None) or (steps is not None and not (
+            isinstance(steps, int) and not isinstance(steps, bool) and 0 <= steps < 10 ** 12)):
+        return "steps must be a step count (an integer) exactly when proved"
+    if not _num(row.get("boxes"), 0, 10 ** 12) or not _num(row.get("seconds"), 0, 1e9):
+        return "boxes and seconds must be non-negative numbers"
+    parts = [row.get("neural"), row.get("quadratic")]
+    if not all(isinstance(d, dict) and isinstance(d.get("proved"), bool)
+               and _num(d.get("r_in"), 0.0, limit) for d in parts):
+        return "neural and quadratic must each hold proved and r_in in range"
+    if proved:
+        q = parts[1]
+        try:
+            P = np.asarray(q.get("P"), dtype=np.float64)
+            c = np.asarray(q.get("center"), dtype=np.float64)
+        except (TypeError, ValueError):
+            return "quadratic.P and center must be numbers"
+        if P.shape != (2, 2) or c.shape != (2,) or not (np.isfinite(P).all()
+                                                       and np.isfinite(c).all()):
+            return "quadratic.P must be 2 x 2 and center a point, all finite"
+        if not (np.allclose(P, P.T, rtol=0, atol=0) and np.all(np.linalg.eigvalsh(P) > 0)):
+            return "quadratic.P must be symmetric positive definite"
+        if not (q.get("proved") is True and _num(q.get("g"), 0.0, 1e300)
+                and _num(q.get("g0"), 0.0, 1e300) and q["g0"] < q["g"]):
+            return "a proved node's quadratic part must be proved with 0 < g0 < g"
+        if linked and not (parts[0]["proved"] is True
+                           and isinstance(parts[0].get("steps"), int)):
+            return "a linked node's neural part must be proved with a step count"
+    return None
+
+
+def read_proof(folder: Path, key: str, limit: float) -> dict[str, Any] | None:
+    """The stored proof ``folder/KEY.json`` when it is there and valid
+    (:func:`proof_problem`); None when it is absent, and None with a :class:`ProofWarning`
+    naming the file when it is not valid: such a proof is never reported, it is proved
+    anew."""
+    import warnings
+
+    from .store import StoreError, read_json
+    path = Path(folder) / f"{key}.json"
+    if not path.is_file():
+        return None
+    try:
+        row = read_json(path)
+    except StoreError as err:
+        warnings.warn(f"{err}; proving it anew", ProofWarning, stacklevel=2)
+        return None
+    problem = proof_problem(row, key, limit)
+    if problem is not None:
+        warnings.warn(f"{path}: not a valid proof ({problem}); proving it anew", ProofWarning,
+                      stacklevel=2)
+        return None
+    return row
+

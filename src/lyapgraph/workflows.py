@@ -290,18 +290,26 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
                  progress: Callable[[int, int], None] | None = None,
                  reuse: Sequence[Path] = ()) -> VerifyResult:
     """Prove every node's funnel (:func:`lyapgraph.verify.prove_node`) for the paper's
-    switching rule, then the edges and the scenario's queries: an edge j -> i is proved when
-    both nodes are and node j's switching ball lies in a ball inside node i's proved set
-    (|x_j - x_i| + switch_tol < r_in_i), a query when its start lies in the first node's
-    inscribed ball and every hop is a proved edge. Each node's proof is kept in ``proof_dir``
-    under a key of everything it depends on (:func:`proof_keys`), so a rerun proves only
-    what changed; ``reuse``: further folders of such proofs, read only."""
+    switching rule, then the edges and the scenario's queries. A node counts as proved for
+    the run when its certificate is proved and its proved step bound (from anywhere in its
+    proved set into its switching ball) is below ``execution.max_steps_per_node``, the
+    executor's budget per hop. An edge j -> i is proved when both nodes are and node j's
+    switching ball lies in a ball inside node i's proved set (|x_j - x_i| + switch_tol <
+    r_in_i); a query when its start lies in the first node's inscribed ball, every hop is a
+    proved edge, and its last hop is proved into the ball the executor ends in (the goal's
+    own, :func:`lyapgraph.verify.prove_goal_hop`, when the goal node rests within switch_tol
+    of the goal). Each node's proof is kept in ``proof_dir`` under a key of everything it
+    depends on (:func:`proof_keys`), so a rerun proves only what changed; ``reuse``: further
+    folders of such proofs, read only."""
+    from . import verify
     sc = scenario_of(p, scenario or graph.info.get("scenario"))
+    budget, tol = p.execution.max_steps_per_node, p.execution.switch_tol
     rows, fresh = prove_rows(graph.nodes, graph.keys, graph.obstacles, p, Path(proof_dir),
                              progress, reuse)
-    nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r}
+    nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r,
+              "certified": r["proved"], "proved": hop_fits(r, budget)}
              for i, (n, r) in enumerate(zip(graph.nodes, rows))]
-    eq, tol = graph.equilibria, p.execution.switch_tol
+    eq = graph.equilibria
 
     def hop(j: int, i: int) -> bool:
         a, b = nodes[j], nodes[i]
@@ -310,6 +318,20 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
 
     edges = [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
     proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
+    goal_hops: dict[tuple[int, tuple[float, float]], dict[str, Any]] = {}
+
+    def last_hop(k: int, goal: tuple[float, float]) -> dict[str, Any]:
+        """The last hop's proof: the node's own when it ends at its rest point, else into
+        the goal's ball (proved once per node and goal)."""
+        if np.linalg.norm(eq[k] - np.asarray(goal)) >= tol:
+            return {"proved": nodes[k]["proved"], "steps": nodes[k]["steps"], "into": "node"}
+        if (k, goal) not in goal_hops:
+            f = verify.node_funnel(graph.nodes[k], p.system, p.verify.delta)
+            r = verify.prove_goal_hop(f, rows[k], goal, tol, graph.nodes[k].radius,
+                                      graph.obstacles, p.verify)
+            goal_hops[(k, goal)] = {**r, "proved": hop_fits(r, budget), "into": "goal"}
+        return goal_hops[(k, goal)]
+
     queries = []
     for q in sc.queries:
         for s in q.starts:
@@ -319,63 +341,83 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
                 queries.append({"start": list(s), "goal": list(q.goal), "path": [],
                                 "proved": False, "error": str(err)})
                 continue
-            first = nodes[path[0]]
-            ok = bool(first["proved"] and np.linalg.norm(np.asarray(s) - eq[path[0]])
-                      < first["r_in"]) and all((a, b) in proved_edges
-                                               for a, b in zip(path, path[1:]))
+            first, end = nodes[path[0]], last_hop(path[-1], tuple(map(float, q.goal)))
+            ok = bool(first["proved"] and end["proved"]
+                      and np.linalg.norm(np.asarray(s) - eq[path[0]]) < first["r_in"]
+                      and all((a, b) in proved_edges for a, b in zip(path, path[1:])))
             queries.append({"start": list(s), "goal": list(q.goal), "path": path,
-                            "proved": ok})
-    summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh}
+                            "proved": ok, "last_hop": end})
+    summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh,
+               "max_steps_per_node": budget, "goal_hops": len(goal_hops),
+               "goal_hops_proved": sum(bool(h["proved"]) for h in goal_hops.values())}
     return VerifyResult(summary, nodes, edges, queries)
+
+
+def hop_fits(row: dict[str, Any], budget: int) -> bool:
+    """A proved hop whose step bound fits the executor's budget: the executor checks the
+    switching rule before each of its ``budget`` steps, so a hop that needs at most
+    ``budget - 1`` steps is always seen to arrive."""
+    steps = row.get("steps")
+    return bool(row.get("proved")) and steps is not None and steps < budget
 
 
 BUILD_PROOFS = "build_proofs"   # where a verified build keeps its proofs, beside nodes/
 
 
-def proof_keys(node_keys: Sequence[str], obstacles: Sequence, p: Params) -> list[str]:
-    """Each node's proof key: its node key, the system, the obstacles, the switching
-    tolerance, the verifier's settings and revision."""
+def proof_keys(node_keys: Sequence[str], funnels: Sequence[Any], nodes: Sequence[Node],
+               obstacles: Sequence, p: Params) -> list[str]:
+    """Each node's proof key: its node key, a digest of the nets and node fields the proof
+    reads (:func:`lyapgraph.verify.funnel_digest`: both nets' weights, V's equilibrium, the
+    radius and the switching centre), the system, the obstacles, the switching tolerance,
+    the claim's inner radius, the verifier's settings and revision. A node folder whose
+    files change gets a new key, so its stored proof is never reused."""
     from . import verify
-    return [digest(k, p.system, tuple(obstacles), p.execution.switch_tol, p.verify,
-                   verify.REVISION) for k in node_keys]
+    return [digest(k, verify.funnel_digest(f, n.radius, n.equilibrium), p.system,
+                   tuple(obstacles), p.execution.switch_tol, p.node.lyapunov.exclude_radius,
+                   p.verify, verify.REVISION)
+            for k, f, n in zip(node_keys, funnels, nodes)]
 
 
 def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[float]]:
     """What a verified region trusts: nodes, keys -> each node's proved radius (0: not
-    proved), the proofs kept in ``proof_dir``."""
+    proved, or its step bound does not fit the executor's budget), the proofs kept in
+    ``proof_dir``."""
+    budget = p.execution.max_steps_per_node
+
     def prove(nodes: Sequence[Node], keys: Sequence[str]) -> list[float]:
         rows, _ = prove_rows(nodes, keys, obstacles, p, proof_dir)
-        return [float(r["r_in"]) if r["proved"] else 0.0 for r in rows]
+        return [float(r["r_in"]) if hop_fits(r, budget) else 0.0 for r in rows]
     return prove
 
 
 def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Sequence,
                p: Params, proof_dir: Path, progress: Callable[[int, int], None] | None = None,
                reuse: Sequence[Path] = ()) -> tuple[list[dict[str, Any]], int]:
-    """Every node's proof row (:func:`lyapgraph.verify.proof_row`): read from ``proof_dir``
-    or ``reuse`` where stored, proved (and stored in ``proof_dir``) where not. -> the rows
-    and how many were proved now."""
+    """Every node's proof row (:func:`lyapgraph.verify.proof_row`, with its key): read from
+    ``proof_dir`` or ``reuse`` where stored under the node's key and valid
+    (:func:`lyapgraph.verify.read_proof`), proved (and stored in ``proof_dir``) where not.
+    -> the rows and how many were proved now."""
     from . import verify
-    from .store import read_json, write_json
-    keys = proof_keys(node_keys, obstacles, p)
+    from .verify import read_proof, save_proof
+    funnels = [verify.node_funnel(n, p.system, p.verify.delta) for n in nodes]
+    keys = proof_keys(node_keys, funnels, nodes, obstacles, p)
     rows: list[dict[str, Any] | None] = [None] * len(nodes)
-    Path(proof_dir).mkdir(parents=True, exist_ok=True)
     for i, k in enumerate(keys):
+        limit = p.verify.region_factor * nodes[i].radius
         for d in (Path(proof_dir), *map(Path, reuse)):
-            if (d / f"{k}.json").exists():
-                rows[i] = read_json(d / f"{k}.json")
+            rows[i] = read_proof(d, k, limit)
+            if rows[i] is not None:
                 if d != Path(proof_dir):          # proof_dir holds every proof it used
-                    write_json(Path(proof_dir) / f"{k}.json", rows[i])
+                    save_proof(Path(proof_dir), k, rows[i])
                 break
     todo = [i for i, r in enumerate(rows) if r is None]
-    fresh = verify.prove_nodes([verify.node_funnel(nodes[i], p.system, p.verify.delta)
-                                for i in todo], [nodes[i].radius for i in todo],
+    fresh = verify.prove_nodes([funnels[i] for i in todo], [nodes[i].radius for i in todo],
                                [nodes[i].equilibrium for i in todo],
                                p.execution.switch_tol, obstacles, p.verify, progress,
                                p.node.lyapunov.exclude_radius)
     for i, r in zip(todo, fresh):
-        write_json(Path(proof_dir) / f"{keys[i]}.json", r)
-        rows[i] = r
+        rows[i] = {"key": keys[i], **r}
+        save_proof(Path(proof_dir), keys[i], rows[i])
     return rows, len(todo)  # type: ignore[return-value]
 
 
@@ -390,7 +432,7 @@ def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndar
     out: dict[str, np.ndarray] = {"node": np.array(i)}
     neural = verify.prove_neural(f, node.radius, graph.obstacles, verify.terminal_boxes(cfg),
                                  cfg.min_width, cfg.max_boxes, cfg.region_factor,
-                                 keep_leaves=True)
+                                 keep_leaves=True, step_boxes=None)
     if neural.leaves is not None:
         out.update(neural_lo=neural.leaves[0], neural_hi=neural.leaves[1],
                    neural_kind=neural.leaves[2])
@@ -400,7 +442,7 @@ def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndar
         if g0 > 0:
             pr = verify.prove_top(q, g0, cfg.region_factor * node.radius, graph.obstacles,
                                   cfg.min_width, cfg.max_boxes, keep_leaves=True,
-                                  measure=False)
+                                  measure=False, step_boxes=None)
             if pr.leaves is not None:
                 out.update(quadratic_lo=pr.leaves[0], quadratic_hi=pr.leaves[1],
                            quadratic_kind=pr.leaves[2])
@@ -419,6 +461,7 @@ def verify_summary(nodes: Sequence[dict], edges: Sequence[dict], queries: Sequen
 
     return {
         "nodes": len(nodes), "nodes_proved": len(ok),
+        "nodes_certified": sum(bool(r.get("certified", r["proved"])) for r in nodes),
         "nodes_neural_proved": len(neural),
         "nodes_linked": sum(bool(r["linked"]) for r in nodes),
         "edges": len(edges), "edges_proved": sum(bool(e["proved"]) for e in edges),
@@ -426,6 +469,7 @@ def verify_summary(nodes: Sequence[dict], edges: Sequence[dict], queries: Sequen
         "node_seconds_median": med(secs), "node_seconds_max": float(max(secs)),
         "boxes_median": med([r["boxes"] for r in nodes]),
         "r_in_median": med([r["r_in"] for r in ok]),
+        "steps_max": max((int(r["steps"]) for r in ok), default=0),
         "r_in_neural_median": med([r["neural"]["r_in"] for r in neural]),
         "r_in_quadratic_median": med([r["quadratic"]["r_in"] for r in ok]),
         "eta_median": med([r["eta"] for r in nodes]),
@@ -528,7 +572,8 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
         pr = verify.prove_node(verify.node_funnel(node, p.system, p.verify.delta), node.radius,
                                node.equilibrium, p.execution.switch_tol, (),
                                verify.terminal_boxes(p.verify), p.verify.min_width,
-                               p.verify.max_boxes, p.verify.region_factor)
+                               p.verify.max_boxes, p.verify.region_factor,
+                               step_boxes=p.verify.step_boxes)
         row = verify.proof_row(pr, time.process_time() - t0)
         metrics.update(proved=row["proved"], r_in=row["r_in"], proved_share=share(row["r_in"]),
                        proof_seconds=row["seconds"])

@@ -1,0 +1,254 @@
+"""Proofs bound to what they prove and to the run: the sound pad of every sum, the proved
+step bound of a hop against an analytic loop and against simulation, the executor's budget,
+the goal's own ball, and stored proofs keyed by the bytes of the nets they prove."""
+
+import json
+import math
+import shutil
+from fractions import Fraction
+
+import numpy as np
+import pytest
+import torch
+
+from lyapgraph import verify as V
+from lyapgraph.artifacts import load_controller, read_params
+
+from conftest import ROOT, TINY
+from test_cli import run
+from test_verify import l1_funnel
+
+FIXTURE = ROOT / "tests" / "fixtures" / "tpc"
+
+
+# ------------------------------------------------------------------------------ padding
+
+def test_the_pad_of_a_sum_is_an_upper_bound_for_every_sign_and_size():
+    """_dot's upper bound of g . F against the exact rational value, on terms whose signs
+    are mixed and whose sizes span 24 decades (cancellation included)."""
+    rng = np.random.default_rng(0)
+    n, k = 400, 5
+    mag = lambda: 10.0 ** rng.uniform(-12, 12, (n, k))   # noqa: E731
+    sign = lambda: rng.choice([-1.0, 1.0], (n, k))        # noqa: E731
+    gl, fl = sign() * mag(), sign() * mag()
+    gh, fh = gl + mag() * rng.uniform(0, 1, (n, k)), fl + mag() * rng.uniform(0, 1, (n, k))
+    gh[: n // 4], fh[: n // 4] = gl[: n // 4], fl[: n // 4]         # degenerate intervals
+    gl[n // 2:, 1] = -gl[n // 2:, 0] * fl[n // 2:, 0] / fl[n // 2:, 1]   # near-cancellation
+    gh[n // 2:, 1] = gl[n // 2:, 1]
+    gh[n // 2:, 0], fh[n // 2:, :2] = gl[n // 2:, 0], fl[n // 2:, :2]
+    up = V._dot(gl, gh, fl, fh)
+    for i in range(n):
+        exact = sum(max(Fraction(a) * Fraction(b) for a in (gl[i, j], gh[i, j])
+                        for b in (fl[i, j], fh[i, j])) for j in range(k))
+        assert Fraction(up[i]) >= exact, i
+
+
+def test_a_negative_sum_is_padded_upward():
+    """The finding: s (1 + PAD) + PAD moved an exact -6 to -6.000000005, below it."""
+    assert -6.0 * (1 + V.PAD) + V.PAD < -6.0                  # the old pad, unsound
+    assert V._up(np.array([-6.0]), np.array([6.0]))[0] > -6.0
+    g, F = np.array([[-2.0, 1e-300]]), np.array([[3.0, -1e-300]])
+    assert V._dot(g, g, F, F)[0] >= -6.0
+
+
+# ------------------------------------------------------------------------ step bounds
+
+def _steps_to_leave(q, x, level):
+    """Euler steps of the closed loop from each x until W < level (float64)."""
+    steps = np.zeros(len(x), dtype=int)
+    live = np.ones(len(x), dtype=bool)
+    for k in range(100_000):
+        w, _ = q.at(x)
+        live &= w >= level
+        if not live.any():
+            return steps
+        steps[live] += 1
+        x = np.where(live[:, None], x + q.sys.dt * V.closed_loop(q.loop, x), x)
+    raise AssertionError("no convergence")
+
+
+def test_the_step_bound_of_a_linear_loop_holds_and_is_tight():
+    """F = -2x (saturating at |x_i| = 0.25) and W = |x|^2 / 4: the bound holds for the
+    slowest start on the rim of the proved ellipse and lies within x2 of it."""
+    f = l1_funnel()
+    q = V.quadratic_of(f, np.array([0.003, -0.002]))
+    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0)
+    assert pr.proved and math.isfinite(pr.steps)
+    th = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    rim = math.sqrt(pr.zc * 4) * (1 - 1e-9) * np.stack([np.cos(th), np.sin(th)], 1)
+    worst = int(_steps_to_leave(q, rim, pr.zc0).max())
+    assert worst <= pr.steps <= 2 * worst, (worst, pr.steps)
+
+
+def test_tightening_only_lowers_the_step_bound():
+    f = l1_funnel()
+    q = V.quadratic_of(f, np.array([0.003, -0.002]))
+    loose = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, step_boxes=0)
+    tight = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, step_boxes=4000)
+    assert tight.steps <= loose.steps and loose.zc == tight.zc
+
+
+@pytest.fixture(scope="module")
+def fixture_node():
+    p = read_params(TINY)
+    g = load_controller(FIXTURE, p)
+    return p, g, g.nodes[0]
+
+
+def test_every_leafs_step_bound_encloses_sampled_steps(fixture_node):
+    """The decrease leaves' bound on z(x + dt F(x)) - z(x) against the float64 step at
+    sampled points of each leaf, corners included."""
+    p, g, node = fixture_node
+    f = V.node_funnel(node, p.system)
+    _, zu = f.bounds((f.eq - 0.05)[None], (f.eq + 0.05)[None])
+    pr = V.prove_top(f, float(zu[0]), 1.5 * node.radius, (), p.verify.min_width,
+                     p.verify.max_boxes, keep_leaves=True, measure=False, step_boxes=None)
+    lo, hi, kind, _, _, step = pr.leaves
+    dec = np.flatnonzero(kind == V.DECREASE)
+    rng = np.random.default_rng(1)
+    pick = rng.choice(dec, min(400, len(dec)), replace=False)
+    t = rng.uniform(0, 1, (len(pick), 12, 2))
+    t[:, :4] = [[0, 0], [0, 1], [1, 0], [1, 1]]
+    x = (lo[pick, None] + t * (hi - lo)[pick, None]).reshape(-1, 2)
+    z0, _ = V.z_and_grad(f, x)
+    z1, _ = V.z_and_grad(f, x + p.system.dt * V.closed_loop(f, x))
+    assert np.all(z1 - z0 <= np.repeat(step[pick], 12))
+
+
+# ------------------------------------------------------------- verify, budgets, digests
+
+@pytest.fixture(scope="module")
+def verified(tmp_path_factory):
+    """The tpc fixture verified once (tiny params: budget 5000 steps a hop)."""
+    d = tmp_path_factory.mktemp("verified") / "tpc"
+    shutil.copytree(FIXTURE, d)
+    assert run("verify", d, "--params", TINY) == 0
+    return d
+
+
+def _copy(verified, tmp_path):
+    d = tmp_path / "tpc"
+    shutil.copytree(verified, d)
+    return d
+
+
+def _verify(d):
+    assert run("verify", d, "--params", TINY) == 0
+    return json.loads((d / "verify.json").read_text())
+
+
+def test_a_hop_is_proved_only_when_its_step_bound_fits_the_budget(verified, tmp_path):
+    v = json.loads((verified / "verify.json").read_text())
+    assert v["summary"]["nodes_proved"] == v["summary"]["nodes"] == 3
+    assert v["summary"]["queries_proved"] == 1
+    bound = max(n["steps"] for n in v["nodes"])
+    assert 0 < bound < 5000
+    # the same proofs at a budget below the bound: no node, edge or query proved
+    low = tmp_path / "low.yaml"
+    low.write_text(TINY.read_text().replace("max_steps_per_node: 5000",
+                                            f"max_steps_per_node: {bound // 2}"))
+    d = _copy(verified, tmp_path)
+    assert run("verify", d, "--params", low) == 0
+    w = json.loads((d / "verify.json").read_text())
+    assert w["summary"]["proved_now"] == 0          # the proofs hold; the budget does not
+    slow = [n for n in w["nodes"] if n["steps"] >= bound // 2]
+    assert slow and not any(n["proved"] for n in slow)
+    assert all(n["certified"] for n in w["nodes"]) and w["summary"]["queries_proved"] == 0
+
+
+def test_an_execution_from_the_proved_set_ends_within_the_bound(verified, fixture_node):
+    from lyapgraph.execute import simulate
+    p, g, _ = fixture_node
+    v = json.loads((verified / "verify.json").read_text())
+    rng = np.random.default_rng(2)
+    for i, row in enumerate(v["nodes"]):
+        node = g.nodes[i]
+        th = rng.uniform(0, 2 * np.pi, 24)
+        r = row["r_in"] * (1 - 1e-6) * np.sqrt(rng.uniform(0.6, 1, 24))
+        for a, s in zip(th, r):
+            x0 = node.equilibrium + s * np.array([np.cos(a), np.sin(a)])
+            tr = simulate([i], g.nodes, x0, node.equilibrium, p.system, p.execution)
+            assert tr.reached and len(tr.t) - 1 <= row["steps"], (i, len(tr.t), row["steps"])
+
+
+def _edit_actor(d, k):
+    path = d / "nodes" / k / "actor.pt"
+    sd = torch.load(path, weights_only=True)
+    last = [n for n in sd if n.endswith("weight")][-1]
+    sd[last] = -sd[last]
+    torch.save(sd, path)
+
+
+def _edit_lyapunov(d, k):
+    path = d / "nodes" / k / "lyapunov.pt"
+    sd = torch.load(path, weights_only=True)
+    first = [n for n in sd if n.endswith("bias")][0]
+    sd[first] = sd[first] + 1e-3
+    torch.save(sd, path)
+
+
+def _edit_equilibrium(d, k):
+    path = d / "nodes" / k / "node.json"
+    meta = json.loads(path.read_text())
+    meta["equilibrium"][0] += 2e-3
+    path.write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize("edit", [_edit_actor, _edit_lyapunov, _edit_equilibrium])
+def test_an_edited_node_is_proved_anew_not_reused(verified, tmp_path, edit):
+    """The finding: node 0's output layer negated, its stored proof was still reported
+    (3/3 nodes, the query proved), and executing the query left the box."""
+    d = _copy(verified, tmp_path)
+    before = json.loads((d / "verify.json").read_text())
+    k = json.loads((d / "controller.json").read_text())["nodes"][0]["key"]
+    edit(d, k)
+    after = _verify(d)
+    assert after["summary"]["proved_now"] == 1
+    assert after["nodes"][0]["key"] != before["nodes"][0]["key"]
+    assert [n["key"] for n in after["nodes"][1:]] == [n["key"] for n in before["nodes"][1:]]
+    if edit is _edit_actor:      # pushing outward: nothing of node 0 can be proved
+        assert not after["nodes"][0]["proved"] and after["summary"]["queries_proved"] == 0
+
+
+def test_forged_stored_proofs_are_refused_and_proved_anew(verified, tmp_path):
+    from lyapgraph.store import ProofWarning
+    d = _copy(verified, tmp_path)
+    files = sorted((d / "proofs").glob("*.json"))
+    assert len(files) == 3
+    for f in files:
+        row = json.loads(f.read_text())
+        row.update(proved=True, r_in=400)
+        f.write_text(json.dumps(row))
+    with pytest.warns(ProofWarning, match="not a valid proof") as seen:
+        v = _verify(d)
+    assert v["summary"]["proved_now"] == 3 and v["summary"]["r_in_median"] < 5
+    assert len([w for w in seen if "r_in must be" in str(w.message)]) == 3
+    # a valid proof stored under another node's key is refused as well
+    a, b = sorted((d / "proofs").glob("*.json"))[:2]
+    shutil.copy(a, b)
+    with pytest.warns(ProofWarning, match="holds the proof of key"):
+        v = _verify(d)
+    assert v["summary"]["proved_now"] == 1
+
+
+# ------------------------------------------------------------------------ the goal's ball
+
+def test_the_last_hop_into_the_goals_ball_is_proved_or_refused():
+    f = l1_funnel()
+    q = V.quadratic_of(f, np.array([0.003, -0.002]))
+    cfg = read_params(TINY).verify
+    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 1.0, (), cfg.min_width, cfg.max_boxes,
+                           cfg.region_factor, cfg.step_boxes)      # as the node's proof
+    row = {"proved": True, "linked": False, "neural": {"steps": None},
+           "quadratic": {"P": q.P.tolist(), "center": q.eq.tolist(), "g": pr.zc}}
+    near = V.prove_goal_hop(f, row, (0.004, 0.0), 0.01, 1.0, (), cfg)
+    assert near["proved"] and near["steps"] >= pr.steps          # a smaller ball: later
+    far = V.prove_goal_hop(f, row, (0.02, 0.0), 0.01, 1.0, (), cfg)
+    assert not far["proved"] and "outside the goal's ball" in far["reason"]
+
+
+def test_a_verified_query_proves_its_last_hop(verified):
+    v = json.loads((verified / "verify.json").read_text())
+    (q,) = v["queries"]
+    assert q["proved"] and q["last_hop"]["proved"] and q["last_hop"]["into"] == "goal"
+    assert v["summary"]["goal_hops_proved"] == v["summary"]["goal_hops"] == 1
