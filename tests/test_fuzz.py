@@ -381,3 +381,175 @@ def test_a_notebook_page_the_user_owns_beside_out_is_not_replaced(tmp_path):
     with pytest.raises(StoreError, match="refusing to replace"):
         check_notebook_output(tmp_path / "nb.ipynb")
     assert mine.read_text() == "<html>my notes</html>"
+
+
+# ------------------------------------------- issue #24: ownership, atomicity, bounded input
+
+def test_folders_and_files_are_ours_only_by_marker(tree_dir, tmp_path, capsys):
+    """Names and keys are no evidence: a folder holding only what a report or a build would
+    hold, and a JSON file with exactly a verification's keys, are the user's."""
+    d = tmp_path / "d"
+    d.mkdir()
+    for name in ("STATUS.txt", "thesis.pdf", "defense.log"):
+        (d / name).write_text("mine")
+    run1 = tmp_path / "run1"
+    run1.mkdir()
+    (run1 / "metrics.json").write_text('{"nodes": 3}')
+    g = tmp_path / "g.json"
+    g.write_text('{"summary": {}, "nodes": [], "edges": [], "queries": []}')
+    cases = [["report", ROOT / "paper" / "report.tex", "--out", d],
+             ["build", "tpc", "--out", run1, "--params", TINY],
+             ["verify", tree_dir, "--out", g, "--params", TINY],
+             ["spread", "--scenarios", "tpc", "--replicates", 1, "--out", g, "--params", TINY],
+             ["sweep", "--out", g, "--params", TINY],
+             ["baseline", "--budget", 100, "--out", run1, "--params", TINY]]
+    for argv in cases:
+        fails_cleanly(capsys, argv, tmp_path, "refusing to replace")
+
+
+def test_verify_checks_its_side_file_before_any_work(tree_dir, tmp_path, capsys):
+    np_file = tmp_path / "verify_leaves.npz"
+    np_file.write_bytes(b"my array")
+    fails_cleanly(capsys, ["verify", tree_dir, "--out", tmp_path / "v.json", "--params", TINY],
+                  tmp_path, "verify_leaves.npz", "refusing to replace")
+
+
+def test_no_output_is_written_over_or_through_a_link(tree_dir, tmp_path, capsys):
+    target = tmp_path / "mine.json"
+    target.write_text('{"lyapgraph": {"kind": "audit"}}')     # even one that looks ours
+    (tmp_path / "link.json").symlink_to(target)
+    fails_cleanly(capsys, ["audit", tree_dir, "--out", tmp_path / "link.json",
+                           "--params", TINY], tmp_path, "symbolic link")
+
+
+def test_a_kill_between_the_two_renames_is_undone_at_the_next_start(tmp_path):
+    """Where the atomic exchange is not available: the path gone, the old copy under its
+    temporary name; the next run puts it back before it replaces it, and leaves nothing."""
+    out = tmp_path / "build"
+    old = tmp_path / ".build.old.abc123"
+    old.mkdir()
+    (old / "x").mkdir()
+    (old / "x" / "f").write_text("old")
+    (tmp_path / ".build.tmp.zzz").mkdir()                   # a killed run's half folder
+    store.recover(out)
+    assert (out / "f").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["build"]
+
+
+def test_a_folder_is_replaced_in_one_exchange(tmp_path, monkeypatch):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "f").write_text("old")
+    seen = []
+    real = store._exchange
+
+    def spy(a, b):
+        ok = real(a, b)
+        seen.append(ok)
+        assert (out / "f").read_text() == "new"               # one step: new in place
+        return ok
+    monkeypatch.setattr(store, "_exchange", spy)
+    with store.atomic_dir(out) as tmp:
+        (tmp / "f").write_text("new")
+    assert seen == [True] and (out / "f").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+def test_leftovers_of_killed_writers_are_cleaned_by_the_next_run(tree_dir, tmp_path):
+    (tree_dir / ".controller.json.tmp.x1").write_text("half")
+    (tree_dir / "proofs").mkdir()
+    (tree_dir / "proofs" / ".0123456789abcdef.json.tmp.y2").write_text("half")
+    (tmp_path / ".v.json.tmp.z3").write_text("half")
+    assert main(["verify", str(tree_dir), "--out", str(tmp_path / "v.json"),
+                 "--params", str(TINY)]) == 0
+    assert not list(tree_dir.glob("proofs/.*.tmp.*")) and not list(tmp_path.glob(".v.json*"))
+    assert not (tree_dir / ".lyapgraph.lock").exists()
+
+
+def test_a_query_whose_new_goal_node_is_rejected_changes_nothing(graph_dir, tmp_path, capsys):
+    """The goal at the box's corner gets a node whose radius is 0: rejected, and its node
+    folder and the folder's lock are gone with the failure."""
+    before = snapshot(tmp_path)
+    assert main(["query", str(graph_dir), "--start", "4.5", "4.5", "--goal", "4.95", "4.95",
+                 "--params", str(TINY)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0].startswith("new goal [4.95, 4.95]: training")        # its progress
+    assert err[-1].startswith("lyapgraph: error: ") and "was rejected" in err[-1]
+    assert snapshot(tmp_path) == before and not (graph_dir / ".lyapgraph.lock").exists()
+    assert sorted(p.name for p in (graph_dir / "nodes").iterdir()) == sorted(
+        p.name for p in (FIX / "gpc" / "nodes").iterdir())
+
+
+@pytest.mark.parametrize("digits", [400, 5000])
+def test_wide_integers_are_refused(tree_dir, tmp_path, capsys, digits):
+    wide = "9" * digits
+    p = tmp_path / "p.yaml"
+    p.write_text(TINY.read_text().replace("seed: 0", f"seed: {wide}", 1))
+    fails_cleanly(capsys, ["audit", tree_dir, "--params", p], tmp_path, f"{digits} digits")
+    c = tree_dir / "controller.json"
+    c.write_text(c.read_text().replace('"format": 1', f'"format": {wide}', 1))
+    fails_cleanly(capsys, ["audit", tree_dir, "--params", TINY], tmp_path, "digits")
+
+
+def test_deep_nesting_is_refused_in_every_format(tree_dir, tmp_path, capsys):
+    p = tmp_path / "p.yaml"
+    p.write_text("seed: " + "[" * 100_000)
+    fails_cleanly(capsys, ["audit", tree_dir, "--params", p], tmp_path, "nested")
+    c = tree_dir / "controller.json"
+    d = json.loads(c.read_text())
+    d["info"]["deep"] = "@"
+    c.write_text(json.dumps(d).replace('"@"', "[" * 100_000 + "]" * 100_000))
+    fails_cleanly(capsys, ["audit", tree_dir, "--params", TINY], tmp_path, "nested")
+
+
+def test_params_that_are_not_a_regular_file_are_refused(tree_dir, tmp_path, capsys):
+    fails_cleanly(capsys, ["audit", tree_dir, "--params", "/dev/zero"], tmp_path,
+                  "not a regular file")
+
+
+def test_a_controller_of_a_million_copies_is_refused_at_once(tree_dir, tmp_path, capsys):
+    import time
+    c = tree_dir / "controller.json"
+    d = json.loads(c.read_text())
+    d["nodes"] = [dict(d["nodes"][0], id=i) for i in range(20_000)]
+    c.write_text(json.dumps(d))
+    t0 = time.perf_counter()
+    fails_cleanly(capsys, ["query", tree_dir, "--start", 0.2, 0.3, "--goal", 1, 1,
+                           "--params", TINY], tmp_path, "repeats nodes[0]")
+    assert time.perf_counter() - t0 < 10
+
+
+@pytest.mark.parametrize("bad", ['[1, 2]', '{"nodes": "many", "queries": []}',
+                                 '{"nodes": 3, "queries": [{"path_nodes": "x"}]}'])
+def test_malformed_metrics_are_refused_by_spread_and_baseline(tmp_path, capsys, bad):
+    data = tmp_path / "data"
+    (data / "tpc").mkdir(parents=True)
+    (data / "tpc" / "metrics.json").write_text(bad)
+    fails_cleanly(capsys, ["spread", "--scenarios", "tpc", "--replicates", 0, "--data", data,
+                           "--out", tmp_path / "s.json", "--params", TINY], tmp_path,
+                  "metrics.json")
+    if bad.startswith("["):
+        fails_cleanly(capsys, ["baseline", "--budget-from", data / "tpc" / "metrics.json",
+                               "--out", tmp_path / "b", "--params", TINY], tmp_path,
+                      "metrics.json")
+
+
+def test_messages_quote_plain_numbers_and_stay_short(tree_dir, tmp_path, capsys):
+    msg = fails_cleanly(capsys, ["query", tree_dir, "--start", 5, 5, "--goal", 1, 1,
+                                 "--params", TINY], tmp_path, "[5, 5]")
+    assert "np." not in msg
+    long = tmp_path / ("x" * 4000) / "a.json"
+    msg = fails_cleanly(capsys, ["audit", tree_dir, "--out", long, "--params", TINY],
+                        tmp_path, " ... ")
+    assert len(msg) < 400
+
+
+def test_ctrl_c_ends_every_command_with_130_and_one_line(tree_dir, capsys, monkeypatch):
+    from lyapgraph import workflows
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(workflows, "audit", interrupted)
+    assert main(["audit", str(tree_dir), "--params", str(TINY)]) == 130
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("lyapgraph")]
+    assert err == ["lyapgraph: interrupted; nothing was written"]

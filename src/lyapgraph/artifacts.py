@@ -23,8 +23,9 @@ from .execute import Trajectory
 from .params import Obstacle, Params, ParamsError, load_params, region_of, show
 from .planner import ControllerGraph
 from .node import node_seed
-from .store import (LOCK, MARKER, StoreError, check_output, folder_of_kind, json_with_keys,
-                    read_json, read_json_object, write_bytes, write_json, write_text)
+from .store import (MAX_DIGITS, StoreError, check_output, check_plain, folder_of_kind,
+                    json_of_kind, marked, read_bounded, read_json, read_json_object,
+                    write_bytes, write_json, write_text)
 from .synth import load_node, node_key
 from .workflows import Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
@@ -49,23 +50,42 @@ def _yaml_loader() -> Any:
     return Loader
 
 
+PARAMS_BYTES = 2 ** 20   # a params file is a few kB
+
+
+def one_line_of(err: Exception, limit: int = 120) -> str:
+    text = " ".join(str(err).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def read_params(path: str | Path) -> Params:
     """Parse and validate a params file (the only place YAML is read)."""
     import yaml
     p = Path(path)
+    if not p.exists() and not p.is_symlink():
+        raise ParamsError(f"{p}: params file not found")
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParamsError(f"{p}: params file not found") from None
+        text = read_bounded(p, PARAMS_BYTES).decode("utf-8")
+    except StoreError as err:
+        raise ParamsError(str(err)) from None
     except UnicodeDecodeError:
         raise ParamsError(f"{p}: not a UTF-8 text file") from None
-    except OSError as err:
-        raise ParamsError(f"{p}: cannot read ({err.strerror})") from None
+    wide = re.search(r"(?<![\w.])[-+]?\d{%d,}(?![\w.])" % (MAX_DIGITS + 1), text)
+    if wide:
+        line = text.count("\n", 0, wide.start()) + 1
+        raise ParamsError(f"{p}: line {line}: an integer of {len(wide.group().lstrip('+-'))} "
+                          f"digits (at most {MAX_DIGITS})")
     try:
-        data = yaml.load(text, Loader=_yaml_loader())
+        data = check_plain(yaml.load(text, Loader=_yaml_loader()), str(p), 16)
+    except StoreError as err:
+        raise ParamsError(str(err)) from None
     except yaml.YAMLError as err:
         first = (str(err).splitlines() or ["?"])[0]
         raise ParamsError(f"{p}: not valid YAML ({first[:120]})") from None
+    except RecursionError:
+        raise ParamsError(f"{p}: nested too deeply to be a params file") from None
+    except ValueError as err:         # an integer too wide for Python to convert, ...
+        raise ParamsError(f"{p}: {one_line_of(err)}") from None
     try:
         return load_params(data)
     except ParamsError as err:
@@ -94,6 +114,7 @@ def save_controller(graph: ControllerGraph, folder: Path) -> None:
     write_json(Path(folder) / "controller.json", controller_dict(graph))
 
 
+MAX_NODES = 100_000                # far above any build's (tens); refuses a runaway file
 KEY = re.compile(r"[0-9a-f]{16}")   # a node cache key: sha256 hex, 16 digits (params.digest)
 
 
@@ -163,7 +184,10 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     rows = d.get("nodes")
     if not isinstance(rows, list) or not rows:
         raise _fail(path, "nodes must be a non-empty list")
+    if len(rows) > MAX_NODES:
+        raise _fail(path, f"{len(rows)} nodes, more than the {MAX_NODES} a controller holds")
     nodes, keys, parents, proved = [], [], [], []
+    seen: dict[str, int] = {}
     for i, nd in enumerate(rows):
         if not isinstance(nd, dict) or nd.get("id") != i:
             raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
@@ -172,6 +196,10 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         if not isinstance(key, str) or not KEY.fullmatch(key):
             raise _fail(path, f"nodes[{i}].key must be a node cache key (16 hex digits), got "
                               f"{show(key)}")
+        if key in seen:
+            raise _fail(path, f"nodes[{i}] repeats nodes[{seen[key]}] (key {key}); a "
+                              f"controller holds each node once")
+        seen[key] = i
         if key != node_key(center, p.system, p.node, node_seed(center, p.seed)):
             raise _fail(path, f"nodes[{i}].key does not match the params: this controller "
                               f"was built with other node parameters or seed")
@@ -203,7 +231,10 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
             g.get("node"), bool) and 0 <= g["node"] < len(nodes)
         if not ok:
             raise _fail(path, f"goals[{j}] must name an existing node")
-        goals[_points(path, f"goals[{j}].goal", g.get("goal"), p.system.bound)] = g["node"]
+        pt = _points(path, f"goals[{j}].goal", g.get("goal"), p.system.bound)
+        if pt in goals:
+            raise _fail(path, f"goals[{j}] repeats the goal {show(list(pt))}")
+        goals[pt] = g["node"]
     if kind == "tree" and list(goals.values()) != [0]:
         raise _fail(path, "a tree has exactly one goal, at its root")
     rejected = d.get("rejected")
@@ -293,25 +324,25 @@ def load_build(folder: Path, p: Params) -> Build:
 
 
 def save_audit(result: AuditResult, path: Path) -> None:
-    write_json(Path(path), asdict(result))
+    write_json(Path(path), marked(asdict(result), "audit"))
 
 
 def save_verify(result: VerifyResult, path: Path) -> None:
-    write_json(Path(path), asdict(result))
+    write_json(Path(path), marked(asdict(result), "verify"))
 
 
 def save_leaves(leaves: dict[str, np.ndarray], path: Path) -> None:
     """One node's proof boxes (:func:`lyapgraph.workflows.proof_leaves`), atomically."""
     import io
     buf = io.BytesIO()
-    np.savez_compressed(buf, **leaves)
+    np.savez_compressed(buf, lyapgraph=np.array("verify"), **leaves)
     write_bytes(Path(path), buf.getvalue())
 
 
 def load_leaves(path: Path) -> dict[str, np.ndarray]:
     try:
         with np.load(Path(path)) as z:
-            return {k: z[k] for k in z.files}
+            return {k: z[k] for k in z.files if k != "lyapgraph"}
     except FileNotFoundError:
         raise StoreError(f"{path}: missing (run lyapgraph verify)") from None
     except (OSError, ValueError) as err:
@@ -320,29 +351,32 @@ def load_leaves(path: Path) -> dict[str, np.ndarray]:
 
 # ------------------------------------------------------------ which outputs are lyapgraph's
 
-BUILD_NAMES = frozenset({"nodes", "controller.json", "trajectories.json", "metrics.json",
-                         "reward.csv", "lyapunov.csv", "audit.json", "verify.json", "proofs",
-                         "build_proofs", "verify_leaves.npz", MARKER, LOCK})
-QUERY_KEYS = ("start", "goal", "path", "reached", "t", "x")
-AUDIT_KEYS = ("summary", "nodes", "edges", "runs")
-VERIFY_KEYS = ("summary", "nodes", "edges", "queries")
-
-
 def check_build_folder(folder: Path) -> None:
-    """A build may write ``folder``: absent, empty, or a build folder lyapgraph wrote."""
-    check_output(folder, "build folder", True, folder_of_kind("build", BUILD_NAMES))
+    """A build may write ``folder``: absent, empty, or a build folder lyapgraph marked."""
+    check_output(folder, "build folder", True, folder_of_kind("build"))
 
 
 def check_query_file(path: Path) -> None:
-    check_output(path, "query result", False, json_with_keys(*QUERY_KEYS))
+    check_output(path, "query result", False, json_of_kind("query"))
 
 
 def check_audit_file(path: Path) -> None:
-    check_output(path, "audit result", False, json_with_keys(*AUDIT_KEYS))
+    check_output(path, "audit result", False, json_of_kind("audit"))
 
 
 def check_verify_file(path: Path) -> None:
-    check_output(path, "verification result", False, json_with_keys(*VERIFY_KEYS))
+    check_output(path, "verification result", False, json_of_kind("verify"))
+
+
+def check_leaves_file(path: Path) -> None:
+    """verify's side file of one node's proof boxes: absent or one it marked."""
+    def ours(p: Path) -> bool:
+        try:
+            with np.load(p) as z:
+                return "lyapgraph" in z.files and str(z["lyapgraph"]) == "verify"
+        except (OSError, ValueError, KeyError):
+            return False
+    check_output(path, "proof boxes", False, ours)
 
 
 def save_query_metrics(graph: ControllerGraph, folder: Path) -> None:

@@ -29,7 +29,7 @@ from .lyapunov import LyapunovNet, Step, lyapunov_risk
 from .node import node_seed, synthesize_node
 from .params import (MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
                      SystemParams)
-from .store import check_output, peek_json
+from .store import check_output, json_of_kind
 
 
 def plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
@@ -248,22 +248,22 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-BENCH_KEYS = frozenset({"ablation", "rows", "stack", "workers_seconds",
-                        "workers_same_nodes"})
+MD_MARK = "<!-- lyapgraph bench: written by lyapgraph bench -->"   # bench.md's first line
 
 
 def check_outputs(folder: Path) -> None:
     """The bench writes bench.json and bench.md into ``folder`` (which may hold other files):
-    each absent or one this bench wrote."""
-    def ours_json(path: Path) -> bool:
-        d = peek_json(path)
-        return isinstance(d, dict) and bool(d) and set(d) <= BENCH_KEYS
+    each absent or one carrying the bench's marker."""
+    def ours_md(path: Path) -> bool:
+        try:
+            with open(path, encoding="utf-8", errors="replace") as fh:
+                return fh.readline().rstrip("\n") == MD_MARK
+        except OSError:
+            return False
 
     check_output(folder, "folder", True, lambda p: True)
-    check_output(folder / "bench.json", "benchmark result", False, ours_json)
-    check_output(folder / "bench.md", "benchmark table", False,
-                 lambda p: not (folder / "bench.json").exists() or ours_json(
-                     folder / "bench.json"))
+    check_output(folder / "bench.json", "benchmark result", False, json_of_kind("bench"))
+    check_output(folder / "bench.md", "benchmark table", False, ours_md)
 
 
 def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, compare_setups: bool,

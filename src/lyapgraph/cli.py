@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -76,7 +77,7 @@ def cmd_node(a: argparse.Namespace) -> int:
 
 def cmd_build(a: argparse.Namespace) -> int:
     from .artifacts import check_build_folder, save_build
-    from .store import locked, write_marker
+    from .store import clean_stale, locked, write_marker
     from .workflows import BUILD_PROOFS, build, replicate, scenario_of
     p = read_params(a.params)
     scenario_of(p, a.scenario)
@@ -84,6 +85,8 @@ def cmd_build(a: argparse.Namespace) -> int:
     out = Path(a.out)
     check_build_folder(out)
     with locked(out, "a build"):
+        clean_stale(out)                    # what a killed run of it left half-written
+        clean_stale(out / BUILD_PROOFS)
         write_marker(out, "build")
         bar = _progress_bar(None, f"build {a.scenario}", "node", mininterval=1.0)
         try:
@@ -107,8 +110,8 @@ def cmd_build(a: argparse.Namespace) -> int:
 def cmd_query(a: argparse.Namespace) -> int:
     from .artifacts import (check_query_file, load_controller, load_runs, query_dict,
                             save_query_metrics)
-    from .store import locked, write_json
-    from .workflows import check_query, query
+    from .store import locked, marked, write_json
+    from .workflows import BUILD_PROOFS, check_query, query
     p = read_params(a.params)
     folder = Path(a.dir)
     if a.json:
@@ -117,19 +120,41 @@ def cmd_query(a: argparse.Namespace) -> int:
     adds = check_query(graph, p, a.start, a.goal)
     if adds and (folder / "trajectories.json").exists():
         load_runs(folder)     # the metrics rewritten after a new goal need them: check first
-    # a new goal writes its node and the controller: under the folder's lock
-    with locked(folder, "a build or a query") if adds else contextlib.nullcontext():
+    # a new goal writes its node and the controller: under the folder's lock, and a query
+    # that fails takes back every node folder and proof it wrote
+    with locked(folder, "a build or a query") if adds else contextlib.nullcontext(), \
+            _undo_new_entries([folder / "nodes", folder / BUILD_PROOFS]):
         r, added = query(graph, p, a.start, a.goal, folder / "nodes",
-                         on_new_goal=lambda g: print(f"new goal {list(g)}: training its node",
-                                                     file=sys.stderr))
+                         on_new_goal=lambda g: print(f"new goal {show(list(g))}: training "
+                                                     f"its node", file=sys.stderr))
         if added:   # only a query that succeeded keeps its new goal node in the controller
             save_query_metrics(graph, folder)
     print(f"path {list(r.path)} ({len(r.path)} nodes), reached {r.reached}, collided "
           f"{r.trajectory.collided}, goal error {r.trajectory.goal_error:.4f}, plan "
           f"{1e3 * r.plan_seconds:.1f} ms, simulate {1e3 * r.simulate_seconds:.0f} ms")
     if a.json:
-        write_json(Path(a.json), query_dict(r))
+        write_json(Path(a.json), marked(query_dict(r), "query"))
     return 0
+
+
+@contextlib.contextmanager
+def _undo_new_entries(folders: Sequence[Path]) -> Any:
+    """On an error, remove what the block added to ``folders`` (entries that were not there
+    before it, and the folders themselves when it made them), so that a failed command
+    changes nothing; on success keep all."""
+    import shutil
+    before = {f: (set(e.name for e in f.iterdir()) if f.is_dir() else None) for f in folders}
+    try:
+        yield
+    except BaseException:
+        for f, names in before.items():
+            if names is None:
+                shutil.rmtree(f, ignore_errors=True)
+            elif f.is_dir():
+                for e in f.iterdir():
+                    if e.name not in names:
+                        shutil.rmtree(e, ignore_errors=True) if e.is_dir() else e.unlink()
+        raise
 
 
 def _checked_controller(a: argparse.Namespace, default_out: str, check_out: Any
@@ -167,7 +192,9 @@ def _task_bar(desc: str, unit: str) -> Any:
 def cmd_audit(a: argparse.Namespace) -> int:
     from .artifacts import check_audit_file, save_audit
     from .workflows import audit_build
+    from .store import recover
     p, out, graph, name = _checked_controller(a, "audit.json", check_audit_file)
+    recover(out)                             # a killed run's temporaries of the file
     with _task_bar(f"audit {name}", "task") as progress:
         result = audit_build(graph, p, name, progress)
     save_audit(result, out)
@@ -184,7 +211,7 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 def cmd_sweep(a: argparse.Namespace) -> int:
     from .density import paper_fit, summarize, sweep
-    from .store import write_json
+    from .store import check_output, json_of_kind, marked, write_json
     from .tables import PAPER
     p = read_params(a.params)
     names = a.scenarios or [s for s in p.scenarios if s in PAPER]
@@ -192,13 +219,15 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     if len(scenarios) != len(names):
         raise UsageError(f"unknown scenario among {names} (params has {list(p.scenarios)})")
     out = Path(a.out)
+    check_output(out, "sweep result", False, json_of_kind("sweep"))
     with _task_bar("density sweep", "build") as progress:
         rows = sweep(scenarios, p.system.bound, p.planner, p.sweep, progress)
     summary = summarize(rows)
     fit = paper_fit(summary, {s: PAPER[s]["nodes"] for s in names if s in PAPER})
-    write_json(out, {"settings": {"eta_ub": list(p.sweep.eta_ub), "rho_step": p.sweep.rho_step,
-                                  "rim": list(p.sweep.rim), "seeds": p.sweep.seeds},
-                     "rows": rows, "summary": summary, "paper_fit": fit})
+    write_json(out, marked({"settings": {"eta_ub": list(p.sweep.eta_ub),
+                                         "rho_step": p.sweep.rho_step,
+                                         "rim": list(p.sweep.rim), "seeds": p.sweep.seeds},
+                            "rows": rows, "summary": summary, "paper_fit": fit}, "sweep"))
     inside = [f for f in fit if f["inside"]]
     print(f"{len(rows)} builds; {len(inside)} settings hold every paper count inside the "
           f"seeds' range" + (f", closest: eta_ub {inside[0]['eta_ub']}, rho "
@@ -208,14 +237,15 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_baseline(a: argparse.Namespace) -> int:
-    from .store import locked, read_json, write_json
+    from .store import (check_output, folder_of_kind, locked, read_json_object, write_json,
+                        write_marker)
     from .workflows import baseline
     p = read_params(a.params)
     if a.budget is not None:
         budget = a.budget
     else:
-        spent = read_json(Path(a.budget_from)).get("ppo_timesteps_total")
-        if not isinstance(spent, int) or spent <= 0:
+        spent = read_json_object(Path(a.budget_from)).get("ppo_timesteps_total")
+        if isinstance(spent, bool) or not isinstance(spent, int) or not 0 < spent <= 10 ** 12:
             raise UsageError(f"{a.budget_from}: no ppo_timesteps_total (a build's metrics)")
         budget = spent
     goal = tuple(p.baseline.goal)
@@ -223,7 +253,9 @@ def cmd_baseline(a: argparse.Namespace) -> int:
     starts = sorted({tuple(s) for sc in p.scenarios.values() if not sc.obstacles
                      for q in sc.queries if tuple(q.goal) == goal for s in q.starts})
     out = Path(a.out)
+    check_output(out, "baseline folder", True, folder_of_kind("baseline"))
     with locked(out, "a baseline"):
+        write_marker(out, "baseline")
         with _task_bar("baseline", "node") as progress:
             progress(0, 1)
             node, m = baseline(p, budget, out / "nodes", starts)
@@ -238,9 +270,10 @@ def cmd_baseline(a: argparse.Namespace) -> int:
 
 
 def cmd_spread(a: argparse.Namespace) -> int:
-    from .store import read_json, write_json
+    from .store import check_output, json_of_kind, marked, write_json
     from .workflows import spread
     p = read_params(a.params)
+    check_output(Path(a.out), "spread result", False, json_of_kind("spread"))
     out: dict[str, Any] = {"replicates": a.replicates, "scenarios": {}}
     for s in a.scenarios:
         if s not in p.scenarios:
@@ -248,26 +281,51 @@ def cmd_spread(a: argparse.Namespace) -> int:
         files = [Path(a.data) / s / "metrics.json"] + [
             Path(a.data) / "spread" / f"{s}-{k}" / "metrics.json"
             for k in range(1, a.replicates + 1)]
-        out["scenarios"][s] = spread([read_json(f) for f in files])
+        out["scenarios"][s] = spread([_build_metrics(f) for f in files])
         n = out["scenarios"][s]["nodes"]
         print(f"{s}: nodes {n['mean']:.1f} ({n['min']:.0f}-{n['max']:.0f}) over "
               f"{len(files)} seeds")
-    write_json(Path(a.out), out)
+    write_json(Path(a.out), marked(out, "spread"))
     return 0
 
 
+def _build_metrics(path: Path) -> dict[str, Any]:
+    """A build's metrics.json, checked for what the spread reads: numbers (or null) where
+    numbers go, and queries with their path lengths."""
+    from .store import StoreError, read_json_object
+    from .workflows import SPREAD_KEYS
+    m = read_json_object(path)
+    for k in SPREAD_KEYS:
+        v = m.get(k)
+        if k == "path_nodes":
+            qs = m.get("queries", [])
+            if not isinstance(qs, list) or not all(
+                    isinstance(q, dict) and isinstance(q.get("path_nodes"), (int, float))
+                    and not isinstance(q.get("path_nodes"), bool) for q in qs):
+                raise StoreError(f"{path}: queries must be a list of objects with path_nodes")
+        elif v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                or not math.isfinite(v)):
+            raise StoreError(f"{path}: {k} must be a number, got {show(v)}")
+    return m
+
+
 def cmd_verify(a: argparse.Namespace) -> int:
-    from .artifacts import check_verify_file, save_leaves, save_verify
-    from .store import locked
+    from .artifacts import check_leaves_file, check_verify_file, save_leaves, save_verify
+    from .store import clean_stale, locked, recover
     from .workflows import BUILD_PROOFS, proof_leaves, verify_build
-    p, out, graph, name = _checked_controller(a, "verify.json", check_verify_file)
+    leaves = (Path(a.out).parent if a.out else Path(a.dir)) / "verify_leaves.npz"
+    p, out, graph, name = _checked_controller(
+        a, "verify.json", lambda o: (check_verify_file(o), check_leaves_file(leaves)))
     with _task_bar(f"verify {name}", "node") as progress, \
             locked(Path(a.dir), "a build or a verification"):      # it writes DIR/proofs
+        clean_stale(Path(a.dir) / "proofs")  # what a killed run left half-written
+        recover(out)
+        recover(leaves)
         result = verify_build(graph, p, name, Path(a.dir) / "proofs", progress,
                               reuse=[Path(a.dir) / BUILD_PROOFS])
         # the boxes of one node's proofs, for the figure: the first query's first node
         first = next((q["path"][0] for q in result.queries if q["path"]), 0)
-        save_leaves(proof_leaves(graph, p, first), out.parent / "verify_leaves.npz")
+        save_leaves(proof_leaves(graph, p, first), leaves)
     save_verify(result, out)
     sm = result.summary
     print(f"{name}: nodes proved {sm['nodes_proved']}/{sm['nodes']} (inscribed radius median "
@@ -280,7 +338,7 @@ def cmd_verify(a: argparse.Namespace) -> int:
 
 def cmd_bench(a: argparse.Namespace) -> int:
     from . import bench
-    from .store import write_json, write_text
+    from .store import marked, write_json, write_text
     p = read_params(a.params)
     if len(a.center) % 2:
         raise UsageError("--center takes pairs X1 X2 [X1 X2 ...]")
@@ -292,8 +350,8 @@ def cmd_bench(a: argparse.Namespace) -> int:
                              echo=lambda t: print(t, flush=True), stack_nodes=a.stack_nodes)
     print(text)
     out = Path(a.out)
-    write_json(out / "bench.json", result)
-    write_text(out / "bench.md", text + "\n")
+    write_json(out / "bench.json", marked(result, "bench"))
+    write_text(out / "bench.md", f"{bench.MD_MARK}\n{text}\n")
     return 0
 
 
@@ -465,13 +523,28 @@ def one_line(err: Exception, limit: int = 300) -> str:
     """An error message on one line of at most ``limit`` characters (LaTeX logs and such keep
     their detail in the file they name)."""
     text = " | ".join(line.strip() for line in str(err).splitlines() if line.strip())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    if len(text) <= limit:
+        return text
+    # the middle goes (a long path's), so the reason at the end stays readable
+    half = (limit - 5) // 2
+    return text[:half] + " ... " + text[-half:]
 
 
 def _warning_line(message: Warning | str, category: type, filename: str, lineno: int,
                   line: str | None = None) -> str:
     """lyapgraph's warnings as one line each on stderr (a refused stored proof, ...)."""
     return f"lyapgraph: warning: {one_line(Exception(str(message)), 400)}\n"
+
+
+INTERRUPTED = {
+    "build": "finished nodes and proofs are kept, rerun to resume",
+    "query": "nothing was written (a new goal's node is taken back)",
+    "node": "nothing was written", "baseline": "finished nodes are kept, rerun to resume",
+    "verify": "finished proofs are kept, rerun to resume",
+    "sweep": "nothing was written", "spread": "nothing was written",
+    "bench": "nothing was written",
+}
+"""What an interrupted command leaves, as its one line says (others: nothing)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -488,10 +561,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except OSError as err:    # a write that failed mid-way: full or vanished file system
         where = f"{err.filename}: " if err.filename else ""
-        print(f"lyapgraph: error: {where}{err.strerror or err}", file=sys.stderr)
+        print(f"lyapgraph: error: {one_line(Exception(f'{where}{err.strerror or err}'))}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("lyapgraph: interrupted; finished nodes are kept, rerun to resume",
+        print(f"lyapgraph: interrupted; {INTERRUPTED.get(args.cmd, 'nothing was written')}",
               file=sys.stderr)
         return 130
 

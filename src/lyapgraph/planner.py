@@ -20,7 +20,7 @@ import networkx as nx
 import numpy as np
 
 from .node import Node
-from .params import Obstacle, PlannerParams, Scenario
+from .params import Obstacle, PlannerParams, Scenario, show
 
 Synth = Callable[[Sequence[Sequence[float]]], list[Node]]
 """centers -> their nodes, in order (synthesized or loaded from the node cache)"""
@@ -422,7 +422,7 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
     s = np.asarray(start, dtype=np.float64)
     holders = graph.containing(s)
     if len(holders) == 0:
-        raise PlanError(f"start {list(s)} is outside the covered region R_k")
+        raise PlanError(f"start {show(list(s))} is outside the covered region R_k")
     g = (float(goal[0]), float(goal[1]))
     if g not in graph.goals:
         raise PlanError(f"goal {list(g)} has no node (add one with add_goal)")

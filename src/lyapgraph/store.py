@@ -15,6 +15,7 @@ import errno
 import json
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -78,19 +79,90 @@ def write_json(path: Path, data: Any) -> None:
     write_text(path, json.dumps(data, indent=1, default=_default, allow_nan=True))
 
 
-def read_json(path: Path) -> Any:
-    """Read a JSON file; a missing or malformed one raises StoreError naming it."""
+MAX_BYTES = 64 * 2 ** 20    # the largest file lyapgraph reads (a default build's are < 8 MiB)
+MAX_DIGITS = 30             # the widest integer a stored file or params may hold
+MAX_DEPTH = 64              # the deepest nesting (lyapgraph's own files nest at most 5 deep)
+
+
+def read_bounded(path: Path, limit: int = MAX_BYTES) -> bytes:
+    """A regular file's bytes, refused when larger than ``limit`` (so /dev/zero, a FIFO or a
+    huge file cannot hang or exhaust memory); StoreError names the file."""
+    path = Path(path)
     try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
         raise StoreError(f"{path}: missing") from None
     except NotADirectoryError:
-        raise StoreError(f"{path}: missing ({Path(path).parent} is not a folder)") from None
+        raise StoreError(f"{path}: missing ({path.parent} is not a folder)") from None
     except OSError as err:
         raise StoreError(f"{path}: cannot read ({err.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise StoreError(f"{path}: not a regular file")
+        if st.st_size > limit:
+            raise StoreError(f"{path}: {st.st_size / 2 ** 20:.0f} MiB, more than the "
+                             f"{limit / 2 ** 20:.0f} MiB lyapgraph reads")
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read(limit + 1)
+    except OSError as err:
+        raise StoreError(f"{path}: cannot read ({err.strerror})") from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise StoreError(f"{path}: more than the {limit / 2 ** 20:.0f} MiB lyapgraph reads")
+    return data
+
+
+def _int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_DIGITS:
+        raise _Refused(f"an integer of {len(text.lstrip('-'))} digits (at most {MAX_DIGITS})")
+    return int(text)
+
+
+class _Refused(ValueError):
+    pass
+
+
+def _no_twice(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in d:
+            raise _Refused(f"key {k[:40]!r} given twice in one object")
+        d[k] = v
+    return d
+
+
+def check_plain(data: Any, where: str, depth: int = MAX_DEPTH) -> Any:
+    """Refuse parsed data nested deeper than ``depth`` or holding an integer wider than
+    MAX_DIGITS digits (a walk without recursion). -> data."""
+    stack = [(data, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, bool):
+            continue
+        if isinstance(v, int) and abs(v) >= 10 ** MAX_DIGITS:
+            raise StoreError(f"{where}: an integer of more than {MAX_DIGITS} digits")
+        if isinstance(v, (list, tuple, dict)):
+            if d > depth:
+                raise StoreError(f"{where}: nested more than {depth} deep")
+            stack.extend((x, d + 1) for x in (v.values() if isinstance(v, dict) else v))
+    return data
+
+
+def read_json(path: Path, limit: int = MAX_BYTES) -> Any:
+    """Read a JSON file, bounded (:func:`read_bounded`; nesting, integer width, a key given
+    twice); a missing, oversized or malformed one raises StoreError naming it."""
+    data = read_bounded(path, limit)
+    try:
+        out = json.loads(data.decode("utf-8"), parse_int=_int, object_pairs_hook=_no_twice)
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise StoreError(f"{path}: not valid JSON ({str(err)[:80]})") from None
+    except _Refused as err:
+        raise StoreError(f"{path}: {err}") from None
+    except RecursionError:
+        raise StoreError(f"{path}: nested more than {MAX_DEPTH} deep") from None
+    return check_plain(out, str(path))
 
 
 def read_json_object(path: Path) -> dict[str, Any]:
@@ -190,7 +262,8 @@ def clean_stale(folder: Path) -> None:
 
 # ------------------------------------------------------------------ output checks and locks
 
-MARKER = ".lyapgraph"   # in a folder lyapgraph wrote: {"kind": ...}
+MARKER = ".lyapgraph"   # in a folder lyapgraph wrote: {"kind": ..., "command": ...}; in a
+                        # JSON file it wrote: the top-level key "lyapgraph" holding the same
 LOCK = ".lyapgraph.lock"   # the OS lock of a folder being written (:func:`locked`)
 
 
@@ -198,14 +271,25 @@ def peek_json(path: Path) -> Any:
     """A JSON file's content, or None when it is missing or not JSON: for telling whether a
     file is lyapgraph's, never for loading it (:func:`read_json` says what is wrong)."""
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        return json.loads(read_bounded(path).decode("utf-8"))
+    except (StoreError, ValueError, RecursionError):
         return None
 
 
-def write_marker(folder: Path, kind: str) -> None:
-    """Mark ``folder`` as lyapgraph's output of ``kind`` (what :func:`check_output` trusts)."""
-    write_json(Path(folder) / MARKER, {"kind": kind})
+def write_marker(folder: Path, kind: str, command: str | None = None) -> None:
+    """Mark ``folder`` as lyapgraph's output of ``kind`` written by ``command`` (what
+    :func:`check_output` trusts)."""
+    write_json(Path(folder) / MARKER, mark(kind, command))
+
+
+def mark(kind: str, command: str | None = None) -> dict[str, str]:
+    """The marker itself: the kind of output and the command that wrote it."""
+    return {"kind": kind, "command": f"lyapgraph {command or kind}"}
+
+
+def marked(data: dict[str, Any], kind: str, command: str | None = None) -> dict[str, Any]:
+    """A JSON object carrying lyapgraph's marker (its first key, "lyapgraph")."""
+    return {"lyapgraph": mark(kind, command), **data}
 
 
 def marker_kind(folder: Path) -> str | None:
@@ -238,12 +322,18 @@ def check_output(path: Path, kind: str, folder: bool, ours: Callable[[Path], boo
     where a file goes (or the reverse), or an existing path that is not lyapgraph's own output
     of ``kind`` (``ours(path)`` says; an empty folder is free). Changes nothing."""
     path = Path(path)
-    if path.exists() or path.is_symlink():
+    if path.is_symlink():
+        raise StoreError(f"{path}: a symbolic link; lyapgraph writes no output over or "
+                         f"through a link it did not make (choose another path)")
+    if path.exists():
         if folder and not path.is_dir():
             raise StoreError(f"{path}: exists and is not a folder; refusing to replace it")
         if not folder and not path.is_file():
             raise StoreError(f"{path}: exists and is not a file; refusing to replace it")
-        if not (folder and not any(path.iterdir())) and not ours(path):
+        # an empty folder is free (one that holds only a lock is being started by a run
+        # that the lock then refuses)
+        empty = folder and all(e.name == LOCK for e in path.iterdir())
+        if not empty and not ours(path):
             what = "folder" if folder else "file"
             raise StoreError(f"{path}: an existing {what} that lyapgraph did not write as a "
                              f"{kind}; refusing to replace it (choose another path)")
@@ -253,22 +343,20 @@ def check_output(path: Path, kind: str, folder: bool, ours: Callable[[Path], boo
         _writable_ancestor(path)
 
 
-def folder_of_kind(kind: str, names: frozenset[str] = frozenset()) -> Callable[[Path], bool]:
-    """``ours`` for a folder: marked as ``kind``, or (written before markers) holding only
-    ``names`` and temporary leftovers, at least one of them there."""
+def folder_of_kind(kind: str) -> Callable[[Path], bool]:
+    """``ours`` for a folder: it carries lyapgraph's marker for ``kind``. Names and contents
+    are never taken as evidence: a folder that merely looks like lyapgraph's is the user's."""
     def ours(p: Path) -> bool:
-        if marker_kind(p) == kind:
-            return True
-        entries = [e.name for e in p.iterdir() if not _is_leftover(e.name)]
-        return bool(names) and bool(entries) and set(entries) <= names
+        return marker_kind(p) == kind
     return ours
 
 
-def json_with_keys(*keys: str) -> Callable[[Path], bool]:
-    """``ours`` for a JSON file: an object holding all of ``keys``."""
+def json_of_kind(kind: str) -> Callable[[Path], bool]:
+    """``ours`` for a JSON file: an object whose "lyapgraph" marker names ``kind``."""
     def ours(p: Path) -> bool:
         d = peek_json(p)
-        return isinstance(d, dict) and all(k in d for k in keys)
+        m = d.get("lyapgraph") if isinstance(d, dict) else None
+        return isinstance(m, dict) and m.get("kind") == kind
     return ours
 
 
@@ -281,16 +369,36 @@ def locked(folder: Path, what: str) -> Iterator[None]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
-    try:
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666 & ~_umask())
+        except OSError as err:
+            if err.errno == errno.ELOOP:
+                raise StoreError(f"{path}: a symbolic link; refusing to lock through it") \
+                    from None
+            raise
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
             raise StoreError(f"{folder}: {what} is already running there (process {holder} "
                              f"holds {path.name}); wait for it or use another folder") from None
+        # a holder that was just releasing removed the file: lock the one at the path now
+        try:
+            same = os.stat(path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         yield
     finally:
+        # the lock file goes with its holder (removed while still held, so no other
+        # process can hold the removed file and a new one at once)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
         os.close(fd)

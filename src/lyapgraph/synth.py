@@ -30,7 +30,8 @@ from .node import REVISION, Node, node_seed, synthesize_nodes
 from .params import MAX_SEED, ExecutorParams, NodeParams, SystemParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
 from .batchppo import BATCHED_REVISION
-from .store import StoreError, atomic_dir, clean_stale, peek_json, read_json_object, write_json
+from .store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind,
+                    read_json_object, write_json, write_marker)
 
 FORMAT = 1     # the folder's layout (node.json's fields)
 
@@ -59,6 +60,7 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
             model.save(tmp / "policy.zip")
         torch.save(node.controller.actor.state_dict(), tmp / "actor.pt")
         torch.save(node.lyapunov.state_dict(), tmp / "lyapunov.pt")
+        write_marker(tmp, "node")
         write_json(tmp / "node.json", {
             "format": FORMAT, "revision": REVISION, "center": node.center,
             "equilibrium": node.equilibrium,
@@ -74,9 +76,9 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
 
 
 def is_node_folder(folder: Path) -> bool:
-    """Whether ``folder`` holds a node.json that :func:`save_node` wrote (any revision)."""
-    meta = peek_json(Path(folder) / "node.json")
-    return isinstance(meta, dict) and "format" in meta and "center" in meta
+    """Whether ``folder`` carries the marker :func:`save_node` writes (never guessed from
+    its files)."""
+    return marker_kind(Path(folder)) == "node"
 
 
 def _state_dict(path: Path) -> dict[str, torch.Tensor]:
@@ -194,7 +196,8 @@ def _pack_job(centers: list[tuple[float, float]], sys: SystemParams, cfg: NodePa
         for k, (node, model) in enumerate(synthesize_nodes(centers, sys, cfg, seeds)):
             folder = Path(tmp) / str(k)
             save_node(node, model, folder)
-            out.append({f.name: f.read_bytes() for f in sorted(folder.iterdir())})
+            out.append({f.name: f.read_bytes() for f in sorted(folder.iterdir())
+                        if f.name != MARKER})     # the receiver marks its own copy
     return out
 
 
@@ -205,6 +208,7 @@ def write_files(files: Files, folder: Path) -> None:
             if Path(name).name != name or name.startswith("."):
                 raise StoreError(f"{folder}: a worker sent the file name {name!r}")
             (tmp / name).write_bytes(data)
+        write_marker(tmp, "node")
 
 
 def packs(todo: Sequence, workers: int, stack: int) -> list[list]:
