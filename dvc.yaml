@@ -239,6 +239,10 @@ stages:
       - data/tpc_obstacle/audit.json
       - data/gpc/audit.json
       - data/gpc_obstacle/audit.json
+      - data/tpc_verified/audit.json
+      - data/tpc_obstacle_verified/audit.json
+      - data/gpc_verified/audit.json
+      - data/gpc_obstacle_verified/audit.json
     outs:
       - paper/figures/fig_audit.png
       - paper/tables/audit.tex

@@ -20,7 +20,9 @@
 # queries and random starts reached, and collisions.
 
 # %% tags=["parameters"]
-scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
+scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "tpc_verified",
+             "tpc_obstacle_verified", "gpc_verified", "gpc_obstacle_verified"]   # the table
+drawn = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]                          # the figure
 
 # %%
 import json
@@ -33,7 +35,7 @@ audits = {s: json.loads(paths.data(s, "audit.json").read_text()) for s in scenar
 
 # %%
 fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
-plots.plot_audit(a, b, audits)
+plots.plot_audit(a, b, {s: audits[s] for s in drawn})
 a.set_title("(a) pooled pass share, one-sided 95% lower bound")
 b.set_title("(b) time to converge from the ball")
 fig.savefig(paths.figures("fig_audit.png"), dpi=120)

@@ -374,6 +374,11 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
             put(_macro(s, "ClaimsProved"), v["claims_proved"])
             put(_macro(s, "DeltaProved"), _sci(v["delta_proved_median"]))
             put(_macro(s, "ProofSeconds"), f"{v['node_seconds_median']:.1f}")
+            if v.get("steps_max") is not None:
+                put(_macro(s, "StepsMax"), v["steps_max"])
+                put(_macro(s, "NodesCertified"), v.get("nodes_certified", v["nodes_proved"]))
+                put(_macro(s, "GoalHopsProved"),
+                    f"{v.get('goal_hops_proved', 0)}/{v.get('goal_hops', 0)}")
         if r.get("reward"):
             put(_macro(s, "RewardStart"), f"${r['reward'][0]:.1f}$")
             put(_macro(s, "RewardEnd"), f"${r['reward'][-1]:.1f}$")
@@ -400,6 +405,7 @@ def numbers_tex(results: Mapping[str, Mapping[str, Any]], p: Params) -> str:
     put("CoverageRim", f"{p.planner.coverage_rim:g}")
     put("AimTol", f"{p.node.equilibrium.aim_tol:g}")
     put("SwitchTol", f"{p.execution.switch_tol:g}")
+    put("MaxStepsPerNode", p.execution.max_steps_per_node)
     put("Umax", f"{p.system.u_max:g}")
     put("Bound", f"{p.system.bound:g}")
     put("Dt", f"{p.system.dt:g}")
