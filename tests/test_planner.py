@@ -292,3 +292,27 @@ def test_the_coverage_rim_leaves_out_the_ring_about_an_obstacle(make_node):
     ball = np.linalg.norm(pts - g.equilibria[0], axis=1) < g.radii[0]
     assert full == pytest.approx(ball[d > 1.0].mean())
     assert rim == pytest.approx(ball[d > 1.5].mean())
+
+
+def test_a_verified_tree_rooted_at_the_rim_grows_from_inside_its_small_ball(make_node, tiny):
+    """The paper's goal [4, 4] proves a ball of radius 1 at most (it stops at the box's
+    edge): smaller than rho, so no candidate lies in R_k and rho from the root. A round that
+    stalls is followed by one drawn inside the trusted balls at rho / 2, and the ordinary
+    draws resume; without that the tree cannot start."""
+    rim = lambda c: max(min(1.6, 5.0 - max(abs(c[0]), abs(c[1])) - 0.07), 0.0)   # noqa: E731
+    sc = Scenario("t", "tree", 1, (), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
+    planner = dataclasses.replace(tiny.planner, rho=1.3, max_nodes=80, max_samples=20000,
+                                  stall_samples=2000, tree_batch=4)
+    g = grow(sc, 5.0, "verified", planner, fake_synth(make_node), np.random.default_rng(1),
+             prove=fake_prover(rim), handover=0.01)
+    assert g.radii[0] < planner.rho and len(g.containing(np.array([-4.0, -4.0]))) > 0
+    eq, r = g.equilibria, g.radii
+    near = [i for i in range(1, len(g.nodes))
+            if np.min(np.linalg.norm(eq[:i] - eq[i], axis=1)) < planner.rho]
+    assert near and len(near) < len(g.nodes) - 1     # some nodes from inside, most ordinary
+    for i, p in enumerate(g.parents):
+        if p is not None:
+            assert np.linalg.norm(eq[i] - eq[p]) + 0.01 < r[p]
+    again = grow(sc, 5.0, "verified", planner, fake_synth(make_node),
+                 np.random.default_rng(1), prove=fake_prover(rim), handover=0.01)
+    np.testing.assert_array_equal(again.centers, g.centers)       # the seed decides

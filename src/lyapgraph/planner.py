@@ -253,10 +253,11 @@ def _goal_node(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
     """The node at a goal, with its proved radius; PlanError when rejected or unproved."""
     (node,) = synth([goal])
     if not node.accepted:
-        raise PlanError(f"the goal node at {list(goal)} was rejected (eta {node.radius})")
+        raise PlanError(f"the goal node at {show(list(goal))} was rejected "
+                        f"(eta {node.radius:g})")
     (r,) = proved_radii(graph, [node], prove, key_of)
     if graph.region == "verified" and r <= 0:
-        raise PlanError(f"the goal node at {list(goal)} could not be proved")
+        raise PlanError(f"the goal node at {show(list(goal))} could not be proved")
     return node, r
 
 
@@ -271,7 +272,12 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
     as parent; the outcome depends on the seed and the batch size only. The build stops as
     soon as the start is covered (later nodes of that round are dropped, though cached).
     A verified region (``prove``) trusts each node's proved ball and admits a child only
-    where its parent's ball holds the child's whole switching ball (``handover``)."""
+    where its parent's ball holds the child's whole switching ball (``handover``). Proved
+    balls stop at the box's rim, so a root near a corner may prove a ball smaller than rho,
+    where no candidate can lie in R_k and rho from the root: there a round that finds none in
+    ``planner.stall_samples`` draws is followed by one drawn inside the trusted balls at
+    rho / 2 (:func:`_inside_balls`, as a graph's bridge nodes are), and the ordinary draws
+    resume."""
     graph = _empty("tree", scenario, bound, region, handover)
     start = np.asarray(scenario.queries[0].starts[0])
     goal = scenario.queries[0].goal
@@ -279,8 +285,14 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
     graph.goals[tuple(goal)] = _accept(graph, root, None, key_of, r)
     draws = CandidateStream(rng, planner, prove, key_of)
     done = len(graph.containing(start)) > 0
+    verified = region == "verified"
     while not done and draws.open():
-        candidates = draws.round(graph, need_rk=True, stop_on_stall=False)
+        candidates = draws.round(graph, need_rk=True, stop_on_stall=verified)
+        if not candidates and verified:
+            candidates = _inside_balls(graph, range(len(graph.nodes)), planner, rng,
+                                       min(planner.tree_batch,
+                                           planner.max_nodes - draws.synthesized))
+            draws.stall = 0
         if not candidates:
             break
         for node, holders, r in draws.synthesize(graph, candidates, synth):
@@ -292,7 +304,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
         if on_round:
             on_round(graph)
     if not done:
-        raise PlanError(f"the tree did not reach the start {list(start)} within "
+        raise PlanError(f"the tree did not reach the start {show(list(start))} within "
                         f"{planner.max_samples} draws / {planner.max_nodes} nodes")
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized + 1,
                       coverage=coverage(graph, planner.coverage_grid, planner.coverage_rim), stopped_by="start covered")
@@ -372,6 +384,27 @@ def _core_reach(graph: ControllerGraph) -> set[int]:
     return set(core) | nx.descendants(dg, next(iter(core)))
 
 
+def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerParams,
+                  rng: np.random.Generator, count: int) -> list[np.ndarray]:
+    """Up to ``count`` candidates, each drawn uniformly in the trusted ball of a node drawn
+    from ``pool`` and at least rho / 2 from every center and every other candidate (at most
+    ``planner.stall_samples`` draws)."""
+    pool = list(pool)
+    eq, r = graph.equilibria, graph.radii
+    batch: list[np.ndarray] = []
+    for _ in range(planner.stall_samples):
+        if len(batch) >= count:
+            break
+        k = pool[int(rng.integers(len(pool)))]
+        a, d = rng.uniform(0, 2 * np.pi), r[k] * np.sqrt(rng.uniform(0, 1))
+        x = eq[k] + d * np.array([np.cos(a), np.sin(a)])
+        pts = np.vstack([graph.centers] + batch)
+        if candidate_ok(x, pts, np.zeros((0, 2)), planner.rho / 2, graph.bound,
+                        graph.obstacles):
+            batch.append(x[None])
+    return [b[0] for b in batch]
+
+
 def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | None,
                 key_of: KeyOf, planner: PlannerParams, rng: np.random.Generator) -> None:
     """A goal no path from the graph's core (its largest strongly connected component)
@@ -387,21 +420,11 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
     while goal not in _core_reach(graph) and spent < planner.bridge_nodes:
         dg = graph.digraph()
         island = sorted((nx.ancestors(dg, goal) | {goal}) - _core_reach(graph))
-        eq, r = graph.equilibria, graph.radii
-        batch: list[np.ndarray] = []
-        for _ in range(planner.stall_samples):
-            if len(batch) >= min(planner.graph_batch, planner.bridge_nodes - spent):
-                break
-            k = island[int(rng.integers(len(island)))]
-            a, d = rng.uniform(0, 2 * np.pi), r[k] * np.sqrt(rng.uniform(0, 1))
-            x = eq[k] + d * np.array([np.cos(a), np.sin(a)])
-            pts = np.vstack([graph.centers] + batch)
-            if candidate_ok(x, pts, np.zeros((0, 2)), planner.rho / 2, graph.bound,
-                            graph.obstacles):
-                batch.append(x[None])
+        batch = _inside_balls(graph, island, planner, rng,
+                              min(planner.graph_batch, planner.bridge_nodes - spent))
         if not batch:
             break
-        nodes = synth([b[0] for b in batch])
+        nodes = synth(batch)
         spent += len(nodes)
         for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
             if node.accepted and (pr > 0 or graph.region != "verified"):
@@ -425,7 +448,7 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
         raise PlanError(f"start {show(list(s))} is outside the covered region R_k")
     g = (float(goal[0]), float(goal[1]))
     if g not in graph.goals:
-        raise PlanError(f"goal {list(g)} has no node (add one with add_goal)")
+        raise PlanError(f"goal {show(list(g))} has no node (add one with add_goal)")
     target = graph.goals[g]
     if graph.kind == "tree":
         d = np.linalg.norm(graph.equilibria[holders] - s, axis=1)
@@ -443,4 +466,5 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
     try:
         return [int(v) for v in nx.dijkstra_path(dg, "start", target)[1:]]
     except nx.NetworkXNoPath:
-        raise PlanError(f"no path from start {list(s)} to goal {list(g)}") from None
+        raise PlanError(f"no path from start {show(list(s))} to goal "
+                        f"{show(list(g))}") from None
