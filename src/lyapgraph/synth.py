@@ -30,7 +30,7 @@ from .node import REVISION, Node, node_seed, synthesize_nodes
 from .params import MAX_SEED, ExecutorParams, NodeParams, SystemParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
 from .batchppo import BATCHED_REVISION
-from .store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind,
+from .store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind, read_bounded,
                     read_json_object, write_json, write_marker)
 
 FORMAT = 1     # the folder's layout (node.json's fields)
@@ -82,9 +82,12 @@ def is_node_folder(folder: Path) -> bool:
 
 
 def _state_dict(path: Path) -> dict[str, torch.Tensor]:
-    """A plain tensor state dict, finite; refuses anything that needs unpickling."""
+    """A plain tensor state dict, finite, from a regular file of at most MAX_BYTES; refuses
+    anything that needs unpickling."""
+    import io
+    data = read_bounded(path)
     try:
-        sd = torch.load(path, weights_only=True)
+        sd = torch.load(io.BytesIO(data), weights_only=True)
     except FileNotFoundError:
         raise StoreError(f"{path}: missing") from None
     except Exception as err:   # torch's unpickler raises its own types on foreign content
