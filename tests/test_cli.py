@@ -200,7 +200,8 @@ def test_killed_build_resumes_to_the_same_controller(built_tree, tmp_path):
         for r in d["rejected"]:
             r.pop("seconds")
     assert a == b
-    assert not [p for p in (out / "nodes").iterdir() if p.name.startswith(".")]
+    assert not [p for p in (out / "nodes").iterdir()        # no leftovers; the cache's marker
+                if p.name.startswith(".") and p.name != ".lyapgraph"]
 
 
 def test_verify_proves_the_fixture_graph_and_keeps_its_proofs(tmp_path, capsys):

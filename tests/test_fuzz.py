@@ -553,3 +553,19 @@ def test_ctrl_c_ends_every_command_with_130_and_one_line(tree_dir, capsys, monke
     assert main(["audit", str(tree_dir), "--params", str(TINY)]) == 130
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("lyapgraph")]
     assert err == ["lyapgraph: interrupted; nothing was written"]
+
+
+def test_a_build_folder_as_dvc_pull_brings_it_is_ours(tree_dir, tmp_path, capsys):
+    """A fresh clone's `dvc pull` brings the tracked outputs (the marked node cache, the
+    marked proofs, the verification's boxes) but not the folder's own marker: every entry
+    carrying a marker makes it ours; one file of the user's beside them does not."""
+    from lyapgraph.artifacts import check_build_folder
+    from lyapgraph.store import StoreError
+    assert main(["verify", str(tree_dir), "--params", str(TINY)]) == 0
+    for name in (".lyapgraph", "controller.json", "trajectories.json", "metrics.json"):
+        (tree_dir / name).unlink()
+    (tree_dir / "nodes" / ".lyapgraph").write_text('{"kind": "node cache"}')
+    check_build_folder(tree_dir)                     # nodes/, proofs/, the .npz, the JSONs
+    (tree_dir / "notes.txt").write_text("mine")
+    with pytest.raises(StoreError, match="refusing to replace"):
+        check_build_folder(tree_dir)

@@ -23,9 +23,9 @@ from .execute import Trajectory
 from .params import Obstacle, Params, ParamsError, load_params, region_of, show
 from .planner import ControllerGraph
 from .node import node_seed
-from .store import (MAX_DIGITS, StoreError, check_output, check_plain, folder_of_kind,
-                    json_of_kind, marked, read_bounded, read_json, read_json_object,
-                    write_bytes, write_json, write_text)
+from .store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, check_plain,
+                    folder_of_kind, is_leftover, json_of_kind, marked, read_bounded, read_json,
+                    read_json_object, write_bytes, write_json, write_text)
 from .synth import load_node, node_key
 from .workflows import Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
@@ -352,8 +352,16 @@ def load_leaves(path: Path) -> dict[str, np.ndarray]:
 # ------------------------------------------------------------ which outputs are lyapgraph's
 
 def check_build_folder(folder: Path) -> None:
-    """A build may write ``folder``: absent, empty, or a build folder lyapgraph marked."""
-    check_output(folder, "build folder", True, folder_of_kind("build"))
+    """A build may write ``folder``: absent, empty, a build folder lyapgraph marked, or one
+    every entry of which carries lyapgraph's marker. The last is what `dvc pull` brings to
+    a fresh clone: the outputs DVC tracks (the node cache and the proofs, each marked, the
+    verification's boxes) without the folder's own marker, which no stage declares."""
+    def ours(p: Path) -> bool:
+        if folder_of_kind("build")(p):
+            return True
+        entries = [e for e in p.iterdir() if e.name != LOCK and not is_leftover(e.name)]
+        return bool(entries) and all(carries_marker(e) for e in entries)
+    check_output(folder, "build folder", True, ours)
 
 
 def check_query_file(path: Path) -> None:

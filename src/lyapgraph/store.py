@@ -245,7 +245,7 @@ def atomic_dir(path: Path) -> Iterator[Path]:
         raise
 
 
-def _is_leftover(name: str) -> bool:
+def is_leftover(name: str) -> bool:
     """A temporary name of :func:`write_text` or :func:`atomic_dir`."""
     return name.startswith(".") and (".tmp." in name or ".old." in name)
 
@@ -256,7 +256,7 @@ def clean_stale(folder: Path) -> None:
     if not folder.is_dir():
         return
     for p in folder.iterdir():
-        if _is_leftover(p.name):
+        if is_leftover(p.name):
             shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
 
 
@@ -349,6 +349,23 @@ def folder_of_kind(kind: str) -> Callable[[Path], bool]:
     def ours(p: Path) -> bool:
         return marker_kind(p) == kind
     return ours
+
+
+def carries_marker(p: Path) -> bool:
+    """Whether ``p`` carries a lyapgraph marker of any kind: a marked folder, a JSON object
+    with the "lyapgraph" key, an .npz with a "lyapgraph" array (never a guess from names)."""
+    if p.is_symlink():
+        return False
+    if p.is_dir():
+        return marker_kind(p) is not None
+    if p.suffix == ".npz":
+        try:
+            with np.load(p) as z:
+                return "lyapgraph" in z.files
+        except (OSError, ValueError):
+            return False
+    d = peek_json(p)
+    return isinstance(d, dict) and isinstance(d.get("lyapgraph"), dict)
 
 
 def json_of_kind(kind: str) -> Callable[[Path], bool]:

@@ -235,6 +235,9 @@ class Synthesizer:
         self._pool = None
         self.computed = 0   # nodes synthesized by this instance (not loaded from cache)
         clean_stale(self.cache_dir)
+        self.cache_dir.mkdir(parents=True, exist_ok=True)
+        if marker_kind(self.cache_dir) is None:
+            write_marker(self.cache_dir, "node cache")   # travels with the cache (dvc pull)
 
     def key(self, center: Sequence[float]) -> str:
         return node_key(center, self.sys, self.cfg, node_seed(center, self.base_seed))

@@ -398,6 +398,7 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
     (:func:`lyapgraph.verify.read_proof`), proved (and stored in ``proof_dir``) where not.
     -> the rows and how many were proved now."""
     from . import verify
+    from .store import marker_kind, write_marker
     from .verify import read_proof, save_proof
     funnels = [verify.node_funnel(n, p.system, p.verify.delta) for n in nodes]
     keys = proof_keys(node_keys, funnels, nodes, obstacles, p)
@@ -418,6 +419,8 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
     for i, r in zip(todo, fresh):
         rows[i] = {"key": keys[i], **r}
         save_proof(Path(proof_dir), keys[i], rows[i])
+    if Path(proof_dir).is_dir() and marker_kind(Path(proof_dir)) is None:
+        write_marker(Path(proof_dir), "proofs")          # travels with the proofs (dvc pull)
     return rows, len(todo)  # type: ignore[return-value]
 
 
