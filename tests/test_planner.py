@@ -316,3 +316,26 @@ def test_a_verified_tree_rooted_at_the_rim_grows_from_inside_its_small_ball(make
     again = grow(sc, 5.0, "verified", planner, fake_synth(make_node),
                  np.random.default_rng(1), prove=fake_prover(rim), handover=0.01)
     np.testing.assert_array_equal(again.centers, g.centers)       # the seed decides
+
+
+def test_a_verified_graph_finds_the_slivers_uniform_draws_miss(make_node, tiny):
+    """Beside the rim and the obstacle the proved balls are small, so the valid candidates
+    (in R_k, rho from every center) are slivers or none: after a stalled round the graph
+    draws inside the trusted balls at rho / 2, and grows on out of the pocket where uniform
+    draws stopped."""
+    rim = lambda c: max(min(1.6, 5.0 - max(abs(c[0]), abs(c[1])) - 0.07,   # noqa: E731
+                            float(np.linalg.norm(np.asarray(c) - [2.0, 0.0])) - 1.0), 0.0)
+    ob = Obstacle((2.0, 0.0), 1.0, 2.5)
+    sc = Scenario("g", "graph", 4, (ob,), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
+    planner = dataclasses.replace(tiny.planner, rho=1.3, max_nodes=120, max_samples=50000,
+                                  stall_samples=300, coverage_grid=21, graph_batch=2,
+                                  bridge_nodes=0)
+    g = grow(sc, 5.0, "verified", planner, fake_synth(make_node), np.random.default_rng(4),
+             prove=fake_prover(rim), handover=0.01)
+    assert g.info.get("inside_rounds", 0) > 0
+    eq, centers = g.equilibria, g.centers
+    grown = [i for i in range(1, len(g.nodes)) if i not in g.goals.values()]
+    for i in grown:                     # in R_k, at least rho / 2 from every earlier center
+        assert np.min(np.linalg.norm(centers[:i] - centers[i], axis=1)) >= planner.rho / 2
+        assert np.any(np.linalg.norm(eq[:i] - eq[i], axis=1) < g.radii[:i])
+    assert g.info["coverage"] > 0.6 and len(g.containing(np.array([-4.0, -4.0]))) > 0

@@ -293,6 +293,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
                                        min(planner.tree_batch,
                                            planner.max_nodes - draws.synthesized))
             draws.stall = 0
+            graph.info["inside_rounds"] = graph.info.get("inside_rounds", 0) + 1
         if not candidates:
             break
         for node, holders, r in draws.synthesize(graph, candidates, synth):
@@ -320,12 +321,27 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
     Rounds as in :func:`grow_tree`; the first node needs no R_k, every later one does. The
     graph stops at full grid coverage, after ``stall_samples`` draws in a row found no valid
     candidate, or when the budget is spent. ``prove`` and ``handover``: as for
-    :func:`grow_tree`."""
+    :func:`grow_tree`. A verified region's proved balls are small beside the box's rim and
+    the obstacle, so the valid candidates (in R_k, rho from every center) may be slivers
+    that uniform draws over the box seldom hit, or empty where a ball is hardly larger than
+    rho: there a stalled round is followed by one drawn inside the trusted balls at rho / 2
+    (the rejected points blocked), as a tree's and a goal's bridge nodes are, and the graph
+    stops when that finds none either."""
     graph = _empty("graph", scenario, bound, region, handover)
     draws = CandidateStream(rng, planner, prove, key_of)
     done = False
+    inside = region == "verified"
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=len(graph.nodes) > 0, stop_on_stall=True)
+        if not candidates and inside and graph.nodes:
+            blocked = np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
+            candidates = _inside_balls(graph, range(len(graph.nodes)), planner, rng,
+                                       min(planner.graph_batch,
+                                           planner.max_nodes - draws.synthesized),
+                                       planner.rho / 2, blocked)
+            if candidates:
+                draws.stall = 0
+                graph.info["inside_rounds"] = graph.info.get("inside_rounds", 0) + 1
         if not candidates:
             break
         for node, _, r in draws.synthesize(graph, candidates, synth):
@@ -333,7 +349,7 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
         if on_round:
             on_round(graph)
         done = coverage(graph, planner.coverage_grid, planner.coverage_rim) >= 1.0
-        if draws.stall >= planner.stall_samples:
+        if draws.stall >= planner.stall_samples and not inside:
             break
     covered = coverage(graph, planner.coverage_grid, planner.coverage_rim)
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized, coverage=covered,
@@ -385,11 +401,16 @@ def _core_reach(graph: ControllerGraph) -> set[int]:
 
 
 def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerParams,
-                  rng: np.random.Generator, count: int) -> list[np.ndarray]:
+                  rng: np.random.Generator, count: int, spacing: float | None = None,
+                  blocked: np.ndarray | None = None) -> list[np.ndarray]:
     """Up to ``count`` candidates, each drawn uniformly in the trusted ball of a node drawn
-    from ``pool`` and at least rho / 2 from every center and every other candidate (at most
-    ``planner.stall_samples`` draws)."""
+    from ``pool`` and at least ``spacing`` (default rho / 2) from every center, every other
+    candidate and every ``blocked`` point (at most ``planner.stall_samples`` draws)."""
     pool = list(pool)
+    if not pool:
+        return []
+    spacing = planner.rho / 2 if spacing is None else spacing
+    blocked = np.zeros((0, 2)) if blocked is None else blocked
     eq, r = graph.equilibria, graph.radii
     batch: list[np.ndarray] = []
     for _ in range(planner.stall_samples):
@@ -399,8 +420,7 @@ def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerP
         a, d = rng.uniform(0, 2 * np.pi), r[k] * np.sqrt(rng.uniform(0, 1))
         x = eq[k] + d * np.array([np.cos(a), np.sin(a)])
         pts = np.vstack([graph.centers] + batch)
-        if candidate_ok(x, pts, np.zeros((0, 2)), planner.rho / 2, graph.bound,
-                        graph.obstacles):
+        if candidate_ok(x, pts, blocked, spacing, graph.bound, graph.obstacles):
             batch.append(x[None])
     return [b[0] for b in batch]
 
