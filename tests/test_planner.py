@@ -221,29 +221,28 @@ def test_a_verified_graph_does_not_start_from_a_ball_too_small_to_grow(make_node
 
 def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
     """Proved balls stop at the box's edge, so a goal near a corner has a ball that holds no
-    node's switching ball; bridge nodes drawn in its island join it to the graph."""
-    rim = lambda c: max(min(1.6, 5.0 - max(abs(c[0]), abs(c[1]))), 0.0)   # noqa: E731
-    sc = Scenario("g", "graph", 3, (), (Query((4.2, 4.2), ((-3.0, -3.0), (0.0, 2.0))),))
-    goal = (4.2, 4.2)
+    node's switching ball: an island. Bridge nodes drawn in the island's balls, rho / 2 from
+    every center, join it to the graph's core; without bridges there is no path."""
+    from lyapgraph.planner import bridge_goal
+    planner = dataclasses.replace(tiny.planner, rho=1.1, graph_batch=2, stall_samples=2000)
 
-    def build(bridge_nodes):
-        planner = dataclasses.replace(tiny.planner, rho=1.1, max_nodes=200, max_samples=50000,
-                                      stall_samples=2000, coverage_grid=21, graph_batch=2,
-                                      bridge_nodes=bridge_nodes)
-        return grow(sc, 5.0, "verified", planner, fake_synth(make_node),
-                    np.random.default_rng(1), prove=fake_prover(rim), handover=0.01)
-    cut = build(0)
+    def island_graph():
+        nodes = [make_node([0.0, 0.0], 2.0), make_node([1.2, 0.0], 2.0),
+                 make_node([2.9, 0.0], 2.0)]
+        return ControllerGraph("graph", 5.0, (), "verified", nodes, [None] * 3,
+                               {(2.9, 0.0): 2}, [], ["a", "b", "g"], proved=[1.6, 1.6, 0.9],
+                               handover=0.01)
+    cut = island_graph()
     with pytest.raises(PlanError, match="no path"):
-        plan(cut, (-3.0, -3.0), goal)
-    g = build(12)
-    assert 0 < g.info["bridge_syntheses"] <= 12
-    for s in sc.queries[0].starts:
-        path = plan(g, s, goal)
-        assert path[-1] == g.goals[goal]
-    # the bridge nodes come after the growth's nodes, the goal among them
-    n = len(cut.nodes)
-    assert len(g.nodes) > n
-    np.testing.assert_array_equal(g.centers[:n], cut.centers)
+        plan(cut, (0.0, 0.0), (2.9, 0.0))
+    g = island_graph()
+    bridge_goal(g, 2, fake_synth(make_node), fake_prover(lambda c: 1.6),
+                lambda c: "%.6f,%.6f" % tuple(c), planner, np.random.default_rng(0))
+    assert 0 < g.info["bridge_syntheses"] <= planner.bridge_nodes
+    path = plan(g, (0.0, 0.0), (2.9, 0.0))
+    assert path[-1] == 2 and len(path) >= 3
+    for c in g.centers[3:]:           # inside the island's ball, rho / 2 from every center
+        assert np.linalg.norm(c - [2.9, 0.0]) < 0.9
 
 
 def test_a_round_closes_when_its_region_is_full(make_node, tiny):
