@@ -325,7 +325,8 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
     the obstacle, so the valid candidates (in R_k, rho from every center) may be slivers
     that uniform draws over the box seldom hit, or empty where a ball is hardly larger than
     rho: there a stalled round is followed by one drawn inside the trusted balls at rho / 2
-    (the rejected points blocked), as a tree's and a goal's bridge nodes are, and the graph
+    (the rejected points blocked), as a tree's and a goal's bridge nodes are, after which the
+    ordinary draws get ``planner.round_stall`` tries before the next such round; the graph
     stops when that finds none either."""
     graph = _empty("graph", scenario, bound, region, handover)
     draws = CandidateStream(rng, planner, prove, key_of)
@@ -340,7 +341,9 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
                                            planner.max_nodes - draws.synthesized),
                                        planner.rho / 2, blocked)
             if candidates:
-                draws.stall = 0
+                # the ordinary draws get planner.round_stall more tries before the next
+                # such round, so the draw budget (max_samples) lasts for many of them
+                draws.stall = max(planner.stall_samples - planner.round_stall, 0)
                 graph.info["inside_rounds"] = graph.info.get("inside_rounds", 0) + 1
         if not candidates:
             break
