@@ -245,6 +245,14 @@ def density_table(fit: Sequence[Mapping[str, Any]], chosen: tuple[float, float, 
                     "l" + "r" * (len(names) + 1))
 
 
+def _scenario(name: str) -> str:
+    """A scenario's name as a table's first cell: a verified variant's suffix on a line of
+    its own, so the column stays as narrow as the paper's names."""
+    base, verified = (name[:-len("_verified")], True) if name.endswith("_verified") else \
+        (name, False)
+    return base.replace("_", "\\_") + ("\n(verified)" if verified else "")
+
+
 def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     """The audit of each scenario: rollout shares per region, edges, queries, collisions."""
     def pct(v: Any) -> str:
@@ -258,7 +266,7 @@ def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     for s, a in summaries.items():
         # the share, and below it the nodes where all pass and the bound (stacked: side by
         # side the two columns run past the text block)
-        rows.append([s.replace("_", "\\_"), a["nodes"],
+        rows.append([_scenario(s), a["nodes"],
                      f"{pct(a['ball_pass'])}\n({a['ball_nodes_all_pass']}{bound(a, 'ball')})",
                      f"{pct(a['sublevel_pass'])}\n({a['sublevel_nodes_all_pass']}"
                      f"{bound(a, 'sublevel')})",
@@ -279,7 +287,7 @@ def verify_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
     rows = []
     for s, v in summaries.items():
         rows.append([
-            s.replace("_", "\\_"), f"{v['nodes_proved']}/{v['nodes']}",
+            _scenario(s), f"{v['nodes_proved']}/{v['nodes']}",
             f"{v['nodes_neural_proved']} / {v['nodes_linked']}",
             f"{v['claims_proved']} / {v['claims_refuted']} / {v['claims_undecided']}",
             f"{v['r_in_median']:.2f} ({v['eta_median']:.1f})",
