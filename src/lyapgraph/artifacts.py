@@ -11,6 +11,7 @@ folders gives back the same :class:`~lyapgraph.planner.ControllerGraph`.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import asdict
 from pathlib import Path
@@ -27,7 +28,7 @@ from .store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, 
                     folder_of_kind, is_leftover, json_of_kind, marked, read_bounded, read_json,
                     read_json_object, write_bytes, write_json, write_text)
 from .synth import load_node, node_key
-from .workflows import Build, QueryResult, VerifyResult, metrics_of, reward_matrix
+from .workflows import SPREAD_KEYS, Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
 FORMAT = 1
 
@@ -51,11 +52,6 @@ def _yaml_loader() -> Any:
 
 
 PARAMS_BYTES = 2 ** 20   # a params file is a few kB
-
-
-def one_line_of(err: Exception, limit: int = 120) -> str:
-    text = " ".join(str(err).split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def read_params(path: str | Path) -> Params:
@@ -85,7 +81,7 @@ def read_params(path: str | Path) -> Params:
     except RecursionError:
         raise ParamsError(f"{p}: nested too deeply to be a params file") from None
     except ValueError as err:         # an integer too wide for Python to convert, ...
-        raise ParamsError(f"{p}: {one_line_of(err)}") from None
+        raise ParamsError(f"{p}: {err}") from None     # the CLI prints it on one line
     try:
         return load_params(data)
     except ParamsError as err:
@@ -313,6 +309,24 @@ def load_runs(folder: Path) -> list[QueryResult]:
     except (KeyError, TypeError, ValueError) as err:
         raise StoreError(f"{path}: malformed query run ({type(err).__name__}: "
                          f"{str(err)[:80]})") from None
+
+
+def load_build_metrics(path: Path) -> dict[str, Any]:
+    """A build's metrics.json, checked for what the spread reads: numbers (or null) where
+    numbers go, and queries with their path lengths."""
+    m = read_json_object(path)
+    for k in SPREAD_KEYS:
+        v = m.get(k)
+        if k == "path_nodes":
+            qs = m.get("queries", [])
+            if not isinstance(qs, list) or not all(
+                    isinstance(q, dict) and isinstance(q.get("path_nodes"), (int, float))
+                    and not isinstance(q.get("path_nodes"), bool) for q in qs):
+                raise StoreError(f"{path}: queries must be a list of objects with path_nodes")
+        elif v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                or not math.isfinite(v)):
+            raise StoreError(f"{path}: {k} must be a number, got {show(v)}")
+    return m
 
 
 def load_build(folder: Path, p: Params) -> Build:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -270,6 +269,7 @@ def cmd_baseline(a: argparse.Namespace) -> int:
 
 
 def cmd_spread(a: argparse.Namespace) -> int:
+    from .artifacts import load_build_metrics
     from .store import check_output, json_of_kind, marked, write_json
     from .workflows import spread
     p = read_params(a.params)
@@ -281,32 +281,12 @@ def cmd_spread(a: argparse.Namespace) -> int:
         files = [Path(a.data) / s / "metrics.json"] + [
             Path(a.data) / "spread" / f"{s}-{k}" / "metrics.json"
             for k in range(1, a.replicates + 1)]
-        out["scenarios"][s] = spread([_build_metrics(f) for f in files])
+        out["scenarios"][s] = spread([load_build_metrics(f) for f in files])
         n = out["scenarios"][s]["nodes"]
         print(f"{s}: nodes {n['mean']:.1f} ({n['min']:.0f}-{n['max']:.0f}) over "
               f"{len(files)} seeds")
     write_json(Path(a.out), marked(out, "spread"))
     return 0
-
-
-def _build_metrics(path: Path) -> dict[str, Any]:
-    """A build's metrics.json, checked for what the spread reads: numbers (or null) where
-    numbers go, and queries with their path lengths."""
-    from .store import StoreError, read_json_object
-    from .workflows import SPREAD_KEYS
-    m = read_json_object(path)
-    for k in SPREAD_KEYS:
-        v = m.get(k)
-        if k == "path_nodes":
-            qs = m.get("queries", [])
-            if not isinstance(qs, list) or not all(
-                    isinstance(q, dict) and isinstance(q.get("path_nodes"), (int, float))
-                    and not isinstance(q.get("path_nodes"), bool) for q in qs):
-                raise StoreError(f"{path}: queries must be a list of objects with path_nodes")
-        elif v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))
-                                or not math.isfinite(v)):
-            raise StoreError(f"{path}: {k} must be a number, got {show(v)}")
-    return m
 
 
 def cmd_verify(a: argparse.Namespace) -> int:

@@ -172,9 +172,8 @@ class CandidateStream:
         after ``stall_samples`` fruitless draws in a row (the graph's stopping rule)."""
         p = self.planner
         batch: list[np.ndarray] = []
-        blocked = np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
-        size = p.tree_batch if graph.kind == "tree" else p.graph_batch
-        limit = min(size, p.max_nodes - self.synthesized)
+        blocked = _blocked(graph)
+        limit = self._room(graph)
         while len(batch) < limit and self.draws < p.max_samples:
             x = self.rng.uniform(-graph.bound, graph.bound, size=2)
             self.draws += 1
@@ -192,6 +191,24 @@ class CandidateStream:
             if stop_on_stall and self.stall >= p.stall_samples:
                 break
         return [b[0] for b in batch]
+
+    def _room(self, graph: ControllerGraph) -> int:
+        """Candidates a round may hold: the kind's batch, within the node budget."""
+        p = self.planner
+        size = p.tree_batch if graph.kind == "tree" else p.graph_batch
+        return min(size, p.max_nodes - self.synthesized)
+
+    def inside_round(self, graph: ControllerGraph, stall_after: int,
+                     blocked: np.ndarray | None = None) -> list[np.ndarray]:
+        """A round drawn inside the trusted balls at rho / 2 (:func:`_inside_balls`), for a
+        verified region whose ordinary draws stalled; when it finds any, the stall count is
+        set to ``stall_after`` (how close the ordinary draws then are to stalling again)."""
+        candidates = _inside_balls(graph, range(len(graph.nodes)), self.planner, self.rng,
+                                   self._room(graph), self.planner.rho / 2, blocked)
+        if candidates:
+            self.stall = stall_after
+            graph.info["inside_rounds"] = graph.info.get("inside_rounds", 0) + 1
+        return candidates
 
     def synthesize(self, graph: ControllerGraph, candidates: Sequence[np.ndarray],
                    synth: Synth) -> Iterator[tuple[Node, np.ndarray]]:
@@ -289,11 +306,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=True, stop_on_stall=verified)
         if not candidates and verified:
-            candidates = _inside_balls(graph, range(len(graph.nodes)), planner, rng,
-                                       min(planner.tree_batch,
-                                           planner.max_nodes - draws.synthesized))
-            draws.stall = 0
-            graph.info["inside_rounds"] = graph.info.get("inside_rounds", 0) + 1
+            candidates = draws.inside_round(graph, stall_after=0)
         if not candidates:
             break
         for node, holders, r in draws.synthesize(graph, candidates, synth):
@@ -335,16 +348,10 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=len(graph.nodes) > 0, stop_on_stall=True)
         if not candidates and inside and graph.nodes:
-            blocked = np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
-            candidates = _inside_balls(graph, range(len(graph.nodes)), planner, rng,
-                                       min(planner.graph_batch,
-                                           planner.max_nodes - draws.synthesized),
-                                       planner.rho / 2, blocked)
-            if candidates:
-                # the ordinary draws get planner.round_stall more tries before the next
-                # such round, so the draw budget (max_samples) lasts for many of them
-                draws.stall = max(planner.stall_samples - planner.round_stall, 0)
-                graph.info["inside_rounds"] = graph.info.get("inside_rounds", 0) + 1
+            # the ordinary draws then get planner.round_stall tries before the next such
+            # round, so the draw budget (max_samples) lasts for many of them
+            candidates = draws.inside_round(
+                graph, max(planner.stall_samples - planner.round_stall, 0), _blocked(graph))
         if not candidates:
             break
         for node, _, r in draws.synthesize(graph, candidates, synth):
@@ -401,6 +408,11 @@ def _core_reach(graph: ControllerGraph) -> set[int]:
     dg = graph.digraph()
     core = max(nx.strongly_connected_components(dg), key=len)
     return set(core) | nx.descendants(dg, next(iter(core)))
+
+
+def _blocked(graph: ControllerGraph) -> np.ndarray:
+    """The rejected candidates' centers (k, 2): no candidate is drawn within rho of them."""
+    return np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
 
 
 def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerParams,

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from .store import atomic_dir, check_output, marker_kind, peek_json, write_marker, write_text
+from .store import (atomic_dir, check_output, marker_kind, peek_json, recover, write_marker,
+                    write_text)
 
 NO_LATEXMK = ("latexmk not found: the PDF was not built. Every figure and table is in "
               "paper/figures and paper/tables; install latexmk and a TeX distribution "
@@ -78,22 +79,6 @@ def _is_report_folder(path: Path) -> bool:
 def check_report_folder(out: Path) -> None:
     """The report folder may be written: absent, empty or marked as a report."""
     check_output(out, "report folder", True, _is_report_folder)
-
-
-def _clean_leftovers(*outputs: Path) -> None:
-    """Remove the temporaries that a killed run left beside each of ``outputs``: the names
-    that :func:`store.atomic_dir`, :func:`store.write_text` and this module give them
-    (``.NAME.tmp.*``, ``.NAME.old.*``). Only these: a folder's other hidden files, leftovers of
-    other outputs included, are not this command's to remove."""
-    for out in map(Path, outputs):
-        if not out.parent.is_dir():
-            continue
-        for p in out.parent.iterdir():
-            if p.name.startswith((f".{out.name}.tmp.", f".{out.name}.old.")):
-                if p.is_dir() and not p.is_symlink():
-                    shutil.rmtree(p, ignore_errors=True)
-                else:
-                    p.unlink(missing_ok=True)
 
 
 # ------------------------------------------------------------------ notebooks
@@ -176,7 +161,8 @@ def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: P
     if not src.is_file():
         raise RenderError(f"{src}: notebook not found")
     out.parent.mkdir(parents=True, exist_ok=True)
-    _clean_leftovers(out, out.with_suffix(".html"))
+    recover(out)                     # a killed run's temporaries of both outputs
+    recover(out.with_suffix(".html"))
     tmp = out.with_name(f".{out.name}.tmp.ipynb")
     kernel_log = out.with_name(f".{out.name}.tmp.kernel.log")
     failed = out.with_suffix(".failed.ipynb")
@@ -442,8 +428,7 @@ def build_report(tex: Path, out: Path) -> Path | None:
     tex, out = Path(tex), Path(out)
     if not tex.is_file():
         raise RenderError(f"{tex}: report source not found")
-    _clean_leftovers(out)
-    latexmk = shutil.which("latexmk")
+    latexmk = shutil.which("latexmk")   # atomic_dir removes a killed run's temporaries
     # one log line per TeX line, so a file name or a message is never broken across lines
     env = dict(os.environ, max_print_line="100000")
     with atomic_dir(out) as tmp:

@@ -36,7 +36,7 @@ from torch import nn
 from . import system
 from .params import SystemParams, show
 from .pool import run_ordered
-from .store import ProofWarning
+from .store import ProofWarning, StoreError, read_json, write_json
 
 PAD = 1e-9          # relative and absolute widening of every computed bound (float64 rounding)
 EPS32 = 2.0 ** -24  # float32's unit roundoff
@@ -556,7 +556,8 @@ Certificate = Any
 ``sys``, ``loop``, ``bounds(lo, hi)``, ``decreases(lo, hi)``, ``decrease_step(lo, hi)`` and
 ``at(x)``."""
 
-SLABS = 48    # level slabs of the step count (:func:`band_steps`)
+SLABS = 48          # level slabs of the step count (:func:`band_steps`)
+STEP_BOXES = 4000   # boxes a band's step count may split (VerifyParams.step_boxes)
 
 
 def _slab_edges(zc0: float, zc: float, slabs: int) -> np.ndarray:
@@ -572,9 +573,9 @@ def _slab_edges(zc0: float, zc: float, slabs: int) -> np.ndarray:
 
 
 def _slab_min(zl: np.ndarray, zu: np.ndarray, d: np.ndarray, edges: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+              ) -> np.ndarray:
     """Per slab [a_j, a_{j+1}): the least d over the leaves meeting it (zl < a_{j+1}, zu >=
-    a_j; inf where none does) and the index of that leaf (-1 where none)."""
+    a_j; inf where none does)."""
     S = len(edges) - 1
     jlo = np.clip(np.searchsorted(edges, zl, side="right") - 1, 0, S - 1)
     jhi = np.clip(np.searchsorted(edges, zu, side="right") - 1, 0, S - 1)
@@ -586,10 +587,7 @@ def _slab_min(zl: np.ndarray, zu: np.ndarray, d: np.ndarray, edges: np.ndarray
                                                                          cnt))
     best = np.full(S, np.inf)
     np.minimum.at(best, slab, d[leaf])
-    arg = np.full(S, -1)
-    hit = d[leaf] == best[slab]
-    arg[slab[hit]] = leaf[hit]
-    return best, arg
+    return best
 
 
 def _slab_steps(best: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -603,7 +601,7 @@ def _slab_steps(best: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def band_steps(f: "Certificate", leaves: tuple[np.ndarray, ...], zc0: float, zc: float,
-               max_boxes: int = 4000, slabs: int = SLABS) -> float:
+               max_boxes: int = STEP_BOXES, slabs: int = SLABS) -> float:
     """A proved bound on the Euler steps a trajectory spends in the band zc0 <= value < zc,
     from a proof's leaves. Every point of the band lies in a decrease leaf, where one step
     lowers the value by at least d_i = -(the leaf's step bound) > 0. The band is cut into
@@ -626,13 +624,11 @@ def band_steps(f: "Certificate", leaves: tuple[np.ndarray, ...], zc0: float, zc:
     if np.any(~(d > 0)):
         return math.inf
     edges = _slab_edges(zc0, zc, slabs)
-    best, _ = _slab_min(zl, zu, d, edges)
+    best = _slab_min(zl, zu, d, edges)
     total = float(_slab_steps(best, edges).sum())
     spent = 0
     while spent < max_boxes:
-        cost = _slab_steps(best, edges)
-        worst = np.argsort(cost)[::-1]
-        worst = worst[cost[worst] > 1]
+        worst = np.flatnonzero(_slab_steps(best, edges) > 1)
         if not len(worst):
             break
         # the leaves that hold a slab's least decrease (within 1%), the smallest first
@@ -654,7 +650,7 @@ def band_steps(f: "Certificate", leaves: tuple[np.ndarray, ...], zc0: float, zc:
         lo, hi = np.concatenate([lo[rest], cl]), np.concatenate([hi[rest], ch])
         zl, zu = np.concatenate([zl[rest], czl]), np.concatenate([zu[rest], czu])
         d = np.concatenate([d[rest], cd])
-        best, _ = _slab_min(zl, zu, d, edges)
+        best = _slab_min(zl, zu, d, edges)
         total = min(total, float(_slab_steps(best, edges).sum()))
     return total
 
@@ -699,7 +695,7 @@ def _quarters(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def prove_band(f: Certificate, zc: float, zc0: float, radius: float,
                obstacles: Sequence = (), min_width: float = 2e-3, max_boxes: int = 400_000,
                grid: int = 8, keep_leaves: bool = False, measure: bool = True,
-               step_boxes: int | None = 4000) -> Proof:
+               step_boxes: int | None = STEP_BOXES) -> Proof:
     """Branch and bound over D = [eq - radius, eq + radius]^2 within the box, outside
     obstacles. Proves: z >= zc on every box at the border of D or meeting an obstacle (so the
     component S_c of {z < zc} around eq stays in D and off the obstacles), z(eq) < zc0, and
@@ -806,7 +802,7 @@ def inscribed_radius(f: Funnel, zc: float, lo: np.ndarray, hi: np.ndarray,
 def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (),
               min_width: float = 2e-3, max_boxes: int = 400_000, grid: int = 8,
               keep_leaves: bool = False, measure: bool = True,
-              step_boxes: int | None = 4000) -> Proof:
+              step_boxes: int | None = STEP_BOXES) -> Proof:
     """The largest top level in one branch and bound: the same conditions as
     :func:`prove_band`, with zc not fixed but lowered to whatever stops the proof (a border or
     obstacle box that stays below it at the smallest width, an undecided box, a
@@ -887,7 +883,7 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence = (
 def prove_neural(f: Funnel, radius: float, obstacles: Sequence = (),
                  r0s: Sequence[float] = (0.05, 0.1, 0.2), min_width: float = 2e-3,
                  max_boxes: int = 400_000, region_factor: float = 1.5,
-                 keep_leaves: bool = False, step_boxes: int | None = 4000) -> Proof:
+                 keep_leaves: bool = False, step_boxes: int | None = STEP_BOXES) -> Proof:
     """The paper's V: the largest proved band in D = [eq +- region_factor * radius]^2 within
     the box, for the smallest terminal box [eq +- r0] (zc0 = its z upper bound) that admits
     one (:func:`prove_top`)."""
@@ -982,7 +978,7 @@ def quadratic_terminal(q: Quadratic, switch_at: np.ndarray, switch_tol: float) -
 def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radius: float,
                     obstacles: Sequence = (), min_width: float = 2e-3,
                     max_boxes: int = 400_000, region_factor: float = 1.5,
-                    step_boxes: int | None = 4000) -> Proof:
+                    step_boxes: int | None = STEP_BOXES) -> Proof:
     """The quadratic certificate's largest band g0 <= W < g with {W < g0} in the switching
     ball (:func:`quadratic_terminal`) and {W < g} in D and off the obstacles. The ellipse
     {W < g} is convex, hence the component: its inscribed ball about x* has radius
@@ -1084,7 +1080,7 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
                obstacles: Sequence = (), r0s: Sequence[float] = (0.05, 0.1, 0.2),
                min_width: float = 2e-3, max_boxes: int = 400_000,
                region_factor: float = 1.5, claim_r0: float | None = None,
-               robustness_steps: int = 0, step_boxes: int | None = 4000) -> NodeProof:
+               robustness_steps: int = 0, step_boxes: int | None = STEP_BOXES) -> NodeProof:
     """Both certificates of a node (:func:`prove_neural`, :func:`prove_quadratic`) and their
     link (:func:`terminal_inside`); radii are measured about ``switch_at``, the point the
     execution's switching rule is measured from. ``claim_r0``: also check the paper's claim
@@ -1243,7 +1239,6 @@ def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch
 
 def save_proof(folder: Path, key: str, row: dict[str, Any]) -> None:
     """A node's proof row as ``folder/KEY.json``, atomically."""
-    from .store import write_json
     write_json(Path(folder) / f"{key}.json", row)
 
 
@@ -1304,8 +1299,6 @@ def read_proof(folder: Path, key: str, limit: float) -> dict[str, Any] | None:
     naming the file when it is not valid: such a proof is never reported, it is proved
     anew."""
     import warnings
-
-    from .store import StoreError, read_json
     path = Path(folder) / f"{key}.json"
     if not path.is_file():
         return None
