@@ -4,6 +4,7 @@
 seed: 0
 
 system:
+  name: paper           # the registered system (`lyapgraph systems` lists them)
   gaussians:            # (a_i, mu_i1, mu_i2, sigma_i), paper Table of Gaussian parameters
     - [-0.1, -1.4, 2.5, 1.8]
     - [0.2, 1.3, 2.2, 1.5]

@@ -13,9 +13,9 @@ import argparse
 
 import numpy as np
 
-from lyapgraph import paths
-from lyapgraph.artifacts import load_controller, read_params
-from lyapgraph.verify import node_funnel
+from lyapgraph.kit import paths
+from lyapgraph.kit.results import load_controller, read_params
+from lyapgraph.checks.verify import node_funnel
 
 
 def main() -> None:

@@ -17,9 +17,10 @@ import time
 import yaml
 from stable_baselines3 import PPO
 
-from lyapgraph import envs, ppo
-from lyapgraph.node import synthesize_node
-from lyapgraph.params import load_params
+from lyapgraph.node import envs
+from lyapgraph.node import ppo
+from lyapgraph.node.synthesis import synthesize_node
+from lyapgraph.core.params import load_params
 
 SECONDS: dict[str, float] = collections.defaultdict(float)
 CALLS: collections.Counter = collections.Counter()
@@ -44,7 +45,7 @@ def defining(cls, name):
 
 
 if __name__ == "__main__":
-    from lyapgraph.fastppo import FusedPPO
+    from lyapgraph.node.fastppo import FusedPPO
     x, y = float(sys.argv[1]), float(sys.argv[2])
     params = load_params(yaml.safe_load(open(sys.argv[3] if len(sys.argv) > 3
                                              else "params.yaml")))

@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from lyapgraph import paths
-from lyapgraph.artifacts import read_params
-from lyapgraph.synth import Synthesizer
-from lyapgraph.verify import node_funnel, proof_row, prove_node, terminal_boxes
+from lyapgraph.kit import paths
+from lyapgraph.kit.results import read_params
+from lyapgraph.node.cache import Synthesizer
+from lyapgraph.checks.verify import node_funnel, proof_row, prove_node, terminal_boxes
 
 
 def main() -> None:

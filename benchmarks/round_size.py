@@ -24,9 +24,9 @@ import shutil
 import time
 from pathlib import Path
 
-from lyapgraph import paths
-from lyapgraph.artifacts import read_params
-from lyapgraph.workflows import build
+from lyapgraph.kit import paths
+from lyapgraph.kit.results import read_params
+from lyapgraph.kit.workflows import build
 
 
 def row(p, scenario: str, size: int, cache: Path, label: str) -> dict:

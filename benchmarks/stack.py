@@ -35,9 +35,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lyapgraph import batchppo, paths
-from lyapgraph.artifacts import read_params
-from lyapgraph.ppo import train_policy
+from lyapgraph.node import batchppo
+from lyapgraph.kit import paths
+from lyapgraph.kit.results import read_params
+from lyapgraph.node.ppo import train_policy
 
 
 def gemm_rate(n: int, reps: int) -> float:

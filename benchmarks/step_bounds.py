@@ -5,7 +5,7 @@
 
 Reads data/<scenario>/controller.json and verify.json (a `dvc repro` build and its
 `verify@<scenario>` stage). For every proved node it runs the executor's closed loop
-(lyapgraph.execute.simulate, one hop to the node's own rest point) from ``--starts`` points
+(lyapgraph.planning.execute.simulate, one hop to the node's own rest point) from ``--starts`` points
 on the rim of the node's proved ball (radius r_in, just inside) and records the most Euler
 steps any start took to reach the switching ball, beside the proved bound. The bound must
 hold (every simulated count at or below it; the script fails otherwise); the ratio says how
@@ -19,9 +19,9 @@ import sys
 
 import numpy as np
 
-from lyapgraph import paths
-from lyapgraph.artifacts import load_controller, read_params
-from lyapgraph.execute import simulate
+from lyapgraph.kit import paths
+from lyapgraph.kit.results import load_controller, read_params
+from lyapgraph.planning.execute import simulate
 
 
 def measure(scenario: str, params_file: str, starts: int) -> list[dict]:

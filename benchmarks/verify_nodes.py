@@ -1,4 +1,4 @@
-"""Run the verifier's node prover (lyapgraph.verify.prove_node, without the claim and the
+"""Run the verifier's node prover (lyapgraph.checks.verify.prove_node, without the claim and the
 robustness bisection) on every node of built scenarios and print one row a node and a
 summary a scenario.
 
@@ -19,9 +19,9 @@ import time
 
 import numpy as np
 
-from lyapgraph import paths
-from lyapgraph.artifacts import load_controller, read_params
-from lyapgraph.verify import node_funnel, prove_node, terminal_boxes
+from lyapgraph.kit import paths
+from lyapgraph.kit.results import load_controller, read_params
+from lyapgraph.checks.verify import node_funnel, prove_node, terminal_boxes
 
 
 def _one(args):

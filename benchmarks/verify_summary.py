@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from lyapgraph import paths
+from lyapgraph.kit import paths
 
 
 def main(scenarios: list[str]) -> int:

@@ -29,7 +29,9 @@ import json
 
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots, tables
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.report.tables as tables
 
 audits = {s: json.loads(paths.data(s, "audit.json").read_text()) for s in scenarios}
 

@@ -21,7 +21,8 @@ scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
 # %%
 import json
 
-from lyapgraph import paths, tables
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.tables as tables
 
 metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in scenarios}
 # the single-policy baseline (`make studies`), where this checkout holds it

@@ -32,8 +32,10 @@ import json
 import matplotlib.pyplot as plt
 import numpy as np
 
-from lyapgraph import paths, plots, tables
-from lyapgraph.artifacts import read_params
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import read_params
 
 p = read_params(paths.root() / params_file)
 sweep_file = paths.data("sweep", "density.json")

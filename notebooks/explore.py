@@ -26,9 +26,10 @@ figure = ""          # e.g. "explore.png" to save the figure into paper/figures
 # %%
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots
-from lyapgraph.artifacts import load_controller, read_params
-from lyapgraph.workflows import query
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+from lyapgraph.kit.results import load_controller, read_params
+from lyapgraph.kit.workflows import query
 
 p = read_params(paths.root() / params_file)
 folder = paths.data(scenario)

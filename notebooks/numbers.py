@@ -25,8 +25,9 @@ params_file = "params.yaml"
 # %%
 import json
 
-from lyapgraph import paths, tables
-from lyapgraph.artifacts import read_params
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import read_params
 
 p = read_params(paths.root() / params_file)
 metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in scenarios}

@@ -22,8 +22,10 @@ params_file = "params.yaml"
 # %%
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots, tables
-from lyapgraph.artifacts import read_params
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import read_params
 
 p = read_params(paths.root() / params_file)
 

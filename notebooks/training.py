@@ -26,8 +26,10 @@ figure = "fig_trv.png"
 # %%
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots, workflows
-from lyapgraph.artifacts import load_controller, read_params
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.kit.workflows as workflows
+from lyapgraph.kit.results import load_controller, read_params
 
 p = read_params(paths.root() / params_file)
 graph = load_controller(paths.data(scenario), p)

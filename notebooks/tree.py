@@ -24,8 +24,9 @@ figure = "fig_t.png"
 # %%
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots
-from lyapgraph.artifacts import load_build, read_params
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+from lyapgraph.kit.results import load_build, read_params
 
 p = read_params(paths.root() / params_file)
 build = load_build(paths.data(scenario), p)

@@ -31,8 +31,10 @@ import json
 
 import matplotlib.pyplot as plt
 
-from lyapgraph import paths, plots, tables
-from lyapgraph.artifacts import load_build, load_leaves, read_params
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import load_build, load_leaves, read_params
 
 p = read_params(paths.root() / params_file)
 verified = {s: json.loads(paths.data(s, "verify.json").read_text()) for s in scenarios}

@@ -12,7 +12,7 @@ import re
 import sys
 from pathlib import Path
 
-from lyapgraph.tables import readme_block
+from lyapgraph.report.tables import readme_block
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"<!-- results: generated .*?<!-- results: end -->", re.S)

@@ -9,10 +9,9 @@ import pytest
 import torch
 import yaml
 
-from lyapgraph import system
-from lyapgraph.node import Node
-from lyapgraph.params import load_params
-from lyapgraph.ppo import TrainingCurve
+from lyapgraph.node.synthesis import Node
+from lyapgraph.core.params import load_params
+from lyapgraph.node.ppo import TrainingCurve
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "tiny_params.yaml"
@@ -45,7 +44,7 @@ class LinearController:
 
     def __call__(self, x):
         x = np.asarray(x)
-        return -self.k * (x - self.c) - system.drift(x, SYSTEM)
+        return -self.k * (x - self.c) - SYSTEM.drift(x)
 
 
 class QuadraticV:

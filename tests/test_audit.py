@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lyapgraph.audit import audit
-from lyapgraph.params import Query, Scenario
-from lyapgraph.planner import ControllerGraph
+from lyapgraph.checks.audit import audit
+from lyapgraph.core.params import Query, Scenario
+from lyapgraph.planning.planner import ControllerGraph
 
 from conftest import fake_node
 
@@ -16,7 +16,7 @@ def chain(params):
     """Three analytic nodes along a line, each holding its neighbours' equilibria: a graph
     whose every claim is true (linear controllers, quadratic V)."""
     nodes = [fake_node(c, radius=1.6) for c in ([-1.0, 0.0], [0.0, 0.0], [1.0, 0.0])]
-    graph = ControllerGraph("graph", params.system.bound, (), "ball", nodes, [None] * 3,
+    graph = ControllerGraph("graph", params.system, (), "ball", nodes, [None] * 3,
                            {(1.0, 0.0): 2}, [], ["a", "b", "c"])
     sc = Scenario("g", "graph", 0, (), (Query((1.0, 0.0), ((-1.5, 0.3),)),))
     cfg = dataclasses.replace(params.audit, rollouts=24, steps=600, random_starts=3)
@@ -53,7 +53,7 @@ def test_audit_does_not_depend_on_workers(params):
 
 def test_lower_bound_is_clopper_pearson():
     from math import comb
-    from lyapgraph.audit import lower_bound
+    from lyapgraph.checks.audit import lower_bound
     assert lower_bound(200, 200) == pytest.approx(0.05 ** (1 / 200))
     assert lower_bound(200, 200) == pytest.approx(0.98513, abs=1e-5)
     assert lower_bound(9, 10) == pytest.approx(0.60584, abs=1e-4)   # beta.ppf(0.05, 9, 2)
@@ -67,7 +67,7 @@ def test_lower_bound_is_clopper_pearson():
 def test_convergence_times_are_the_linear_decay(params):
     """u = -k (x - c) - f(x) unsaturated: x_n - c = (1 - k dt)^n (x_0 - c) exactly, so the
     first step within tol is ceil(log(tol / r0) / log(1 - k dt))."""
-    from lyapgraph.audit import rollout_region
+    from lyapgraph.checks.audit import rollout_region
     node = fake_node([0.5, -0.5], radius=0.2)
     r0 = np.array([0.01, 0.05, 0.1, 0.15])
     starts = node.equilibrium + np.stack([r0, np.zeros(4)], 1)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from lyapgraph import batchppo
-from lyapgraph.synth import packs
+from lyapgraph.node import batchppo
+from lyapgraph.node.cache import packs
 from test_fastppo import autograd_loss
 
 

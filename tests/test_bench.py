@@ -2,8 +2,8 @@
 
 import json
 
-from lyapgraph.bench import reference_config
-from lyapgraph.cli import main
+from lyapgraph.kit.bench import reference_config
+from lyapgraph.kit.cli import main
 
 
 

@@ -10,7 +10,7 @@ import time
 import pytest
 import yaml
 
-from lyapgraph.cli import main
+from lyapgraph.kit.cli import main
 
 from conftest import TINY
 
@@ -133,7 +133,7 @@ def test_tree_build_end_to_end(built_tree, tiny):
         assert (built_tree / "nodes" / n["key"] / "node.json").exists()
     assert m["nodes"] == len(c["nodes"]) and m["queries"][0]["reached"]
     assert not m["queries"][0]["collided"]
-    from lyapgraph.artifacts import load_controller
+    from lyapgraph.kit.results import load_controller
     graph = load_controller(built_tree, tiny)
     assert [list(map(float, x)) for x in graph.centers] == [n["center"] for n in c["nodes"]]
 

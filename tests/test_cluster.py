@@ -19,8 +19,8 @@ import time
 
 import pytest
 
-from lyapgraph.params import ExecutorParams
-from lyapgraph.synth import Synthesizer
+from lyapgraph.core.params import ExecutorParams
+from lyapgraph.node.cache import Synthesizer
 
 pytestmark = pytest.mark.cluster
 

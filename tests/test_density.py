@@ -5,11 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lyapgraph.density import capped_build, paper_fit, settings, summarize, sweep
-from lyapgraph.params import Obstacle
-from lyapgraph.planner import grow, plan
+from lyapgraph.planning.sweep import capped_build, paper_fit, settings, summarize, sweep
+from lyapgraph.core.params import Obstacle
+from lyapgraph.planning.planner import grow, plan
 
-from conftest import fake_node
+from conftest import SYSTEM, fake_node
 
 
 def test_capped_build_equals_the_planner_with_analytic_nodes(params):
@@ -17,8 +17,8 @@ def test_capped_build_equals_the_planner_with_analytic_nodes(params):
     the center) give the same graph as the stand-in nodes."""
     sc = params.scenarios["tpc_obstacle"]
     pl = dataclasses.replace(params.planner, rho=1.5)
-    row = capped_build(sc, params.system.bound, pl, 2.4, seed=7)
-    g = grow(sc, params.system.bound, "ball", pl, lambda cs: [fake_node(c, 2.4) for c in cs],
+    row = capped_build(sc, params.system, pl, 2.4, seed=7)
+    g = grow(sc, params.system, "ball", pl, lambda cs: [fake_node(c, 2.4) for c in cs],
              np.random.default_rng(7))
     assert row["nodes"] == len(g.nodes) and not row["failed"]
     q = sc.queries[0]
@@ -28,9 +28,9 @@ def test_capped_build_equals_the_planner_with_analytic_nodes(params):
 
 def test_bigger_balls_and_spacing_need_fewer_nodes(params):
     sc = params.scenarios["gpc"]
-    small = [capped_build(sc, 5.0, dataclasses.replace(params.planner, rho=1.1), 2.0, s)["nodes"]
+    small = [capped_build(sc, SYSTEM, dataclasses.replace(params.planner, rho=1.1), 2.0, s)["nodes"]
              for s in (1, 2, 3)]
-    big = [capped_build(sc, 5.0, dataclasses.replace(params.planner, rho=1.8), 2.9, s)["nodes"]
+    big = [capped_build(sc, SYSTEM, dataclasses.replace(params.planner, rho=1.8), 2.9, s)["nodes"]
            for s in (1, 2, 3)]
     assert max(big) < min(small)
 
@@ -47,7 +47,7 @@ def test_sweep_rims_only_where_they_matter(tiny):
     sc = tiny.scenarios["tpc"]
     ob = dataclasses.replace(tiny.scenarios["gpc"], name="gob",
                              obstacles=(Obstacle((0.5, 0.5), 0.2, 1.2),))
-    rows = sweep([sc, ob], tiny.system.bound, tiny.planner,
+    rows = sweep([sc, ob], tiny.system, tiny.planner,
                  dataclasses.replace(tiny.sweep, eta_ub=(1.0,), seeds=1))
     assert {r["rim"] for r in rows if r["scenario"] == "tpc"} == {0.0}
     assert {r["rim"] for r in rows if r["scenario"] == "gob"} == set(tiny.sweep.rim)
@@ -82,8 +82,8 @@ def test_an_island_goal_is_bridged_in_every_region(params):
     bridged; with bridging every query plans."""
     sc = params.scenarios["gpc_obstacle"]
     pl = dataclasses.replace(params.planner, rho=1.3, coverage_rim=0.25)
-    bridged = capped_build(sc, params.system.bound, pl, 2.3, seed=4)
+    bridged = capped_build(sc, params.system, pl, 2.3, seed=4)
     assert bridged["queries_planned"] == 1.0 and bridged["bridge_syntheses"] > 0
-    alone = capped_build(sc, params.system.bound, dataclasses.replace(pl, bridge_nodes=0),
+    alone = capped_build(sc, params.system, dataclasses.replace(pl, bridge_nodes=0),
                          2.3, seed=4)
     assert alone["queries_planned"] < 1.0 and alone["bridge_syntheses"] == 0

@@ -4,7 +4,7 @@ from gymnasium.utils.env_checker import check_env as gym_check
 from stable_baselines3.common.env_checker import check_env as sb3_check
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from lyapgraph.envs import NodeEnv, NodeVecEnv
+from lyapgraph.node.envs import NodeEnv, NodeVecEnv
 
 
 def test_env_passes_checkers(tiny):

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from lyapgraph.params import ExecutorParams
-from lyapgraph.synth import Synthesizer
+from lyapgraph.core.params import ExecutorParams
+from lyapgraph.node.cache import Synthesizer
 
 CENTERS = [(1.0, 1.0), (-2.0, 0.5)]
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from lyapgraph.envs import NodeVecEnv
-from lyapgraph.fastppo import FusedPPO
-from lyapgraph.nets import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
+from lyapgraph.node.envs import NodeVecEnv
+from lyapgraph.node.fastppo import FusedPPO
+from lyapgraph.node.nets import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
 from oracles.leanppo import LeanPPO, flat_state
 
 

@@ -18,9 +18,10 @@ import pytest
 import torch
 import yaml
 
-from lyapgraph import params as P
-from lyapgraph import store
-from lyapgraph.cli import main
+from lyapgraph.core import params as P
+from lyapgraph.systems import REGISTRY
+from lyapgraph.core import store
+from lyapgraph.kit.cli import main
 
 from conftest import ROOT, TINY
 
@@ -59,7 +60,7 @@ def fails_cleanly(capsys, argv, root: Path, *needles: str) -> str:
 def numeric_fields():
     """(dotted key, lo, hi, open_lo, is int) of every number in params.yaml, nested fields
     and the lists of layer widths included."""
-    sections = {"system": P.SystemParams, "node.env": P.EnvParams, "node.ppo": P.PPOParams,
+    sections = {"system": REGISTRY["paper"], "node.env": P.EnvParams, "node.ppo": P.PPOParams,
                 "node.lyapunov": P.LyapunovParams, "node.roa": P.RoAParams,
                 "node.equilibrium": P.EquilibriumParams, "planner": P.PlannerParams,
                 "execution": P.ExecutionParams, "executor": P.ExecutorParams,
@@ -272,7 +273,7 @@ def test_a_controller_built_with_other_params_is_refused(graph_dir, tmp_path, ca
 def test_the_fixtures_match_the_tiny_params(tiny):
     """The committed fixtures load under today's tiny params (node keys, scenario); when a
     change alters what a node computes this fails: rerun scripts/make_fixtures.sh."""
-    from lyapgraph.artifacts import load_controller
+    from lyapgraph.kit.results import load_controller
     for name in ("tpc", "gpc"):
         assert load_controller(FIX / name, tiny).info["scenario"] == name
 
@@ -374,8 +375,8 @@ def test_a_failed_query_changes_nothing(graph_dir, tmp_path, capsys):
 def test_a_notebook_page_the_user_owns_beside_out_is_not_replaced(tmp_path):
     """The executed notebook's HTML page is written beside --out: a file of the user's there
     stops the run before any work."""
-    from lyapgraph.render import check_notebook_output
-    from lyapgraph.store import StoreError
+    from lyapgraph.kit.render import check_notebook_output
+    from lyapgraph.core.store import StoreError
     mine = tmp_path / "nb.html"
     mine.write_text("<html>my notes</html>")
     with pytest.raises(StoreError, match="refusing to replace"):
@@ -545,7 +546,7 @@ def test_messages_quote_plain_numbers_and_stay_short(tree_dir, tmp_path, capsys)
 
 
 def test_ctrl_c_ends_every_command_with_130_and_one_line(tree_dir, capsys, monkeypatch):
-    from lyapgraph import workflows
+    from lyapgraph.kit import workflows
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
@@ -559,8 +560,8 @@ def test_a_build_folder_as_dvc_pull_brings_it_is_ours(tree_dir, tmp_path, capsys
     """A fresh clone's `dvc pull` brings the tracked outputs (the marked node cache, the
     marked proofs, the verification's boxes) but not the folder's own marker: every entry
     carrying a marker makes it ours; one file of the user's beside them does not."""
-    from lyapgraph.artifacts import check_build_folder
-    from lyapgraph.store import StoreError
+    from lyapgraph.kit.results import check_build_folder
+    from lyapgraph.core.store import StoreError
     assert main(["verify", str(tree_dir), "--params", str(TINY)]) == 0
     for name in (".lyapgraph", "controller.json", "trajectories.json", "metrics.json"):
         (tree_dir / name).unlink()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from lyapgraph.lyapunov import (certify_radius, fit_lyapunov, lie_derivative, lyapunov_check,
+from lyapgraph.node.lyapunov import (certify_radius, fit_lyapunov, lie_derivative, lyapunov_check,
                                 sublevel_region)
 
 
@@ -72,7 +72,7 @@ def test_sublevel_set_of_anisotropic_quadratic():
 
 @pytest.mark.parametrize("plain", [False, True])     # written-out gradient, plain PyTorch
 def test_fit_learns_a_certifiable_V_for_a_linear_system(tiny, roa, plain):
-    from lyapgraph.bench import plain_step
+    from lyapgraph.kit.bench import plain_step
     step = plain_step if plain else None
     cfg = dataclasses.replace(tiny.node.lyapunov, epochs=15, n_samples=400, margin=0.1)
     rng = np.random.default_rng(0)
@@ -93,7 +93,7 @@ def test_fit_learns_a_certifiable_V_for_a_linear_system(tiny, roa, plain):
 @pytest.mark.parametrize("margin", [0.0, 0.1])
 def test_written_out_risk_gradient_equals_autograd(tiny, hidden, margin):
     """risk_gradient (the fit's path) against autograd's double backward of lyapunov_risk."""
-    from lyapgraph.lyapunov import LyapunovNet, lyapunov_risk, risk_gradient
+    from lyapgraph.node.lyapunov import LyapunovNet, lyapunov_risk, risk_gradient
     cfg = dataclasses.replace(tiny.node.lyapunov, hidden=hidden, margin=margin,
                               derivative="autograd")
     torch.manual_seed(0)
@@ -121,7 +121,7 @@ def test_written_out_fit_follows_the_plain_fit(tiny):
     x = rng.uniform(-1.5, 1.5, (256, 2))
     xd = -x + 0.3 * np.sin(3 * x[:, ::-1])
     _, written = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4)
-    from lyapgraph.bench import plain_step
+    from lyapgraph.kit.bench import plain_step
     _, plain = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4, make_step=plain_step)
     assert written[0] > 1e-3
     np.testing.assert_allclose(written[:2], plain[:2], rtol=1e-3)

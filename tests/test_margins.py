@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lyapgraph import render, tables
+from lyapgraph.kit import render
+from lyapgraph.report import tables
 
 ROOT = Path(__file__).resolve().parents[1]
 spec = importlib.util.spec_from_file_location("margins", ROOT / "scripts" / "margins.py")

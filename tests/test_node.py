@@ -5,11 +5,10 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from lyapgraph import system
-from lyapgraph.node import node_seed, synthesize_node
-from lyapgraph.ppo import PolicyController, actor_from_model
-from lyapgraph.synth import load_node, node_key, save_node
-from lyapgraph.store import StoreError
+from lyapgraph.node.synthesis import node_seed, synthesize_node
+from lyapgraph.node.ppo import PolicyController, actor_from_model
+from lyapgraph.node.cache import load_node, node_key, save_node
+from lyapgraph.core.store import StoreError
 
 
 @pytest.fixture(scope="module")
@@ -35,14 +34,14 @@ def test_node_fields_are_consistent(tiny, synthesized):
     assert node.curve.timesteps[-1] == tiny.node.ppo.total_timesteps
     # the equilibrium is a rest point of the closed loop
     x = node.equilibrium[None]
-    v = (system.step(x, node.controller(x), tiny.system) - x) / tiny.system.dt
+    v = (tiny.system.step(x, node.controller(x)) - x) / tiny.system.dt
     assert np.linalg.norm(v) == pytest.approx(node.rest_speed, abs=1e-9)
 
 
 def test_controller_equals_sb3_predict(tiny, synthesized):
     node, model = synthesized
     x = np.random.default_rng(0).uniform(-5, 5, (64, 2))
-    a, _ = model.predict(system.normalize(x, tiny.system).astype(np.float32),
+    a, _ = model.predict(tiny.system.normalize(x).astype(np.float32),
                          deterministic=True)
     np.testing.assert_allclose(node.controller(x), tiny.system.u_max * np.clip(a, -1, 1),
                                atol=1e-6)
@@ -137,8 +136,8 @@ def _linear_policy(sys, gain, at):
 
 def test_shifted_controller_is_the_input_shift(tiny):
     torch.manual_seed(0)
-    from lyapgraph.nets import make_actor
-    pc = PolicyController(make_actor([16, 8], "leaky_relu"), tiny.system)
+    from lyapgraph.node.nets import make_actor
+    pc = PolicyController(make_actor(2, [16, 8], "leaky_relu", 2), tiny.system)
     s = np.array([0.031, -0.047])
     x = np.random.default_rng(0).uniform(-5, 5, (200, 2))
     np.testing.assert_allclose(pc.shifted(s)(x), pc(x + s), atol=1e-5)
@@ -146,7 +145,7 @@ def test_shifted_controller_is_the_input_shift(tiny):
 
 
 def test_aim_policy_brings_the_rest_point_onto_the_target(tiny):
-    from lyapgraph.node import aim_policy, find_equilibrium
+    from lyapgraph.node.synthesis import aim_policy, find_equilibrium
     import dataclasses
     sys = tiny.system
     target = np.array([-2.0, 1.5])

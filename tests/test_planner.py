@@ -5,16 +5,17 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lyapgraph.execute import simulate
-from lyapgraph.params import Obstacle, Query, Scenario
-from lyapgraph.planner import (ControllerGraph, PlanError, add_goal, candidate_ok, coverage,
+from conftest import SYSTEM
+from lyapgraph.planning.execute import simulate
+from lyapgraph.core.params import Obstacle, Query, Scenario
+from lyapgraph.planning.planner import (ControllerGraph, PlanError, add_goal, candidate_ok, coverage,
                                grow, plan, trusted_radius)
 
 OB = Obstacle((2.0, 0.0), 1.0, 2.5)
 
 
 def graph_of(nodes, kind="graph", parents=None, goals=None, obstacles=()):
-    return ControllerGraph(kind, 5.0, tuple(obstacles), "ball", list(nodes),
+    return ControllerGraph(kind, SYSTEM, tuple(obstacles), "ball", list(nodes),
                            parents or [None] * len(nodes), goals or {}, [],
                            ["k%d" % i for i in range(len(nodes))])
 
@@ -22,7 +23,7 @@ def graph_of(nodes, kind="graph", parents=None, goals=None, obstacles=()):
 def test_candidate_rule():
     centers = np.array([[0.0, 0.0], [2.0, 2.0]])
     blocked = np.array([[-3.0, -3.0]])
-    ok = lambda x, obs=(): candidate_ok(np.array(x), centers, blocked, 1.1, 5.0, obs)  # noqa
+    ok = lambda x, obs=(): candidate_ok(np.array(x), centers, blocked, 1.1, SYSTEM, obs)  # noqa
     assert ok([1.2, 0.0])
     assert not ok([1.0, 0.0])            # within rho of a center (for ALL, not exists)
     assert not ok([-3.5, -3.0])          # within rho of a rejected point
@@ -89,7 +90,7 @@ def tree_scenario(obstacles=()):
 @pytest.mark.parametrize("obstacles", [(), (OB,)])
 def test_tree_growth_invariants(make_node, tiny, obstacles):
     planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
-    graph = grow(tree_scenario(obstacles), 5.0, "ball", planner, fake_synth(make_node),
+    graph = grow(tree_scenario(obstacles), SYSTEM, "ball", planner, fake_synth(make_node),
                 np.random.default_rng(0))
     c, eq, r = graph.centers, graph.equilibria, graph.radii
     d = np.linalg.norm(c[:, None] - c[None], axis=-1) + 1e9 * np.eye(len(c))
@@ -112,9 +113,9 @@ def test_tree_growth_is_deterministic_and_blocks_rejected(make_node, tiny):
     planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
     reject = lambda c: c[0] > 2.5 and c[1] < 2.0  # noqa: E731
     sa = fake_synth(make_node, reject=reject)
-    a = grow(tree_scenario(), 5.0, "ball", planner, sa, np.random.default_rng(3))
+    a = grow(tree_scenario(), SYSTEM, "ball", planner, sa, np.random.default_rng(3))
     a.info["calls"] = sa.calls
-    b = grow(tree_scenario(), 5.0, "ball", planner, fake_synth(make_node, reject=reject),
+    b = grow(tree_scenario(), SYSTEM, "ball", planner, fake_synth(make_node, reject=reject),
              np.random.default_rng(3))
     np.testing.assert_array_equal(a.centers, b.centers)
     assert a.rejected and all(not reject(c) for c in a.centers.tolist())
@@ -132,7 +133,7 @@ def test_graph_covers_the_box_and_adds_goals(make_node, tiny):
                                   stall_samples=3000, coverage_grid=41, graph_batch=3)
     sc = Scenario("g", "graph", 3, (), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
     synth = fake_synth(make_node)
-    g = grow(sc, 5.0, "ball", planner, synth, np.random.default_rng(0))
+    g = grow(sc, SYSTEM, "ball", planner, synth, np.random.default_rng(0))
     assert coverage(g, 41) == 1.0
     assert len(synth.calls[0]) == 1 and max(len(c) for c in synth.calls) == 3
     n = len(g.nodes)
@@ -174,7 +175,7 @@ def test_a_verified_tree_trusts_the_proved_balls_and_rejects_unproved_nodes(make
     prove = fake_prover(lambda c: 0.0 if unproved(c) else 1.3 + 0.1 * np.tanh(c[0]))
     key_of = lambda c: "%.6f,%.6f" % tuple(c)                         # noqa: E731
     tol = 0.05
-    g = grow(tree_scenario(), 5.0, "verified", planner, fake_synth(make_node),
+    g = grow(tree_scenario(), SYSTEM, "verified", planner, fake_synth(make_node),
              np.random.default_rng(0), key_of, prove=prove, handover=tol)
     assert g.region == "verified" and g.handover == tol
     np.testing.assert_allclose(g.radii, [1.3 + 0.1 * np.tanh(c[0]) for c in g.centers])
@@ -187,14 +188,14 @@ def test_a_verified_tree_trusts_the_proved_balls_and_rejects_unproved_nodes(make
             assert np.linalg.norm(eq[i] - eq[p]) + tol < r[p]
     # the same draws with the sampled ball: a different, ball-trusting tree; no proofs asked
     calls = len(prove.calls)
-    b = grow(tree_scenario(), 5.0, "ball", planner, fake_synth(make_node),
+    b = grow(tree_scenario(), SYSTEM, "ball", planner, fake_synth(make_node),
              np.random.default_rng(0), key_of, prove=prove, handover=tol)
     assert len(prove.calls) == calls and b.handover == 0.0 and np.all(b.radii == 1.8)
 
 
 def test_a_verified_graph_needs_the_switching_ball_inside_for_an_edge(make_node):
     nodes = [make_node([0, 0], 2.0), make_node([1.0, 0], 2.0)]
-    g = ControllerGraph("graph", 5.0, (), "verified", nodes, [None, None], {}, [],
+    g = ControllerGraph("graph", SYSTEM, (), "verified", nodes, [None, None], {}, [],
                         ["a", "b"], proved=[1.02, 0.99], handover=0.01)
     assert g.edges() == [(1, 0)]          # 1.0 + 0.01 < 1.02, but not < 0.99
     with pytest.raises(PlanError, match="could not be proved"):
@@ -213,7 +214,7 @@ def test_a_verified_graph_does_not_start_from_a_ball_too_small_to_grow(make_node
     def small_first(c):                  # the first node proved gets a small ball
         seen.append(c)
         return 0.5 if len(seen) == 1 else 1.6
-    g = grow(sc, 5.0, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
              prove=fake_prover(small_first), handover=0.01)
     first = [r for r in g.rejected if r["reason"] == "first node's proved ball within rho"]
     assert first and g.radii[0] == 1.6 and len(g.nodes) > 5
@@ -223,13 +224,13 @@ def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
     """Proved balls stop at the box's edge, so a goal near a corner has a ball that holds no
     node's switching ball: an island. Bridge nodes drawn in the island's balls, rho / 2 from
     every center, join it to the graph's core; without bridges there is no path."""
-    from lyapgraph.planner import bridge_goal
+    from lyapgraph.planning.planner import bridge_goal
     planner = dataclasses.replace(tiny.planner, rho=1.1, graph_batch=2, stall_samples=2000)
 
     def island_graph():
         nodes = [make_node([0.0, 0.0], 2.0), make_node([1.2, 0.0], 2.0),
                  make_node([2.9, 0.0], 2.0)]
-        return ControllerGraph("graph", 5.0, (), "verified", nodes, [None] * 3,
+        return ControllerGraph("graph", SYSTEM, (), "verified", nodes, [None] * 3,
                                {(2.9, 0.0): 2}, [], ["a", "b", "g"], proved=[1.6, 1.6, 0.9],
                                handover=0.01)
     cut = island_graph()
@@ -248,7 +249,7 @@ def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
 def test_a_round_closes_when_its_region_is_full(make_node, tiny):
     """A round of 50 around one node of radius 1.8 (rho 1.1): few candidates fit, and the round
     closes after round_stall fruitless draws instead of spending the draw budget."""
-    from lyapgraph.planner import CandidateStream
+    from lyapgraph.planning.planner import CandidateStream
     planner = dataclasses.replace(tiny.planner, rho=1.1, tree_batch=50, round_stall=200,
                                   max_samples=50000, max_nodes=100)
     g = graph_of([make_node([0, 0], radius=1.8)], "tree", parents=[None])
@@ -283,7 +284,7 @@ def test_the_last_hop_ends_at_the_requested_goal(make_node, tiny):
 def test_the_coverage_rim_leaves_out_the_ring_about_an_obstacle(make_node):
     ob = Obstacle((0.0, 0.0), 1.0, 2.5)
     nodes = [make_node([3.5, 0.0], radius=2.4)]
-    g = ControllerGraph("graph", 5.0, (ob,), "ball", nodes, [None], {}, [])
+    g = ControllerGraph("graph", SYSTEM, (ob,), "ball", nodes, [None], {}, [])
     full, rim = coverage(g, 101), coverage(g, 101, rim=0.5)
     # the grid points the rim drops are the ones between r and r + 0.5 about the obstacle
     pts = np.stack(np.meshgrid(*[np.linspace(-5, 5, 101)] * 2), -1).reshape(-1, 2)
@@ -302,7 +303,7 @@ def test_a_verified_tree_rooted_at_the_rim_grows_from_inside_its_small_ball(make
     sc = Scenario("t", "tree", 1, (), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
     planner = dataclasses.replace(tiny.planner, rho=1.3, max_nodes=80, max_samples=20000,
                                   stall_samples=2000, tree_batch=4)
-    g = grow(sc, 5.0, "verified", planner, fake_synth(make_node), np.random.default_rng(1),
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(1),
              prove=fake_prover(rim), handover=0.01)
     assert g.radii[0] < planner.rho and len(g.containing(np.array([-4.0, -4.0]))) > 0
     eq, r = g.equilibria, g.radii
@@ -312,7 +313,7 @@ def test_a_verified_tree_rooted_at_the_rim_grows_from_inside_its_small_ball(make
     for i, p in enumerate(g.parents):
         if p is not None:
             assert np.linalg.norm(eq[i] - eq[p]) + 0.01 < r[p]
-    again = grow(sc, 5.0, "verified", planner, fake_synth(make_node),
+    again = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node),
                  np.random.default_rng(1), prove=fake_prover(rim), handover=0.01)
     np.testing.assert_array_equal(again.centers, g.centers)       # the seed decides
 
@@ -329,7 +330,7 @@ def test_a_verified_graph_finds_the_slivers_uniform_draws_miss(make_node, tiny):
     planner = dataclasses.replace(tiny.planner, rho=1.3, max_nodes=120, max_samples=50000,
                                   stall_samples=300, coverage_grid=21, graph_batch=2,
                                   bridge_nodes=0)
-    g = grow(sc, 5.0, "verified", planner, fake_synth(make_node), np.random.default_rng(4),
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(4),
              prove=fake_prover(rim), handover=0.01)
     assert g.info.get("inside_rounds", 0) > 0
     eq, centers = g.equilibria, g.centers

@@ -15,9 +15,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from lyapgraph import plots, workflows  # noqa: E402
-from lyapgraph.artifacts import load_build  # noqa: E402
-from lyapgraph.store import read_json  # noqa: E402
+from lyapgraph.kit import workflows  # noqa: E402
+from lyapgraph.report import plots  # noqa: E402
+from lyapgraph.kit.results import load_build  # noqa: E402
+from lyapgraph.core.store import read_json  # noqa: E402
 
 FIX = Path(__file__).parent / "fixtures"
 
@@ -118,7 +119,7 @@ def test_reward_band_ends_where_training_stopped():
     are over the nodes still training."""
     from conftest import fake_node
     import dataclasses
-    from lyapgraph.ppo import TrainingCurve
+    from lyapgraph.node.ppo import TrainingCurve
     a, b = fake_node([0.0, 0.0]), fake_node([1.0, 0.0])
     a = dataclasses.replace(a, curve=TrainingCurve(np.array([1.0, 2.0]), np.array([-4.0, -2.0]),
                                                    np.zeros(1), np.zeros(1), True))
@@ -156,7 +157,7 @@ def test_the_proof_figure_draws_the_proved_sets_and_the_table_counts_them(graph,
                                                                           tmp_path):
     from matplotlib.patches import Circle, Ellipse
 
-    from lyapgraph import tables
+    from lyapgraph.report import tables
     g = graph[0]
     result = workflows.verify_build(g, tiny, "gpc", tmp_path / "proofs")
     leaves = workflows.proof_leaves(g, tiny, 0)

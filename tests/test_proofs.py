@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from lyapgraph import verify as V
-from lyapgraph.artifacts import load_controller, read_params
+from lyapgraph.checks import verify as V
+from lyapgraph.kit.results import load_controller, read_params
 
 from conftest import ROOT, TINY
 from test_cli import run
@@ -157,7 +157,7 @@ def test_a_hop_is_proved_only_when_its_step_bound_fits_the_budget(verified, tmp_
 
 
 def test_an_execution_from_the_proved_set_ends_within_the_bound(verified, fixture_node):
-    from lyapgraph.execute import simulate
+    from lyapgraph.planning.execute import simulate
     p, g, _ = fixture_node
     v = json.loads((verified / "verify.json").read_text())
     rng = np.random.default_rng(2)
@@ -211,7 +211,7 @@ def test_an_edited_node_is_proved_anew_not_reused(verified, tmp_path, edit):
 
 
 def test_forged_stored_proofs_are_refused_and_proved_anew(verified, tmp_path):
-    from lyapgraph.store import ProofWarning
+    from lyapgraph.core.store import ProofWarning
     d = _copy(verified, tmp_path)
     files = sorted((d / "proofs").glob("*.json"))
     assert len(files) == 3

@@ -7,7 +7,7 @@ import sys
 
 from conftest import ROOT
 
-from lyapgraph import tables
+from lyapgraph.report import tables
 
 
 def snapshot():

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from lyapgraph import render
-from lyapgraph.cli import main
-from lyapgraph.store import StoreError, write_marker
+from lyapgraph.kit import render
+from lyapgraph.kit.cli import main
+from lyapgraph.core.store import StoreError, write_marker
 
 ROOT = Path(__file__).resolve().parents[1]
 needs_latexmk = pytest.mark.skipif(shutil.which("latexmk") is None, reason="latexmk not installed")

@@ -5,8 +5,8 @@ import dataclasses
 
 import pytest
 
-from lyapgraph import tables
-from lyapgraph.workflows import (REPLICATE_DRAW_STEP, baseline_node_params, replicate, spread)
+from lyapgraph.report import tables
+from lyapgraph.kit.workflows import (REPLICATE_DRAW_STEP, baseline_node_params, replicate, spread)
 
 
 def test_replicate_moves_only_the_seeds(params):

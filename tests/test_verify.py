@@ -8,15 +8,16 @@ import pytest
 import torch
 from torch import nn
 
-from lyapgraph import system
-from lyapgraph import verify as V
-from lyapgraph.lyapunov import certify_radius
-from lyapgraph.nets import make_mlp
-from lyapgraph.params import Obstacle, RoAParams, SystemParams
+from lyapgraph import systems as system
+from lyapgraph.checks import verify as V
+from lyapgraph.node.lyapunov import certify_radius
+from lyapgraph.node.nets import make_mlp
+from lyapgraph.core.params import Obstacle, RoAParams
+from lyapgraph.systems.paper import GaussianField
 
 from conftest import SYSTEM
 
-FLAT = SystemParams(gaussians=((0.0, 0.0, 0.0, 1.0),), u_max=0.5, bound=1.0, dt=0.01)
+FLAT = GaussianField(gaussians=((0.0, 0.0, 0.0, 1.0),), u_max=0.5, bound=1.0, dt=0.01)
 
 
 def random_funnel(seed: int, scale: float = 1.0) -> tuple[V.Funnel, nn.Sequential]:
@@ -68,7 +69,7 @@ def test_every_bound_encloses_sampled_values(seed):
     F = V.closed_loop(f, pts)
     with torch.no_grad():
         a32 = pol(torch.as_tensor(pts / SYSTEM.bound, dtype=torch.float32)).double().numpy()
-    F32 = system.drift(pts, SYSTEM) + SYSTEM.u_max * np.clip(a32, -1, 1)
+    F32 = SYSTEM.drift(pts) + SYSTEM.u_max * np.clip(a32, -1, 1)
     for FF in (F, F32):
         assert np.all((rep(Fl) <= FF) & (FF <= rep(Fh)))
     # the decrease: continuous, and the Euler step as dt times the mean-value bound
@@ -114,7 +115,7 @@ def test_drift_bounds_agree_with_mpmath_intervals():
     iv = mp.iv
     rng = np.random.default_rng(2)
     lo, hi = random_boxes(rng, 60)
-    ours = system.drift_bounds(lo, hi, SYSTEM)
+    ours = SYSTEM.drift_bounds(lo, hi)
     for n in range(len(lo)):
         x = [iv.mpf([lo[n, j], hi[n, j]]) for j in range(2)]
         f = [iv.mpf(0), iv.mpf(0)]
@@ -220,7 +221,7 @@ def test_the_policy_rounding_is_in_the_closed_loop_bounds():
     with torch.no_grad():
         a32 = pol(torch.as_tensor(x / SYSTEM.bound, dtype=torch.float32)).double().numpy()
     assert np.abs(a32).max() < 1                 # unclipped: the rounding shows in u
-    F32 = system.drift(x, SYSTEM) + SYSTEM.u_max * a32
+    F32 = SYSTEM.drift(x) + SYSTEM.u_max * a32
     assert np.all((Fl <= F32) & (F32 <= Fh))
 
 

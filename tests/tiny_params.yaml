@@ -3,6 +3,7 @@
 # meaningless as control; they exercise every stage in seconds per node.
 seed: 0
 system:
+  name: paper           # the registered system (`lyapgraph systems` lists them)
   gaussians:
   - [-0.1, -1.4, 2.5, 1.8]
   - [0.2, 1.3, 2.2, 1.5]

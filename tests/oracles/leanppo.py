@@ -14,7 +14,7 @@ what SB3 computes:
 - rollouts call a forward without the ``Distribution`` objects that draws the same noise.
 
 It lives with the tests: ``test_fastppo.py`` checks it against ``PPO.train`` bit for bit, and
-then uses it as the reference that :class:`lyapgraph.fastppo.FusedPPO` must track.
+then uses it as the reference that :class:`lyapgraph.node.fastppo.FusedPPO` must track.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from stable_baselines3 import PPO
 from torch import nn
 from torch.nn import functional as F
 
-from lyapgraph.fastppo import COLUMNS, LOG_SQRT_2PI, log_update, rollout_table
+from lyapgraph.node.fastppo import COLUMNS, LOG_SQRT_2PI, log_update, rollout_table
 
 
 class LeanPPO(PPO):

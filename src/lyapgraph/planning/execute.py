@@ -1,6 +1,6 @@
 """Closed-loop execution with switching: the system driven from funnel to funnel.
 
-The active node's deterministic policy runs on the true system (:func:`lyapgraph.system.step`);
+The active node's deterministic policy runs on the true system (:meth:`lyapgraph.systems.System.step`);
 when |x - x_eq| < switch_tol for the active node (paper: 0.01), the next node on the path takes
 over. The switch is measured from the node's closed-loop equilibrium, which the policy really
 converges to. A re-aimed node (``node.equilibrium.aim_*``) rests within aim_tol of its center;
@@ -14,14 +14,14 @@ from typing import Sequence
 
 import numpy as np
 
-from . import system
-from .node import Node
-from .params import ExecutionParams, Obstacle, SystemParams
+from ..node.synthesis import Node
+from ..systems import System, obstacle_distance
+from ..core.params import ExecutionParams, Obstacle
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A closed-loop run. t: (T,) s; x: (T, 2); u: (T, 2) applied at x[k] (last row 0);
+    """A closed-loop run. t: (T,) s; x: (T, n); u: (T, m) applied at x[k] (last row 0);
     active: (T,) id of the node in control at each sample."""
 
     t: np.ndarray
@@ -36,7 +36,7 @@ class Trajectory:
 
 
 def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
-             goal: Sequence[float], sys: SystemParams, cfg: ExecutionParams,
+             goal: Sequence[float], system: System, cfg: ExecutionParams,
              obstacles: Sequence[Obstacle] = ()) -> Trajectory:
     """Run the switching controller along ``path`` (node ids into ``nodes``) from ``start``."""
     x = np.asarray(start, dtype=np.float64)[None].copy()
@@ -46,7 +46,7 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
     for hop, k in enumerate(path):
         node = nodes[k]
         # the last hop ends at the requested goal where its node rests within switch_tol of
-        # it (a re-aimed goal node, lyapgraph.node.aim_policy), else at the node's rest point
+        # it (a re-aimed goal node, lyapgraph.node.synthesis.aim_policy), else at the node's rest point
         target = node.equilibrium
         if hop == len(path) - 1 and np.linalg.norm(node.equilibrium - g) < cfg.switch_tol:
             target = g
@@ -54,7 +54,7 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
             if np.linalg.norm(x[0] - target) < cfg.switch_tol:
                 break
             u = node.controller(x)
-            x = system.step(x, u, sys)
+            x = system.step(x, u)
             us.append(u[0])
             act.append(k)
             xs.append(x[0].copy())
@@ -62,8 +62,10 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
             reached = False
             break
     X = np.array(xs)
-    U = np.vstack(us + [np.zeros(2)]) if us else np.zeros((1, 2))
+    m = system.control_dim
+    U = np.vstack(us + [np.zeros(m)]) if us else np.zeros((1, m))
     A = np.array(act + [act[-1] if act else (path[0] if path else -1)])
-    collided = bool(np.any(system.obstacle_distance(X, obstacles) < 0)) if obstacles else False
-    return Trajectory(np.arange(len(X)) * sys.dt, X, U, A, tuple(int(p) for p in path), reached,
-                      collided, float(np.linalg.norm(X[-1] - g)))
+    collided = bool(obstacles) and bool(np.any(
+        obstacle_distance(system.project(X), obstacles) < 0))
+    return Trajectory(np.arange(len(X)) * system.dt, X, U, A, tuple(int(p) for p in path),
+                      reached, collided, float(np.linalg.norm(X[-1] - g)))

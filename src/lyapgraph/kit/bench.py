@@ -24,12 +24,12 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from .audit import audit_node
-from .lyapunov import LyapunovNet, Step, lyapunov_risk
-from .node import node_seed, synthesize_node
-from .params import (MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params,
-                     SystemParams)
-from .store import check_output, json_of_kind
+from ..checks.audit import audit_node
+from ..node.lyapunov import LyapunovNet, Step, lyapunov_risk
+from ..node.synthesis import node_seed, synthesize_node
+from ..systems import System
+from ..core.params import MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params
+from ..core.store import check_output, json_of_kind
 
 
 def plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
@@ -55,8 +55,8 @@ def reference_config(cfg: NodeParams) -> NodeParams:
         lyapunov=dataclasses.replace(cfg.lyapunov, restarts=0))
 
 
-def _quality(node: Any, sys: SystemParams, audit: AuditParams) -> dict[str, float]:
-    a = audit_node(node, node.radius, sys, audit, np.random.default_rng(audit.seed))
+def _quality(node: Any, system: System, audit: AuditParams) -> dict[str, float]:
+    a = audit_node(node, node.radius, system, audit, np.random.default_rng(audit.seed))
     return {"final_episode_reward": float(node.curve.episode_reward[-1]),
             "deterministic_return": float(node.curve.eval_reward[-1])
             if len(node.curve.eval_reward) else float("nan"),
@@ -64,7 +64,7 @@ def _quality(node: Any, sys: SystemParams, audit: AuditParams) -> dict[str, floa
             "timesteps": float(node.curve.timesteps[-1])}
 
 
-def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+def compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
             base_seed: int, audit: AuditParams) -> list[dict[str, Any]]:
     """Synthesize every center with the reference and with ours; one row per (center, setup)."""
     rows = []
@@ -72,29 +72,29 @@ def compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodePara
         seed = node_seed(c, base_seed)
         for name, conf in (("reference", reference_config(cfg)), ("ours", cfg)):
             t0 = time.perf_counter()
-            node, _ = synthesize_node(c, sys, conf, seed,
+            node, _ = synthesize_node(c, system, conf, seed,
                                       fit_step=plain_step if name == "reference" else None)
             wall = time.perf_counter() - t0
             s = node.seconds
             rows.append({"center": list(map(float, c)), "setup": name, "wall": wall,
                          "ppo": s["ppo"], "lyapunov": s["lyapunov"],
                          "radius": s["radius"] + s["equilibrium"],
-                         **_quality(node, sys, audit)})
+                         **_quality(node, system, audit)})
     return rows
 
 
-def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
+def ablation(center: Sequence[float], system: System, cfg: NodeParams, seed: int,
              timesteps: int) -> list[dict[str, Any]]:
     """PPO alone, a fixed budget, each speed switch on its own: steps per second, and whether
     the trained policy equals the reference's (``fused`` rounds differently and ``vec_env``
     draws its initial states from another stream, so they train a different, equally good
     policy: the deterministic return on the node's fixed starts says how good)."""
-    from .ppo import eval_starts, rollout_return, train_policy
+    from ..node.ppo import eval_starts, rollout_return, train_policy
     target = np.asarray(center, dtype=np.float64)
     starts = eval_starts(target, cfg.env, cfg.ppo, seed)   # the ones training scores on
     warm = dataclasses.replace(cfg.ppo, update="fused", early_stop=False,
                                total_timesteps=cfg.ppo.n_steps * cfg.ppo.n_envs)
-    train_policy(center, sys, cfg.env, warm, seed)     # imports and first-call costs
+    train_policy(center, system, cfg.env, warm, seed)     # imports and first-call costs
     rows = []
     actors: dict[tuple[str, str], Any] = {}
     for update, vec_env in (("sb3", "dummy"), ("fused", "dummy"), ("sb3", "numpy"),
@@ -102,32 +102,32 @@ def ablation(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
         conf = dataclasses.replace(cfg.ppo, update=update, vec_env=vec_env, early_stop=False,
                                    total_timesteps=timesteps)
         t0 = time.perf_counter()
-        _, policy, _ = train_policy(center, sys, cfg.env, conf, seed)
+        _, policy, _ = train_policy(center, system, cfg.env, conf, seed)
         wall = time.perf_counter() - t0
         actors[update, vec_env] = torch.cat([p.detach().reshape(-1)
                                              for p in policy.actor.parameters()])
         same = (bool(torch.equal(actors[update, vec_env], actors["sb3", vec_env]))
                 if update != "sb3" else None)
-        ret = float(rollout_return(policy, starts, target, sys, cfg.env).mean())
+        ret = float(rollout_return(policy, starts, target, system, cfg.env).mean())
         rows.append({"update": update, "vec_env": vec_env, "seconds": wall,
                      "steps_per_second": timesteps / wall, "same_policy_as_sb3": same,
                      "deterministic_return": ret})
     # the batched trainer: this center and stack - 1 others in one stack, the same budget each
-    from .batchppo import train_policies
-    from .ppo import PolicyController, actor_from_model
+    from ..node.batchppo import train_policies
+    from ..node.ppo import PolicyController, actor_from_model
     K = cfg.ppo.stack
-    others = stack_centers(K, sys.bound)[1:]
+    others = stack_centers(K, system.scale)[1:]
     conf = dataclasses.replace(cfg.ppo, update="batched", early_stop=False,
                                total_timesteps=timesteps)
     t0 = time.perf_counter()
     seeds = [seed] + [(seed + 1 + k) % (MAX_SEED + 1) for k in range(len(others))]
-    models, _, _ = train_policies([target] + others, seeds, sys, cfg.env, conf)
+    models, _, _ = train_policies([target] + others, seeds, system, cfg.env, conf)
     wall = time.perf_counter() - t0
     policy = PolicyController(actor_from_model(models[0], cfg.ppo.pi_arch, cfg.ppo.activation),
-                              sys)
+                              system)
     rows.append({"update": f"batched x{K}", "vec_env": "numpy", "seconds": wall / K,
                  "steps_per_second": K * timesteps / wall, "same_policy_as_sb3": False,
-                 "deterministic_return": float(rollout_return(policy, starts, target, sys,
+                 "deterministic_return": float(rollout_return(policy, starts, target, system,
                                                               cfg.env).mean())})
     return rows
 
@@ -160,22 +160,22 @@ def _nan_stat(fn: Any, xs: Sequence[float]) -> float:
     return float(fn(x)) if np.isfinite(x).any() else float("nan")
 
 
-def stack_compare(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+def stack_compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                   base_seed: int, audit: AuditParams) -> list[dict[str, Any]]:
     """Whole node syntheses on one core, ``update: fused`` one node at a time against
     ``update: batched`` with all centers in one stack, in the same run: wall seconds per
     node, and the quality of each (the mean deterministic return, eta and audit pass over
     the centers, and the least audit pass)."""
-    from .node import synthesize_nodes
+    from ..node.synthesis import synthesize_nodes
     seeds = [node_seed(c, base_seed) for c in centers]
     rows = []
     for update in ("fused", "batched"):
         conf = dataclasses.replace(cfg, ppo=dataclasses.replace(
             cfg.ppo, update=update, stack=max(len(centers), 1)))
         t0 = time.perf_counter()
-        nodes = [n for n, _ in synthesize_nodes(centers, sys, conf, seeds)]
+        nodes = [n for n, _ in synthesize_nodes(centers, system, conf, seeds)]
         wall = time.perf_counter() - t0
-        q = [_quality(n, sys, audit) for n in nodes]
+        q = [_quality(n, system, audit) for n in nodes]
         rows.append({"update": update, "nodes": len(nodes), "wall": wall,
                      "wall_per_node": wall / len(nodes),
                      "ppo_per_node": float(np.mean([n.seconds["ppo"] for n in nodes])),
@@ -208,18 +208,18 @@ def stack_table(rows: list[dict[str, Any]], reference_per_node: float | None) ->
     return "\n".join(lines)
 
 
-def workers_speedup(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+def workers_speedup(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                     base_seed: int, workers: Sequence[int] = (1, 2)
                     ) -> tuple[dict[int, float], bool]:
     """Wall seconds to synthesize ``centers`` with local process pools of each size, and
     whether every pool size gave the same nodes (equilibria, radii, training curves)."""
-    from .synth import synthesize_many
+    from ..node.cache import synthesize_many
     out = {}
     fingerprints = []
     for w in workers:
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
-            nodes = synthesize_many(centers, sys, cfg, base_seed, Path(d),
+            nodes = synthesize_many(centers, system, cfg, base_seed, Path(d),
                                     ExecutorParams("process" if w > 1 else "serial", w))
             out[w] = time.perf_counter() - t0
         fingerprints.append([(n.equilibrium.tolist(), n.radius, n.curve.episode_reward.tolist(),
@@ -290,7 +290,7 @@ def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, comp
         if echo:
             echo(text)
     if stack_nodes:
-        sc = stack_centers(stack_nodes, p.system.bound)
+        sc = stack_centers(stack_nodes, p.system.scale)
         st = stack_compare(sc, p.system, p.node, p.seed + 2, p.audit)
         result["stack"] = st
         refs = [r["wall"] for r in result.get("rows", []) if r["setup"] == "reference"]

@@ -19,8 +19,9 @@ from typing import Callable, Iterator, Sequence
 import networkx as nx
 import numpy as np
 
-from .node import Node
-from .params import Obstacle, PlannerParams, Scenario, show
+from ..node.synthesis import Node
+from ..core.params import Obstacle, PlannerParams, Scenario, show
+from ..systems import System, sample_shell
 
 Synth = Callable[[Sequence[Sequence[float]]], list[Node]]
 """centers -> their nodes, in order (synthesized or loaded from the node cache)"""
@@ -44,12 +45,12 @@ class ControllerGraph:
     """A built TPC or GPC. Node i is ``nodes[i]`` (order of addition); radii[i] is trusted."""
 
     kind: str                                  # 'tree' or 'graph'
-    bound: float
+    system: System
     obstacles: tuple[Obstacle, ...]
     region: str                                # 'ball' or 'sublevel'
     nodes: list[Node]
     parents: list[int | None]                  # tree: parent id; graph: all None
-    goals: dict[tuple[float, float], int]      # goal point -> node id
+    goals: dict[tuple[float, ...], int]        # goal state -> node id
     rejected: list[dict]                       # {'center', 'radius', 'reason'}
     keys: list[str] = field(default_factory=list)   # node folder names, parallel to nodes
     info: dict = field(default_factory=dict)   # draws, coverage, build seconds
@@ -58,18 +59,23 @@ class ControllerGraph:
                                 # target must hold around the source's equilibrium
 
     @property
+    def dim(self) -> int:
+        return self.system.state_dim
+
+    @property
     def centers(self) -> np.ndarray:
-        return np.array([n.center for n in self.nodes]).reshape(-1, 2)
+        return np.array([n.center for n in self.nodes]).reshape(-1, self.dim)
 
     @property
     def equilibria(self) -> np.ndarray:
-        return np.array([n.equilibrium for n in self.nodes]).reshape(-1, 2)
+        return np.array([n.equilibrium for n in self.nodes]).reshape(-1, self.dim)
 
     @property
     def radii(self) -> np.ndarray:
         if self.region == "verified":
             return np.asarray(self.proved, dtype=np.float64).reshape(len(self.nodes))
-        return np.array([trusted_radius(n, self.region, self.obstacles) for n in self.nodes])
+        return np.array([trusted_radius(n, self.region, self.obstacles, self.system)
+                         for n in self.nodes])
 
     def containing(self, x: Sequence[float], margin: float = 0.0) -> np.ndarray:
         """Ids of the nodes whose trusted ball holds the ball of radius ``margin`` about x."""
@@ -102,38 +108,44 @@ class ControllerGraph:
         return g
 
 
-def trusted_radius(node: Node, region: str, obstacles: Sequence[Obstacle]) -> float:
-    """The region radius, shrunk so the ball never reaches into an obstacle."""
+def trusted_radius(node: Node, region: str, obstacles: Sequence[Obstacle], system: System
+                   ) -> float:
+    """The region radius, shrunk so the ball never reaches into an obstacle (a disc in the
+    drawn plane: the projection moves no point farther, so the ball stays off the cylinder
+    over the disc when its projection does)."""
     r = node.region_radius(region)
+    eq = system.project(node.equilibrium)
     for ob in obstacles:
-        r = min(r, float(np.linalg.norm(node.equilibrium - np.asarray(ob.center))) - ob.radius)
+        r = min(r, float(np.linalg.norm(eq - np.asarray(ob.center))) - ob.radius)
     return max(r, 0.0)
 
 
 def candidate_ok(x: np.ndarray, centers: np.ndarray, blocked: np.ndarray, rho: float,
-                 bound: float, obstacles: Sequence[Obstacle]) -> bool:
+                 system: System, obstacles: Sequence[Obstacle]) -> bool:
     """eq. pcond without the R_k term: in the box, >= rho from every center and every rejected
-    point, >= alpha (the obstacle's clearance) from every obstacle center."""
-    if np.any(np.abs(x) > bound):
+    point, >= alpha (the obstacle's clearance) from every obstacle center (in the plane)."""
+    if not system.in_box(x[None])[0]:
         return False
     for pts in (centers, blocked):
         if len(pts) and np.min(np.linalg.norm(pts - x, axis=1)) < rho:
             return False
-    return all(math.dist(x, ob.center) >= ob.clearance for ob in obstacles)
+    p = system.project(x)
+    return all(math.dist(p, ob.center) >= ob.clearance for ob in obstacles)
 
 
 def coverage(graph: ControllerGraph, n: int, rim: float = 0.0) -> float:
-    """Share of an n x n grid over the box, outside obstacles and the ``rim`` about each,
-    inside some trusted ball.
+    """Share of the system's coverage grid over its rest set (n points per free axis; the
+    paper's n x n grid over the box), outside obstacles and the ``rim`` about each, inside
+    some trusted ball.
 
     The rim: a ball's center keeps the clearance alpha from an obstacle's center and its
     radius stops at the obstacle's edge, so a point just outside the edge is covered only by
     a center on the ray through it, which random draws at spacing rho never hit; a graph
     that must cover it stalls instead of finishing (``planner.coverage_rim``)."""
-    g = np.linspace(-graph.bound, graph.bound, n)
-    pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    pts = graph.system.coverage_grid(n)
     for ob in graph.obstacles:
-        pts = pts[np.linalg.norm(pts - np.asarray(ob.center), axis=1) > ob.radius + rim]
+        far = np.linalg.norm(graph.system.project(pts) - np.asarray(ob.center), axis=1)
+        pts = pts[far > ob.radius + rim]
     if not graph.nodes:
         return 0.0
     d = np.linalg.norm(pts[:, None] - graph.equilibria[None], axis=-1)
@@ -175,10 +187,10 @@ class CandidateStream:
         blocked = _blocked(graph)
         limit = self._room(graph)
         while len(batch) < limit and self.draws < p.max_samples:
-            x = self.rng.uniform(-graph.bound, graph.bound, size=2)
+            x = graph.system.sample_centre(self.rng)
             self.draws += 1
             ok = candidate_ok(x, np.vstack([graph.centers] + batch) if batch else graph.centers,
-                              blocked, p.rho, graph.bound, graph.obstacles)
+                              blocked, p.rho, graph.system, graph.obstacles)
             if ok and (not need_rk or len(graph.containing(x)) > 0):
                 batch.append(x[None])
                 self.stall = 0
@@ -278,7 +290,7 @@ def _goal_node(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
     return node, r
 
 
-def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerParams,
+def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerParams,
               synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
               on_round: Callable[[ControllerGraph], None] | None = None,
               prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
@@ -295,7 +307,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
     ``planner.stall_samples`` draws is followed by one drawn inside the trusted balls at
     rho / 2 (:func:`_inside_balls`, as a graph's bridge nodes are), and the ordinary draws
     resume."""
-    graph = _empty("tree", scenario, bound, region, handover)
+    graph = _empty("tree", scenario, system, region, handover)
     start = np.asarray(scenario.queries[0].starts[0])
     goal = scenario.queries[0].goal
     root, r = _goal_node(graph, goal, synth, prove, key_of)
@@ -325,7 +337,7 @@ def grow_tree(scenario: Scenario, bound: float, region: str, planner: PlannerPar
     return graph
 
 
-def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerParams,
+def grow_graph(scenario: Scenario, system: System, region: str, planner: PlannerParams,
                synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
                on_round: Callable[[ControllerGraph], None] | None = None,
                prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
@@ -341,7 +353,7 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
     (the rejected points blocked), as a tree's and a goal's bridge nodes are, after which the
     ordinary draws get ``planner.round_stall`` tries before the next such round; the graph
     stops when that finds none either."""
-    graph = _empty("graph", scenario, bound, region, handover)
+    graph = _empty("graph", scenario, system, region, handover)
     draws = CandidateStream(rng, planner, prove, key_of)
     done = False
     inside = region == "verified"
@@ -370,19 +382,19 @@ def grow_graph(scenario: Scenario, bound: float, region: str, planner: PlannerPa
     return graph
 
 
-def _empty(kind: str, scenario: Scenario, bound: float, region: str, handover: float
+def _empty(kind: str, scenario: Scenario, system: System, region: str, handover: float
            ) -> ControllerGraph:
-    return ControllerGraph(kind, bound, scenario.obstacles, region, [], [], {}, [],
+    return ControllerGraph(kind, system, scenario.obstacles, region, [], [], {}, [],
                            handover=handover if region == "verified" else 0.0)
 
 
-def grow(scenario: Scenario, bound: float, region: str, planner: PlannerParams, synth: Synth,
+def grow(scenario: Scenario, system: System, region: str, planner: PlannerParams, synth: Synth,
          rng: np.random.Generator, key_of: KeyOf = _no_key,
          on_round: Callable[[ControllerGraph], None] | None = None,
          prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
     """:func:`grow_tree` or :func:`grow_graph`, by the scenario's kind."""
     grower = grow_tree if scenario.kind == "tree" else grow_graph
-    return grower(scenario, bound, region, planner, synth, rng, key_of, on_round, prove,
+    return grower(scenario, system, region, planner, synth, rng, key_of, on_round, prove,
                   handover)
 
 
@@ -393,7 +405,7 @@ def add_goal(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
     """Graph: one new node at ``goal`` (Algorithm 3, last steps); returns its id. When no
     path from the graph's core reaches the new goal, :func:`bridge_goal` adds nodes near it
     (with ``planner`` and ``rng``)."""
-    g = (float(goal[0]), float(goal[1]))
+    g = tuple(float(v) for v in goal)
     if g in graph.goals:
         return graph.goals[g]
     node, r = _goal_node(graph, g, synth, prove, key_of)
@@ -411,8 +423,17 @@ def _core_reach(graph: ControllerGraph) -> set[int]:
 
 
 def _blocked(graph: ControllerGraph) -> np.ndarray:
-    """The rejected candidates' centers (k, 2): no candidate is drawn within rho of them."""
-    return np.array([r["center"] for r in graph.rejected]).reshape(-1, 2)
+    """The rejected candidates' centers (k, n): no candidate is drawn within rho of them."""
+    return np.array([r["center"] for r in graph.rejected]).reshape(-1, graph.dim)
+
+
+def _ball_point(rng: np.random.Generator, center: np.ndarray, r: float) -> np.ndarray:
+    """One point uniform in the ball of radius r about ``center`` (in the plane: an angle,
+    then a distance, the draw every stored build was made with)."""
+    if len(center) == 2:
+        a, d = rng.uniform(0, 2 * np.pi), r * np.sqrt(rng.uniform(0, 1))
+        return center + d * np.array([np.cos(a), np.sin(a)])
+    return sample_shell(rng, center, 0.0, r, 1, "area", len(center))[0]
 
 
 def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerParams,
@@ -425,17 +446,16 @@ def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerP
     if not pool:
         return []
     spacing = planner.rho / 2 if spacing is None else spacing
-    blocked = np.zeros((0, 2)) if blocked is None else blocked
+    blocked = np.zeros((0, graph.dim)) if blocked is None else blocked
     eq, r = graph.equilibria, graph.radii
     batch: list[np.ndarray] = []
     for _ in range(planner.stall_samples):
         if len(batch) >= count:
             break
         k = pool[int(rng.integers(len(pool)))]
-        a, d = rng.uniform(0, 2 * np.pi), r[k] * np.sqrt(rng.uniform(0, 1))
-        x = eq[k] + d * np.array([np.cos(a), np.sin(a)])
+        x = _ball_point(rng, eq[k], r[k])
         pts = np.vstack([graph.centers] + batch)
-        if candidate_ok(x, pts, blocked, spacing, graph.bound, graph.obstacles):
+        if candidate_ok(x, pts, blocked, spacing, graph.system, graph.obstacles):
             batch.append(x[None])
     return [b[0] for b in batch]
 
@@ -481,7 +501,7 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
     holders = graph.containing(s)
     if len(holders) == 0:
         raise PlanError(f"start {show(list(s))} is outside the covered region R_k")
-    g = (float(goal[0]), float(goal[1]))
+    g = tuple(float(v) for v in goal)
     if g not in graph.goals:
         raise PlanError(f"goal {show(list(g))} has no node (add one with add_goal)")
     target = graph.goals[g]

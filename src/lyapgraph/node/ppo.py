@@ -1,9 +1,9 @@
 """One node's PPO policy (Algorithm 1, step 1) and its deterministic batched controller.
 
 Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
-:class:`~lyapgraph.params.PPOParams`. Three switches are ours and documented there: the
+:class:`~lyapgraph.core.params.PPOParams`. Three switches are ours and documented there: the
 vectorized env (``vec_env: numpy``), the PPO update (``update: sb3``, SB3's own; ``fused``, the
-same update written out in :mod:`lyapgraph.fastppo`) and a saturation stop (``early_stop``)
+same update written out in :mod:`lyapgraph.node.fastppo`) and a saturation stop (``early_stop``)
 that ends training once the *deterministic* policy's episode return has stopped improving.
 The per-update mean episode reward (the stochastic policy SB3 trains, as the paper plots) and
 the deterministic score are both kept.
@@ -20,60 +20,62 @@ import torch
 from threadpoolctl import threadpool_limits
 from torch import nn
 
-from . import system
-from .envs import NodeEnv, NodeVecEnv, control_from_action, reward
+from .envs import NodeEnv, NodeVecEnv, reward
 from .nets import ACTIVATIONS, linear_layers, make_actor, mlp_forward, numpy_layers, numpy_mlp
-from .params import EnvParams, PPOParams, SystemParams
+from ..systems import System, sample_shell
+from ..core.params import EnvParams, PPOParams
 
 if TYPE_CHECKING:   # SB3 is imported lazily: importing the library stays cheap
     from stable_baselines3 import PPO
 
-FUSED_REVISION = 2   # part of a fused node's cache key: bump when lyapgraph.fastppo rounds
+FUSED_REVISION = 2   # part of a fused node's cache key: bump when lyapgraph.node.fastppo rounds
                      # differently (2: its rollout forward in numpy)
 
 
 class Controller(Protocol):
-    """Anything mapping states (batch, 2) to controls (batch, 2)."""
+    """Anything mapping states (batch, n) to controls (batch, m)."""
 
     def __call__(self, x: np.ndarray) -> np.ndarray: ...
 
 
 class PolicyController:
-    """Deterministic PPO policy as a batched controller u(x) = u_max * clip(mean(x / bound)).
+    """Deterministic PPO policy as a batched controller u(x) = u_max * clip(mean(obs(x))), obs
+    the system's normalisation.
 
     Equal to ``PPO.predict(obs, deterministic=True)`` mapped through the env's saturation, but
     runs on a whole batch in one call with no SB3 machinery, and calls the actor's layers as
     functions (the same kernels as ``actor(obs)``, without the per-module call overhead).
     """
 
-    def __init__(self, actor: nn.Sequential, sys: SystemParams) -> None:
+    def __init__(self, actor: nn.Sequential, system: System) -> None:
         self.actor = actor.eval()
-        self.sys = sys
+        self.system = system
         self._layers = linear_layers(actor)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        obs = torch.as_tensor(system.normalize(np.asarray(x), self.sys), dtype=torch.float32)
+        obs = torch.as_tensor(self.system.normalize(np.asarray(x)), dtype=torch.float32)
         with torch.no_grad():
             a = mlp_forward(obs, self._layers).numpy()
-        return control_from_action(a, self.sys)
+        return self.system.control(a)
 
     def shifted(self, s: np.ndarray) -> "PolicyController":
         """The controller x -> self(x + s): the same policy aimed at a target moved by -s.
 
-        The shift folds into the first layer's bias (W (x + s) / bound + b), so the result is
+        The shift folds into the first layer's bias (W obs(x + s) + b = W obs(x) + W s / half
+        + b, the observation being affine), so the result is
         an actor of the same shape that every consumer (the store, the audit, the verifier)
         reads like any other."""
         actor = copy.deepcopy(self.actor)
         first = next(m for m in actor if isinstance(m, nn.Linear))
         with torch.no_grad():
             W = first.weight.double()
-            shift = torch.as_tensor(system.normalize(np.asarray(s, dtype=np.float64), self.sys))
+            shift = torch.as_tensor(self.system.normalize_shift(np.asarray(s, dtype=np.float64)))
             first.bias.copy_((first.bias.double() + W @ shift).float())
-        return PolicyController(actor, self.sys)
+        return PolicyController(actor, self.system)
 
 
 def actor_into_model(actor: nn.Sequential, model: "PPO") -> None:
-    """Copy a controller's mean network (re-aimed: :func:`lyapgraph.node.aim_policy`) into
+    """Copy a controller's mean network (re-aimed: :func:`lyapgraph.node.synthesis.aim_policy`) into
     the SB3 model's, so the model (``policy.zip``) acts as the node's controller does; the
     inverse of :func:`actor_from_model`."""
     dst = list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
@@ -86,7 +88,8 @@ def actor_into_model(actor: nn.Sequential, model: "PPO") -> None:
 
 def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.Sequential:
     """Copy the mean network out of an SB3 PPO model."""
-    actor = make_actor(arch, activation)
+    actor = make_actor(model.observation_space.shape[0], arch, activation,
+                       model.action_space.shape[0])
     src = list(model.policy.mlp_extractor.policy_net) + [model.policy.action_net]
     for dst_layer, src_layer in zip(actor, src):
         dst_layer.load_state_dict(src_layer.state_dict())
@@ -104,7 +107,7 @@ class TrainingCurve:
     stopped_early: bool
 
 
-def rollout_return(policy: Controller, starts: np.ndarray, target: np.ndarray, sys: SystemParams,
+def rollout_return(policy: Controller, starts: np.ndarray, target: np.ndarray, system: System,
                    env: EnvParams) -> np.ndarray:
     """Undiscounted episode return of ``policy`` from each start, as the env scores it. -> (B,)"""
     x = starts.copy()
@@ -112,14 +115,14 @@ def rollout_return(policy: Controller, starts: np.ndarray, target: np.ndarray, s
     for _ in range(env.episode_steps):
         u = policy(x)
         total += reward(x, u, target, env)
-        x = system.step(x, u, sys)
+        x = system.step(x, u)
     return total
 
 
 def eval_starts(target: np.ndarray, env: EnvParams, cfg: PPOParams, seed: int) -> np.ndarray:
-    """The fixed starts the deterministic policy is scored on, (cfg.eval_starts, 2)."""
-    return system.sample_disc(np.random.default_rng(seed), target, 0.0, env.init_radius,
-                              cfg.eval_starts)
+    """The fixed starts the deterministic policy is scored on, (cfg.eval_starts, n)."""
+    return sample_shell(np.random.default_rng(seed), target, 0.0, env.init_radius,
+                        cfg.eval_starts, "area", len(target))
 
 
 def ppo_kwargs(cfg: PPOParams, seed: int) -> dict:
@@ -132,14 +135,14 @@ def ppo_kwargs(cfg: PPOParams, seed: int) -> dict:
                                    activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
 
 
-def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
+def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: PPOParams,
                  seed: int, progress: Callable[[int, float], None] | None = None
                  ) -> tuple["PPO", PolicyController, TrainingCurve]:
     """Train a PPO policy that stabilizes ``target``; deterministic for a given seed.
-    ``update: batched`` trains through :func:`lyapgraph.batchppo.train_policies` (called by
-    :func:`lyapgraph.node.synthesize_nodes`), not here."""
+    ``update: batched`` trains through :func:`lyapgraph.node.batchppo.train_policies` (called by
+    :func:`lyapgraph.node.synthesis.synthesize_nodes`), not here."""
     if cfg.update == "batched":
-        raise ValueError("update 'batched' trains with lyapgraph.batchppo.train_policies")
+        raise ValueError("update 'batched' trains with lyapgraph.node.batchppo.train_policies")
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
@@ -147,9 +150,9 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     torch.set_num_threads(cfg.torch_threads)
     tgt = np.asarray(target, dtype=np.float64)
     if cfg.vec_env == "numpy":
-        venv = NodeVecEnv(tgt, sys, env, cfg.n_envs)
+        venv = NodeVecEnv(tgt, system, env, cfg.n_envs)
     else:
-        venv = DummyVecEnv([lambda: NodeEnv(tgt, sys, env) for _ in range(cfg.n_envs)])
+        venv = DummyVecEnv([lambda: NodeEnv(tgt, system, env) for _ in range(cfg.n_envs)])
     venv = VecMonitor(venv)
     algo: type[PPO] = PPO
     if cfg.update == "fused":
@@ -166,9 +169,9 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     def scorer() -> Controller:
         """The deterministic policy as it is now."""
         if cfg.update == "fused":
-            return lambda x: control_from_action(
-                numpy_mlp(system.normalize(x, sys).astype(np.float32), mean_net), sys)
-        return PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
+            return lambda x: system.control(
+                numpy_mlp(system.normalize(x).astype(np.float32), mean_net))
+        return PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), system)
 
     class _Curve(BaseCallback):
         def __init__(self) -> None:
@@ -193,7 +196,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
             # The policy here is the one the last update produced: score it, maybe stop.
             if self.updates % cfg.eval_every:
                 return
-            score = float(rollout_return(scorer(), starts, tgt, sys, env).mean())
+            score = float(rollout_return(scorer(), starts, tgt, system, env).mean())
             self.et.append(self.num_timesteps)
             self.er.append(score)
             gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(
@@ -218,7 +221,7 @@ def train_policy(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg
     with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
         model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
     venv.close()
-    policy = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), sys)
+    policy = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), system)
     curve = TrainingCurve(np.asarray(cb.t), np.asarray(cb.r), np.asarray(cb.et),
                           np.asarray(cb.er), cb.stop)
     return model, policy, curve

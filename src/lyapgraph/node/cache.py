@@ -26,17 +26,18 @@ import torch
 
 from .lyapunov import LyapunovNet
 from .nets import make_actor
-from .node import REVISION, Node, node_seed, synthesize_nodes
-from .params import MAX_SEED, ExecutorParams, NodeParams, SystemParams, digest, show
+from .synthesis import REVISION, Node, node_seed, synthesize_nodes
+from ..systems import System
+from ..core.params import MAX_SEED, ExecutorParams, NodeParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
 from .batchppo import BATCHED_REVISION
-from .store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind, read_bounded,
+from ..core.store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind, read_bounded,
                     read_json_object, write_json, write_marker)
 
 FORMAT = 1     # the folder's layout (node.json's fields)
 
 
-def node_key(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int) -> str:
+def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int) -> str:
     """The cache key: everything that decides the node.
 
     ``ppo.update: sb3`` leaves the update out of the key (SB3's own update is the reference
@@ -49,7 +50,7 @@ def node_key(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: 
         ppo["update"] = f"fused/{FUSED_REVISION}"
     elif cfg.ppo.update == "batched":
         ppo["update"] = f"batched/{BATCHED_REVISION}"
-    return digest([float(center[0]), float(center[1])], sys,
+    return digest([float(c) for c in center], system,
                   {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT, REVISION)
 
 
@@ -111,14 +112,15 @@ def _number(meta: dict, key: str, where: str, lo: float = -math.inf, hi: float =
     return float(v)
 
 
-def _vector(meta: dict, key: str, where: str, bound: float) -> np.ndarray:
+def _vector(meta: dict, key: str, where: str, bound: float, dim: int) -> np.ndarray:
     v = meta.get(key)
     try:
         x = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError):
         x = np.zeros(0)
-    if x.shape != (2,) or not np.all(np.abs(x) <= bound):
-        raise StoreError(f"{where}: {key} must be a point [x1, x2] within {bound:g} of the "
+    if x.shape != (dim,) or not np.all(np.abs(x) <= bound):
+        names = ", ".join(f"x{i + 1}" for i in range(dim))
+        raise StoreError(f"{where}: {key} must be a point [{names}] within {bound:g} of the "
                          f"origin, got {show(v)}")
     return x
 
@@ -133,7 +135,7 @@ def _series(cv: dict, key: str, where: str, finite: bool) -> np.ndarray:
     return x
 
 
-def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
+def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
     """Load a node folder written by :func:`save_node`, checking every stored value (types,
     ranges, finiteness, weights); StoreError names the file and field."""
     folder = Path(folder)
@@ -141,9 +143,10 @@ def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
     meta = read_json_object(folder / "node.json")
     if meta.get("format") != FORMAT:
         raise StoreError(f"{where}: format {show(meta.get('format'))}, expected {FORMAT}")
-    box = sys.bound + cfg.roa.eta_ub          # an equilibrium may rest just past the box
-    center, eq = _vector(meta, "center", where, sys.bound), _vector(meta, "equilibrium", where,
-                                                                    box)
+    n = system.state_dim
+    box = system.scale + cfg.roa.eta_ub          # an equilibrium may rest just past the box
+    center = _vector(meta, "center", where, system.scale, n)
+    eq = _vector(meta, "equilibrium", where, box, n)
     radius = _number(meta, "radius", where, 0.0, cfg.roa.eta_ub)
     sublevel = _number(meta, "sublevel_radius", where, 0.0, radius)
     level = _number(meta, "level", where)
@@ -171,9 +174,9 @@ def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
                           _series(cv, "eval_timesteps", where, True),
                           _series(cv, "eval_reward", where, True), cv["stopped_early"])
     loss = _series(meta, "lyapunov_loss", where, True)
-    shift = (_vector(meta, "aim_shift", where, cfg.roa.eta_ub) if "aim_shift" in meta
-             else np.zeros(2))     # folders from before the re-aim hold none
-    actor = make_actor(cfg.ppo.pi_arch, cfg.ppo.activation)
+    shift = (_vector(meta, "aim_shift", where, cfg.roa.eta_ub, n) if "aim_shift" in meta
+             else np.zeros(n))     # folders from before the re-aim hold none
+    actor = make_actor(n, cfg.ppo.pi_arch, cfg.ppo.activation, system.control_dim)
     V = LyapunovNet(cfg.lyapunov.hidden, eq)
     for net, name in ((actor, "actor.pt"), (V, "lyapunov.pt")):
         try:
@@ -182,21 +185,21 @@ def load_node(folder: Path, sys: SystemParams, cfg: NodeParams) -> Node:
             raise StoreError(f"{folder / name}: does not fit the params' network "
                              f"({str(err).splitlines()[0][:100]})") from None
     return Node(center, eq, radius, level, sublevel, bool(meta["accepted"]), seed, speed, curve,
-                loss, seconds, PolicyController(actor.eval(), sys), V.eval(), int(fits), shift)
+                loss, seconds, PolicyController(actor.eval(), system), V.eval(), int(fits), shift)
 
 
 Files = dict[str, bytes]
 """a node folder's files by name"""
 
 
-def _pack_job(centers: list[tuple[float, float]], sys: SystemParams, cfg: NodeParams,
+def _pack_job(centers: list[tuple[float, float]], system: System, cfg: NodeParams,
               seeds: list[int]) -> list[Files]:
     """Synthesize a pack of nodes (runs in a worker) -> each node folder's files."""
     import tempfile
     torch.set_num_threads(cfg.ppo.torch_threads)
     out = []
     with tempfile.TemporaryDirectory(prefix="lyapgraph-pack-") as tmp:
-        for k, (node, model) in enumerate(synthesize_nodes(centers, sys, cfg, seeds)):
+        for k, (node, model) in enumerate(synthesize_nodes(centers, system, cfg, seeds)):
             folder = Path(tmp) / str(k)
             save_node(node, model, folder)
             out.append({f.name: f.read_bytes() for f in sorted(folder.iterdir())
@@ -225,10 +228,10 @@ def packs(todo: Sequence, workers: int, stack: int) -> list[list]:
 class Synthesizer:
     """Callable: centers -> Nodes, using the cache in ``cache_dir`` and the chosen executor."""
 
-    def __init__(self, sys: SystemParams, cfg: NodeParams, base_seed: int, cache_dir: Path,
+    def __init__(self, system: System, cfg: NodeParams, base_seed: int, cache_dir: Path,
                  executor: ExecutorParams,
                  on_done: Callable[[Node], None] | None = None) -> None:
-        self.sys, self.cfg, self.base_seed = sys, cfg, base_seed
+        self.system, self.cfg, self.base_seed = system, cfg, base_seed
         self.cache_dir = Path(cache_dir)
         self.executor = executor
         self.on_done = on_done
@@ -240,7 +243,7 @@ class Synthesizer:
             write_marker(self.cache_dir, "node cache")   # travels with the cache (dvc pull)
 
     def key(self, center: Sequence[float]) -> str:
-        return node_key(center, self.sys, self.cfg, node_seed(center, self.base_seed))
+        return node_key(center, self.system, self.cfg, node_seed(center, self.base_seed))
 
     def folder(self, center: Sequence[float]) -> Path:
         return self.cache_dir / self.key(center)
@@ -251,7 +254,7 @@ class Synthesizer:
         if todo:
             self._run(todo)
             self.computed += len(todo)
-        nodes = [load_node(self.folder(c), self.sys, self.cfg) for c in centers]
+        nodes = [load_node(self.folder(c), self.system, self.cfg) for c in centers]
         if self.on_done:
             for n in nodes:
                 self.on_done(n)
@@ -260,7 +263,7 @@ class Synthesizer:
     def _run(self, todo: list[tuple[float, float]]) -> None:
         kind, workers = self.executor.kind, self.executor.workers
         stack = self.cfg.ppo.stack if self.cfg.ppo.update == "batched" else 1
-        jobs = [(p, self.sys, self.cfg, [node_seed(c, self.base_seed) for c in p])
+        jobs = [(p, self.system, self.cfg, [node_seed(c, self.base_seed) for c in p])
                 for p in packs(todo, 1 if kind == "serial" else workers, stack)]
 
         def store(pack: list, results: list[Files]) -> None:
@@ -330,11 +333,11 @@ def ray_session(executor: ExecutorParams):
     return ray
 
 
-def synthesize_many(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+def synthesize_many(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                     base_seed: int, cache_dir: Path, executor: ExecutorParams) -> list[Node]:
     """One-shot helper: synthesize (or load) every center."""
-    s = Synthesizer(sys, cfg, base_seed, cache_dir, executor)
+    s = Synthesizer(system, cfg, base_seed, cache_dir, executor)
     try:
-        return s(np.asarray(centers, dtype=np.float64).reshape(-1, 2).tolist())
+        return s(np.asarray(centers, dtype=np.float64).reshape(-1, system.state_dim).tolist())
     finally:
         s.close()

@@ -13,7 +13,7 @@ above float64's accumulated error for nets of these sizes.
   pre-activation interval holds 0 contributes every slope in [0, 1], which covers every
   one-sided and generalized gradient at the kinks;
 - :func:`closed_loop_bounds`: the velocity F = f(x) + u_max clip(mu(x / bound)) of the closed
-  loop, policy rounding, drift (:func:`lyapgraph.system.drift_bounds`) and a disturbance
+  loop, policy rounding, drift (:func:`lyapgraph.systems.drift_bounds`) and a disturbance
   ``delta`` included;
 - :func:`decrease_bounds`: an upper bound of grad z . F over a box, and of the same over the
   box swept by one Euler step (the mean-value form of V(x + dt F(x)) - V(x)).
@@ -33,10 +33,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import system
-from .params import SystemParams, show
-from .pool import run_ordered
-from .store import ProofWarning, StoreError, read_json, write_json
+from ..systems import System
+from ..core.params import show
+from ..core.pool import run_ordered
+from ..core.store import ProofWarning, StoreError, read_json, write_json
 
 PAD = 1e-9          # relative and absolute widening of every computed bound (float64 rounding)
 EPS32 = 2.0 ** -24  # float32's unit roundoff
@@ -258,7 +258,7 @@ class Funnel:
     z: list[Layer]           # V = GELU(z(x - eq))
     policy: list[Layer]      # action mean mu(x / bound); u = u_max clip(mu, -1, 1)
     eq: np.ndarray
-    sys: SystemParams
+    system: System
     delta: float = 0.0       # additive disturbance bound |w_i| <= delta on F
 
     def z_bounds(self, lo: np.ndarray, hi: np.ndarray
@@ -281,7 +281,7 @@ class Funnel:
         """(N,) bool as :meth:`decreases`, and an upper bound of z(x + dt F(x)) - z(x) over
         each box (dt times the Euler step's mean-value bound), for the step count."""
         cont, euler, bzl, szl = decrease_bounds(self, lo, hi)
-        dt = self.sys.dt
+        dt = self.system.dt
         return ((cont < 0) & (euler < 0) & (bzl > -0.75) & (szl > -0.75),
                 _up(dt * euler, dt * np.abs(euler)))
 
@@ -316,17 +316,22 @@ def policy_rounding(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray,
 
 def closed_loop_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """F = drift + u_max clip(mu(x / bound), -1, 1) (+ w, |w_i| <= delta) over the boxes."""
-    b = f.sys.bound
-    olo, ohi = lo / b, hi / b
+    """F(x, u) with u = u_max clip(mu(obs(x)), -1, 1) (+ w, |w_i| <= delta) over the boxes:
+    the policy's output bounds (and its float32 rounding) give the input's box, and the
+    system's enclosure gives F over the state box and that input box."""
+    system = f.system
+    olo, ohi = system.normalize(lo), system.normalize(hi)     # increasing in each coordinate
     al, au, pre = output_bounds(f.policy, olo, ohi)
     err = policy_rounding(f.policy, olo, ohi, pre)
-    ul = f.sys.u_max * np.clip(al - err, -1, 1)
-    uu = f.sys.u_max * np.clip(au + err, -1, 1)
-    dl, du = system.drift_bounds(lo, hi, f.sys)
+    fl, fh, mag = system.enclosure(lo, hi, system.control(al - err), system.control(au + err))
     # the Euler step's own float64 rounding, as a disturbance: |x| ulp over dt
-    w = f.delta + 4e-16 * (f.sys.bound + 1) / f.sys.dt
-    return _pad(dl + ul - w, du + uu + w, np.abs(dl) + np.abs(du) + 2 * f.sys.u_max)
+    w = f.delta + 4e-16 * (_extent(system) + 1) / system.dt
+    return _pad(fl - w, fh + w, mag)
+
+
+def _extent(system: System) -> float:
+    """The largest |x_i| in the system's box."""
+    return float(np.max(np.maximum(np.abs(system.lo), np.abs(system.hi))))
 
 
 def _dot(gl: np.ndarray, gh: np.ndarray, fl: np.ndarray, fh: np.ndarray) -> np.ndarray:
@@ -365,7 +370,7 @@ def decrease_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray, pieces: int = 8
     gradient interval is tighter. -> four (N,) arrays."""
     Fl, Fh = closed_loop_bounds(f, lo, hi)
     cont, zl, _ = flow_bound(f, lo, hi, Fl, Fh)
-    dt = f.sys.dt
+    dt = f.system.dt
 
     def swept(s0: float, s1: float, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a, b_ = Fl[idx], Fh[idx]
@@ -396,8 +401,8 @@ def decrease_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray, pieces: int = 8
 
 def closed_loop(f: Funnel, x: np.ndarray) -> np.ndarray:
     """F at points (float64 policy), for counterexamples."""
-    a = forward(f.policy, x / f.sys.bound)
-    return system.drift(x, f.sys) + f.sys.u_max * np.clip(a, -1, 1)
+    a = forward(f.policy, f.system.normalize(x))
+    return f.system.dynamics(x, f.system.control(a))
 
 
 def z_and_grad(f: Funnel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -429,8 +434,8 @@ class Quadratic:
     loop: Funnel
 
     @property
-    def sys(self) -> SystemParams:
-        return self.loop.sys
+    def system(self) -> System:
+        return self.loop.system
 
     @property
     def lam(self) -> tuple[float, float]:
@@ -467,7 +472,7 @@ class Quadratic:
                         ) -> tuple[np.ndarray, np.ndarray]:
         """Upper bounds over each box of grad W . F and of W(x + dt F) - W(x) = dt grad W . F
         + dt^2 F^T P F (exact for a quadratic: no mean-value step needed). -> (N,) twice."""
-        P, dt = self.P, self.sys.dt
+        P, dt = self.P, self.system.dt
         Fl, Fh = closed_loop_bounds(self.loop, lo, hi)
         c, r = (lo + hi) / 2 - self.eq, (hi - lo) / 2
         gc, gr = 2 * c @ P, 2 * r @ np.abs(P)
@@ -553,7 +558,7 @@ OUT, TERMINAL, DECREASE = 0, 1, 2    # leaf kinds: V >= c; V < c0; V decreases t
 
 Certificate = Any
 """A :class:`Funnel` (the neural V, valued by z) or a :class:`Quadratic` (W): ``eq``,
-``sys``, ``loop``, ``bounds(lo, hi)``, ``decreases(lo, hi)``, ``decrease_step(lo, hi)`` and
+``system``, ``loop``, ``bounds(lo, hi)``, ``decreases(lo, hi)``, ``decrease_step(lo, hi)`` and
 ``at(x)``."""
 
 SLABS = 48          # level slabs of the step count (:func:`band_steps`)
@@ -660,9 +665,8 @@ def _counterexample(x: np.ndarray, v: float, dv: float) -> dict[str, Any]:
 
 
 def _region(f: Funnel, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """D = [eq - radius, eq + radius]^2 within the box: (lo, hi), each (2,)."""
-    b = f.sys.bound
-    return np.maximum(f.eq - radius, -b), np.minimum(f.eq + radius, b)
+    """D = [eq - radius, eq + radius]^n within the box: (lo, hi), each (n,)."""
+    return np.maximum(f.eq - radius, f.system.lo), np.minimum(f.eq + radius, f.system.hi)
 
 
 def _grid(D_lo: np.ndarray, D_hi: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -1121,10 +1125,10 @@ REVISION = 4   # part of every stored proof's key: bump when a proof's arithmeti
                # row changes (CHANGELOG.md lists the revisions)
 
 
-def node_funnel(node: Any, sys: SystemParams, delta: float = 0.0) -> Funnel:
+def node_funnel(node: Any, system: System, delta: float = 0.0) -> Funnel:
     """A node's nets as a :class:`Funnel` (the Lyapunov net's own float32 equilibrium)."""
     eq = node.lyapunov.equilibrium.detach().double().numpy().copy()
-    return Funnel(layers_of(node.lyapunov.net), layers_of(node.controller.actor), eq, sys,
+    return Funnel(layers_of(node.lyapunov.net), layers_of(node.controller.actor), eq, system,
                   delta)
 
 
@@ -1181,7 +1185,7 @@ def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
                 cfg: Any, progress: Any = None, claim_r0: float | None = None
                 ) -> list[dict[str, Any]]:
     """:func:`prove_node` for every funnel (with the settings of
-    :class:`~lyapgraph.params.VerifyParams`), on ``cfg.workers`` processes; one row each, in
+    :class:`~lyapgraph.core.params.VerifyParams`), on ``cfg.workers`` processes; one row each, in
     order. ``seconds`` is each proof's own CPU time (one core)."""
     r0s = terminal_boxes(cfg)
     tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), r0s,
@@ -1194,7 +1198,7 @@ def funnel_digest(f: Funnel, radius: float, switch_at: np.ndarray) -> str:
     """A digest of everything of a node a proof reads: the bytes of both nets' weights and
     biases (float32 values, held exactly as float64), their activation slopes, V's
     equilibrium, the ball radius eta and the switching centre. A proof stored under it is
-    reused only for these very nets (:func:`lyapgraph.workflows.proof_keys`)."""
+    reused only for these very nets (:func:`lyapgraph.kit.workflows.proof_keys`)."""
     import hashlib
     h = hashlib.sha256()
     for name, layers in (("z", f.z), ("policy", f.policy)):

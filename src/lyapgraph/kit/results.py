@@ -6,7 +6,7 @@ A build folder holds ``controller.json`` beside the node cache ``nodes/<key>/``,
 region in use, every node (id, key, center, equilibrium, ball radius, sublevel radius and
 level, trusted radius, order of addition, parent for trees), the graph's edges, goals, and the
 rejected candidates. Loading it with the node
-folders gives back the same :class:`~lyapgraph.planner.ControllerGraph`.
+folders gives back the same :class:`~lyapgraph.planning.planner.ControllerGraph`.
 """
 
 from __future__ import annotations
@@ -19,15 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from .audit import AuditResult
-from .execute import Trajectory
-from .params import Obstacle, Params, ParamsError, load_params, region_of, show
-from .planner import ControllerGraph
-from .node import node_seed
-from .store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, check_plain,
+from ..checks.audit import AuditResult
+from ..planning.execute import Trajectory
+from ..core.params import Obstacle, Params, ParamsError, load_params, region_of, show
+from ..planning.planner import ControllerGraph
+from ..node.synthesis import node_seed
+from ..core.store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, check_plain,
                     folder_of_kind, is_leftover, json_of_kind, marked, read_bounded, read_json,
                     read_json_object, write_bytes, write_json, write_text)
-from .synth import load_node, node_key
+from ..node.cache import load_node, node_key
 from .workflows import SPREAD_KEYS, Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
 FORMAT = 1
@@ -91,7 +91,7 @@ def read_params(path: str | Path) -> Params:
 def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
     radii = graph.radii
     return {
-        "format": FORMAT, "kind": graph.kind, "bound": graph.bound, "region": graph.region,
+        "format": FORMAT, "kind": graph.kind, "bound": graph.system.scale, "region": graph.region,
         "handover": graph.handover,
         "obstacles": [{"center": list(o.center), "radius": o.radius, "clearance": o.clearance}
                       for o in graph.obstacles],
@@ -118,15 +118,17 @@ def _fail(path: Path, what: str) -> StoreError:
     return StoreError(f"{path}: {what}")
 
 
-def _points(path: Path, field: str, v: Any, bound: float) -> tuple[float, float]:
+def _points(path: Path, field: str, v: Any, bound: float, dim: int = 2
+            ) -> tuple[float, ...]:
+    """A point of ``dim`` coordinates, each within ``bound`` of 0 (the box's half-width)."""
     try:
         x = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError):
         x = np.zeros(0)
-    if x.shape != (2,) or not np.all(np.abs(x) <= bound):
+    if x.shape != (dim,) or not np.all(np.abs(x) <= bound):
         raise _fail(path, f"{field} must be a point within {bound:g} of the origin, got "
                           f"{show(v)}")
-    return float(x[0]), float(x[1])
+    return tuple(float(c) for c in x)
 
 
 def load_controller(folder: Path, p: Params, scenario: str | None = None) -> ControllerGraph:
@@ -160,9 +162,9 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     if d.get("handover", 0.0) != handover:
         raise _fail(path, f"handover {show(d.get('handover'))}, but the params give "
                           f"{show(handover)} (built with another execution.switch_tol?)")
-    if bound != p.system.bound:
-        raise _fail(path, f"bound {show(bound)}, but params' system.bound is "
-                          f"{show(p.system.bound)} (built with other params?)")
+    if bound != p.system.scale:
+        raise _fail(path, f"bound {show(bound)}, but the params' system box has half-width "
+                          f"{show(p.system.scale)} (built with other params?)")
     obstacles = []
     for i, o in enumerate(d.get("obstacles") if isinstance(d.get("obstacles"), list) else [0]):
         if not isinstance(o, dict) or set(o) != {"center", "radius", "clearance"}:
@@ -188,7 +190,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         if not isinstance(nd, dict) or nd.get("id") != i:
             raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
         key, center = nd.get("key"), _points(path, f"nodes[{i}].center", nd.get("center"),
-                                             p.system.bound)
+                                             p.system.scale, p.system.state_dim)
         if not isinstance(key, str) or not KEY.fullmatch(key):
             raise _fail(path, f"nodes[{i}].key must be a node cache key (16 hex digits), got "
                               f"{show(key)}")
@@ -227,7 +229,8 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
             g.get("node"), bool) and 0 <= g["node"] < len(nodes)
         if not ok:
             raise _fail(path, f"goals[{j}] must name an existing node")
-        pt = _points(path, f"goals[{j}].goal", g.get("goal"), p.system.bound)
+        pt = _points(path, f"goals[{j}].goal", g.get("goal"), p.system.scale,
+                     p.system.state_dim)
         if pt in goals:
             raise _fail(path, f"goals[{j}] repeats the goal {show(list(pt))}")
         goals[pt] = g["node"]
@@ -236,7 +239,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     rejected = d.get("rejected")
     if not isinstance(rejected, list) or not all(isinstance(r, dict) for r in rejected):
         raise _fail(path, "rejected must be a list of objects")
-    graph = ControllerGraph(kind, float(bound), tuple(obstacles), region, nodes, parents, goals,
+    graph = ControllerGraph(kind, p.system, tuple(obstacles), region, nodes, parents, goals,
                             list(rejected), keys, dict(info), proved, handover)
     if d.get("edges") != [list(e) for e in graph.edges()]:
         raise _fail(path, "edges do not match the nodes' regions")
@@ -262,8 +265,9 @@ def query_dict(r: QueryResult) -> dict[str, Any]:
 
 
 def trajectory_from_dict(d: dict[str, Any]) -> Trajectory:
-    return Trajectory(np.asarray(d["t"]), np.asarray(d["x"]).reshape(-1, 2),
-                      np.asarray(d["u"]).reshape(-1, 2), np.asarray(d["active"], dtype=int),
+    n, m = len(d["start"]), np.asarray(d["u"]).shape[-1]
+    return Trajectory(np.asarray(d["t"]), np.asarray(d["x"]).reshape(-1, n),
+                      np.asarray(d["u"]).reshape(-1, m), np.asarray(d["active"], dtype=int),
                       tuple(d["path"]), bool(d["reached"]), bool(d["collided"]),
                       float(d["goal_error"]))
 
@@ -330,7 +334,7 @@ def load_build_metrics(path: Path) -> dict[str, Any]:
 
 
 def load_build(folder: Path, p: Params) -> Build:
-    """Everything a build stage wrote, back as the :class:`~lyapgraph.workflows.Build`."""
+    """Everything a build stage wrote, back as the :class:`~lyapgraph.kit.workflows.Build`."""
     folder = Path(folder)
     graph = load_controller(folder, p)
     return Build(str(graph.info.get("scenario", folder.name)), graph, load_runs(folder),
@@ -346,7 +350,7 @@ def save_verify(result: VerifyResult, path: Path) -> None:
 
 
 def save_leaves(leaves: dict[str, np.ndarray], path: Path) -> None:
-    """One node's proof boxes (:func:`lyapgraph.workflows.proof_leaves`), atomically."""
+    """One node's proof boxes (:func:`lyapgraph.kit.workflows.proof_leaves`), atomically."""
     import io
     buf = io.BytesIO()
     np.savez_compressed(buf, lyapgraph=np.array("verify"), **leaves)

@@ -1,8 +1,8 @@
 """The kit's workflows as functions returning values: build a scenario, run a query, audit.
 
-Each takes validated :class:`~lyapgraph.params.Params` and returns a value (:class:`Build`,
-:class:`QueryResult`, :class:`~lyapgraph.audit.AuditResult`); nothing here writes a file except
-the node cache the synthesizer keeps. :mod:`lyapgraph.artifacts` writes and reads the results;
+Each takes validated :class:`~lyapgraph.core.params.Params` and returns a value (:class:`Build`,
+:class:`QueryResult`, :class:`~lyapgraph.checks.audit.AuditResult`); nothing here writes a file except
+the node cache the synthesizer keeps. :mod:`lyapgraph.kit.results` writes and reads the results;
 the CLI and the notebooks call the same functions.
 """
 
@@ -18,14 +18,13 @@ from typing import Any, Callable, Sequence
 import networkx as nx
 import numpy as np
 
-from . import system
-from .audit import AuditResult, audit
-from .execute import Trajectory, simulate
-from .node import Node, node_seed
-from .params import (ExecutionParams, NodeParams, Params, SystemParams, check_point_free,
-                     digest, region_of, show)
-from .planner import ControllerGraph, PlanError, add_goal, grow, plan
-from .synth import Synthesizer
+from ..checks.audit import AuditResult, audit
+from ..planning.execute import Trajectory, simulate
+from ..node.synthesis import Node, node_seed
+from ..systems import System, grid
+from ..core.params import (ExecutionParams, NodeParams, Params, check_point_free, digest, region_of, show)
+from ..planning.planner import ControllerGraph, PlanError, add_goal, grow, plan
+from ..node.cache import Synthesizer
 
 
 class WorkflowError(ValueError):
@@ -68,7 +67,7 @@ def _unplanned(start: Sequence[float]) -> Trajectory:
                       np.zeros((1, 2)), np.array([-1]), (), False, False, float("nan"))
 
 
-def run_queries(graph: ControllerGraph, sys: SystemParams, ex: ExecutionParams, weight: str,
+def run_queries(graph: ControllerGraph, system: System, ex: ExecutionParams, weight: str,
                 queries: Sequence[tuple[Sequence[float], Sequence[float]]]
                 ) -> list[QueryResult]:
     """Plan and simulate (start, goal) pairs on a built controller, one result per query.
@@ -87,7 +86,7 @@ def run_queries(graph: ControllerGraph, sys: SystemParams, ex: ExecutionParams, 
             continue
         t_plan = time.perf_counter() - t0
         t0 = time.perf_counter()
-        tr = simulate(path, graph.nodes, start, goal, sys, ex, graph.obstacles)
+        tr = simulate(path, graph.nodes, start, goal, system, ex, graph.obstacles)
         out.append(QueryResult(s, g, tr, t_plan, time.perf_counter() - t0))
     return out
 
@@ -206,7 +205,7 @@ def build(p: Params, scenario: str, cache_dir: Path,
     synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node)
     t0 = time.perf_counter()
     try:
-        graph = grow(sc, p.system.bound, region, p.planner, synth,
+        graph = grow(sc, p.system, region, p.planner, synth,
                      np.random.default_rng(sc.seed), synth.key, on_round, prove,
                      p.execution.switch_tol)
     finally:
@@ -223,9 +222,9 @@ def check_query(graph: ControllerGraph, p: Params, start: Sequence[float],
     """What can be checked of a query before any work: both points in the box and outside the
     obstacles; a tree asked only for its own goal; a start the graph covers, or one a new
     goal's node (radius at most eta_ub) could hold. -> whether the goal needs a new node."""
-    check_point_free(start, graph.bound, graph.obstacles, "start")
-    check_point_free(goal, graph.bound, graph.obstacles, "goal")
-    g = (float(goal[0]), float(goal[1]))
+    check_point_free(start, graph.system, graph.obstacles, "start")
+    check_point_free(goal, graph.system, graph.obstacles, "goal")
+    g = tuple(float(v) for v in goal)
     added = g not in graph.goals
     if added and graph.kind == "tree":
         raise WorkflowError(f"a tree serves only its goal {show(list(next(iter(graph.goals))))}"
@@ -289,7 +288,7 @@ class VerifyResult:
 def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_dir: Path,
                  progress: Callable[[int, int], None] | None = None,
                  reuse: Sequence[Path] = ()) -> VerifyResult:
-    """Prove every node's funnel (:func:`lyapgraph.verify.prove_node`) for the paper's
+    """Prove every node's funnel (:func:`lyapgraph.checks.verify.prove_node`) for the paper's
     switching rule, then the edges and the scenario's queries. A node counts as proved for
     the run when its certificate is proved and its proved step bound (from anywhere in its
     proved set into its switching ball) is below ``execution.max_steps_per_node``, the
@@ -297,11 +296,11 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     switching ball lies in a ball inside node i's proved set (|x_j - x_i| + switch_tol <
     r_in_i); a query when its start lies in the first node's inscribed ball, every hop is a
     proved edge, and its last hop is proved into the ball the executor ends in (the goal's
-    own, :func:`lyapgraph.verify.prove_goal_hop`, when the goal node rests within switch_tol
+    own, :func:`lyapgraph.checks.verify.prove_goal_hop`, when the goal node rests within switch_tol
     of the goal). Each node's proof is kept in ``proof_dir`` under a key of everything it
     depends on (:func:`proof_keys`), so a rerun proves only what changed; ``reuse``: further
     folders of such proofs, read only."""
-    from . import verify
+    from ..checks import verify
     sc = scenario_of(p, scenario or graph.info.get("scenario"))
     budget, tol = p.execution.max_steps_per_node, p.execution.switch_tol
     rows, fresh = prove_rows(graph.nodes, graph.keys, graph.obstacles, p, Path(proof_dir),
@@ -367,11 +366,11 @@ BUILD_PROOFS = "build_proofs"   # where a verified build keeps its proofs, besid
 def proof_keys(node_keys: Sequence[str], funnels: Sequence[Any], nodes: Sequence[Node],
                obstacles: Sequence, p: Params) -> list[str]:
     """Each node's proof key: its node key, a digest of the nets and node fields the proof
-    reads (:func:`lyapgraph.verify.funnel_digest`: both nets' weights, V's equilibrium, the
+    reads (:func:`lyapgraph.checks.verify.funnel_digest`: both nets' weights, V's equilibrium, the
     radius and the switching centre), the system, the obstacles, the switching tolerance,
     the claim's inner radius, the verifier's settings and revision. A node folder whose
     files change gets a new key, so its stored proof is never reused."""
-    from . import verify
+    from ..checks import verify
     return [digest(k, verify.funnel_digest(f, n.radius, n.equilibrium), p.system,
                    tuple(obstacles), p.execution.switch_tol, p.node.lyapunov.exclude_radius,
                    p.verify, verify.REVISION)
@@ -393,13 +392,13 @@ def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[...
 def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Sequence,
                p: Params, proof_dir: Path, progress: Callable[[int, int], None] | None = None,
                reuse: Sequence[Path] = ()) -> tuple[list[dict[str, Any]], int]:
-    """Every node's proof row (:func:`lyapgraph.verify.proof_row`, with its key): read from
+    """Every node's proof row (:func:`lyapgraph.checks.verify.proof_row`, with its key): read from
     ``proof_dir`` or ``reuse`` where stored under the node's key and valid
-    (:func:`lyapgraph.verify.read_proof`), proved (and stored in ``proof_dir``) where not.
+    (:func:`lyapgraph.checks.verify.read_proof`), proved (and stored in ``proof_dir``) where not.
     -> the rows and how many were proved now."""
-    from . import verify
-    from .store import marker_kind, write_marker
-    from .verify import read_proof, save_proof
+    from ..checks import verify
+    from ..core.store import marker_kind, write_marker
+    from ..checks.verify import read_proof, save_proof
     funnels = [verify.node_funnel(n, p.system, p.verify.delta) for n in nodes]
     keys = proof_keys(node_keys, funnels, nodes, obstacles, p)
     rows: list[dict[str, Any] | None] = [None] * len(nodes)
@@ -426,10 +425,10 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
 
 def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndarray]:
     """The boxes of node i's two proofs (the neural band's and the quadratic's), for a
-    figure: lo, hi (N, 2) and the leaf kind (:data:`lyapgraph.verify.OUT`, TERMINAL,
+    figure: lo, hi (N, 2) and the leaf kind (:data:`lyapgraph.checks.verify.OUT`, TERMINAL,
     DECREASE), keyed ``neural_*`` and ``quadratic_*`` (quadratic ones absent when it has
     no proof). One node's proofs take a second or two."""
-    from . import verify
+    from ..checks import verify
     cfg, node = p.verify, graph.nodes[i]
     f = verify.node_funnel(node, p.system, cfg.delta)
     out: dict[str, np.ndarray] = {"node": np.array(i)}
@@ -539,18 +538,16 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
     finally:
         synth.close()
     ex = dataclasses.replace(p.execution, max_steps_per_node=b.max_steps)
-    bound = p.system.bound
-    g = np.linspace(-bound, bound, p.planner.coverage_grid)
-    grid = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    box = grid(p.system.lo, p.system.hi, p.planner.coverage_grid)
 
     def share(r: float) -> float:
-        return float(np.mean(np.linalg.norm(grid - node.equilibrium, axis=1) < r))
+        return float(np.mean(np.linalg.norm(box - node.equilibrium, axis=1) < r))
 
     rng = np.random.default_rng([p.audit.seed, 3])
-    x = rng.uniform(-bound, bound, (box_starts, 2))
+    x = p.system.sample_state(rng, box_starts)
     goal = np.asarray(b.goal, dtype=np.float64)
     for _ in range(b.max_steps):
-        x = system.step(x, node.controller(x), p.system)
+        x = p.system.step(x, node.controller(x))
     converged = np.linalg.norm(x - goal, axis=1) < p.execution.switch_tol
     runs = []
     for s in starts:
@@ -570,7 +567,7 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
         "synthesis_seconds": node.synthesis_seconds, "queries": runs,
         "reward_start": _curve_end([node], 0), "reward_end": _curve_end([node], -1)}
     if prove and node.radius > 0:
-        from . import verify
+        from ..checks import verify
         t0 = time.process_time()
         pr = verify.prove_node(verify.node_funnel(node, p.system, p.verify.delta), node.radius,
                                node.equilibrium, p.execution.switch_tol, (),

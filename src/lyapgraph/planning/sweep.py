@@ -6,7 +6,7 @@ release), every node certifies the cap: eta = eta_ub; and a re-aimed node rests 
 ``aim_tol`` of its center. So a build's node count, path length and coverage are a function of
 (rho, eta_ub, the stopping rule, the scenario and its draw seed) that the planner computes in
 milliseconds with a stand-in synthesizer: every candidate becomes a node resting at its center
-with radius eta_ub. :func:`sweep` runs the real planner (:func:`lyapgraph.planner.grow`) this
+with radius eta_ub. :func:`sweep` runs the real planner (:func:`lyapgraph.planning.planner.grow`) this
 way over a grid of choices and seeds; the pipeline's real builds check it at the defaults.
 """
 
@@ -19,11 +19,12 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from .node import Node
-from .params import PlannerParams, Scenario, SweepParams
+from ..node.synthesis import Node
+from ..core.params import PlannerParams, Scenario, SweepParams
+from ..systems import System
 from .planner import PlanError, grow, plan
-from .pool import run_ordered
-from .ppo import TrainingCurve
+from ..core.pool import run_ordered
+from ..node.ppo import TrainingCurve
 
 _CURVE = TrainingCurve(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), False)
 
@@ -35,14 +36,14 @@ def capped_node(center: Sequence[float], eta: float) -> Node:
                 np.zeros(1), {}, None, None)  # type: ignore[arg-type]
 
 
-def capped_build(scenario: Scenario, bound: float, planner: PlannerParams, eta: float,
+def capped_build(scenario: Scenario, system: System, planner: PlannerParams, eta: float,
                  seed: int) -> dict[str, Any]:
     """One build with every node at the cap: its counts (nodes, mean path nodes over the
     queries that plan, edges, coverage, draws, what stopped it); ``failed`` (and None
     counts) when the tree did not reach its start."""
     synth = lambda cs: [capped_node(c, eta) for c in cs]   # noqa: E731
     try:
-        g = grow(scenario, bound, "ball", planner, synth, np.random.default_rng(seed))
+        g = grow(scenario, system, "ball", planner, synth, np.random.default_rng(seed))
     except PlanError:
         return {"nodes": None, "path_nodes": None, "edges": None, "coverage": None,
                 "draws": None, "queries_planned": 0.0, "bridge_syntheses": 0, "failed": True}
@@ -76,13 +77,13 @@ def settings(cfg: SweepParams) -> list[tuple[float, float]]:
 
 
 def _task(args: tuple) -> dict[str, Any]:
-    sc, bound, planner, eta, rho, rim, seed = args
+    sc, system, planner, eta, rho, rim, seed = args
     pl = dataclasses.replace(planner, rho=rho, coverage_rim=rim)
     return {"scenario": sc.name, "eta_ub": eta, "rho": rho, "rim": rim, "seed": seed,
-            **capped_build(sc, bound, pl, eta, seed)}
+            **capped_build(sc, system, pl, eta, seed)}
 
 
-def sweep(scenarios: Iterable[Scenario], bound: float, planner: PlannerParams,
+def sweep(scenarios: Iterable[Scenario], system: System, planner: PlannerParams,
           cfg: SweepParams, progress: Callable[[int, int], None] | None = None
           ) -> list[dict[str, Any]]:
     """Every (eta_ub, rho) of :func:`settings` x coverage rim (graphs with obstacles; 0 for
@@ -93,7 +94,7 @@ def sweep(scenarios: Iterable[Scenario], bound: float, planner: PlannerParams,
         rims = cfg.rim if (sc.kind == "graph" and sc.obstacles) else (0.0,)
         for (eta, rho), rim, seed in itertools.product(settings(cfg), rims,
                                                       range(1, cfg.seeds + 1)):
-            tasks.append((sc, bound, planner, eta, rho, float(rim), seed))
+            tasks.append((sc, system, planner, eta, rho, float(rim), seed))
     return run_ordered(_task, tasks, cfg.workers, progress)
 
 

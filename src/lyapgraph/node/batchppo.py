@@ -9,7 +9,7 @@ over all members:
 - weights, gradients and Adam's moments are tensors with a leading member axis (member k's
   policy and value nets are rows 2k and 2k + 1), stepped by PyTorch's fused Adam kernel;
 - the rollout steps all members' environments (K x n_envs plants) in one call of
-  :func:`lyapgraph.system.step`;
+  :func:`lyapgraph.systems.step`;
 - the deterministic score of the saturation stop is one batched rollout of all members.
 
 Each member is PPO as ``fused`` computes it (SB3's data, minibatches, clipped surrogate, value
@@ -36,9 +36,9 @@ import torch
 from gymnasium.utils import seeding
 from threadpoolctl import threadpool_limits
 
-from . import system
-from .envs import NodeVecEnv, control_from_action, reward
-from .params import EnvParams, PPOParams, SystemParams
+from .envs import NodeVecEnv, reset_state, reward
+from ..systems import System
+from ..core.params import EnvParams, PPOParams
 from .ppo import TrainingCurve, eval_starts, ppo_kwargs
 
 BATCHED_REVISION = 1   # part of a batched node's cache key: bump when this module's arithmetic
@@ -59,12 +59,12 @@ _FORWARD_ = {   # in place
     "relu": torch.relu_, "tanh": torch.tanh_}
 
 
-def member_model(target: Sequence[float], sys: SystemParams, env: EnvParams, cfg: PPOParams,
+def member_model(target: Sequence[float], system: System, env: EnvParams, cfg: PPOParams,
                  seed: int):
     """The SB3 PPO model a member starts from (SB3's initial weights for ``seed``) and whose
     policy receives the trained weights (so ``policy.zip`` is plain SB3)."""
     from stable_baselines3 import PPO
-    venv = NodeVecEnv(np.asarray(target, dtype=np.float64), sys, env, cfg.n_envs)
+    venv = NodeVecEnv(np.asarray(target, dtype=np.float64), system, env, cfg.n_envs)
     return PPO("MlpPolicy", venv, **ppo_kwargs(cfg, seed))
 
 
@@ -260,29 +260,29 @@ def clip_and_step(stack: Stack, max_grad_norm: float, lr: float, betas: tuple[fl
                        amsgrad=False, maximize=False)
 
 
-def score(stack: Stack, members: Sequence[Member], sys: SystemParams, env: EnvParams
+def score(stack: Stack, members: Sequence[Member], system: System, env: EnvParams
           ) -> np.ndarray:
     """Every member's deterministic return from its fixed starts (as
-    :func:`lyapgraph.ppo.rollout_return` scores it), averaged -> (K,)."""
+    :func:`lyapgraph.node.ppo.rollout_return` scores it), averaged -> (K,)."""
     x = np.stack([m.starts for m in members])                       # (K, n, 2)
     targets = np.stack([m.target for m in members])[:, None]
     K, n = x.shape[:2]
     total = np.zeros((K, n))
     for _ in range(env.episode_steps):
-        a = stack.means(system.normalize(x, sys).astype(np.float32))
-        u = control_from_action(a.reshape(-1, 2), sys)
+        a = stack.means(system.normalize(x).astype(np.float32))
+        u = system.control(a.reshape(-1, 2))
         total += reward(x.reshape(-1, 2), u, np.repeat(targets, n, 1).reshape(-1, 2),
                         env).reshape(K, n)
-        x = system.step(x.reshape(-1, 2), u, sys).reshape(K, n, 2)
+        x = system.step(x.reshape(-1, 2), u).reshape(K, n, 2)
     return total.mean(1)
 
 
 def _reset(member: Member, i: int, env: EnvParams) -> np.ndarray:
-    return system.sample_disc(member.env_rngs[i], member.target, 0.0, env.init_radius, 1)[0]
+    return reset_state(member.env_rngs[i], member.target, env)
 
 
 def train_policies(targets: Sequence[Sequence[float]], seeds: Sequence[int],
-                   sys: SystemParams, env: EnvParams, cfg: PPOParams,
+                   system: System, env: EnvParams, cfg: PPOParams,
                    progress: Callable[[int, int], None] | None = None,
                    on_rollout: Callable[[int, list[float]], None] | None = None
                    ) -> tuple[list, list[TrainingCurve], list[int]]:
@@ -295,15 +295,15 @@ def train_policies(targets: Sequence[Sequence[float]], seeds: Sequence[int],
         return [], [], []
     torch.set_num_threads(cfg.torch_threads)
     with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
-        return _train(targets, seeds, sys, env, cfg, progress, on_rollout)
+        return _train(targets, seeds, system, env, cfg, progress, on_rollout)
 
 
-def _train(targets, seeds, sys, env, cfg, progress, on_rollout):
+def _train(targets, seeds, system, env, cfg, progress, on_rollout):
     n, T = cfg.n_envs, cfg.n_steps
     members = []
     for tgt, seed in zip(targets, seeds):
         tgt = np.asarray(tgt, dtype=np.float64)
-        model = member_model(tgt, sys, env, cfg, seed)
+        model = member_model(tgt, system, env, cfg, seed)
         ss = np.random.SeedSequence(seed, spawn_key=(NOISE_STREAM,))
         seed = int(seed)
         members.append(Member(tgt, seed, model,
@@ -334,7 +334,7 @@ def _train(targets, seeds, sys, env, cfg, progress, on_rollout):
 
     while timesteps < cfg.total_timesteps and active:
         if updates % cfg.eval_every == 0:       # the saturation stop, at each rollout's start
-            scores = score(stack, active, sys, env)
+            scores = score(stack, active, system, env)
             for m, s in zip(active, scores.tolist()):
                 m.et.append(timesteps)
                 m.er.append(s)
@@ -360,17 +360,17 @@ def _train(targets, seeds, sys, env, cfg, progress, on_rollout):
         val_b = np.empty((T, K, n), np.float32)
         episodes: list[list[float]] = [[] for _ in range(K)]
         for step in range(T):
-            obs = system.normalize(x, sys).astype(np.float32)
+            obs = system.normalize(x).astype(np.float32)
             mean, values = stack.mean_value(obs)
             actions = mean + noise[step] * std
-            u = control_from_action(actions.reshape(-1, 2), sys)
+            u = system.control(actions.reshape(-1, 2))
             r = reward(x.reshape(-1, 2), u, targets_k, env).astype(np.float32).reshape(K, n)
-            x = system.step(x.reshape(-1, 2), u, sys).reshape(K, n, 2)
+            x = system.step(x.reshape(-1, 2), u).reshape(K, n, 2)
             ep_ret += r
             t_env += 1
             done = t_env >= env.episode_steps
             if done:     # every env's episode ends here: bootstrap the timeout, then reset
-                term = system.normalize(x, sys).astype(np.float32)
+                term = system.normalize(x).astype(np.float32)
                 r = r + cfg.gamma * stack.mean_value(term)[1]
                 for k, m in enumerate(active):
                     episodes[k].append(float(ep_ret[k].mean()))
@@ -381,7 +381,7 @@ def _train(targets, seeds, sys, env, cfg, progress, on_rollout):
             start_b[step], val_b[step] = starts, values
             starts = np.full((K, n), float(done), np.float32)
         timesteps += T * n
-        last_values = stack.mean_value(system.normalize(x, sys).astype(np.float32))[1]
+        last_values = stack.mean_value(system.normalize(x).astype(np.float32))[1]
         adv = np.empty((T, K, n), np.float32)
         gae = np.zeros((K, n), np.float32)
         for step in range(T - 1, -1, -1):       # SB3's compute_returns_and_advantage

@@ -24,11 +24,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .artifacts import read_params
-from .params import MAX_SEED, ParamsError, check_point_free, show
-from .planner import PlanError
+from .results import read_params
+from ..core.params import MAX_SEED, ParamsError, check_point_free, show
+from ..planning.planner import PlanError
 from .render import RenderError
-from .store import StoreError
+from ..core.store import StoreError
 from .workflows import WorkflowError
 
 
@@ -42,13 +42,13 @@ def _progress_bar(total: int | None, desc: str, unit: str, **kw: Any) -> Any:
 
 
 def cmd_node(a: argparse.Namespace) -> int:
-    from .audit import audit_node
-    from .node import node_seed, synthesize_node
-    from .store import check_output
-    from .synth import is_node_folder, save_node
+    from ..checks.audit import audit_node
+    from ..node.synthesis import node_seed, synthesize_node
+    from ..core.store import check_output
+    from ..node.cache import is_node_folder, save_node
     p = read_params(a.params)
-    center = (a.center[0], a.center[1])
-    check_point_free(center, p.system.bound, (), "--center")
+    center = tuple(a.center)
+    check_point_free(center, p.system, (), "--center")
     check_output(Path(a.out), "node folder", True, is_node_folder)
     bar = _progress_bar(p.node.ppo.total_timesteps, "ppo", "step", unit_scale=True,
                         mininterval=2.0)
@@ -75,8 +75,8 @@ def cmd_node(a: argparse.Namespace) -> int:
 
 
 def cmd_build(a: argparse.Namespace) -> int:
-    from .artifacts import check_build_folder, save_build
-    from .store import clean_stale, locked, write_marker
+    from .results import check_build_folder, save_build
+    from ..core.store import clean_stale, locked, write_marker
     from .workflows import BUILD_PROOFS, build, replicate, scenario_of
     p = read_params(a.params)
     scenario_of(p, a.scenario)
@@ -107,9 +107,9 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 
 def cmd_query(a: argparse.Namespace) -> int:
-    from .artifacts import (check_query_file, load_controller, load_runs, query_dict,
+    from .results import (check_query_file, load_controller, load_runs, query_dict,
                             save_query_metrics)
-    from .store import locked, marked, write_json
+    from ..core.store import locked, marked, write_json
     from .workflows import BUILD_PROOFS, check_query, query
     p = read_params(a.params)
     folder = Path(a.dir)
@@ -161,7 +161,7 @@ def _checked_controller(a: argparse.Namespace, default_out: str, check_out: Any
     """What audit and verify start with, all before any work: params, the output path
     (checked), the controller (checked against the params and ``--scenario``) and the
     scenario's name."""
-    from .artifacts import load_controller
+    from .results import load_controller
     from .workflows import scenario_of
     p = read_params(a.params)
     folder = Path(a.dir)
@@ -189,9 +189,9 @@ def _task_bar(desc: str, unit: str) -> Any:
 
 
 def cmd_audit(a: argparse.Namespace) -> int:
-    from .artifacts import check_audit_file, save_audit
+    from .results import check_audit_file, save_audit
     from .workflows import audit_build
-    from .store import recover
+    from ..core.store import recover
     p, out, graph, name = _checked_controller(a, "audit.json", check_audit_file)
     recover(out)                             # a killed run's temporaries of the file
     with _task_bar(f"audit {name}", "task") as progress:
@@ -209,9 +209,9 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
-    from .density import paper_fit, summarize, sweep
-    from .store import check_output, json_of_kind, marked, write_json
-    from .tables import PAPER
+    from ..planning.sweep import paper_fit, summarize, sweep
+    from ..core.store import check_output, json_of_kind, marked, write_json
+    from ..report.tables import PAPER
     p = read_params(a.params)
     names = a.scenarios or [s for s in p.scenarios if s in PAPER]
     scenarios = [p.scenarios[s] for s in names if s in p.scenarios]
@@ -220,7 +220,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
     out = Path(a.out)
     check_output(out, "sweep result", False, json_of_kind("sweep"))
     with _task_bar("density sweep", "build") as progress:
-        rows = sweep(scenarios, p.system.bound, p.planner, p.sweep, progress)
+        rows = sweep(scenarios, p.system, p.planner, p.sweep, progress)
     summary = summarize(rows)
     fit = paper_fit(summary, {s: PAPER[s]["nodes"] for s in names if s in PAPER})
     write_json(out, marked({"settings": {"eta_ub": list(p.sweep.eta_ub),
@@ -236,7 +236,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_baseline(a: argparse.Namespace) -> int:
-    from .store import (check_output, folder_of_kind, locked, read_json_object, write_json,
+    from ..core.store import (check_output, folder_of_kind, locked, read_json_object, write_json,
                         write_marker)
     from .workflows import baseline
     p = read_params(a.params)
@@ -269,8 +269,8 @@ def cmd_baseline(a: argparse.Namespace) -> int:
 
 
 def cmd_spread(a: argparse.Namespace) -> int:
-    from .artifacts import load_build_metrics
-    from .store import check_output, json_of_kind, marked, write_json
+    from .results import load_build_metrics
+    from ..core.store import check_output, json_of_kind, marked, write_json
     from .workflows import spread
     p = read_params(a.params)
     check_output(Path(a.out), "spread result", False, json_of_kind("spread"))
@@ -290,8 +290,8 @@ def cmd_spread(a: argparse.Namespace) -> int:
 
 
 def cmd_verify(a: argparse.Namespace) -> int:
-    from .artifacts import check_leaves_file, check_verify_file, save_leaves, save_verify
-    from .store import clean_stale, locked, recover
+    from .results import check_leaves_file, check_verify_file, save_leaves, save_verify
+    from ..core.store import clean_stale, locked, recover
     from .workflows import BUILD_PROOFS, proof_leaves, verify_build
     leaves = (Path(a.out).parent if a.out else Path(a.dir)) / "verify_leaves.npz"
     p, out, graph, name = _checked_controller(
@@ -317,14 +317,15 @@ def cmd_verify(a: argparse.Namespace) -> int:
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
-    from . import bench
-    from .store import marked, write_json, write_text
+    from ..kit import bench
+    from ..core.store import marked, write_json, write_text
     p = read_params(a.params)
-    if len(a.center) % 2:
-        raise UsageError("--center takes pairs X1 X2 [X1 X2 ...]")
-    centers = [tuple(a.center[i:i + 2]) for i in range(0, len(a.center), 2)]
+    n = p.system.state_dim
+    if len(a.center) % n:
+        raise UsageError(f"--center takes states of {n} coordinates each, one after another")
+    centers = [tuple(a.center[i:i + n]) for i in range(0, len(a.center), n)]
     for i, c in enumerate(centers):
-        check_point_free(c, p.system.bound, (), f"--center[{i}]")
+        check_point_free(c, p.system, (), f"--center[{i}]")
     bench.check_outputs(Path(a.out))
     result, text = bench.run(p, centers, a.ablation_steps, a.compare, a.workers_nodes,
                              echo=lambda t: print(t, flush=True), stack_nodes=a.stack_nodes)
@@ -339,7 +340,7 @@ def cmd_notebook(a: argparse.Namespace) -> int:
     """Execute a jupytext notebook with papermill (a DVC stage entry point)."""
     import yaml
 
-    from . import paths
+    from ..kit import paths
     from .render import check_notebook_output, execute_notebook
     params: dict[str, Any] = {}
     for kv in a.param or []:
@@ -408,7 +409,8 @@ def parser() -> argparse.ArgumentParser:
     common.add_argument("--params", default="params.yaml", help="params file (params.yaml)")
 
     n = sub.add_parser("node", parents=[common], help="synthesize one certified node")
-    n.add_argument("--center", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
+    n.add_argument("--center", nargs="+", type=_point, required=True, metavar="X",
+                   help="the node's centre, one number per state coordinate")
     n.add_argument("--out", required=True, help="node folder to write")
     n.add_argument("--seed", type=_count(MAX_SEED), default=None,
                    help="override the node seed (0 to 2^32 - 1)")
@@ -530,7 +532,7 @@ INTERRUPTED = {
 def main(argv: Sequence[str] | None = None) -> int:
     import warnings
 
-    from .store import ProofWarning
+    from ..core.store import ProofWarning
     args = parser().parse_args(argv)
     warnings.formatwarning = _warning_line
     warnings.simplefilter("always", ProofWarning)

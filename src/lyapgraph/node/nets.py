@@ -16,8 +16,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .system import STATE_DIM
-
 ACTIVATIONS: dict[str, type[nn.Module]] = {"leaky_relu": nn.LeakyReLU, "relu": nn.ReLU,
                                            "tanh": nn.Tanh}
 
@@ -41,9 +39,10 @@ def make_mlp(n_in: int, hidden: Sequence[int], n_out: int, activation: type[nn.M
     return nn.Sequential(*layers)
 
 
-def make_actor(arch: Sequence[int], activation: str) -> nn.Sequential:
-    """The policy mean network n-arch-m, laid out as SB3's MlpExtractor + action_net."""
-    return make_mlp(STATE_DIM, arch, STATE_DIM, ACTIVATIONS[activation])
+def make_actor(n_in: int, arch: Sequence[int], activation: str, n_out: int) -> nn.Sequential:
+    """The policy mean network n-arch-m (state in, action out), laid out as SB3's
+    MlpExtractor + action_net."""
+    return make_mlp(n_in, arch, n_out, ACTIVATIONS[activation])
 
 
 def activation_fn(module: nn.Module) -> Callable[[torch.Tensor], torch.Tensor]:

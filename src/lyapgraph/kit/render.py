@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from .store import (atomic_dir, check_output, marker_kind, peek_json, recover, write_marker,
+from ..core.store import (atomic_dir, check_output, marker_kind, peek_json, recover, write_marker,
                     write_text)
 
 NO_LATEXMK = ("latexmk not found: the PDF was not built. Every figure and table is in "

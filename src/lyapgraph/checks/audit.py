@@ -21,12 +21,12 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from . import system
-from .execute import simulate
-from .node import Node
-from .params import AuditParams, ExecutionParams, Scenario, SystemParams
-from .planner import ControllerGraph, PlanError, plan
-from .pool import run_ordered
+from ..planning.execute import simulate
+from ..node.synthesis import Node
+from ..systems import System, obstacle_distance
+from ..core.params import AuditParams, ExecutionParams, Scenario
+from ..planning.planner import ControllerGraph, PlanError, plan
+from ..core.pool import run_ordered
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ def _V(node: Node, x: np.ndarray) -> np.ndarray:
         return node.lyapunov(torch.as_tensor(x, dtype=torch.float32)).numpy()
 
 
-def rollout_region(node: Node, starts: np.ndarray, sys: SystemParams, steps: int, tol: float,
+def rollout_region(node: Node, starts: np.ndarray, system: System, steps: int, tol: float,
                    inside: Any) -> tuple[np.ndarray, np.ndarray]:
     """From each start, the node's closed loop: bool (batch,) whether it stays ``inside`` and
     converges, and (batch,) the step it first came within ``tol`` of the equilibrium (-1:
@@ -54,7 +54,7 @@ def rollout_region(node: Node, starts: np.ndarray, sys: SystemParams, steps: int
     stayed = np.ones(len(x), dtype=bool)
     entered = np.where(np.linalg.norm(x - node.equilibrium, axis=1) < tol, 0, -1)
     for k in range(steps):
-        x = system.step(x, node.controller(x), sys)
+        x = system.step(x, node.controller(x))
         stayed &= inside(x)
         entered[(entered < 0) & (np.linalg.norm(x - node.equilibrium, axis=1) < tol)] = k + 1
     return stayed & (np.linalg.norm(x - node.equilibrium, axis=1) < tol), entered
@@ -79,7 +79,7 @@ def lower_bound(passed: int, n: int, confidence: float = 0.95) -> float:
     return hi
 
 
-def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
+def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
                rng: np.random.Generator) -> dict[str, Any]:
     """Pass shares for the trusted ball of ``radius`` and for the sublevel set.
 
@@ -87,12 +87,12 @@ def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
     batch, each checked against its own region."""
     eq = node.equilibrium
     out: dict[str, Any] = {"radius": radius, "sublevel_radius": node.sublevel_radius}
-    ball = system.sample_disc(rng, eq, 0.0, radius, cfg.rollouts) if radius > 0 \
-        else np.zeros((0, 2))
-    sub = np.zeros((0, 2))
+    ball = system.sample_ball(rng, eq, 0.0, radius, cfg.rollouts) if radius > 0 \
+        else np.zeros((0, system.state_dim))
+    sub = np.zeros((0, system.state_dim))
     # The sublevel set {V < c} within the certified ball, sampled by rejection from the ball.
     if node.radius > 0 and np.isfinite(node.level):
-        cand = system.sample_disc(rng, eq, 0.0, node.radius, 8 * cfg.rollouts)
+        cand = system.sample_ball(rng, eq, 0.0, node.radius, 8 * cfg.rollouts)
         sub = cand[_V(node, cand) < node.level][:cfg.rollouts]
     nb = len(ball)
 
@@ -103,13 +103,13 @@ def audit_node(node: Node, radius: float, sys: SystemParams, cfg: AuditParams,
         return np.concatenate([in_ball, in_sub])
 
     if nb + len(sub):
-        ok, entered = rollout_region(node, np.vstack([ball, sub]), sys, cfg.steps, cfg.tol,
+        ok, entered = rollout_region(node, np.vstack([ball, sub]), system, cfg.steps, cfg.tol,
                                      inside)
         if nb:
             out["ball_pass"] = float(ok[:nb].mean())
             out["ball_passed"], out["ball_samples"] = int(ok[:nb].sum()), int(nb)
             # seconds to come within tol of the equilibrium, for the audit figure (-1: never)
-            out["ball_seconds"] = [round(float(k) * sys.dt, 4) if k >= 0 else -1.0
+            out["ball_seconds"] = [round(float(k) * system.dt, 4) if k >= 0 else -1.0
                                    for k in entered[:nb]]
         if len(sub):
             out["sublevel_pass"] = float(ok[nb:].mean())
@@ -122,13 +122,14 @@ def edge_starts(graph: ControllerGraph, switch_tol: float, rng: np.random.Genera
                 ) -> list[tuple[int, int, np.ndarray]]:
     """Every edge j -> i with 16 states within switch_tol of x_eq,j, where i takes over."""
     eq = graph.equilibria
-    return [(j, i, system.sample_disc(rng, eq[j], 0.0, switch_tol, 16)) for j, i in graph.edges()]
+    return [(j, i, graph.system.sample_ball(rng, eq[j], 0.0, switch_tol, 16))
+            for j, i in graph.edges()]
 
 
-def audit_edges_into(node: Node, starts: Sequence[np.ndarray], sys: SystemParams,
+def audit_edges_into(node: Node, starts: Sequence[np.ndarray], system: System,
                      cfg: AuditParams) -> list[float]:
     """Pass share of each start set under ``node``'s controller (one batch for all of them)."""
-    ok, _ = rollout_region(node, np.vstack(starts), sys, cfg.steps, cfg.tol,
+    ok, _ = rollout_region(node, np.vstack(starts), system, cfg.steps, cfg.tol,
                            lambda x: np.ones(len(x), bool))
     return [float(part.mean()) for part in np.split(ok, len(starts))]
 
@@ -141,9 +142,9 @@ def execution_pairs(graph: ControllerGraph, scenario: Scenario, cfg: AuditParams
     tries = n_random = 0
     while n_random < cfg.random_starts and tries < 100 * cfg.random_starts:
         tries += 1
-        s = rng.uniform(-graph.bound, graph.bound, 2)
-        if len(graph.containing(s)) == 0 or system.obstacle_distance(s[None],
-                                                                    graph.obstacles)[0] <= 0:
+        s = graph.system.sample_state(rng)
+        if len(graph.containing(s)) == 0 or obstacle_distance(
+                graph.system.project(s[None]), graph.obstacles)[0] <= 0:
             continue
         pairs.append((s.tolist(), goals[int(rng.integers(len(goals)))], "random"))
         n_random += 1
@@ -151,11 +152,12 @@ def execution_pairs(graph: ControllerGraph, scenario: Scenario, cfg: AuditParams
 
 
 def audit_run(nodes: Sequence[Node], path: Sequence[int], start: Sequence[float],
-              goal: Sequence[float], sys: SystemParams, ex: ExecutionParams,
+              goal: Sequence[float], system: System, ex: ExecutionParams,
               obstacles: Sequence[Any]) -> dict[str, Any]:
     """Drive the system along ``path`` from ``start``: reached, collided, clearance."""
-    tr = simulate(path, nodes, start, goal, sys, ex, obstacles)
-    clearance = float(system.obstacle_distance(tr.x, obstacles).min()) if obstacles else None
+    tr = simulate(path, nodes, start, goal, system, ex, obstacles)
+    clearance = float(obstacle_distance(system.project(tr.x), obstacles).min()) \
+        if obstacles else None
     return {"path": list(path), "reached": tr.reached, "collided": tr.collided,
             "clearance": clearance}
 
@@ -164,10 +166,10 @@ def audit_run(nodes: Sequence[Node], path: Sequence[int], start: Sequence[float]
 _STATE: dict[str, Any] = {}
 
 
-def _init(nodes: Sequence[Node], sys: SystemParams, ex: ExecutionParams, cfg: AuditParams,
+def _init(nodes: Sequence[Node], system: System, ex: ExecutionParams, cfg: AuditParams,
           obstacles: Sequence[Any], threads: int) -> None:
     torch.set_num_threads(threads)
-    _STATE.update(nodes=nodes, sys=sys, ex=ex, cfg=cfg, obstacles=obstacles)
+    _STATE.update(nodes=nodes, system=system, ex=ex, cfg=cfg, obstacles=obstacles)
 
 
 def _task(task: tuple) -> Any:
@@ -177,12 +179,12 @@ def _task(task: tuple) -> Any:
         i, radius = args
         # each node has its own stream: the result does not depend on the number of workers
         rng = np.random.default_rng([st["cfg"].seed, 0, i])
-        return audit_node(st["nodes"][i], radius, st["sys"], st["cfg"], rng)
+        return audit_node(st["nodes"][i], radius, st["system"], st["cfg"], rng)
     if kind == "edges":
         i, starts = args
-        return audit_edges_into(st["nodes"][i], starts, st["sys"], st["cfg"])
+        return audit_edges_into(st["nodes"][i], starts, st["system"], st["cfg"])
     path, start, goal = args
-    return audit_run(st["nodes"], path, start, goal, st["sys"], st["ex"], st["obstacles"])
+    return audit_run(st["nodes"], path, start, goal, st["system"], st["ex"], st["obstacles"])
 
 
 def _run_tasks(tasks: list[tuple], init: tuple, workers: int,
@@ -191,7 +193,7 @@ def _run_tasks(tasks: list[tuple], init: tuple, workers: int,
     return run_ordered(_task, tasks, workers, progress, _init, init)
 
 
-def audit(graph: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: ExecutionParams,
+def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: ExecutionParams,
           cfg: AuditParams, weight: str, progress: Callable[[int, int], None] | None = None,
           workers: int = 1) -> AuditResult:
     """The whole audit of one built controller.
@@ -216,7 +218,7 @@ def audit(graph: ControllerGraph, scenario: Scenario, sys: SystemParams, ex: Exe
         runs.append(row)
     tasks = ([("node", i, float(r)) for i, r in enumerate(graph.radii)]
              + [("edges", i, [edges[k][2] for k in ks]) for i, ks in into.items()] + run_tasks)
-    results = iter(_run_tasks(tasks, (graph.nodes, sys, ex, cfg, graph.obstacles,
+    results = iter(_run_tasks(tasks, (graph.nodes, system, ex, cfg, graph.obstacles,
                                        cfg.torch_threads),
                               workers, progress))
     nodes = [{"id": i, **next(results)} for i in range(len(graph.nodes))]

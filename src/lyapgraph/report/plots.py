@@ -1,7 +1,7 @@
 """Every figure of the paper: values in, artists out.
 
 Each function draws on the ``ax`` it is given from values the library produced (a
-:class:`~lyapgraph.planner.ControllerGraph`, a :class:`~lyapgraph.execute.Trajectory`, node
+:class:`~lyapgraph.planning.planner.ControllerGraph`, a :class:`~lyapgraph.planning.execute.Trajectory`, node
 curves) and returns the artists it added. Styles follow the paper's legends: goal red cross,
 start green/yellow/cyan crosses, node centers blue dots, regions shaded blue, the union R_k
 dashed, edges black, obstacle red circle, clearance dashed black circle, bound black square.
@@ -9,6 +9,7 @@ dashed, edges black, obstacle red circle, clearance dashed black circle, bound b
 
 from __future__ import annotations
 
+import re
 import warnings
 from typing import Any, Sequence
 
@@ -18,37 +19,64 @@ from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Rectangle
 
-from . import system
-from .execute import Trajectory
-from .node import Node
-from .params import SystemParams
-from .planner import ControllerGraph
+from ..planning.execute import Trajectory
+from ..node.synthesis import Node
+from ..systems import System
+from ..planning.planner import ControllerGraph
 
 START_COLORS = ("tab:green", "gold", "c")
 BLUE = "tab:blue"
 
 
-def plot_potential(ax: Axes, sys: SystemParams, n: int = 101) -> list[Any]:
-    """fig:system (left): contour map of h over the box."""
-    g = np.linspace(-sys.bound, sys.bound, n)
-    X, Y = np.meshgrid(g, g)
-    H = system.potential(np.stack([X.ravel(), Y.ravel()], -1), sys).reshape(X.shape)
+def _plane_grid(system: System, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """X, Y over the drawn plane of the box and the states there (others at the box's
+    centre): n points per axis."""
+    (i, j), mid = system.plane, (system.lo + system.hi) / 2
+    X, Y = np.meshgrid(np.linspace(system.lo[i], system.hi[i], n),
+                       np.linspace(system.lo[j], system.hi[j], n))
+    S = np.tile(mid, (X.size, 1))
+    S[:, i], S[:, j] = X.ravel(), Y.ravel()
+    return X, Y, S
+
+
+def _plane_labels(system: System) -> dict[str, str]:
+    i, j = system.plane
+    return {"xlabel": f"${_tex(system.state_names[i])}$",
+            "ylabel": f"${_tex(system.state_names[j])}$"}
+
+
+def _tex(name: str) -> str:
+    """x1 -> x_1, theta -> \\theta: a coordinate's name as TeX math."""
+    m = re.fullmatch(r"([A-Za-z]+)(\d*)", name)
+    if not m:
+        return name
+    base = m.group(1)
+    base = "\\" + base if base in ("theta", "omega", "phi", "psi") else base
+    return f"{base}_{m.group(2)}" if m.group(2) else base
+
+
+def plot_potential(ax: Axes, system: System, n: int = 101) -> list[Any]:
+    """fig:system (left): contour map of the system's scalar field (the paper's h) over the
+    drawn plane."""
+    X, Y, S = _plane_grid(system, n)
+    H = system.scalar_field(S).reshape(X.shape)
     cs = ax.contourf(X, Y, H, levels=20, cmap="viridis")
     lines = ax.contour(X, Y, H, levels=20, colors="k", linewidths=0.3)
-    ax.set(xlabel="$x_1$", ylabel="$x_2$", title="potential $h(x)$", aspect="equal")
+    ax.set(**_plane_labels(system), title="potential $h(x)$", aspect="equal")
     return [cs, lines]
 
 
-def plot_vector_field(ax: Axes, sys: SystemParams, n: int = 21) -> list[Any]:
-    """fig:system (right): the drift f = grad h as arrows, colored by magnitude."""
-    g = np.linspace(-sys.bound, sys.bound, n)
-    X, Y = np.meshgrid(g, g)
-    F = system.drift(np.stack([X.ravel(), Y.ravel()], -1), sys)
+def plot_vector_field(ax: Axes, system: System, n: int = 21) -> list[Any]:
+    """fig:system (right): the unforced field F(x, 0) (the paper's drift f = grad h) in the
+    drawn plane as arrows, colored by magnitude."""
+    X, Y, S = _plane_grid(system, n)
+    F = system.project(system.unforced(S))
     mag = np.linalg.norm(F, axis=1)
     q = ax.quiver(X.ravel(), Y.ravel(), F[:, 0], F[:, 1], mag, cmap="viridis")
-    ax.set(xlabel="$x_1$", ylabel="$x_2$", title="vector field $f = \\nabla h$",
-           aspect="equal", xlim=(-sys.bound * 1.05, sys.bound * 1.05),
-           ylim=(-sys.bound * 1.05, sys.bound * 1.05))
+    (i, j), mid, half = system.plane, (system.lo + system.hi) / 2, (system.hi - system.lo) / 2
+    ax.set(**_plane_labels(system), title="vector field $f = \\nabla h$", aspect="equal",
+           xlim=(mid[i] - half[i] * 1.05, mid[i] + half[i] * 1.05),
+           ylim=(mid[j] - half[j] * 1.05, mid[j] + half[j] * 1.05))
     return [q]
 
 

@@ -25,16 +25,16 @@ import torch
 from torch import nn
 
 from .nets import linear_layers, make_mlp, mlp_forward
-from .params import LyapunovParams, RoAParams
-from .system import STATE_DIM, sample_disc
+from ..core.params import LyapunovParams, RoAParams
+from ..systems import sample_shell, sphere_directions
 
 
 class LyapunovNet(nn.Module):
-    """V(x) = net(x - x_eq).  forward: (batch, 2) -> (batch,)."""
+    """V(x) = net(x - x_eq).  forward: (batch, n) -> (batch,)."""
 
     def __init__(self, hidden: tuple[int, ...], equilibrium: np.ndarray) -> None:
         super().__init__()
-        self.net = make_mlp(STATE_DIM, hidden, 1, nn.ReLU, nn.GELU)
+        self.net = make_mlp(len(equilibrium), hidden, 1, nn.ReLU, nn.GELU)
         self.register_buffer("equilibrium", torch.as_tensor(equilibrium, dtype=torch.float32))
         self._layers = linear_layers(self.net)
 
@@ -149,7 +149,7 @@ implementation of the same fit, e.g. the benchmark's plain PyTorch reference)"""
 def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: LyapunovParams,
                  seed: int, make_step: StepFactory | None = None
                  ) -> tuple[LyapunovNet, np.ndarray]:
-    """Train V on states x (N, 2) with closed-loop velocities xdot (N, 2).
+    """Train V on states x (N, n) with closed-loop velocities xdot (N, n).
 
     Returns the net and the mean risk of each epoch, (epochs,). Deterministic for a seed.
     Each epoch visits the states in a fresh random order, in minibatches of ``cfg.batch_size``,
@@ -200,7 +200,7 @@ def fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
 def lyapunov_check(V: Callable[[torch.Tensor], torch.Tensor],
                    closed_loop: Callable[[np.ndarray], np.ndarray], method: str = "autograd",
                    h: float = 1e-3) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Values (V, dV) at states (batch, 2) along the closed-loop velocity ``closed_loop(x)``."""
+    """Values (V, dV) at states (batch, n) along the closed-loop velocity ``closed_loop(x)``."""
     def values(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X = torch.as_tensor(x, dtype=torch.float32)
         Xd = torch.as_tensor(closed_loop(x), dtype=torch.float32)
@@ -220,7 +220,8 @@ def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
         r_out = min(eta + cfg.d_eta, cfg.eta_ub)
         r_in = max(eta, exclude_radius)
         if r_out > r_in:
-            v, dv = values(sample_disc(rng, center, r_in, r_out, cfg.n_check))
+            v, dv = values(sample_shell(rng, center, r_in, r_out, cfg.n_check, "area",
+                                         len(center)))
             if not (np.all(v > 0) and np.all(dv < 0)):
                 break
         eta = r_out
@@ -241,18 +242,18 @@ def sublevel_region(V: Callable[[np.ndarray], np.ndarray], center: np.ndarray, e
 
     The component of {V < c} containing the equilibrium, with c below the minimum of V on the
     circle |x - x_eq| = eta, cannot reach the circle, so it lies in the ball where dV < 0 was
-    checked and is forward invariant there (up to the sampling). ``V`` maps (batch, 2) states to
-    (batch,) values; ``n`` sets the boundary sampling (n points) and the polar grid (n x n).
+    checked and is forward invariant there (up to the sampling). ``V`` maps (batch, n) states to
+    (batch,) values; ``n`` sets the boundary sampling (:func:`sphere_directions`: n points on a
+    circle in the plane) and the grid of radii along them.
     """
     if eta <= 0:
         return Sublevel(0.0, 0.0)
-    th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    circle = center + eta * np.stack([np.cos(th), np.sin(th)], -1)
+    dirs = sphere_directions(n, len(center))              # (D, dim) unit vectors
+    circle = center + eta * dirs
     level = float(np.min(V(circle)))
     radii = np.linspace(0.0, eta, n + 1)[1:-1]   # strictly inside: the circle itself is c
-    rr, tt = np.meshgrid(radii, th, indexing="ij")
-    pts = center + np.stack([rr * np.cos(tt), rr * np.sin(tt)], -1).reshape(-1, 2)
-    outside = V(pts).reshape(len(radii), len(th)) >= level
+    pts = (center + radii[:, None, None] * dirs[None]).reshape(-1, len(center))
+    outside = V(pts).reshape(len(radii), len(dirs)) >= level
     bad = outside.any(axis=1) & (radii > exclude_radius)
     if not bad.any():
         return Sublevel(level, float(eta))

@@ -4,7 +4,7 @@
 x_eq the policy really settles at (a PPO policy rests near x_k, not on it), fits the Lyapunov net
 around x_eq, searches the certified radius eta around x_eq, and computes the sublevel-set region.
 The node's ball is centred on x_eq: that is the point the controller attracts to and the point
-the execution switches at. Node folders on disk (the node cache) are :mod:`lyapgraph.synth`'s.
+the execution switches at. Node folders on disk (the node cache) are :mod:`lyapgraph.node.cache`'s.
 """
 
 from __future__ import annotations
@@ -16,13 +16,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from . import system
 from .lyapunov import (LyapunovNet, StepFactory, certify_radius, fit_lyapunov, lyapunov_check,
                        sublevel_region)
-from .params import EquilibriumParams, NodeParams, SystemParams
+from ..systems import System
+from ..core.params import EquilibriumParams, NodeParams
 from .ppo import PolicyController, TrainingCurve, actor_into_model, train_policy
 
-REVISION = 3   # the computation, part of every cache key (lyapgraph.synth.node_key): bump
+REVISION = 3   # the computation, part of every cache key (lyapgraph.node.cache.node_key): bump
                # when a node's arithmetic changes (2: the Lyapunov fit's written-out gradient;
                # 3: the re-aimed policy, aim_policy)
 
@@ -65,27 +65,27 @@ class Node:
 
 def node_seed(center: Sequence[float], base_seed: int) -> int:
     """A seed fixed by the center and the base seed, so the same node is the same everywhere."""
-    key = f"{base_seed}:{float(center[0])!r}:{float(center[1])!r}".encode()
+    key = ":".join([str(base_seed)] + [repr(float(c)) for c in center]).encode()
     return int.from_bytes(hashlib.sha256(key).digest()[:4], "little")
 
 
-def closed_loop_velocity(policy: Callable[[np.ndarray], np.ndarray], sys: SystemParams
+def closed_loop_velocity(policy: Callable[[np.ndarray], np.ndarray], system: System
                          ) -> Callable[[np.ndarray], np.ndarray]:
     """x -> (x_next - x) / dt under ``policy``: the velocity as seen from simulator transitions."""
-    return lambda x: (system.step(x, policy(x), sys) - x) / sys.dt
+    return lambda x: (system.step(x, policy(x)) - x) / system.dt
 
 
 def find_equilibrium(policy: Callable[[np.ndarray], np.ndarray], start: np.ndarray,
-                     sys: SystemParams, steps: int) -> tuple[np.ndarray, float]:
+                     system: System, steps: int) -> tuple[np.ndarray, float]:
     """Simulate from ``start`` for ``steps`` steps; return the rest point and its speed."""
     x = np.asarray(start, dtype=np.float64)[None].copy()
     for _ in range(steps):
-        x = system.step(x, policy(x), sys)
-    speed = float(np.linalg.norm(closed_loop_velocity(policy, sys)(x)))
+        x = system.step(x, policy(x))
+    speed = float(np.linalg.norm(closed_loop_velocity(policy, system)(x)))
     return x[0], speed
 
 
-def aim_policy(policy: PolicyController, target: np.ndarray, sys: SystemParams,
+def aim_policy(policy: PolicyController, target: np.ndarray, system: System,
                cfg: EquilibriumParams) -> tuple[PolicyController, np.ndarray, float, np.ndarray]:
     """Re-aim a trained policy so that it rests at ``target``: the controller pi(x + s), with
     s moved by the rest point's offset until |x_eq - target| <= ``cfg.aim_tol``.
@@ -96,47 +96,47 @@ def aim_policy(policy: PolicyController, target: np.ndarray, sys: SystemParams,
     s <- s + (x_eq - target) bring it onto the target; no training is repeated. The step
     stops early when the policy does not come to rest, and the closest aim is kept.
     -> the controller, its rest point and speed, and s."""
-    shift = np.zeros(2)
-    eq, speed = find_equilibrium(policy, target, sys, cfg.settle_steps)
+    shift = np.zeros(len(target))
+    eq, speed = find_equilibrium(policy, target, system, cfg.settle_steps)
     best = (float(np.linalg.norm(eq - target)), policy, eq, speed, shift)
     for _ in range(cfg.aim_iterations):
         if best[0] <= cfg.aim_tol or speed > cfg.tol:
             break
         shift = shift + (eq - target)
         aimed = policy.shifted(shift)
-        eq, speed = find_equilibrium(aimed, target, sys, cfg.settle_steps)
+        eq, speed = find_equilibrium(aimed, target, system, cfg.settle_steps)
         err = float(np.linalg.norm(eq - target))
         if speed <= cfg.tol and err < best[0]:
             best = (err, aimed, eq, speed, shift)
     return best[1], best[2], best[3], best[4]
 
 
-def synthesize_node(center: Sequence[float], sys: SystemParams, cfg: NodeParams, seed: int,
+def synthesize_node(center: Sequence[float], system: System, cfg: NodeParams, seed: int,
                     progress: Callable[[int, float], None] | None = None,
                     fit_step: StepFactory | None = None) -> tuple[Node, Any]:
     """Algorithm 1 for one center. Returns the Node and the SB3 model (for saving).
     ``progress(timesteps, reward)`` follows PPO; ``fit_step`` replaces the Lyapunov fit's
-    optimizer step (:func:`lyapgraph.lyapunov.fit_lyapunov`)."""
+    optimizer step (:func:`lyapgraph.node.lyapunov.fit_lyapunov`)."""
     if cfg.ppo.update == "batched":
         ((node, model),) = synthesize_nodes(
-            [center], sys, cfg, [seed], fit_step=fit_step,
+            [center], system, cfg, [seed], fit_step=fit_step,
             on_rollout=None if progress is None else lambda t, r: progress(t, r[0]))
         return node, model
     c = np.asarray(center, dtype=np.float64)
     t0 = time.perf_counter()
-    model, policy, curve = train_policy(c, sys, cfg.env, cfg.ppo, seed, progress)
-    node = certify_node(c, policy, curve, sys, cfg, seed, time.perf_counter() - t0, fit_step)
+    model, policy, curve = train_policy(c, system, cfg.env, cfg.ppo, seed, progress)
+    node = certify_node(c, policy, curve, system, cfg, seed, time.perf_counter() - t0, fit_step)
     actor_into_model(node.controller.actor, model)
     return node, model
 
 
-def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+def synthesize_nodes(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                      seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
                      fit_step: StepFactory | None = None,
                      on_rollout: Callable[[int, list[float]], None] | None = None
                      ) -> list[tuple[Node, Any]]:
     """Algorithm 1 for several centers: with ``ppo.update: batched`` their policies train in
-    stacks of up to ``ppo.stack`` (:mod:`lyapgraph.batchppo`; each node equals its synthesis
+    stacks of up to ``ppo.stack`` (:mod:`lyapgraph.node.batchppo`; each node equals its synthesis
     alone), otherwise one after another. A batched node's PPO seconds are its share of its
     stack's wall time (the stack's seconds times its share of the member-rollouts trained).
     ``progress(done, total)`` counts policies trained; ``on_rollout(timesteps, rewards)``
@@ -144,7 +144,7 @@ def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg:
     if cfg.ppo.update != "batched":
         out = []
         for k, (c, s) in enumerate(zip(centers, seeds)):
-            out.append(synthesize_node(c, sys, cfg, s, fit_step=fit_step))
+            out.append(synthesize_node(c, system, cfg, s, fit_step=fit_step))
             if progress is not None:
                 progress(k + 1, len(centers))
         return out
@@ -153,29 +153,29 @@ def synthesize_nodes(centers: Sequence[Sequence[float]], sys: SystemParams, cfg:
         part = slice(lo, lo + cfg.ppo.stack)
         done = len(out)
         out += _synthesize_stack(
-            centers[part], sys, cfg, seeds[part], fit_step, on_rollout,
+            centers[part], system, cfg, seeds[part], fit_step, on_rollout,
             None if progress is None else lambda k, n: progress(done + k, len(centers)))
     return out
 
 
-def _synthesize_stack(centers: Sequence[Sequence[float]], sys: SystemParams, cfg: NodeParams,
+def _synthesize_stack(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                       seeds: Sequence[int], fit_step: StepFactory | None,
                       on_rollout: Callable[[int, list[float]], None] | None,
                       progress: Callable[[int, int], None] | None) -> list[tuple[Node, Any]]:
-    """One stack's PPO (:func:`lyapgraph.batchppo.train_policies`), then each node's
+    """One stack's PPO (:func:`lyapgraph.node.batchppo.train_policies`), then each node's
     certificate."""
     from .batchppo import train_policies
     from .ppo import PolicyController, actor_from_model
     t0 = time.perf_counter()
-    models, curves, rollouts = train_policies(centers, seeds, sys, cfg.env, cfg.ppo, progress,
+    models, curves, rollouts = train_policies(centers, seeds, system, cfg.env, cfg.ppo, progress,
                                               on_rollout)
     wall = time.perf_counter() - t0
     total = max(sum(rollouts), 1)
     out = []
     for c, s, model, curve, n in zip(centers, seeds, models, curves, rollouts):
         policy = PolicyController(actor_from_model(model, cfg.ppo.pi_arch, cfg.ppo.activation),
-                                  sys)
-        node = certify_node(np.asarray(c, dtype=np.float64), policy, curve, sys, cfg, s,
+                                  system)
+        node = certify_node(np.asarray(c, dtype=np.float64), policy, curve, system, cfg, s,
                             wall * n / total, fit_step)
         actor_into_model(node.controller.actor, model)
         out.append((node, model))
@@ -183,17 +183,17 @@ def _synthesize_stack(centers: Sequence[Sequence[float]], sys: SystemParams, cfg
 
 
 def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
-                 sys: SystemParams, cfg: NodeParams, seed: int, ppo_seconds: float,
+                 system: System, cfg: NodeParams, seed: int, ppo_seconds: float,
                  fit_step: StepFactory | None = None) -> Node:
     """Algorithm 1 after PPO: the equilibrium, the Lyapunov fit (with restarts), the radius
     search and the sublevel set of a trained policy."""
     secs: dict[str, float] = {"ppo": ppo_seconds}
     t0 = time.perf_counter()
-    policy, eq, speed, shift = aim_policy(policy, c, sys, cfg.equilibrium)
+    policy, eq, speed, shift = aim_policy(policy, c, system, cfg.equilibrium)
     secs["equilibrium"] = time.perf_counter() - t0
 
     lc = cfg.lyapunov
-    vel = closed_loop_velocity(policy, sys)
+    vel = closed_loop_velocity(policy, system)
     secs["lyapunov"] = secs["radius"] = 0.0
     best: tuple[float, Any, Any, Any] | None = None
     for attempt in range(1 + lc.restarts):
@@ -202,7 +202,7 @@ def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
         s = seed + attempt
         t0 = time.perf_counter()
         rng = np.random.default_rng(s)
-        xs = system.sample_disc(rng, eq, lc.exclude_radius, lc.sample_radius, lc.n_samples,
+        xs = system.sample_ball(rng, eq, lc.exclude_radius, lc.sample_radius, lc.n_samples,
                                 lc.sampling)
         V_k, losses_k = fit_lyapunov(xs, vel(xs), eq, lc, s, fit_step)
         secs["lyapunov"] += time.perf_counter() - t0

@@ -3,46 +3,22 @@
 Every number the library uses lives in one of these frozen dataclasses. They are built once from
 a plain mapping (the parsed ``params.yaml``) by :func:`load_params`, which checks every key and
 range and raises :class:`ParamsError` naming the offending key. The library itself never reads
-YAML; the stage entry points in :mod:`lyapgraph.cli` do.
+YAML; the stage entry points in :mod:`lyapgraph.kit.cli` do.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import math
 import re
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping
 
+from ..systems import System, build_system
+from .fields import (MAX_SEED, ParamsError, build, check_number, digest, field_range, key_name,
+                     option as _f, point, show)
 
-MAX_SEED = 2 ** 32 - 1   # seeds are unsigned 32-bit, as numpy's and SB3's generators take them
-
-
-class ParamsError(ValueError):
-    """A parameter is missing, unknown, malformed or out of range. The message names the key."""
-
-
-def _f(doc: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False,
-       choices: tuple[str, ...] | None = None, **kw: Any) -> Any:
-    """A dataclass field carrying its doc, its allowed range and, for strings, its choices."""
-    return field(metadata={"doc": doc, "lo": lo, "hi": hi, "open_lo": open_lo,
-                           "choices": choices}, **kw)
-
-
-@dataclass(frozen=True)
-class SystemParams:
-    """The paper's system (eq. system, eq. h, Table of Gaussian parameters)."""
-
-    gaussians: tuple[tuple[float, float, float, float], ...] = _f(
-        "Gaussian bumps (a_i, mu_i1, mu_i2, sigma_i) of the potential h")
-    u_max: float = _f("control saturation |u_i| <= u_max", 0.0, 1e3, open_lo=True)
-    bound: float = _f("half-width of the region of interest [-bound, bound]^2", 0.0, 1e3,
-                      open_lo=True)
-    dt: float = _f("explicit Euler integration step [s] (not in the paper)", 0.0, 1.0,
-                   open_lo=True)
+__all__ = ["MAX_SEED", "ParamsError", "Params", "digest", "field_range", "load_params", "show"]
 
 
 @dataclass(frozen=True)
@@ -81,8 +57,8 @@ class PPOParams:
                       "DummyVecEnv over gymnasium envs (the reference)",
                       choices=("numpy", "dummy"))
     update: str = _f("'batched': many nodes' PPO as one stack in one process "
-                     "(lyapgraph.batchppo); 'fused': one node's update written out by hand "
-                     "(float32 rounding differs; lyapgraph.fastppo.FusedPPO); 'sb3': SB3's own "
+                     "(lyapgraph.node.batchppo); 'fused': one node's update written out by hand "
+                     "(float32 rounding differs; lyapgraph.node.fastppo.FusedPPO); 'sb3': SB3's own "
                      "PPO.train (the paper's path)", choices=("batched", "fused", "sb3"))
     stack: int = _f("'batched': at most this many nodes train together in one process (not "
                     "in the cache key: a node's result does not depend on its stack)", 1, 4096)
@@ -242,7 +218,7 @@ class VerifyParams:
 
 @dataclass(frozen=True)
 class SweepParams:
-    """The radius and density sweep (lyapgraph sweep, :mod:`lyapgraph.density`): the planner
+    """The radius and density sweep (lyapgraph sweep, :mod:`lyapgraph.planning.sweep`): the planner
     run with every node at its cap over a grid of choices, for the report's density figure."""
 
     eta_ub: tuple[float, ...] = _f("caps eta_ub swept", 0.0, 1e3, open_lo=True)
@@ -257,7 +233,8 @@ class BaselineParams:
     """The single-policy baseline (lyapgraph baseline): one PPO policy for one goal, trained
     over the whole box with the PPO steps a tree spent, certified as a node is."""
 
-    goal: tuple[float, float] = _f("the goal the one policy stabilizes")
+    goal: tuple[float, ...] = _f("the goal the one policy stabilizes (a state)",
+                                 parse=lambda key, v: _state(key, v, None))
     init_radius: float = _f("initial states uniform in a disc of this radius about the goal "
                             "(the box's far corner: the whole box)", 0.0, 1e3, open_lo=True)
     episode_steps: int = _f("steps per training episode (crossing the box takes ~25 s)", 1,
@@ -269,6 +246,8 @@ class BaselineParams:
 
 @dataclass(frozen=True)
 class Obstacle:
+    """A disc in the system's drawn plane (a cylinder in its state space)."""
+
     center: tuple[float, float]
     radius: float
     clearance: float
@@ -276,8 +255,8 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class Query:
-    goal: tuple[float, float]
-    starts: tuple[tuple[float, float], ...]
+    goal: tuple[float, ...]
+    starts: tuple[tuple[float, ...], ...]
 
 
 @dataclass(frozen=True)
@@ -295,7 +274,7 @@ class Scenario:
 @dataclass(frozen=True)
 class Params:
     seed: int
-    system: SystemParams
+    system: System
     node: NodeParams
     planner: PlannerParams
     execution: ExecutionParams
@@ -307,134 +286,23 @@ class Params:
     baseline: BaselineParams | None = None   # the single-policy baseline (lyapgraph baseline)
 
 
-# ----------------------------------------------------------------------------- validation
+def _state(key: str, value: Any, dim: int | None) -> tuple[float, ...]:
+    """A state: ``dim`` numbers (any count from 1 to 64 while the system is not known)."""
+    if dim is None:
+        if not isinstance(value, list) or not 1 <= len(value) <= 64:
+            raise ParamsError(f"{key}: expected a point (a list of numbers), got {show(value)}")
+        dim = len(value)
+    return point(key, value, dim)
 
 
-def show(value: Any, limit: int = 60) -> str:
-    """A value as an error message quotes it: plain numbers, at most ``limit`` characters."""
-    if isinstance(value, float) or type(value).__module__ == "numpy":
-        try:
-            text = f"{float(value):g}"
-        except (TypeError, ValueError):
-            text = repr(value)
-    elif isinstance(value, (list, tuple)):
-        text = "[" + ", ".join(show(v, limit) for v in value[:8]) + (
-            ", ...]" if len(value) > 8 else "]")
-    else:
-        text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
-def _key(name: Any) -> str:
-    """A key as an error message names it: plain text, at most 40 characters."""
-    text = str(name)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
-def _check_number(key: str, value: Any, tp: type, meta: Mapping[str, Any]) -> Any:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamsError(f"{key}: expected a number, got {show(value)}")
-    if not math.isfinite(value):
-        raise ParamsError(f"{key}: must be finite, got {show(value)}")
-    if tp is int:
-        if float(value) != int(value):
-            raise ParamsError(f"{key}: expected an integer, got {show(value)}")
-        value = int(value)
-    else:
-        value = float(value)
-    lo, hi = meta.get("lo"), meta.get("hi")
-    if lo is not None and (value < lo or (meta.get("open_lo") and value == lo)):
-        op = ">" if meta.get("open_lo") else ">="
-        raise ParamsError(f"{key}: must be {op} {show(lo)}, got {show(value)}")
-    if hi is not None and value > hi:
-        raise ParamsError(f"{key}: must be <= {show(hi)}, got {show(value)}")
-    return value
-
-
-def field_range(cls: type, name: str) -> tuple[float | None, float | None, bool]:
-    """(lo, hi, open_lo) of a numeric field, as validation applies it."""
-    m = {f.name: f.metadata for f in dataclasses.fields(cls)}[name]
-    return m.get("lo"), m.get("hi"), bool(m.get("open_lo"))
-
-
-def _build(cls: type, data: Any, prefix: str) -> Any:
-    """Build dataclass ``cls`` from ``data``, checking every field; errors name the key."""
-    if not isinstance(data, Mapping):
-        raise ParamsError(f"{prefix}: expected a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(map(str, data)) - names)
-    if unknown:
-        raise ParamsError(f"{prefix}.{_key(unknown[0])}: unknown key (allowed: "
-                          f"{', '.join(sorted(names))})")
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        key = f"{prefix}.{f.name}"
-        if f.name not in data:
-            raise ParamsError(f"{key}: missing")
-        value, tp = data[f.name], hints[f.name]
-        if dataclasses.is_dataclass(tp):
-            out[f.name] = _build(tp, value, key)
-        elif tp is bool:
-            if not isinstance(value, bool):
-                raise ParamsError(f"{key}: expected true or false, got {show(value)}")
-            out[f.name] = value
-        elif tp in (int, float):
-            out[f.name] = _check_number(key, value, tp, f.metadata)
-        elif tp is str:
-            choices = f.metadata.get("choices")
-            if not isinstance(value, str) or (choices and value not in choices):
-                raise ParamsError(f"{key}: expected one of {', '.join(choices or ())}, got "
-                                  f"{show(value)}")
-            out[f.name] = value
-        elif f.name in ("pi_arch", "vf_arch", "hidden"):
-            if not isinstance(value, list) or not value:
-                raise ParamsError(f"{key}: expected a non-empty list of layer widths")
-            if len(value) > 16:
-                raise ParamsError(f"{key}: at most 16 hidden layers, got {len(value)}")
-            out[f.name] = tuple(_check_number(f"{key}[{i}]", v, int, {"lo": 1, "hi": 4096})
-                                for i, v in enumerate(value))
-        elif tp == tuple[float, float]:
-            out[f.name] = _point(key, value)
-        elif tp == tuple[float, ...]:
-            if not isinstance(value, list) or not 1 <= len(value) <= 64:
-                raise ParamsError(f"{key}: expected a list of 1 to 64 numbers")
-            out[f.name] = tuple(_check_number(f"{key}[{i}]", v, float, f.metadata)
-                                for i, v in enumerate(value))
-        elif f.name == "gaussians":
-            if not isinstance(value, list) or not value or len(value) > 64:
-                raise ParamsError(f"{key}: expected a list of 1 to 64 [a, mu1, mu2, sigma]")
-            rows = []
-            for i, row in enumerate(value):
-                if not isinstance(row, list) or len(row) != 4:
-                    raise ParamsError(f"{key}[{i}]: expected [a, mu1, mu2, sigma]")
-                a, m1, m2 = (_check_number(f"{key}[{i}]", v, float, {"lo": -1e3, "hi": 1e3})
-                             for v in row[:3])
-                s = _check_number(f"{key}[{i}].sigma", row[3], float,
-                                  {"lo": 0, "open_lo": True, "hi": 1e3})
-                rows.append((a, m1, m2, s))
-            out[f.name] = tuple(rows)
-        else:  # pragma: no cover - a field type this loader does not know is a bug here
-            raise TypeError(f"no loader for {key} of type {tp}")
-    return cls(**out)
-
-
-def _point(key: str, value: Any) -> tuple[float, float]:
-    if not isinstance(value, list) or len(value) != 2:
-        raise ParamsError(f"{key}: expected a point [x1, x2], got {show(value)}")
-    x = tuple(_check_number(f"{key}[{i}]", v, float, {"lo": -1e3, "hi": 1e3})
-              for i, v in enumerate(value))
-    return (x[0], x[1])
-
-
-def _scenario(name: str, data: Any, bound: float) -> Scenario:
+def _scenario(name: str, data: Any, system: System) -> Scenario:
     key = f"scenarios.{name}"
     if not isinstance(data, Mapping):
         raise ParamsError(f"{key}: expected a mapping")
     allowed = {"kind", "seed", "obstacles", "queries"}
     unknown = sorted(set(data) - allowed - {"region"})
     if unknown:
-        raise ParamsError(f"{key}.{_key(unknown[0])}: unknown key (allowed: "
+        raise ParamsError(f"{key}.{key_name(unknown[0])}: unknown key (allowed: "
                           f"{', '.join(sorted(allowed | {'region'}))})")
     region = data.get("region")
     if region is not None and region not in REGIONS:
@@ -446,7 +314,7 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
     kind = data["kind"]
     if kind not in ("tree", "graph"):
         raise ParamsError(f"{key}.kind: expected 'tree' or 'graph', got {show(kind)}")
-    seed = _check_number(f"{key}.seed", data["seed"], int, {"lo": 0, "hi": MAX_SEED})
+    seed = check_number(f"{key}.seed", data["seed"], int, {"lo": 0, "hi": MAX_SEED})
     if not isinstance(data["obstacles"] or [], list):
         raise ParamsError(f"{key}.obstacles: expected a list of {{center, radius, clearance}}")
     obstacles = []
@@ -455,10 +323,10 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
         if not isinstance(ob, Mapping) or set(ob) != {"center", "radius", "clearance"}:
             raise ParamsError(f"{ok}: expected keys center, radius, clearance")
         obstacles.append(Obstacle(
-            _point(f"{ok}.center", ob["center"]),
-            _check_number(f"{ok}.radius", ob["radius"], float,
+            point(f"{ok}.center", ob["center"], 2),
+            check_number(f"{ok}.radius", ob["radius"], float,
                           {"lo": 0, "open_lo": True, "hi": 1e3}),
-            _check_number(f"{ok}.clearance", ob["clearance"], float, {"lo": 0, "hi": 1e3})))
+            check_number(f"{ok}.clearance", ob["clearance"], float, {"lo": 0, "hi": 1e3})))
     queries = []
     if not isinstance(data["queries"], list) or not data["queries"]:
         raise ParamsError(f"{key}.queries: expected a non-empty list of {{goal, starts}}")
@@ -468,11 +336,12 @@ def _scenario(name: str, data: Any, bound: float) -> Scenario:
             raise ParamsError(f"{qk}: expected keys goal, starts")
         if not isinstance(q["starts"], list) or not q["starts"]:
             raise ParamsError(f"{qk}.starts: expected a non-empty list of points")
-        goal = _point(f"{qk}.goal", q["goal"])
-        starts = tuple(_point(f"{qk}.starts[{j}]", s) for j, s in enumerate(q["starts"]))
+        goal = _state(f"{qk}.goal", q["goal"], system.state_dim)
+        starts = tuple(_state(f"{qk}.starts[{j}]", s, system.state_dim)
+                       for j, s in enumerate(q["starts"]))
         for pk, p in [(f"{qk}.goal", goal)] + [(f"{qk}.starts[{j}]", s)
                                                for j, s in enumerate(starts)]:
-            check_point_free(p, bound, obstacles, pk)
+            check_point_free(p, system, obstacles, pk)
         queries.append(Query(goal, starts))
     if kind == "tree" and (len(queries) != 1 or len(queries[0].starts) != 1):
         raise ParamsError(f"{key}.queries: a tree has exactly one goal and one start")
@@ -484,14 +353,23 @@ def region_of(p: Params, scenario: Scenario) -> str:
     return scenario.region or p.planner.region
 
 
-def check_point_free(p: tuple[float, float], bound: float, obstacles: typing.Sequence[Obstacle],
-                     key: str) -> None:
-    """Raise ParamsError unless ``p`` is in the box and outside every obstacle."""
-    if max(abs(p[0]), abs(p[1])) > bound:
-        raise ParamsError(f"{key}: {show(list(p))} is outside the box [-{show(bound)}, "
-                          f"{show(bound)}]^2")
+def check_point_free(p: typing.Sequence[float], system: System,
+                     obstacles: typing.Sequence[Obstacle], key: str) -> None:
+    """Raise ParamsError unless the state ``p`` has the system's dimension, lies in its box
+    and outside every obstacle (discs in the system's drawn plane)."""
+    if len(p) != system.state_dim:
+        raise ParamsError(f"{key}: expected a state of {system.state_dim} coordinates, got "
+                          f"{show(list(p))}")
+    if not system.in_box([list(p)])[0]:
+        lo, hi = system.lo, system.hi
+        if len(set(lo)) == 1 and len(set(hi)) == 1 and lo[0] == -hi[0]:
+            box = f"[-{show(hi[0])}, {show(hi[0])}]^{system.state_dim}"
+        else:
+            box = f"from {show(list(lo))} to {show(list(hi))}"
+        raise ParamsError(f"{key}: {show(list(p))} is outside the box {box}")
+    x = system.project(list(p))
     for ob in obstacles:
-        if math.dist(p, ob.center) <= ob.radius:
+        if math.dist(x, ob.center) <= ob.radius:
             raise ParamsError(f"{key}: {show(list(p))} is inside the obstacle at "
                               f"{show(list(ob.center))}")
 
@@ -504,22 +382,22 @@ def load_params(data: Any) -> Params:
            "sweep", "baseline", "scenarios"}
     unknown = sorted(set(data) - top)
     if unknown:
-        raise ParamsError(f"{_key(unknown[0])}: unknown top-level key (allowed: "
+        raise ParamsError(f"{key_name(unknown[0])}: unknown top-level key (allowed: "
                           f"{', '.join(sorted(top))})")
     for k in sorted(top):
         if k not in data:
             raise ParamsError(f"{k}: missing")
-    seed = _check_number("seed", data["seed"], int, {"lo": 0, "hi": MAX_SEED})
-    system = _build(SystemParams, data["system"], "system")
-    node = _build(NodeParams, data["node"], "node")
-    planner = _build(PlannerParams, data["planner"], "planner")
-    execution = _build(ExecutionParams, data["execution"], "execution")
-    executor = _build(ExecutorParams, data["executor"], "executor")
-    audit = _build(AuditParams, data["audit"], "audit")
-    verify = _build(VerifyParams, data["verify"], "verify")
-    sweep = _build(SweepParams, data["sweep"], "sweep")
-    baseline = _build(BaselineParams, data["baseline"], "baseline")
-    check_point_free(baseline.goal, system.bound, (), "baseline.goal")
+    seed = check_number("seed", data["seed"], int, {"lo": 0, "hi": MAX_SEED})
+    system = build_system(data["system"], "system")
+    node = build(NodeParams, data["node"], "node")
+    planner = build(PlannerParams, data["planner"], "planner")
+    execution = build(ExecutionParams, data["execution"], "execution")
+    executor = build(ExecutorParams, data["executor"], "executor")
+    audit = build(AuditParams, data["audit"], "audit")
+    verify = build(VerifyParams, data["verify"], "verify")
+    sweep = build(SweepParams, data["sweep"], "sweep")
+    baseline = build(BaselineParams, data["baseline"], "baseline")
+    check_point_free(baseline.goal, system, (), "baseline.goal")
     if not isinstance(data["scenarios"], Mapping) or not data["scenarios"]:
         raise ParamsError("scenarios: expected a mapping of scenario name to scenario")
     if len(data["scenarios"]) > 256:
@@ -528,7 +406,7 @@ def load_params(data: Any) -> Params:
         if not (isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name)):
             raise ParamsError(f"scenarios: a scenario name is 1-64 letters, digits, _ or -; "
                               f"got {show(name)}")
-    scenarios = {name: _scenario(name, s, system.bound) for name, s in data["scenarios"].items()}
+    scenarios = {name: _scenario(name, s, system) for name, s in data["scenarios"].items()}
     params = Params(seed, system, node, planner, execution, executor, audit, verify, scenarios,
                     sweep, baseline)
     _check_paper_constraints(params)
@@ -577,17 +455,3 @@ def _check_paper_constraints(p: Params) -> None:
                                   f"{ob.clearance}")
 
 
-def digest(*objs: Any) -> str:
-    """A short stable hash of dataclasses / plain values (keys the node cache)."""
-    def plain(o: Any) -> Any:
-        if dataclasses.is_dataclass(o) and not isinstance(o, type):
-            return {k: plain(v) for k, v in dataclasses.asdict(o).items()}
-        if isinstance(o, (list, tuple)):
-            return [plain(v) for v in o]
-        if isinstance(o, dict):
-            return {str(k): plain(v) for k, v in o.items()}
-        if isinstance(o, float):
-            return repr(o)
-        return o
-    blob = json.dumps([plain(o) for o in objs], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]

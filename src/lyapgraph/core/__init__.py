@@ -1,0 +1,1 @@
+"""Options and their checks, files we own, the process pool."""

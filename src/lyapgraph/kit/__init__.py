@@ -1,0 +1,1 @@
+"""Workflows, results on disk, rendering, the benchmark, the command line."""

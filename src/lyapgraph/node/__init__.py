@@ -1,0 +1,1 @@
+"""One node (Algorithm 1): envs, nets, PPO, the Lyapunov fit, the node cache."""
