@@ -6,6 +6,7 @@ alters a figure fails here. Regenerate baselines deliberately with
 ``pytest tests/test_plots.py --mpl-generate-path=tests/baseline``.
 """
 
+import dataclasses
 from pathlib import Path
 
 import matplotlib
@@ -17,8 +18,7 @@ import pytest  # noqa: E402
 
 from lyapgraph.kit import workflows  # noqa: E402
 from lyapgraph.report import plots  # noqa: E402
-from lyapgraph.kit.results import load_build  # noqa: E402
-from lyapgraph.core.store import read_json  # noqa: E402
+from lyapgraph.kit.results import load_audit, load_build, verify_report  # noqa: E402
 
 FIX = Path(__file__).parent / "fixtures"
 
@@ -65,7 +65,7 @@ def test_fig_tree_snapshot_and_trajectory(tree, tiny):
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4.5), dpi=80)
     plots.plot_controller(a, graph, upto=2, goal=q.goal, starts=q.starts, title="snapshot")
     plots.plot_controller(b, graph, path=list(trajs[0].path), goal=q.goal, starts=q.starts)
-    plots.plot_trajectory(b, trajs[0])
+    plots.plot_trajectory(b, graph.system, trajs[0])
     return fig
 
 
@@ -77,7 +77,7 @@ def test_fig_graph_queries(graph, tiny):
     plots.plot_controller(ax, graph, arrows=True, goal=q.goal, starts=q.starts)
     for i, tr in enumerate(trajs):
         plots.plot_path(ax, graph, tr.path, plots.START_COLORS[i % 3])
-        plots.plot_trajectory(ax, tr, plots.START_COLORS[i % 3])
+        plots.plot_trajectory(ax, graph.system, tr, plots.START_COLORS[i % 3])
     return fig
 
 
@@ -137,7 +137,7 @@ def test_reward_band_ends_where_training_stopped():
 
 @pytest.mark.mpl_image_compare
 def test_fig_audit():
-    audits = {s: read_json(FIX / s / "audit.json") for s in ("tpc", "gpc")}
+    audits = {s: load_audit(FIX / s / "audit.json") for s in ("tpc", "gpc")}
     fig, (a, b) = plt.subplots(1, 2, figsize=(8, 3.5), dpi=80, layout="constrained")
     plots.plot_audit(a, b, audits)
     return fig
@@ -160,21 +160,22 @@ def test_the_proof_figure_draws_the_proved_sets_and_the_table_counts_them(graph,
     from lyapgraph.report import tables
     g = graph[0]
     result = workflows.verify_build(g, tiny, "gpc", tmp_path / "proofs")
+    report = verify_report(dataclasses.asdict(result))
     leaves = workflows.proof_leaves(g, tiny, 0)
-    row = result.nodes[0]
-    assert row["proved"] and len(leaves["quadratic_lo"]) == len(leaves["quadratic_kind"])
+    row = report.nodes[0]
+    assert row.proved and len(leaves["quadratic_lo"]) == len(leaves["quadratic_kind"])
     fig, ax = fig_ax()
     boxes = {"lo": leaves["quadratic_lo"], "hi": leaves["quadratic_hi"],
              "kind": leaves["quadratic_kind"]}
-    plots.plot_proof(ax, g.nodes[0], row, boxes)
+    plots.plot_proof(ax, g.system, g.nodes[0], row, boxes)
     (ell,) = [a for a in ax.patches if isinstance(a, Ellipse) and not isinstance(a, Circle)]
-    lam = np.linalg.eigvalsh(np.asarray(row["quadratic"]["P"]))
-    assert ell.width == pytest.approx(2 * np.sqrt(row["quadratic"]["g"] / lam[0]))
+    lam = np.linalg.eigvalsh(np.asarray(row.quadratic.P))
+    assert ell.width == pytest.approx(2 * np.sqrt(row.quadratic.g / lam[0]))
     radii = sorted(c.radius for c in ax.patches if isinstance(c, Circle))
-    assert radii == pytest.approx(sorted([row["r_in"], g.nodes[0].radius]))
+    assert radii == pytest.approx(sorted([row.r_in, g.nodes[0].radius]))
     assert len(ax.collections[0].get_paths()) == len(boxes["lo"])    # every box drawn
     plt.close(fig)
-    text = tables.verify_table({"gpc": result.summary})
+    text = tables.verify_table({"gpc": report.summary})
     sm = result.summary
     assert f"{sm['nodes_proved']}/{sm['nodes']}" in text and "gpc" in text
     assert f"{sm['edges_proved']}/{sm['edges']}" in text

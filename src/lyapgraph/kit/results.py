@@ -15,11 +15,15 @@ import math
 import re
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 import numpy as np
 
 from ..checks.audit import AuditResult
+from ..checks.reports import (AuditNode, AuditReport, AuditSummary, NeuralCertificate,
+                              NodeProof, QuadraticCertificate, QueryProof, VerifyReport,
+                              VerifySummary)
 from ..planning.execute import Trajectory
 from ..core.params import Obstacle, Params, ParamsError, load_params, region_of, show
 from ..planning.planner import ControllerGraph
@@ -347,6 +351,191 @@ def save_audit(result: AuditResult, path: Path) -> None:
 
 def save_verify(result: VerifyResult, path: Path) -> None:
     write_json(Path(path), marked(asdict(result), "verify"))
+
+
+# ------------------------------------------------------------ audit and verify, typed
+
+def _num(where: str, d: Mapping[str, Any], key: str, kind: type = float, optional: bool = False,
+         default: Any = None, finite: bool = True) -> Any:
+    """``d[key]`` as a number of ``kind`` (an int for int; finite unless ``finite`` is
+    False); None where ``optional`` and null; ``default`` where absent and a default is
+    given. StoreError names the field."""
+    if key not in d and default is not None:
+        return default
+    v = d.get(key)
+    if v is None and optional:
+        return None
+    ok = (not isinstance(v, bool) and (isinstance(v, int) if kind is int else
+                                       isinstance(v, (int, float)) and (math.isfinite(v) or not finite)))
+    if not ok:
+        raise StoreError(f"{where}.{key}: expected {'an integer' if kind is int else 'a number'}"
+                         f"{' or null' if optional else ''}, got {show(v)}")
+    return kind(v)
+
+
+def _flag(where: str, d: Mapping[str, Any], key: str) -> bool:
+    v = d.get(key)
+    if not isinstance(v, bool):
+        raise StoreError(f"{where}.{key}: expected true or false, got {show(v)}")
+    return v
+
+
+def _obj(where: str, v: Any) -> Mapping[str, Any]:
+    if not isinstance(v, dict):
+        raise StoreError(f"{where}: expected an object, got {show(v)}")
+    return v
+
+
+def _rows(where: str, d: Mapping[str, Any], key: str) -> list[Mapping[str, Any]]:
+    v = d.get(key)
+    if not isinstance(v, list):
+        raise StoreError(f"{where}.{key}: expected a list, got {show(v)}")
+    return [_obj(f"{where}.{key}[{i}]", r) for i, r in enumerate(v)]
+
+
+def _floats(where: str, v: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    try:
+        x = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise StoreError(f"{where}: expected numbers, got {show(v)}") from None
+    if (shape is not None and x.shape != shape) or x.ndim > 2 or not np.all(np.isfinite(x)):
+        raise StoreError(f"{where}: expected finite numbers of shape {shape}, got {show(v)}")
+    return x
+
+
+AUDIT_COUNTS = ("nodes", "ball_nodes_all_pass", "sublevel_nodes_all_pass", "edges",
+                "edges_verified", "queries", "queries_reached", "random_starts",
+                "random_reached", "collisions")
+
+
+def audit_report(data: Mapping[str, Any], where: str = "audit") -> AuditReport:
+    """The typed audit of audit.json's object ``data`` (as :func:`save_audit` writes it)."""
+    sm = _obj(f"{where}.summary", data.get("summary"))
+    w = f"{where}.summary"
+    counts = {k: _num(w, sm, k, int) for k in AUDIT_COUNTS}
+    pooled: dict[str, Any] = {}
+    for region in ("ball", "sublevel"):
+        pooled[f"{region}_pass"] = _num(w, sm, f"{region}_pass", optional=True)
+        # audits from before the pooled counts: none pooled
+        pooled[f"{region}_rollouts"] = _num(w, sm, f"{region}_rollouts", int, default=0)
+        pooled[f"{region}_passed"] = _num(w, sm, f"{region}_passed", int, default=0)
+        pooled[f"{region}_pass_lower95"] = _num(w, sm, f"{region}_pass_lower95", optional=True)
+    summary = AuditSummary(**counts, **pooled, stored=MappingProxyType(dict(sm)))
+    nodes = []
+    for i, r in enumerate(_rows(where, data, "nodes")):
+        secs = _floats(f"{where}.nodes[{i}].ball_seconds", r.get("ball_seconds", []))
+        if secs.ndim != 1:
+            raise StoreError(f"{where}.nodes[{i}].ball_seconds: expected a list of seconds")
+        nodes.append(AuditNode(_num(f"{where}.nodes[{i}]", r, "id", int),
+                               tuple(float(t) for t in secs)))
+    return AuditReport(summary, tuple(nodes))
+
+
+def verify_report(data: Mapping[str, Any], where: str = "verify") -> VerifyReport:
+    """The typed verification of verify.json's object ``data`` (as :func:`save_verify` writes
+    it, or a :class:`~lyapgraph.kit.workflows.VerifyResult` as a dict)."""
+    sm = _obj(f"{where}.summary", data.get("summary"))
+    w = f"{where}.summary"
+    ints = ("nodes", "nodes_proved", "nodes_neural_proved", "nodes_linked", "edges",
+            "edges_proved", "queries", "queries_proved", "claims_proved", "claims_refuted",
+            "claims_undecided")
+    floats = ("r_in_median", "r_in_neural_median", "eta_median", "delta_proved_median",
+              "node_seconds_median", "node_seconds_max")
+    later = ("steps_max", "nodes_certified", "goal_hops", "goal_hops_proved")  # newer files
+    summary = VerifySummary(**{k: _num(w, sm, k, int) for k in ints},
+                            **{k: _num(w, sm, k) for k in floats},
+                            **{k: _num(w, sm, k, int, optional=True) for k in later},
+                            stored=MappingProxyType(dict(sm)))
+    nodes = []
+    for i, r in enumerate(_rows(where, data, "nodes")):
+        wi = f"{where}.nodes[{i}]"
+        if r.get("id") != i:
+            raise StoreError(f"{wi}.id: the rows must be nodes 0..n-1 in order")
+        ne, qu = _obj(f"{wi}.neural", r.get("neural")), _obj(f"{wi}.quadratic",
+                                                             r.get("quadratic"))
+        q_proved = _flag(f"{wi}.quadratic", qu, "proved")
+        center = P = None
+        if qu.get("center") is not None or q_proved:
+            c = _floats(f"{wi}.quadratic.center", qu.get("center"))
+            P_ = _floats(f"{wi}.quadratic.P", qu.get("P"), (len(c), len(c)) if c.ndim == 1
+                         else None)
+            center, P = tuple(float(v) for v in c), tuple(tuple(float(v) for v in row)
+                                                           for row in P_)
+        nodes.append(NodeProof(
+            i, _num(wi, r, "eta"), _num(wi, r, "r_in"), _flag(wi, r, "proved"),
+            NeuralCertificate(_flag(f"{wi}.neural", ne, "proved"), _num(f"{wi}.neural", ne, "c", finite=False),
+                              _num(f"{wi}.neural", ne, "r_in")),
+            QuadraticCertificate(q_proved, _num(f"{wi}.quadratic", qu, "g", finite=False),
+                                 center, P)))
+    queries = []
+    for k, q in enumerate(_rows(where, data, "queries")):
+        wk = f"{where}.queries[{k}]"
+        path = q.get("path")
+        if not isinstance(path, list) or not all(
+                isinstance(j, int) and not isinstance(j, bool) and 0 <= j < len(nodes)
+                for j in path):
+            raise StoreError(f"{wk}.path: expected a list of node ids, got {show(path)}")
+        queries.append(QueryProof(tuple(float(v) for v in _floats(f"{wk}.start", q.get("start"))),
+                                  tuple(float(v) for v in _floats(f"{wk}.goal", q.get("goal"))),
+                                  tuple(path), _flag(wk, q, "proved")))
+    return VerifyReport(summary, tuple(nodes), tuple(queries))
+
+
+def load_audit(path: Path) -> AuditReport:
+    """An audit.json (``lyapgraph audit``), validated, as the typed :class:`AuditReport`."""
+    path = Path(path)
+    return audit_report(read_json_object(path), str(path))
+
+
+def load_verify(path: Path) -> VerifyReport:
+    """A verify.json (``lyapgraph verify``), validated, as the typed :class:`VerifyReport`."""
+    path = Path(path)
+    return verify_report(read_json_object(path), str(path))
+
+
+def load_baseline_metrics(path: Path) -> dict[str, Any] | None:
+    """The single-policy baseline's metrics.json (``lyapgraph baseline``), or None where the
+    checkout holds none (it is a study's output)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    m = read_json_object(path)
+    for k in ("goal", "timesteps", "eta", "certified_share", "converged_share",
+              "synthesis_seconds", "queries"):
+        if k not in m:
+            raise StoreError(f"{path}: a baseline's metrics hold {k}")
+    return m
+
+
+def load_spread(path: Path) -> dict[str, Any] | None:
+    """The seed spread's summary.json (``lyapgraph spread``), or None where there is none."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    s = read_json_object(path)
+    if not isinstance(s.get("scenarios"), dict) or _num(str(path), s, "replicates", int) < 0:
+        raise StoreError(f"{path}: a spread holds replicates and scenarios")
+    return s
+
+
+def load_sweep(path: Path) -> dict[str, Any]:
+    """The density sweep's density.json (``lyapgraph sweep``): its summary rows and its
+    settings ranked by their fit to the paper's counts."""
+    path = Path(path)
+    if not path.is_file():
+        raise StoreError(f"{path}: no density sweep: run `dvc repro studies/dvc.yaml:sweep` "
+                         "(or `make studies`)")
+    d = read_json_object(path)
+    for k in ("summary", "paper_fit"):
+        _rows(str(path), d, k)
+    return d
+
+
+def save_results(results: Mapping[str, Any], path: Path) -> None:
+    """The results snapshot (``tables.results_snapshot``) as results.json: indented by one,
+    a newline at the end (the file ``make gallery`` commits as docs/results.json)."""
+    import json
+    write_text(Path(path), json.dumps(results, indent=1) + "\n")
 
 
 def save_leaves(leaves: dict[str, np.ndarray], path: Path) -> None:

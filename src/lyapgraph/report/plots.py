@@ -1,8 +1,11 @@
 """Every figure of the paper: values in, artists out.
 
 Each function draws on the ``ax`` it is given from values the library produced (a
-:class:`~lyapgraph.planning.planner.ControllerGraph`, a :class:`~lyapgraph.planning.execute.Trajectory`, node
-curves) and returns the artists it added. Styles follow the paper's legends: goal red cross,
+:class:`~lyapgraph.planning.planner.ControllerGraph`, a
+:class:`~lyapgraph.planning.execute.Trajectory`, node curves, the typed audit and
+verification of :mod:`lyapgraph.checks.reports`) and returns the artists it added. States of
+any dimension are drawn in the system's plane (``system.plane``, :meth:`System.project`),
+the axes named by its ``state_names``. Styles follow the paper's legends: goal red cross,
 start green/yellow/cyan crosses, node centers blue dots, regions shaded blue, the union R_k
 dashed, edges black, obstacle red circle, clearance dashed black circle, bound black square.
 """
@@ -11,7 +14,7 @@ from __future__ import annotations
 
 import re
 import warnings
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from matplotlib import patheffects
@@ -19,10 +22,11 @@ from matplotlib.axes import Axes
 from matplotlib.collections import PatchCollection
 from matplotlib.patches import Circle, Ellipse, FancyArrowPatch, Rectangle
 
-from ..planning.execute import Trajectory
+from ..checks.reports import AuditReport, NodeProof
 from ..node.synthesis import Node
-from ..systems import System
+from ..planning.execute import Trajectory
 from ..planning.planner import ControllerGraph
+from ..systems import System
 
 START_COLORS = ("tab:green", "gold", "c")
 BLUE = "tab:blue"
@@ -128,11 +132,16 @@ def plot_losses(ax: Axes, losses: np.ndarray, title: str = "") -> list[Any]:
     return arts
 
 
-def plot_bound(ax: Axes, bound: float) -> list[Any]:
-    r = Rectangle((-bound, -bound), 2 * bound, 2 * bound, fill=False, ec="k", lw=1.5)
+def plot_bound(ax: Axes, system: System) -> list[Any]:
+    """The state box's outline in the drawn plane, the axes set to it with a margin of 8%
+    and labelled with the two coordinates' names."""
+    (i, j), lo, hi = system.plane, system.lo, system.hi
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    r = Rectangle((lo[i], lo[j]), hi[i] - lo[i], hi[j] - lo[j], fill=False, ec="k", lw=1.5)
     ax.add_patch(r)
-    ax.set(xlim=(-bound * 1.08, bound * 1.08), ylim=(-bound * 1.08, bound * 1.08),
-           aspect="equal", xlabel="$x_1$", ylabel="$x_2$")
+    ax.set(xlim=(mid[i] - half[i] * 1.08, mid[i] + half[i] * 1.08),
+           ylim=(mid[j] - half[j] * 1.08, mid[j] + half[j] * 1.08), aspect="equal",
+           **_plane_labels(system))
     return [r]
 
 
@@ -147,20 +156,25 @@ def plot_obstacles(ax: Axes, graph: ControllerGraph) -> list[Any]:
 
 
 def plot_regions(ax: Axes, graph: ControllerGraph, ids: Sequence[int]) -> list[Any]:
-    """Shaded node regions, the dashed outline of their union R_k, and the centers."""
+    """Shaded node regions, the dashed outline of their union R_k, and the centers, projected
+    onto the drawn plane: a ball projects to the disc of its radius, so the outline is the
+    projection of the union."""
     arts: list[Any] = []
-    eq, r = graph.equilibria, graph.radii
+    system = graph.system
+    eq, r = system.project(graph.equilibria), graph.radii
     for i in ids:
         arts.append(ax.add_patch(Circle(eq[i], r[i], color=BLUE, alpha=0.12, lw=0)))
     if len(ids):
-        g = np.linspace(-graph.bound * 1.5, graph.bound * 1.5, 301)
-        X, Y = np.meshgrid(g, g)
+        (a, b), mid, half = system.plane, (system.lo + system.hi) / 2, \
+            (system.hi - system.lo) / 2
+        X, Y = np.meshgrid(np.linspace(mid[a] - half[a] * 1.5, mid[a] + half[a] * 1.5, 301),
+                           np.linspace(mid[b] - half[b] * 1.5, mid[b] + half[b] * 1.5, 301))
         P = np.stack([X.ravel(), Y.ravel()], -1)
         ii = np.asarray(ids)
         d = np.min(np.linalg.norm(P[:, None] - eq[ii][None], axis=-1) - r[ii][None], axis=1)
         arts.append(ax.contour(X, Y, d.reshape(X.shape), levels=[0.0], colors=BLUE,
                                linestyles="--", linewidths=1.0))
-        c = graph.centers[ii]
+        c = system.project(graph.centers[ii])
         arts.append(ax.plot(c[:, 0], c[:, 1], "o", color=BLUE, ms=3.5, zorder=4)[0])
     return arts
 
@@ -170,7 +184,7 @@ def plot_edges(ax: Axes, graph: ControllerGraph, ids: Sequence[int], arrows: boo
     """Black tree/graph edges among ``ids``; the node path ``highlight`` drawn thick.
     ``muted``: thin grey edges, a backdrop for paths and trajectories drawn over them."""
     keep = set(ids)
-    eq = graph.equilibria
+    eq = graph.system.project(graph.equilibria)
     arts: list[Any] = []
     hl = set(zip(highlight[:-1], highlight[1:]))
     color, lw = ("0.55", 0.4) if muted else ("k", 0.8)
@@ -188,17 +202,19 @@ def plot_edges(ax: Axes, graph: ControllerGraph, ids: Sequence[int], arrows: boo
     return arts
 
 
-def plot_points(ax: Axes, goal: Sequence[float] | None, starts: Sequence[Sequence[float]] = ()
-                ) -> list[Any]:
-    """The goal (red cross) and the starts (crosses in their colors), white-edged so they
-    stay visible over shaded regions and lines."""
+def plot_points(ax: Axes, system: System, goal: Sequence[float] | None,
+                starts: Sequence[Sequence[float]] = ()) -> list[Any]:
+    """The goal (red cross) and the starts (crosses in their colors), states of ``system``
+    drawn in its plane, white-edged so they stay visible over shaded regions and lines."""
     arts: list[Any] = []
     edge = [patheffects.withStroke(linewidth=4.5, foreground="white")]
     if goal is not None:
-        arts.append(ax.plot(goal[0], goal[1], "x", color="tab:red", ms=11, mew=2.8, zorder=7,
+        g = system.project(np.asarray(goal, dtype=np.float64))
+        arts.append(ax.plot(g[0], g[1], "x", color="tab:red", ms=11, mew=2.8, zorder=7,
                             path_effects=edge)[0])
     for k, s in enumerate(starts):
-        arts.append(ax.plot(s[0], s[1], "x", color=START_COLORS[k % 3], ms=10, mew=2.6,
+        x = system.project(np.asarray(s, dtype=np.float64))
+        arts.append(ax.plot(x[0], x[1], "x", color=START_COLORS[k % 3], ms=10, mew=2.6,
                             zorder=7, path_effects=edge)[0])
     return arts
 
@@ -208,16 +224,19 @@ def plot_path(ax: Axes, graph: ControllerGraph, path: Sequence[int], color: str 
     """A planned (Dijkstra) node path: a wide translucent band through the equilibria with
     hollow circles at its nodes, in the start's color; the trajectory
     (:func:`plot_trajectory`) is the thin solid line drawn over it."""
-    eq = graph.equilibria[list(path)]
+    eq = graph.system.project(graph.equilibria[list(path)])
     return (ax.plot(eq[:, 0], eq[:, 1], "-", color=color, lw=7.0, alpha=0.3,
                     solid_capstyle="round", zorder=4)
             + ax.plot(eq[:, 0], eq[:, 1], "o", color=color, ms=6.5, mfc="white", mew=1.6,
                       zorder=4))
 
 
-def plot_trajectory(ax: Axes, tr: Trajectory, color: str = "tab:green") -> list[Any]:
-    """The closed-loop trajectory: a thin solid line, dark-edged so it reads over its path."""
-    (line,) = ax.plot(tr.x[:, 0], tr.x[:, 1], color=color, lw=1.5, zorder=5,
+def plot_trajectory(ax: Axes, system: System, tr: Trajectory, color: str = "tab:green"
+                    ) -> list[Any]:
+    """The closed-loop trajectory of ``system`` in its drawn plane: a thin solid line,
+    dark-edged so it reads over its path."""
+    xy = system.project(tr.x)
+    (line,) = ax.plot(xy[:, 0], xy[:, 1], color=color, lw=1.5, zorder=5,
                       path_effects=[patheffects.withStroke(linewidth=2.6, foreground="0.15")])
     return [line]
 
@@ -233,22 +252,24 @@ def plot_controller(ax: Axes, graph: ControllerGraph, upto: int | None = None,
     ids = list(range(n))
     if path is not None and graph.kind == "tree":
         ids = list(path)
-    arts = plot_bound(ax, graph.bound) + plot_obstacles(ax, graph) + plot_regions(ax, graph, ids)
+    arts = plot_bound(ax, graph.system) + plot_obstacles(ax, graph) + plot_regions(ax, graph,
+                                                                                   ids)
     arts += plot_edges(ax, graph, ids, arrows, highlight=path or (), muted=muted)
-    arts += plot_points(ax, goal, starts)
+    arts += plot_points(ax, graph.system, goal, starts)
     ax.set_title(title)
     return arts
 
 
-def _pooled(a: dict[str, Any], key: str) -> tuple[int, int, float] | None:
+def _pooled(a: AuditReport, key: str) -> tuple[int, int, float] | None:
     """(passed, rollouts, one-sided 95% lower bound) of a region's pooled audit, or None."""
-    sm = a["summary"]
-    if not sm.get(f"{key}_rollouts"):
+    sm = a.summary
+    n, lo = getattr(sm, f"{key}_rollouts"), getattr(sm, f"{key}_pass_lower95")
+    if not n or lo is None:
         return None
-    return sm[f"{key}_passed"], sm[f"{key}_rollouts"], sm[f"{key}_pass_lower95"]
+    return getattr(sm, f"{key}_passed"), n, lo
 
 
-def plot_audit(ax_share: Axes, ax_time: Axes, audits: dict[str, dict[str, Any]]) -> list[Any]:
+def plot_audit(ax_share: Axes, ax_time: Axes, audits: Mapping[str, AuditReport]) -> list[Any]:
     """The soundness audit of each scenario. ``ax_share``: the pooled share of rollouts that
     converge without leaving the region (the paper's ball, the sublevel set) with its
     one-sided 95% lower confidence bound, labelled passed/rollouts. ``ax_time``: the
@@ -277,8 +298,8 @@ def plot_audit(ax_share: Axes, ax_time: Axes, audits: dict[str, dict[str, Any]])
     ax_share.set(ylabel="share of rollouts that converge\nwithout leaving the region",
                  ylim=(lowest, 1.004), xlim=(-0.6, len(names) - 0.4))
     ax_share.legend(loc="lower right", fontsize="small")
-    times = [np.array([t for nd in audits[name]["nodes"] for t in nd.get("ball_seconds", ())
-                       if t >= 0]) for name in names]
+    times = [np.array([t for nd in audits[name].nodes for t in nd.ball_seconds if t >= 0])
+             for name in names]
     shown = [(k, t) for k, t in enumerate(times) if len(t)]
     if shown:
         parts = ax_time.violinplot([t for _, t in shown], positions=[k for k, _ in shown],
@@ -292,17 +313,27 @@ def plot_audit(ax_share: Axes, ax_time: Axes, audits: dict[str, dict[str, Any]])
     return arts
 
 
-def lyapunov_values(node: Node, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """The node's Lyapunov net V on a grid (float32, as fitted)."""
+def lyapunov_at(node: Node, x: np.ndarray) -> np.ndarray:
+    """The node's Lyapunov net V at states x (batch, n) (float32, as fitted) -> (batch,)."""
     import torch
-    pts = torch.as_tensor(np.stack([X.ravel(), Y.ravel()], -1), dtype=torch.float32)
+    pts = torch.as_tensor(np.asarray(x), dtype=torch.float32)
     with torch.no_grad():
-        return node.lyapunov(pts).double().numpy().reshape(X.shape)
+        return node.lyapunov(pts).double().numpy().reshape(len(pts))
+
+
+def lyapunov_values(system: System, node: Node, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """V on a grid of the drawn plane through the node's equilibrium (X, Y: the plane's two
+    coordinates; the others at the equilibrium's) -> X's shape."""
+    (i, j) = system.plane
+    S = np.tile(np.asarray(node.equilibrium, dtype=np.float64), (X.size, 1))
+    S[:, i], S[:, j] = X.ravel(), Y.ravel()
+    return lyapunov_at(node, S).reshape(X.shape)
 
 
 def plot_boxes(ax: Axes, lo: np.ndarray, hi: np.ndarray, kind: np.ndarray) -> list[Any]:
-    """A proof's branch-and-bound boxes, faint: grey where V >= c (outside the set), green
-    where its decrease is proved, orange in the terminal set."""
+    """A proof's branch-and-bound boxes (lo, hi: (N, 2) corners in the drawn plane), faint:
+    grey where V >= c (outside the set), green where its decrease is proved, orange in the
+    terminal set."""
     colors = np.array(["0.75", "tab:green", "tab:orange"], dtype=object)
     order = {0: 0, 2: 1, 1: 2}                       # verify.OUT, DECREASE, TERMINAL
     rects = [Rectangle(tuple(a), *(b - a)) for a, b in zip(lo, hi)]
@@ -312,33 +343,46 @@ def plot_boxes(ax: Axes, lo: np.ndarray, hi: np.ndarray, kind: np.ndarray) -> li
     return [pc]
 
 
-def plot_proof(ax: Axes, node: Node, row: dict[str, Any], boxes: dict[str, np.ndarray] | None
-               = None, color: str = "tab:purple") -> list[Any]:
-    """One node's proof against its claim: the paper's sampled ball of radius eta (dashed),
-    the proved quadratic funnel E_g (ellipse) and the proved set of the paper's V, S_c (the
-    contour V = c, dotted), the inscribed ball the planner may trust (solid), and, with
-    ``boxes`` (keys lo, hi, kind), the branch and bound's boxes."""
-    eq = np.asarray(node.equilibrium)
+def _plane_matrix(system: System, P: np.ndarray) -> np.ndarray:
+    """The matrix of the ellipse {y^T Q y <= g} that the ellipsoid {x^T P x <= g} projects
+    to in the drawn plane: Q = ((P^-1) restricted to the plane)^-1; in the plane itself, P's
+    own entries in the plane's order (no inversion, the same numbers)."""
+    ix = np.ix_(system.plane, system.plane)
+    if len(P) == 2:
+        return P[ix]
+    return np.linalg.inv(np.linalg.inv(P)[ix])
+
+
+def plot_proof(ax: Axes, system: System, node: Node, row: NodeProof,
+               boxes: dict[str, np.ndarray] | None = None, color: str = "tab:purple"
+               ) -> list[Any]:
+    """One node's proof against its claim, in the drawn plane: the paper's sampled ball of
+    radius eta (dashed), the proved quadratic funnel E_g (an ellipse: the ellipsoid's
+    projection) and the proved set of the paper's V, S_c (the contour V = c on the plane
+    through the equilibrium, dotted), the inscribed ball the planner may trust (solid), and,
+    with ``boxes`` (keys lo, hi, kind: the state boxes), the branch and bound's boxes."""
+    eq = system.project(np.asarray(node.equilibrium, dtype=np.float64))
     arts: list[Any] = []
     if boxes is not None:
-        arts += plot_boxes(ax, boxes["lo"], boxes["hi"], boxes["kind"])
+        arts += plot_boxes(ax, system.project(boxes["lo"]), system.project(boxes["hi"]),
+                           boxes["kind"])
     arts.append(ax.add_patch(Circle(eq, node.radius, fill=False, ec="k", ls="--", lw=1.0)))
-    q = row["quadratic"]
-    if q["proved"]:
-        w, v = np.linalg.eigh(np.asarray(q["P"]))
+    q = row.quadratic
+    if q.proved:
+        w, v = np.linalg.eigh(_plane_matrix(system, np.asarray(q.P)))
         ang = np.degrees(np.arctan2(v[1, 0], v[0, 0]))
-        arts.append(ax.add_patch(Ellipse(q["center"], 2 * np.sqrt(q["g"] / w[0]),
-                                         2 * np.sqrt(q["g"] / w[1]), angle=ang, fill=False,
-                                         ec=color, lw=1.6)))
-    n = row["neural"]
-    if n["proved"]:
+        arts.append(ax.add_patch(Ellipse(system.project(np.asarray(q.center)),
+                                         2 * np.sqrt(q.g / w[0]), 2 * np.sqrt(q.g / w[1]),
+                                         angle=ang, fill=False, ec=color, lw=1.6)))
+    n = row.neural
+    if n.proved:
         r = 1.6 * node.radius
         g = np.linspace(-r, r, 241)
         X, Y = np.meshgrid(eq[0] + g, eq[1] + g)
-        arts.append(ax.contour(X, Y, lyapunov_values(node, X, Y), levels=[n["c"]],
+        arts.append(ax.contour(X, Y, lyapunov_values(system, node, X, Y), levels=[n.c],
                                colors=[color], linestyles=":", linewidths=1.3))
-    if row["r_in"] > 0:
-        arts.append(ax.add_patch(Circle(eq, row["r_in"], color=color, alpha=0.15, lw=0)))
+    if row.r_in > 0:
+        arts.append(ax.add_patch(Circle(eq, row.r_in, color=color, alpha=0.15, lw=0)))
     arts.append(ax.plot(*eq, "o", color=color, ms=3)[0])
     return arts
 
@@ -346,51 +390,59 @@ def plot_proof(ax: Axes, node: Node, row: dict[str, Any], boxes: dict[str, np.nd
 FUNNEL_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")
 
 
-def _funnel_grid(node: Node, half: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """V / c on an n x n grid of half-width ``half`` about the node's equilibrium."""
+def _funnel_grid(system: System, node: Node, half: float, n: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """V / c on an n x n grid of the drawn plane, of half-width ``half`` about the node's
+    equilibrium."""
+    eq = system.project(np.asarray(node.equilibrium, dtype=np.float64))
     g = np.linspace(-half, half, n)
-    X, Y = np.meshgrid(node.equilibrium[0] + g, node.equilibrium[1] + g)
-    return X, Y, lyapunov_values(node, X, Y) / node.level
+    X, Y = np.meshgrid(eq[0] + g, eq[1] + g)
+    return X, Y, lyapunov_values(system, node, X, Y) / node.level
 
 
 def plot_funnels(ax3d: Any, ax: Axes, graph: ControllerGraph, tr: Trajectory,
                  hops: Sequence[int], n: int = 61) -> list[Any]:
     """fig:funnel, drawn from real nodes: the funnels of consecutive hops of an execution.
 
-    ``ax3d`` (a 3-D axes): each node's V / c over its sublevel set {V < c} as a surface, a
-    funnel whose rim is the set's boundary; the trajectory rides the active node's surface
-    (z = V_active(x) / c_active) and drops into the next funnel at each switch. ``ax``: the
-    same funnels as nested sublevel sets {V < s c}, s = 1/4, 1/2, 1, over the plane, and the
-    trajectory colored by the node in control, with the switching points (dots).
-    ``hops``: indices into the trajectory's path."""
+    ``ax3d`` (a 3-D axes): each node's V / c over its sublevel set {V < c} as a surface over
+    the drawn plane (through the node's equilibrium), a funnel whose rim is the set's
+    boundary; the trajectory (projected) rides the active node's surface (z = V_active(x) /
+    c_active, at the trajectory's own states) and drops into the next funnel at each switch.
+    ``ax``: the same funnels as nested sublevel sets {V < s c}, s = 1/4, 1/2, 1, over the
+    plane, and the trajectory colored by the node in control, with the switching points
+    (dots). ``hops``: indices into the trajectory's path."""
     arts: list[Any] = []
+    system = graph.system
     ids = [tr.path[h] for h in hops]
     last: tuple[float, float, float] | None = None
     for k, i in enumerate(ids):
         node, color = graph.nodes[i], FUNNEL_COLORS[k % len(FUNNEL_COLORS)]
-        X, Y, Z = _funnel_grid(node, 1.05 * node.radius, n)
+        X, Y, Z = _funnel_grid(system, node, 1.05 * node.radius, n)
         Zm = np.where(Z < 1.0, Z, np.nan)
         arts.append(ax3d.plot_surface(X, Y, Zm, color=color, alpha=0.22, lw=0,
                                       antialiased=False, rstride=1, cstride=1))
         arts.append(ax.contour(X, Y, Z, levels=[0.25, 0.5, 1.0], colors=[color],
                                linewidths=[0.8, 1.1, 1.8]))
-        arts.append(ax.plot(*node.equilibrium, "o", color=color, ms=4, zorder=5)[0])
+        arts.append(ax.plot(*system.project(np.asarray(node.equilibrium, dtype=np.float64)),
+                            "o", color=color, ms=4, zorder=5)[0])
         on = tr.active == i
         if on.any():
             xs = tr.x[on]
-            v = lyapunov_values(node, xs[:, 0], xs[:, 1]) / node.level
+            v = lyapunov_at(node, xs) / node.level
             z = np.where(v <= 1.0, v, np.nan)      # on the funnel: inside its sublevel set
-            arts.append(ax3d.plot(xs[:, 0], xs[:, 1], z, color="k", lw=2.0, zorder=10)[0])
+            xy = system.project(xs)
+            arts.append(ax3d.plot(xy[:, 0], xy[:, 1], z, color="k", lw=2.0, zorder=10)[0])
             if last is not None and np.isfinite(z[0]):   # the handover: a drop to V_next
-                arts.append(ax3d.plot([last[0], xs[0, 0]], [last[1], xs[0, 1]],
+                arts.append(ax3d.plot([last[0], xy[0, 0]], [last[1], xy[0, 1]],
                                       [last[2], z[0]], color="k", ls=":", lw=1.4)[0])
             fin = np.flatnonzero(np.isfinite(z))
-            last = (xs[-1, 0], xs[-1, 1], float(z[fin[-1]])) if len(fin) else None
-            arts.append(ax.plot(xs[:, 0], xs[:, 1], color=color, lw=2.0, zorder=6)[0])
-            arts.append(ax.plot(*xs[0], "o", color="k", ms=4, zorder=7)[0])
-    ax3d.set(xlabel="$x_1$", ylabel="$x_2$", zlabel="$V / c$", zlim=(0, 1.05))
+            last = (xy[-1, 0], xy[-1, 1], float(z[fin[-1]])) if len(fin) else None
+            arts.append(ax.plot(xy[:, 0], xy[:, 1], color=color, lw=2.0, zorder=6)[0])
+            arts.append(ax.plot(*xy[0], "o", color="k", ms=4, zorder=7)[0])
+    labels = _plane_labels(system)
+    ax3d.set(**labels, zlabel="$V / c$", zlim=(0, 1.05))
     ax3d.view_init(elev=32, azim=-60)
-    ax.set(xlabel="$x_1$", ylabel="$x_2$", aspect="equal")
+    ax.set(**labels, aspect="equal")
     return arts
 
 

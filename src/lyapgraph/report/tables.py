@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
+from ..checks.reports import AuditSummary, VerifySummary
 from ..core.params import Params
 
 
@@ -253,26 +254,25 @@ def _scenario(name: str) -> str:
     return base.replace("_", "\\_") + ("\n(verified)" if verified else "")
 
 
-def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+def audit_table(summaries: Mapping[str, AuditSummary]) -> str:
     """The audit of each scenario: rollout shares per region, edges, queries, collisions."""
-    def pct(v: Any) -> str:
+    def pct(v: float | None) -> str:
         return "--" if v is None else f"{100 * v:.1f}\\%"
 
-    def bound(a: Mapping[str, Any], key: str) -> str:
-        lo = a.get(f"{key}_pass_lower95")
+    def bound(lo: float | None) -> str:
         return "" if lo is None else f", $\\geq${100 * lo:.2f}\\%"
 
     rows = []
     for s, a in summaries.items():
         # the share, and below it the nodes where all pass and the bound (stacked: side by
         # side the two columns run past the text block)
-        rows.append([_scenario(s), a["nodes"],
-                     f"{pct(a['ball_pass'])}\n({a['ball_nodes_all_pass']}{bound(a, 'ball')})",
-                     f"{pct(a['sublevel_pass'])}\n({a['sublevel_nodes_all_pass']}"
-                     f"{bound(a, 'sublevel')})",
-                     f"{a['edges_verified']}/{a['edges']}" if a["edges"] else "--",
-                     f"{a['queries_reached']}/{a['queries']}",
-                     f"{a['random_reached']}/{a['random_starts']}", a["collisions"]])
+        rows.append([_scenario(s), a.nodes,
+                     f"{pct(a.ball_pass)}\n({a.ball_nodes_all_pass}{bound(a.ball_pass_lower95)})",
+                     f"{pct(a.sublevel_pass)}\n({a.sublevel_nodes_all_pass}"
+                     f"{bound(a.sublevel_pass_lower95)})",
+                     f"{a.edges_verified}/{a.edges}" if a.edges else "--",
+                     f"{a.queries_reached}/{a.queries}",
+                     f"{a.random_reached}/{a.random_starts}", a.collisions])
     return _tabular("Soundness audit by closed-loop simulation: share of converging rollouts "
                     "(nodes where all pass, one-sided 95\\% lower confidence bound of the "
                     "share), edges verified, executions reached, collisions",
@@ -280,20 +280,20 @@ def audit_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
                                   "Random", "Collisions"], rows, "lrrrrrrr")
 
 
-def verify_table(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+def verify_table(summaries: Mapping[str, VerifySummary]) -> str:
     """The formal verification of each scenario: nodes proved (the quadratic funnel to the
     switching ball; the paper's V alone; linked), the paper's sampled claim checked as a
     proof, radii, edges, queries, tolerated disturbance and seconds a node."""
     rows = []
     for s, v in summaries.items():
         rows.append([
-            _scenario(s), f"{v['nodes_proved']}/{v['nodes']}",
-            f"{v['nodes_neural_proved']} / {v['nodes_linked']}",
-            f"{v['claims_proved']} / {v['claims_refuted']} / {v['claims_undecided']}",
-            f"{v['r_in_median']:.2f} ({v['eta_median']:.1f})",
-            f"{v['edges_proved']}/{v['edges']}", f"{v['queries_proved']}/{v['queries']}",
-            _sci(v["delta_proved_median"]),
-            f"{v['node_seconds_median']:.1f} / {v['node_seconds_max']:.1f}"])
+            _scenario(s), f"{v.nodes_proved}/{v.nodes}",
+            f"{v.nodes_neural_proved} / {v.nodes_linked}",
+            f"{v.claims_proved} / {v.claims_refuted} / {v.claims_undecided}",
+            f"{v.r_in_median:.2f} ({v.eta_median:.1f})",
+            f"{v.edges_proved}/{v.edges}", f"{v.queries_proved}/{v.queries}",
+            _sci(v.delta_proved_median),
+            f"{v.node_seconds_median:.1f} / {v.node_seconds_max:.1f}"])
     return _tabular("Formal verification (branch and bound): nodes proved to reach the "
                     "switching ball; proved by the paper's V alone / linked to it; the paper's "
                     "sampled ball proved / refuted / undecided; median proved radius (sampled "
@@ -313,13 +313,13 @@ PAPER = {"tpc": {"nodes": 23, "path": 10}, "tpc_obstacle": {"nodes": 18, "path":
 
 
 def results_snapshot(metrics: Mapping[str, Mapping[str, Any]],
-                     audits: Mapping[str, Mapping[str, Any]],
-                     verifies: Mapping[str, Mapping[str, Any]],
+                     audits: Mapping[str, AuditSummary],
+                     verifies: Mapping[str, VerifySummary],
                      rewards: Mapping[str, Sequence[float]] | None = None) -> dict[str, Any]:
     """What the report's text and the README's results block quote, per scenario: the build's
-    counts, the audit's and the verifier's summaries, and the mean episode reward across
-    nodes at the start and the end of training (``rewards``: first and last value of the
-    reward curve) (a plain dict, written as results.json)."""
+    counts, the audit's and the verifier's summaries (each whole, as its file holds it), and
+    the mean episode reward across nodes at the start and the end of training (``rewards``:
+    first and last value of the reward curve) (a plain dict, written as results.json)."""
     keep = ("nodes", "nodes_before_goals", "rejected", "synthesized", "coverage",
             "stopped_by", "build_seconds", "edges", "strongly_connected", "synthesis_seconds",
             "node_seconds_mean")
@@ -330,7 +330,8 @@ def results_snapshot(metrics: Mapping[str, Mapping[str, Any]],
                                "collided": q["collided"], "goal_error": q["goal_error"],
                                "goal_rest_error": q.get("goal_rest_error")}
                               for q in m.get("queries", [])],
-                  "audit": dict(audits.get(s, {})), "verify": dict(verifies.get(s, {})),
+                  "audit": dict(audits[s].stored) if s in audits else {},
+                  "verify": dict(verifies[s].stored) if s in verifies else {},
                   "paper": PAPER.get(s, {})}
         if rewards and s in rewards:
             out[s]["reward"] = [float(v) for v in rewards[s]]

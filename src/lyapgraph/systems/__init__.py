@@ -3,11 +3,17 @@
 ``params.yaml`` says ``system: {name: <registered name>, ...its parameters}``;
 :func:`build_system` validates the parameters as every options group is validated and returns
 the system value the rest of the kit is written against (:class:`System`). A new system is
-one module defining a :class:`System` subclass and one :func:`register` call.
+one module defining a :class:`System` subclass and one :func:`register` call. A module outside
+this package is imported before a system is looked up when ``$LYAPGRAPH_SYSTEMS`` names it
+(comma-separated module names) or a ``lyapgraph.systems`` entry point of an installed
+distribution does.
 """
 
 from __future__ import annotations
 
+import importlib
+import os
+from importlib.metadata import entry_points
 from typing import Any, Mapping
 
 from ..core.fields import ParamsError, build, show
@@ -29,8 +35,22 @@ def register(cls: type[System]) -> type[System]:
 register(GaussianField)
 
 
+def load_plugins() -> None:
+    """Import the modules that register systems from outside the package: those named in
+    ``$LYAPGRAPH_SYSTEMS`` and the ``lyapgraph.systems`` entry points (each once)."""
+    names = [n.strip() for n in os.environ.get("LYAPGRAPH_SYSTEMS", "").split(",") if n.strip()]
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:
+            raise ParamsError(f"LYAPGRAPH_SYSTEMS: cannot import {name!r} ({err})") from None
+    for ep in entry_points(group="lyapgraph.systems"):
+        ep.load()
+
+
 def build_system(data: Any, prefix: str = "system") -> System:
     """The system ``data`` names (``name``: a registered system), its parameters checked."""
+    load_plugins()
     if not isinstance(data, Mapping):
         raise ParamsError(f"{prefix}: expected a mapping with a name and its parameters")
     name = data.get("name")
@@ -40,5 +60,6 @@ def build_system(data: Any, prefix: str = "system") -> System:
     return build(REGISTRY[name], {k: v for k, v in data.items() if k != "name"}, prefix)
 
 
-__all__ = ["REGISTRY", "System", "ball_volume", "build_system", "grid", "obstacle_distance",
+__all__ = ["REGISTRY", "System", "ball_volume", "build_system", "grid", "load_plugins",
+           "obstacle_distance",
            "register", "sample_shell", "sphere_directions"]

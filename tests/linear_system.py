@@ -1,0 +1,98 @@
+"""A test system added as a user would add one: this module and its registration only.
+
+x' = A x + B sat(u) with three states and one input, A Hurwitz (a lightly damped rotation in
+(x1, x2) and a decay in x3), B = (0, 1, 1). A constant input u* holds the state still at
+x* = -A^-1 B u*, so the rest points form a line through the origin; nodes are centred on it
+and the coverage grid lies along it. Nothing in ``src/`` names this system: the tests import
+this module (or name it in ``$LYAPGRAPH_SYSTEMS``), and its ``register`` call adds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lyapgraph.core.fields import option
+from lyapgraph.systems import System, register
+from lyapgraph.systems.base import ns
+
+
+@register
+@dataclass(frozen=True)
+class Linear3(System):
+    """x' = A x + B sat(u): A = [[-damping, rate, 0], [-rate, -damping, 0], [0, 0, -decay]]."""
+
+    name = "linear3"
+    summary = "a test system: three states, one saturated input, a line of rest points"
+    state_names = ("x1", "x2", "x3")
+    control_names = ("u",)
+
+    rate: float = option("rotation rate in (x1, x2)", 0.0, 10.0)
+    damping: float = option("damping of (x1, x2)", 0.0, 10.0, open_lo=True)
+    decay: float = option("decay rate of x3", 0.0, 10.0, open_lo=True)
+    u_max: float = option("input bound |u| <= u_max", 0.0, 10.0, open_lo=True)
+    bound: float = option("half-width of the box [-bound, bound]^3", 0.0, 100.0, open_lo=True)
+    dt: float = option("explicit Euler step [s]", 0.0, 1.0, open_lo=True)
+    rest_margin: float = option("rest points held with at most (1 - margin) u_max", 0.0, 0.9)
+
+    @property
+    def A(self) -> np.ndarray:
+        return np.array([[-self.damping, self.rate, 0.0], [-self.rate, -self.damping, 0.0],
+                         [0.0, 0.0, -self.decay]])
+
+    @property
+    def B(self) -> np.ndarray:
+        return np.array([[0.0], [1.0], [1.0]])
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.full(3, -self.bound)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.full(3, self.bound)
+
+    @property
+    def u_bound(self) -> np.ndarray:
+        return np.full(1, self.u_max)
+
+    def dynamics(self, x, u):
+        A, B = self.A, self.B
+        if ns(x) is not np:
+            import torch
+            A = torch.as_tensor(A, dtype=x.dtype, device=x.device)
+            B = torch.as_tensor(B, dtype=x.dtype, device=x.device)
+        return x @ A.T + self.saturate(u) @ B.T
+
+    def enclosure(self, x_lo, x_hi, u_lo, u_hi):
+        """Interval arithmetic on A x + B u: each term at the end its coefficient's sign picks."""
+        M = np.hstack([self.A, self.B])                          # (3, 4)
+        lo = np.hstack([x_lo, np.clip(u_lo, -self.u_max, self.u_max)])
+        hi = np.hstack([x_hi, np.clip(u_hi, -self.u_max, self.u_max)])
+        pos, neg = np.maximum(M, 0), np.minimum(M, 0)
+        f_lo = lo @ pos.T + hi @ neg.T
+        f_hi = hi @ pos.T + lo @ neg.T
+        mag = np.maximum(np.abs(lo), np.abs(hi)) @ np.abs(M).T
+        return f_lo, f_hi, mag
+
+    def rest_point(self, u: np.ndarray) -> np.ndarray:
+        """(k,) inputs -> (k, 3): x* = -A^-1 B u*."""
+        return 0.0 - (np.linalg.solve(self.A, self.B) @ np.atleast_1d(u)[None]).T   # no -0.0
+
+    def rest_control(self, x):
+        """The u with A x + B u = 0, least squares; NaN where x is off the line or u exceeds
+        the bound."""
+        x = np.asarray(x, dtype=np.float64)
+        u = np.linalg.lstsq(self.B, -(x @ self.A.T).T, rcond=None)[0].T         # (batch, 1)
+        off = np.linalg.norm(x @ self.A.T + u @ self.B.T, axis=-1) > 1e-9
+        return np.where(off[:, None] | (np.abs(u) > self.u_max), np.nan, u)
+
+    def _u_range(self) -> float:
+        return (1 - self.rest_margin) * self.u_max
+
+    def sample_centre(self, rng: np.random.Generator) -> np.ndarray:
+        return self.rest_point(rng.uniform(-self._u_range(), self._u_range()))[0]
+
+    def coverage_grid(self, k: int) -> np.ndarray:
+        return self.rest_point(np.linspace(-self._u_range(), self._u_range(), k))
