@@ -5,13 +5,30 @@
 # changing the algorithm. Trained nodes live in a persistent, content-addressed cache
 # (data/<scenario>/nodes/<hash of center, system and node params>), so a change to one
 # scenario retrains only the nodes it must, and an interrupted build resumes.
+# Each stage depends on the source its command imports, not the whole package: the builds,
+# audits and proofs on core, systems, node, planning (less the sweep), checks and the kit's
+# workflows, results and cli; the notebooks on these, the report package, kit/paths.py and
+# kit/render.py; the report on the cli and the renderer. So a change to a figure's code
+# reruns only the notebooks (docs/design.md, "What each stage depends on";
+# tests/test_dvc_deps.py recomputes the imports and checks these lists cover them).
 stages:
   build:
     foreach: [tpc, tpc_obstacle, gpc, gpc_obstacle]
     do:
       cmd: lyapgraph build ${item} --out data/${item}
       deps:
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
       params:
         - seed
         - system
@@ -34,14 +51,25 @@ stages:
             cache: false
 
   # ---- each of the paper's four scenarios again, trusting only formally proved balls: every
-  # node is proved as it comes (lyapgraph.verify), with a step bound within the executor's
+  # node is proved as it comes (lyapgraph.checks.verify), with a step bound within the executor's
   # budget, so the tree or graph is correct by construction
   build_verified:
     foreach: [tpc_verified, tpc_obstacle_verified, gpc_verified, gpc_obstacle_verified]
     do:
       cmd: lyapgraph build ${item} --out data/${item}
       deps:
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
       params:
         - seed
         - system
@@ -71,7 +99,18 @@ stages:
     do:
       cmd: lyapgraph audit data/${item} --scenario ${item}
       deps:
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
         - data/${item}/controller.json
         - data/${item}/nodes
       params:
@@ -90,7 +129,18 @@ stages:
     do:
       cmd: lyapgraph verify data/${item} --scenario ${item}
       deps:
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
         - data/${item}/controller.json
         - data/${item}/nodes
       params:
@@ -108,12 +158,27 @@ stages:
         - data/${item}/verify.json:
             cache: false
 
-  # ---- notebooks: they only load the outputs above and call lyapgraph.plots / tables
+  # ---- notebooks: they only load the outputs above (kit.results) and call report.plots /
+  # report.tables
   system:
     cmd: lyapgraph notebook notebooks/system.py --out data/notebooks/system.ipynb
     deps:
       - notebooks/system.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
     params:
       - system
       - node
@@ -136,7 +201,21 @@ stages:
         -p scenario=${key} -p figure=${item}
       deps:
         - notebooks/training.py
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - src/lyapgraph/kit/paths.py
+        - src/lyapgraph/kit/render.py
+        - src/lyapgraph/report
         - data/${key}/controller.json
         - data/${key}/nodes
       outs:
@@ -154,7 +233,21 @@ stages:
         -p scenario=${key} -p figure=${item.figure} -p snapshots=${item.snapshots}
       deps:
         - notebooks/tree.py
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - src/lyapgraph/kit/paths.py
+        - src/lyapgraph/kit/render.py
+        - src/lyapgraph/report
         - data/${key}/controller.json
         - data/${key}/trajectories.json
         - data/${key}/nodes
@@ -174,7 +267,21 @@ stages:
         -p scenario=${key} -p figure=${item}
       deps:
         - notebooks/graph.py
-        - src/lyapgraph
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - src/lyapgraph/kit/paths.py
+        - src/lyapgraph/kit/render.py
+        - src/lyapgraph/report
         - data/${key}/controller.json
         - data/${key}/trajectories.json
         - data/${key}/nodes
@@ -187,7 +294,21 @@ stages:
     cmd: lyapgraph notebook notebooks/funnel.py --out data/notebooks/funnel.ipynb
     deps:
       - notebooks/funnel.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
       - data/tpc/controller.json
       - data/tpc/trajectories.json
       - data/tpc/nodes
@@ -200,7 +321,21 @@ stages:
     cmd: lyapgraph notebook notebooks/density.py --out data/notebooks/density.ipynb
     deps:
       - notebooks/density.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
       - data/tpc/verify.json
       - data/tpc_obstacle/verify.json
       - data/gpc/verify.json
@@ -219,7 +354,21 @@ stages:
     cmd: lyapgraph notebook notebooks/comparison.py --out data/notebooks/comparison.ipynb
     deps:
       - notebooks/comparison.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
       - data/tpc/metrics.json
       - data/tpc_obstacle/metrics.json
       - data/gpc/metrics.json
@@ -234,7 +383,21 @@ stages:
     cmd: lyapgraph notebook notebooks/audit.py --out data/notebooks/audit.ipynb
     deps:
       - notebooks/audit.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
       - data/tpc/audit.json
       - data/tpc_obstacle/audit.json
       - data/gpc/audit.json
@@ -253,7 +416,21 @@ stages:
     cmd: lyapgraph notebook notebooks/verify.py --out data/notebooks/verify.ipynb
     deps:
       - notebooks/verify.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
       - data/tpc/verify.json
       - data/tpc_obstacle/verify.json
       - data/gpc/verify.json
@@ -278,7 +455,21 @@ stages:
     cmd: lyapgraph notebook notebooks/numbers.py --out data/notebooks/numbers.ipynb
     deps:
       - notebooks/numbers.py
-      - src/lyapgraph
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
       - data/tpc/metrics.json
       - data/tpc_obstacle/metrics.json
       - data/gpc/metrics.json
@@ -321,7 +512,13 @@ stages:
       - paper/report.tex
       - paper/references.bib
       - paper/layout.tex
-      - src/lyapgraph/render.py
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core/__init__.py
+      - src/lyapgraph/core/fields.py
+      - src/lyapgraph/core/store.py
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/render.py
       - paper/figures
       - paper/tables
     outs:

@@ -1,4 +1,4 @@
-# lyapgraph parameters: every number the pipeline uses. Validated on load (src/lyapgraph/params.py
+# lyapgraph parameters: every number the pipeline uses. Validated on load (src/lyapgraph/core/params.py
 # documents each field and its range). "paper" marks the paper's value; the rest are ours
 # (the paper leaves them open) and README.md/DESIGN notes give the reasoning.
 seed: 0

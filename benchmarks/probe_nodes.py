@@ -20,12 +20,10 @@ import dataclasses
 import json
 import time
 
-import numpy as np
-
 from lyapgraph.kit import paths
 from lyapgraph.kit.results import read_params
 from lyapgraph.node.cache import Synthesizer
-from lyapgraph.checks.verify import node_funnel, proof_row, prove_node, terminal_boxes
+from lyapgraph.checks.verify import node_funnel, proof_row, prove_node
 
 
 def main() -> None:
@@ -55,13 +53,11 @@ def main() -> None:
             nodes = synth(centers)
         finally:
             synth.close()
-        cfg = p.verify
-        r0s = terminal_boxes(cfg)
+        cfg = dataclasses.replace(p.verify, robustness_steps=0)
         for c, node in zip(centers, nodes):
             t0 = time.process_time()
             pr = prove_node(node_funnel(node, p.system), node.radius, node.equilibrium,
-                            p.execution.switch_tol, (), r0s, cfg.min_width, cfg.max_boxes,
-                            cfg.region_factor, p.node.lyapunov.exclude_radius)
+                            p.execution.switch_tol, (), cfg, p.node.lyapunov.exclude_radius)
             r = proof_row(pr, time.process_time() - t0)
             row = {"eta_ub": ub, "init_radius": node_p.env.init_radius, "center": list(c),
                    "eta": node.radius, "offset": node.offset,

@@ -38,7 +38,8 @@ import torch
 from lyapgraph.node import batchppo
 from lyapgraph.kit import paths
 from lyapgraph.kit.results import read_params
-from lyapgraph.node.ppo import train_policy
+from lyapgraph.node import fastppo
+from lyapgraph.node.synthesis import train_policies
 
 
 def gemm_rate(n: int, reps: int) -> float:
@@ -50,7 +51,7 @@ def gemm_rate(n: int, reps: int) -> float:
     return 2 * n ** 3 * reps / (time.perf_counter() - t0) / 1e9
 
 
-def step_matmuls(S: batchppo.Stack, obs: torch.Tensor, dtype=torch.float32):
+def step_matmuls(S: fastppo.Stack, obs: torch.Tensor, dtype=torch.float32):
     """The step's matmuls alone, on its shapes: a function of no arguments to time."""
     K = obs.shape[0]
     W = [w.to(dtype) for w in S.W]
@@ -97,16 +98,16 @@ def update(p, sizes: list[int], compile_: bool = False, bf16: bool = False) -> d
     for K in sizes:
         models = [batchppo.member_model((0.5 * k - 2, 0.3 * k - 1), p.system, p.node.env, cfg,
                                         100 + k) for k in range(K)]
-        S = batchppo.Stack(models, cfg)
+        S = fastppo.Stack(models)
         g = torch.Generator().manual_seed(0)
         obs = torch.rand(K, B, 2, generator=g) * 2 - 1
         act = torch.randn(K, B, 2, generator=g) * 0.5
         adv, ret = torch.randn(K, B, generator=g), torch.randn(K, B, generator=g)
         lp = torch.full((K, B), -2.0)
 
-        def step(grad=batchppo.gradient) -> None:
+        def step(grad=fastppo.gradient) -> None:
             grad(S, obs, act, adv, ret, lp, cfg.clip_range, cfg.vf_coef, cfg.ent_coef)
-            batchppo.clip_and_step(S, cfg.max_grad_norm, 0.0, (0.9, 0.999), 1e-5)
+            fastppo.clip_and_step(S, cfg.max_grad_norm, 0.0, (0.9, 0.999), 1e-5)
         t = timed(step)
         mm = timed(step_matmuls(S, obs))
         row = {"stack": K, "ms_per_call": 1e3 * t, "ms_per_member": 1e3 * t / K,
@@ -115,7 +116,7 @@ def update(p, sizes: list[int], compile_: bool = False, bf16: bool = False) -> d
         if bf16:
             row["bf16_matmul_ms_per_member"] = 1e3 * timed(step_matmuls(S, obs, torch.bfloat16)) / K
         if compile_:
-            grad = torch.compile(batchppo.gradient, dynamic=False)
+            grad = torch.compile(fastppo.gradient, dynamic=False)
             t0 = time.perf_counter()
             step(grad)
             row["compile_s"] = time.perf_counter() - t0
@@ -144,8 +145,9 @@ def nodes(p, build: Path, n: int, sizes: list[int], strict: bool = False) -> dic
         print(K, out["batched"][K], flush=True)
     t0, steps = time.perf_counter(), 0
     for c, s in zip(centers, seeds):
-        _, _, curve = train_policy(c, p.system, p.node.env,
-                                   dataclasses.replace(cfg, update="fused"), s)
+        (trained,) = train_policies([c], [s], p.system, p.node.env,
+                                    dataclasses.replace(cfg, update="fused"))
+        curve = trained.curve
         steps += int(curve.timesteps[-1])
     wall = time.perf_counter() - t0
     out["fused"] = {"wall_s": wall, "steps_per_s": steps / wall}

@@ -6,7 +6,8 @@
 Reads data/<scenario>/controller.json and verify.json (a `dvc repro` build and its
 `verify@<scenario>` stage). For every proved node it runs the executor's closed loop
 (lyapgraph.planning.execute.simulate, one hop to the node's own rest point) from ``--starts`` points
-on the rim of the node's proved ball (radius r_in, just inside) and records the most Euler
+on the rim of the node's proved ball (radius r_in, just inside; directions evenly spaced in the
+plane, spread over the sphere in n dimensions) and records the most Euler
 steps any start took to reach the switching ball, beside the proved bound. The bound must
 hold (every simulated count at or below it; the script fails otherwise); the ratio says how
 tight it is."""
@@ -22,20 +23,21 @@ import numpy as np
 from lyapgraph.kit import paths
 from lyapgraph.kit.results import load_controller, read_params
 from lyapgraph.planning.execute import simulate
+from lyapgraph.systems import sphere_directions
 
 
 def measure(scenario: str, params_file: str, starts: int) -> list[dict]:
     p = read_params(params_file)
     graph = load_controller(paths.data(scenario), p)
     rows = json.loads(paths.data(scenario, "verify.json").read_text())["nodes"]
-    th = np.linspace(0, 2 * np.pi, starts, endpoint=False)
+    directions = sphere_directions(starts, p.system.state_dim)   # evenly spaced, in the plane
     out = []
     for i, (node, row) in enumerate(zip(graph.nodes, rows)):
         if not row["certified"]:
             continue
         worst = 0
-        for a in th:
-            x0 = node.equilibrium + row["r_in"] * (1 - 1e-6) * np.array([np.cos(a), np.sin(a)])
+        for d in directions:
+            x0 = node.equilibrium + row["r_in"] * (1 - 1e-6) * d
             tr = simulate([i], graph.nodes, x0, node.equilibrium, p.system, p.execution,
                           graph.obstacles)
             if not tr.reached:

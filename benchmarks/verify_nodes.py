@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import dataclasses
 import json
 import time
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from lyapgraph.kit import paths
 from lyapgraph.kit.results import load_controller, read_params
-from lyapgraph.checks.verify import node_funnel, prove_node, terminal_boxes
+from lyapgraph.checks.verify import node_funnel, prove_node
 
 
 def _one(args):
@@ -30,12 +31,11 @@ def _one(args):
     params_file, scenario, i = args
     p = read_params(params_file)
     graph = load_controller(paths.data(scenario), p)
-    node, cfg = graph.nodes[i], p.verify
-    r0s = terminal_boxes(cfg)
+    node = graph.nodes[i]
+    cfg = dataclasses.replace(p.verify, robustness_steps=0)     # no disturbance bisection
     t0 = time.process_time()
-    pr = prove_node(node_funnel(node, p.system), node.radius, node.equilibrium,
-                    p.execution.switch_tol, graph.obstacles, r0s, cfg.min_width,
-                    cfg.max_boxes, cfg.region_factor)
+    pr = prove_node(node_funnel(node, p.system, cfg.delta), node.radius, node.equilibrium,
+                    p.execution.switch_tol, graph.obstacles, cfg)
     n, q = pr.neural, pr.quadratic
     return {"scenario": scenario, "id": i, "proved": pr.proved, "r_in": pr.r_in,
             "linked": pr.linked, "neural_proved": n.proved, "zc": n.zc, "zc0": n.zc0,

@@ -25,15 +25,14 @@ scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "tpc_verified",
 drawn = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]                          # the figure
 
 # %%
-import json
-
 import matplotlib.pyplot as plt
 
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import load_audit
 
-audits = {s: json.loads(paths.data(s, "audit.json").read_text()) for s in scenarios}
+audits = {s: load_audit(paths.data(s, "audit.json")) for s in scenarios}
 
 # %%
 fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
@@ -43,6 +42,6 @@ b.set_title("(b) time to converge from the ball")
 fig.savefig(paths.figures("fig_audit.png"), dpi=120)
 
 # %%
-text = tables.audit_table({s: a["summary"] for s, a in audits.items()})
+text = tables.audit_table({s: a.summary for s, a in audits.items()})
 paths.tables("audit.tex").write_text(text)
 print(text)

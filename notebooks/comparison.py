@@ -19,15 +19,13 @@
 scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
 
 # %%
-import json
-
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import load_baseline_metrics, load_build_metrics, load_spread
 
-metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in scenarios}
-# the single-policy baseline (`make studies`), where this checkout holds it
-baseline_file = paths.data("baseline", "metrics.json")
-baseline = json.loads(baseline_file.read_text()) if baseline_file.is_file() else None
+metrics = {s: load_build_metrics(paths.data(s, "metrics.json")) for s in scenarios}
+# the single-policy baseline (`make studies`), where this checkout holds it (else None)
+baseline = load_baseline_metrics(paths.data("baseline", "metrics.json"))
 text = tables.comparison_table(metrics, baseline)
 paths.tables("comparison.tex").parent.mkdir(parents=True, exist_ok=True)
 paths.tables("comparison.tex").write_text(text)
@@ -40,9 +38,9 @@ print(text)
 # of the last `make studies`, and says so when there is none.
 
 # %%
-spread_file = paths.data("spread", "summary.json")
-if spread_file.is_file():
-    spread_text = tables.spread_table(json.loads(spread_file.read_text()))
+spread = load_spread(paths.data("spread", "summary.json"))
+if spread is not None:
+    spread_text = tables.spread_table(spread)
 else:
     spread_text = ("\\par\\emph{No seed spread in this checkout: run \\texttt{make studies}.}"
                    "\\par\n")

@@ -27,23 +27,17 @@ params_file = "params.yaml"
 scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
 
 # %%
-import json
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import read_params
+from lyapgraph.kit.results import load_sweep, load_verify, read_params
 
 p = read_params(paths.root() / params_file)
-sweep_file = paths.data("sweep", "density.json")
-if not sweep_file.is_file():
-    raise FileNotFoundError(f"no density sweep at {sweep_file}: run `dvc repro "
-                            "studies/dvc.yaml:sweep` (or `make studies`)")
-sweep = json.loads(sweep_file.read_text())
-verify = {s: json.loads(paths.data(s, "verify.json").read_text()) for s in scenarios}
+sweep = load_sweep(paths.data("sweep", "density.json"))
+verify = {s: load_verify(paths.data(s, "verify.json")) for s in scenarios}
 chosen = (p.node.roa.eta_ub, p.planner.rho, p.planner.coverage_rim)
 
 # %%
@@ -53,8 +47,8 @@ for ax, tag, s in zip(axs.ravel(), "abcd", scenarios):
                        rim=p.planner.coverage_rim)
     ax.set_title(f"({tag}) {s}")
 e = axs[1, 1]
-eta = np.concatenate([[n["eta"] for n in verify[s]["nodes"]] for s in scenarios])
-r_in = np.concatenate([[n["r_in"] for n in verify[s]["nodes"]] for s in scenarios])
+eta = np.concatenate([[n.eta for n in verify[s].nodes] for s in scenarios])
+r_in = np.concatenate([[n.r_in for n in verify[s].nodes] for s in scenarios])
 bins = np.linspace(0, max(eta.max(), r_in.max()) * 1.05, 30)
 e.hist(eta, bins, color="0.5", alpha=0.7, label="sampled $\\eta$")
 e.hist(r_in, bins, color="tab:purple", alpha=0.6, label="proved $r_{in}$")

@@ -45,6 +45,6 @@ plots.plot_controller(ax, graph, arrows=graph.kind == "graph", goal=goal, starts
                       path=path if graph.kind == "tree" else None,
                       title=f"{scenario}: {len(path)} nodes")
 plots.plot_path(ax, graph, path, plots.START_COLORS[0])
-plots.plot_trajectory(ax, tr)
+plots.plot_trajectory(ax, graph.system, tr)
 if figure:
     fig.savefig(paths.figures(figure), dpi=110)

@@ -50,7 +50,7 @@ for ax, tag, q in zip((c, d), ("(c)", "(d)"), queries):
                           title=f"{tag} goal {list(q.goal)}", muted=True)
     for i, s in enumerate(q.starts):
         plots.plot_path(ax, graph, trajs[k].path, plots.START_COLORS[i % 3])
-        plots.plot_trajectory(ax, trajs[k], plots.START_COLORS[i % 3])
+        plots.plot_trajectory(ax, graph.system, trajs[k], plots.START_COLORS[i % 3])
         k += 1
 fig.savefig(paths.figures(figure), dpi=110)
 metrics

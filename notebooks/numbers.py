@@ -23,22 +23,20 @@ scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle", "tpc_verified",
 params_file = "params.yaml"
 
 # %%
-import json
-
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import read_params
+from lyapgraph.kit.results import (load_audit, load_build_metrics, load_verify, read_params,
+                                   save_results)
 
 p = read_params(paths.root() / params_file)
-metrics = {s: json.loads(paths.data(s, "metrics.json").read_text()) for s in scenarios}
-audits = {s: json.loads(paths.data(s, "audit.json").read_text())["summary"] for s in scenarios}
-verifies = {s: json.loads(paths.data(s, "verify.json").read_text())["summary"]
-            for s in scenarios}
+metrics = {s: load_build_metrics(paths.data(s, "metrics.json")) for s in scenarios}
+audits = {s: load_audit(paths.data(s, "audit.json")).summary for s in scenarios}
+verifies = {s: load_verify(paths.data(s, "verify.json")).summary for s in scenarios}
 # the reward curves' ends: the mean over a build's nodes of its first and last rollout's reward
 results = tables.results_snapshot(metrics, audits, verifies,
                                   {s: (m["reward_start"], m["reward_end"])
                                    for s, m in metrics.items()})
-paths.data("results.json").write_text(json.dumps(results, indent=1) + "\n")
+save_results(results, paths.data("results.json"))
 text = tables.numbers_tex(results, p)
 paths.tables("numbers.tex").write_text(text)
 print(text)

@@ -47,6 +47,6 @@ plots.plot_controller(c, graph, path=list(tr.path), goal=goal, starts=[start],
 plots.plot_controller(d, graph, path=list(tr.path), goal=goal, starts=[start],
                       title="(d) closed-loop trajectory", muted=True)
 plots.plot_path(d, graph, tr.path, plots.START_COLORS[0])
-plots.plot_trajectory(d, tr)
+plots.plot_trajectory(d, graph.system, tr)
 fig.savefig(paths.figures(figure), dpi=110)
 metrics

@@ -27,17 +27,15 @@ proved_graph = "gpc_verified"
 params_file = "params.yaml"
 
 # %%
-import json
-
 import matplotlib.pyplot as plt
 
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import load_build, load_leaves, read_params
+from lyapgraph.kit.results import load_build, load_leaves, load_verify, read_params
 
 p = read_params(paths.root() / params_file)
-verified = {s: json.loads(paths.data(s, "verify.json").read_text()) for s in scenarios}
+verified = {s: load_verify(paths.data(s, "verify.json")) for s in scenarios}
 tree = load_build(paths.data(funnels), p)
 boxes = load_leaves(paths.data(funnels, "verify_leaves.npz"))
 graph_build = load_build(paths.data(proved_graph), p)
@@ -45,8 +43,8 @@ graph_build = load_build(paths.data(proved_graph), p)
 # %%
 fig, (a, b) = plt.subplots(1, 2, figsize=(12, 6), layout="constrained")
 v = verified[funnels]
-path = next((q["path"] for q in v["queries"] if q["path"]), [0])
-plots.plot_bound(a, tree.graph.bound)
+path = next((q.path for q in v.queries if q.path), (0,))
+plots.plot_bound(a, tree.graph.system)
 plots.plot_obstacles(a, tree.graph)
 first = int(boxes["node"])
 for i in path:
@@ -54,28 +52,28 @@ for i in path:
     if i == first and "quadratic_lo" in boxes:
         leaves = {"lo": boxes["quadratic_lo"], "hi": boxes["quadratic_hi"],
                   "kind": boxes["quadratic_kind"]}
-    plots.plot_proof(a, tree.graph.nodes[i], v["nodes"][i], leaves)
+    plots.plot_proof(a, tree.graph.system, tree.graph.nodes[i], v.nodes[i], leaves)
 q0 = p.scenarios[funnels].queries[0]
-plots.plot_points(a, q0.goal, q0.starts)
-sm = v["summary"]
+plots.plot_points(a, tree.graph.system, q0.goal, q0.starts)
+sm = v.summary
 a.set_title(f"(a) {funnels}: the query's {len(path)} nodes, sampled ball vs proved sets\n"
-            f"{sm['nodes_proved']}/{sm['nodes']} nodes, {sm['edges_proved']}/{sm['edges']} "
+            f"{sm.nodes_proved}/{sm.nodes} nodes, {sm.edges_proved}/{sm.edges} "
             f"edges proved")
 
 g, vg = graph_build.graph, verified[proved_graph]
 plots.plot_controller(b, g, arrows=True)
 for k, r in enumerate(graph_build.runs[:3]):
     plots.plot_path(b, g, r.trajectory.path, plots.START_COLORS[k % 3])
-    plots.plot_trajectory(b, r.trajectory, plots.START_COLORS[k % 3])
+    plots.plot_trajectory(b, g.system, r.trajectory, plots.START_COLORS[k % 3])
 q = p.scenarios[proved_graph].queries[0]
-plots.plot_points(b, q.goal, q.starts)
-sg = vg["summary"]
-b.set_title(f"(b) {proved_graph}: proved balls only\n{sg['nodes_proved']}/{sg['nodes']} "
-            f"nodes, {sg['edges_proved']}/{sg['edges']} edges, {sg['queries_proved']}/"
-            f"{sg['queries']} queries proved")
+plots.plot_points(b, g.system, q.goal, q.starts)
+sg = vg.summary
+b.set_title(f"(b) {proved_graph}: proved balls only\n{sg.nodes_proved}/{sg.nodes} "
+            f"nodes, {sg.edges_proved}/{sg.edges} edges, {sg.queries_proved}/"
+            f"{sg.queries} queries proved")
 fig.savefig(paths.figures("fig_verify.png"), dpi=110)
 
 # %%
-text = tables.verify_table({s: x["summary"] for s, x in verified.items()})
+text = tables.verify_table({s: x.summary for s, x in verified.items()})
 paths.tables("verify.tex").write_text(text)
 print(text)

@@ -14,12 +14,12 @@ for s in tpc gpc; do
   lyapgraph audit "$work/$s" --params "$params"
   rm -rf "$root/tests/fixtures/$s"
   mkdir -p "$root/tests/fixtures/$s/nodes"
-  cp "$work/$s"/{controller.json,trajectories.json,metrics.json,audit.json} "$root/tests/fixtures/$s/"
+  cp "$work/$s"/{.lyapgraph,controller.json,trajectories.json,metrics.json,audit.json} "$root/tests/fixtures/$s/"
   for n in "$work/$s"/nodes/*/; do
     k=$(basename "$n")
     grep -q "\"$k\"" "$work/$s/controller.json" || continue   # only the nodes the controller uses
     mkdir -p "$root/tests/fixtures/$s/nodes/$k"
-    cp "$n"/{node.json,actor.pt,lyapunov.pt} "$root/tests/fixtures/$s/nodes/$k/"
+    cp "$n"/{.lyapgraph,node.json,actor.pt,lyapunov.pt} "$root/tests/fixtures/$s/nodes/$k/"
   done
 done
 echo "fixtures rebuilt in $root/tests/fixtures"

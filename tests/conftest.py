@@ -64,8 +64,10 @@ def fake_node(center, radius=1.5, accepted=True, equilibrium=None):
     curve = TrainingCurve(np.array([0.0]), np.array([-1.0]), np.array([0.0]), np.array([-1.0]),
                           False)
     V = QuadraticV(eq)
-    return Node(c, eq, float(radius), float(radius) ** 2, float(radius), accepted, 0, 0.0, curve,
-                np.zeros(1), {}, LinearController(eq), V)
+    return Node(center=c, equilibrium=eq, radius=float(radius), level=float(radius) ** 2,
+                sublevel_radius=float(radius), accepted=accepted, seed=0, rest_speed=0.0,
+                curve=curve, lyapunov_loss=np.zeros(1), seconds={},
+                controller=LinearController(eq), lyapunov=V)
 
 
 @pytest.fixture

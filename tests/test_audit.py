@@ -77,3 +77,66 @@ def test_convergence_times_are_the_linear_decay(params):
     expect = [0 if r < tol else int(np.ceil(np.log(tol / r) / np.log(1 - k * dt))) for r in r0]
     assert ok.all()
     np.testing.assert_array_equal(entered, expect)
+
+
+def test_a_saved_audit_loads_back_typed_and_whole(params, tmp_path):
+    """save_audit then load_audit: the typed summary holds the counts the figures and tables
+    read, and keeps the stored summary whole and in order (the results snapshot quotes it
+    byte for byte); a malformed field is refused by name."""
+    import json
+
+    from lyapgraph.core.store import StoreError
+    from lyapgraph.kit.results import load_audit, save_audit
+    from lyapgraph.report import tables
+    graph, sc, cfg = chain(params)
+    res = audit(graph, sc, params.system, params.execution, cfg, "distance")
+    save_audit(res, tmp_path / "audit.json")
+    a = load_audit(tmp_path / "audit.json")
+    sm = res.summary
+    assert (a.summary.nodes, a.summary.ball_rollouts, a.summary.ball_passed) == (
+        sm["nodes"], sm["ball_rollouts"], sm["ball_passed"])
+    assert a.summary.ball_pass_lower95 == sm["ball_pass_lower95"]
+    assert list(a.summary.stored.items()) == list(sm.items())
+    assert [n.ball_seconds for n in a.nodes] == [tuple(r["ball_seconds"]) for r in res.nodes]
+    snap = tables.results_snapshot({"g": {}}, {"g": a.summary}, {})
+    assert json.dumps(snap["g"]["audit"]) == json.dumps(sm)
+    d = json.loads((tmp_path / "audit.json").read_text())
+    d["summary"]["edges_verified"] = "all"
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    with pytest.raises(StoreError, match=r"bad.json.summary.edges_verified: expected an "
+                                         r"integer, got 'all'"):
+        load_audit(tmp_path / "bad.json")
+    d["summary"]["edges_verified"] = 2
+    d["nodes"][0]["ball_seconds"] = [[1.0]]
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    with pytest.raises(StoreError, match=r"nodes\[0\].ball_seconds"):
+        load_audit(tmp_path / "bad.json")
+
+
+def test_a_verification_loads_back_typed(tiny, tmp_path):
+    """verify_report of a stored verification: node rows, certificates and query paths typed,
+    the summary whole; a path through a node that does not exist is refused."""
+    import json
+    from pathlib import Path
+
+    from lyapgraph.core.store import StoreError
+    from lyapgraph.kit import workflows
+    from lyapgraph.kit.results import load_build, load_verify, save_verify
+    b = load_build(Path(__file__).parent / "fixtures" / "gpc", tiny)
+    res = workflows.verify_build(b.graph, tiny, "gpc", tmp_path / "proofs")
+    save_verify(res, tmp_path / "verify.json")
+    v = load_verify(tmp_path / "verify.json")
+    assert v.summary.nodes == res.summary["nodes"] == len(v.nodes)
+    assert v.summary.edges_proved == res.summary["edges_proved"]
+    assert list(v.summary.stored.items()) == list(json.loads(json.dumps(res.summary)).items())
+    for row, n in zip(res.nodes, v.nodes):
+        assert (n.eta, n.r_in, n.proved) == (row["eta"], row["r_in"], row["proved"])
+        assert n.neural.c == row["neural"]["c"] and n.quadratic.g == row["quadratic"]["g"]
+        if row["quadratic"]["P"] is not None:
+            np.testing.assert_array_equal(np.asarray(n.quadratic.P), row["quadratic"]["P"])
+    assert [q.path for q in v.queries] == [tuple(q["path"]) for q in res.queries]
+    d = json.loads((tmp_path / "verify.json").read_text())
+    d["queries"][0]["path"] = [len(v.nodes)]
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    with pytest.raises(StoreError, match=r"queries\[0\].path: expected a list of node ids"):
+        load_verify(tmp_path / "bad.json")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from lyapgraph.node import batchppo
+from lyapgraph.node import batchppo, fastppo
 from lyapgraph.node.cache import packs
 from test_fastppo import autograd_loss
 
@@ -21,7 +21,7 @@ def tiny_ppo(tiny, **kw):
 
 def member_grads(stack, k, model):
     """Member k's gradient in ``model.policy.parameters()`` order."""
-    pi, vf = batchppo._linears(model)
+    pi, vf = fastppo.linears(model)
     by_param = {id(model.policy.log_std): stack.grads[0][k, :stack.d]}
     for layer in range(len(stack.W)):
         gW, gb = stack.grads[1 + 2 * layer], stack.grads[2 + 2 * layer]
@@ -43,14 +43,14 @@ def test_batched_gradient_equals_autograd(tiny, activation, clip_range):
         with torch.no_grad():
             for p in m.policy.parameters():
                 p.add_(0.3 * torch.randn(p.shape, generator=g))
-    stack = batchppo.Stack(models, cfg)
+    stack = fastppo.Stack(models)
     K, B = len(models), 64
     mb = torch.cat([torch.rand(K, B, 2, generator=g) * 2 - 1, torch.randn(K, B, 2, generator=g),
                     torch.randn(K, B, 1, generator=g), torch.randn(K, B, 1, generator=g),
                     torch.randn(K, B, 1, generator=g) - 1.5], dim=2)
     adv = mb[..., 4]
     adv_n = (adv - adv.mean(1, keepdim=True)) / (adv.std(1, keepdim=True) + 1e-8)
-    batchppo.gradient(stack, mb[..., 0:2].contiguous(), mb[..., 2:4].contiguous(), adv_n,
+    fastppo.gradient(stack, mb[..., 0:2].contiguous(), mb[..., 2:4].contiguous(), adv_n,
                       mb[..., 5].contiguous(), mb[..., 6].contiguous(), clip_range,
                       cfg.vf_coef, cfg.ent_coef)
     for k, model in enumerate(models):

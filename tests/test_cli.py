@@ -36,6 +36,30 @@ def set_key(path, value):
     return edit
 
 
+def test_systems_lists_every_registered_system_with_its_parameters(capsys):
+    import dataclasses
+
+    import linear_system  # noqa: F401  (registers linear3, as a user's module would)
+    from lyapgraph.systems import REGISTRY
+    assert run("systems") == 0
+    out = capsys.readouterr().out
+    assert {"paper", "linear3"} <= set(REGISTRY)
+    for name, cls in REGISTRY.items():
+        block = out.split(f"{name}: ", 1)[1].split("\n\n")[0]
+        assert block.startswith(cls.summary)
+        assert f"state ({len(cls.state_names)}): {', '.join(cls.state_names)}" in block
+        assert f"control ({len(cls.control_names)}): {', '.join(cls.control_names)}" in block
+        for f in dataclasses.fields(cls):
+            line = [ln for ln in block.splitlines() if ln.split()[:1] == [f.name]]
+            assert line and f.metadata["doc"] in line[0], (name, f.name)
+    paper = out.split("paper: ", 1)[1]
+    assert "control saturation |u_i| <= u_max  (0, 1000]" in paper     # open below
+    linear = out.split("linear3: ", 1)[1]
+    assert "rotation rate in (x1, x2)  [0, 10]" in linear             # closed below
+    assert "gaussians  Gaussian bumps" in paper and "(0, 1000]" not in \
+        [ln for ln in paper.splitlines() if "gaussians" in ln][0]      # its own shape
+
+
 BAD_PARAMS = [
     ("node.ppo.gamma", 1.5, "node.ppo.gamma: must be <= 1, got 1.5"),
     ("node.ppo.n_envs", 0, "node.ppo.n_envs: must be >= 1"),

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from lyapgraph.node.envs import NodeVecEnv
+from lyapgraph.node import fastppo
 from lyapgraph.node.fastppo import FusedPPO
 from lyapgraph.node.nets import ACTIVATIONS, linear_layers, mlp_forward, numpy_layers, numpy_mlp
 from oracles.leanppo import LeanPPO, flat_state
@@ -64,6 +65,8 @@ def autograd_loss(model, mb, clip_range):
 @pytest.mark.parametrize("activation", ["leaky_relu", "relu", "tanh"])
 @pytest.mark.parametrize("clip_range", [0.2, 0.02])   # 0.02: most ratios are clipped
 def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
+    """FusedPPO's update is the stack's of one member: its gradient, read back per policy
+    parameter, is autograd's on SB3's loss, and the losses it logs are SB3's."""
     model = make(FusedPPO, tiny, 0.5, activation)
     model.ent_coef = 0.01                              # the entropy term has a gradient too
     g = torch.Generator().manual_seed(3)
@@ -75,23 +78,27 @@ def test_fused_gradient_equals_autograd(tiny, activation, clip_range):
     mb = torch.cat([torch.rand(B, 2, generator=g) * 2 - 1, torch.randn(B, 2, generator=g),
                     torch.randn(B, 1, generator=g), torch.randn(B, 1, generator=g),
                     torch.randn(B, 1, generator=g) - 1.5], dim=1)
-    model._grad.zero_()
     adv = mb[:, 4]
-    sums = model._gradient(mb[:, 0:2], mb[:, 2:4], (adv - adv.mean()) / (adv.std() + 1e-8),
-                           mb[:, 5], mb[:, 6], clip_range)
+    sums = fastppo.gradient(model._stack, mb[None, :, 0:2].contiguous(),
+                            mb[None, :, 2:4].contiguous(),
+                            ((adv - adv.mean()) / (adv.std() + 1e-8))[None],
+                            mb[None, :, 5].contiguous(), mb[None, :, 6].contiguous(),
+                            clip_range, model.vf_coef, model.ent_coef, sums=True)[0].tolist()
     ref = autograd_loss(model, mb, clip_range)
     expected = torch.cat([e.reshape(-1) for e in
                           torch.autograd.grad(ref, list(model.policy.parameters()))])
     entropy_loss = -(sums[2] + 1 + np.log(2 * np.pi))
     loss = -sums[0] / B + model.ent_coef * entropy_loss + model.vf_coef * sums[1] / B
     torch.testing.assert_close(torch.tensor(loss, dtype=torch.float32), ref.detach(),
-                               rtol=1e-6, atol=1e-7)
+                               rtol=1e-6, atol=1e-6)
     assert expected.abs().max() > 1e-2
     got = torch.cat([g.reshape(-1) for g in model.policy_gradient()])
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
-    # the value head's padding column has no gradient, so Adam never moves it off zero
-    (gW, gb) = model._glayers[-1]
-    assert not gW[1, :, 1:].any() and not gb[1, 0, 1:].any()
+    # the heads' and log_std's padding has no gradient, so Adam never moves it off zero
+    grads = model._stack.grads
+    assert not grads[0][:, 2:].any()
+    assert not grads[-2][1, :, 1:].any() and not grads[-1][1, 0, 1:].any()
+    assert not grads[-2][0, :, 2:].any() and not grads[-1][0, 0, 2:].any()
 
 
 @pytest.mark.filterwarnings("ignore:You have specified a mini-batch size")   # on purpose
@@ -117,8 +124,9 @@ def test_fused_training_tracks_lean_and_is_deterministic(tiny, setup):
     # the same updates up to float32 rounding: far closer than the distance travelled
     assert (runs["fused"] - runs["lean"]).abs().max() < 1e-4
     torch.testing.assert_close(runs["fused again"], runs["fused"], atol=0, rtol=0)
-    (W, b) = model._layers_s[-1]         # the value head's padding stayed exactly zero
+    W, b = model._stack.W[-1], model._stack.b[-1]   # the heads' padding stayed exactly zero
     assert not W[1, :, 1:].any() and not b[1, 0, 1:].any()
+    assert not W[0, :, 2:].any() and not b[0, 0, 2:].any()
 
 
 

@@ -8,16 +8,17 @@ import pytest
 from conftest import SYSTEM
 from lyapgraph.planning.execute import simulate
 from lyapgraph.core.params import Obstacle, Query, Scenario
-from lyapgraph.planning.planner import (ControllerGraph, PlanError, add_goal, candidate_ok, coverage,
-                               grow, plan, trusted_radius)
+from lyapgraph.planning.planner import (ControllerGraph, PlanError, add_goal, candidate_ok,
+                                        coverage, grow, plan, trusted_radius)
 
 OB = Obstacle((2.0, 0.0), 1.0, 2.5)
 
 
 def graph_of(nodes, kind="graph", parents=None, goals=None, obstacles=()):
-    return ControllerGraph(kind, SYSTEM, tuple(obstacles), "ball", list(nodes),
-                           parents or [None] * len(nodes), goals or {}, [],
-                           ["k%d" % i for i in range(len(nodes))])
+    return ControllerGraph(kind=kind, system=SYSTEM, obstacles=tuple(obstacles), region="ball",
+                           nodes=list(nodes), parents=parents or [None] * len(nodes),
+                           goals=goals or {}, rejected=[],
+                           keys=["k%d" % i for i in range(len(nodes))])
 
 
 def test_candidate_rule():
@@ -64,8 +65,8 @@ def test_tree_path_follows_parents(make_node):
 
 def test_obstacle_shrinks_regions(make_node):
     n = make_node([4.6, 0.0], radius=2.0)
-    assert trusted_radius(n, "ball", [OB]) == pytest.approx(1.6)
-    assert trusted_radius(n, "ball", []) == 2.0
+    assert trusted_radius(n, "ball", [OB], SYSTEM) == pytest.approx(1.6)
+    assert trusted_radius(n, "ball", [], SYSTEM) == 2.0
 
 
 def fake_synth(make_node, radius=1.8, reject=lambda c: False):

@@ -179,3 +179,67 @@ def test_the_proof_figure_draws_the_proved_sets_and_the_table_counts_them(graph,
     sm = result.summary
     assert f"{sm['nodes_proved']}/{sm['nodes']}" in text and "gpc" in text
     assert f"{sm['edges_proved']}/{sm['edges']}" in text
+
+
+def test_an_n_d_system_is_drawn_in_its_plane():
+    """A 3-state system drawn in its plane (x1, x3): balls, centres, edges, points, the box,
+    the trajectory, the projected funnel ellipsoid and V's slice, and the axes' names."""
+    from conftest import fake_node
+    from linear_system import Linear3
+    from matplotlib.patches import Circle, Ellipse
+    from lyapgraph.checks.reports import (NeuralCertificate, NodeProof, QuadraticCertificate)
+    from lyapgraph.planning.execute import Trajectory
+    from lyapgraph.planning.planner import ControllerGraph
+
+    @dataclasses.dataclass(frozen=True)
+    class Side(Linear3):
+        plane = (0, 2)
+        state_names = ("x1", "x2", "theta")
+
+    system = Side(rate=1.0, damping=0.5, decay=1.0, u_max=1.0, bound=3.0, dt=0.01,
+                  rest_margin=0.1)
+    centers = np.array([[0.0, 0.5, 1.0], [1.0, -0.5, 0.2], [-1.0, 1.0, -0.8]])
+    nodes = [fake_node(c, radius=1.2) for c in centers]
+    graph = ControllerGraph("graph", system, (), "verified", nodes, [None] * 3,
+                            {tuple(centers[0]): 0}, [], ["a", "b", "c"], {}, [1.2] * 3)
+    goal, start = (0.0, 0.5, 1.0), (1.0, -1.0, 0.5)
+    fig, ax = fig_ax()
+    plots.plot_controller(ax, graph, goal=goal, starts=[start])
+    rect = [p for p in ax.patches if type(p).__name__ == "Rectangle"][0]
+    assert rect.get_xy() == (-3.0, -3.0) and rect.get_width() == rect.get_height() == 6.0
+    assert ax.get_xlabel() == "$x_1$" and ax.get_ylabel() == "$\\theta$"
+    discs = sorted(tuple(c.center) for c in ax.patches if isinstance(c, Circle))
+    assert discs == sorted(map(tuple, centers[:, [0, 2]]))
+    (dots,) = [ln for ln in ax.lines if ln.get_marker() == "o"]
+    np.testing.assert_array_equal(dots.get_xdata(), centers[:, 0])
+    np.testing.assert_array_equal(dots.get_ydata(), centers[:, 2])
+    crosses = [(ln.get_xdata()[0], ln.get_ydata()[0]) for ln in ax.lines
+               if ln.get_marker() == "x"]
+    assert crosses == [(0.0, 1.0), (1.0, 0.5)]
+    x = np.stack([np.linspace(1, 0, 5), np.linspace(-1, 0.5, 5), np.linspace(0.5, 1, 5)], -1)
+    tr = Trajectory(np.arange(5) * 0.01, x, np.zeros((5, 1)), np.zeros(5, dtype=int), (0,),
+                    True, False, 0.0)
+    (line,) = plots.plot_trajectory(ax, system, tr)
+    np.testing.assert_array_equal(line.get_xydata(), x[:, [0, 2]])
+    plt.close(fig)
+
+    # the funnel: an ellipsoid's projection is the ellipse that holds every projected point
+    # of its surface and touches the farthest; V = |x - eq|^2's slice at c is a circle
+    L = np.array([[2.0, 0.0, 0.0], [0.6, 1.5, 0.0], [-0.4, 0.3, 1.1]])
+    P, g, eq = L @ L.T, 0.8, centers[0]
+    row = NodeProof(0, 1.2, 0.5, True, NeuralCertificate(True, 0.49, 0.7),
+                    QuadraticCertificate(True, g, tuple(eq), tuple(map(tuple, P))))
+    fig, ax = fig_ax()
+    plots.plot_proof(ax, system, nodes[0], row)
+    (ell,) = [a for a in ax.patches if isinstance(a, Ellipse) and not isinstance(a, Circle)]
+    d = np.random.default_rng(0).standard_normal((4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    surface = eq + np.sqrt(g) * np.linalg.solve(L.T, d.T).T        # x^T P x = g
+    th = np.radians(ell.angle)
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    y = (surface[:, [0, 2]] - ell.center) @ R
+    q = (2 * y[:, 0] / ell.width) ** 2 + (2 * y[:, 1] / ell.height) ** 2
+    assert q.max() <= 1 + 1e-9 and q.max() > 0.999
+    ring = np.concatenate([p.vertices for p in ax.collections[0].get_paths()])
+    np.testing.assert_allclose(np.linalg.norm(ring - eq[[0, 2]], axis=1), 0.7, atol=0.01)
+    plt.close(fig)

@@ -12,11 +12,12 @@ import pytest
 import torch
 
 from lyapgraph.checks import verify as V
+from lyapgraph.checks.verify import rounding
 from lyapgraph.kit.results import load_controller, read_params
 
 from conftest import ROOT, TINY
 from test_cli import run
-from test_verify import l1_funnel
+from test_verify import CFG, cfg, l1_funnel
 
 FIXTURE = ROOT / "tests" / "fixtures" / "tpc"
 
@@ -36,7 +37,7 @@ def test_the_pad_of_a_sum_is_an_upper_bound_for_every_sign_and_size():
     gl[n // 2:, 1] = -gl[n // 2:, 0] * fl[n // 2:, 0] / fl[n // 2:, 1]   # near-cancellation
     gh[n // 2:, 1] = gl[n // 2:, 1]
     gh[n // 2:, 0], fh[n // 2:, :2] = gl[n // 2:, 0], fl[n // 2:, :2]
-    up = V._dot(gl, gh, fl, fh)
+    up = V.dot_up(gl, gh, fl, fh)
     for i in range(n):
         exact = sum(max(Fraction(a) * Fraction(b) for a in (gl[i, j], gh[i, j])
                         for b in (fl[i, j], fh[i, j])) for j in range(k))
@@ -46,9 +47,9 @@ def test_the_pad_of_a_sum_is_an_upper_bound_for_every_sign_and_size():
 def test_a_negative_sum_is_padded_upward():
     """The finding: s (1 + PAD) + PAD moved an exact -6 to -6.000000005, below it."""
     assert -6.0 * (1 + V.PAD) + V.PAD < -6.0                  # the old pad, unsound
-    assert V._up(np.array([-6.0]), np.array([6.0]))[0] > -6.0
+    assert rounding.up(np.array([-6.0]), np.array([6.0]))[0] > -6.0
     g, F = np.array([[-2.0, 1e-300]]), np.array([[3.0, -1e-300]])
-    assert V._dot(g, g, F, F)[0] >= -6.0
+    assert V.dot_up(g, g, F, F)[0] >= -6.0
 
 
 # ------------------------------------------------------------------------ step bounds
@@ -63,7 +64,7 @@ def _steps_to_leave(q, x, level):
         if not live.any():
             return steps
         steps[live] += 1
-        x = np.where(live[:, None], x + q.sys.dt * V.closed_loop(q.loop, x), x)
+        x = np.where(live[:, None], x + q.system.dt * V.closed_loop(q.loop, x), x)
     raise AssertionError("no convergence")
 
 
@@ -72,7 +73,7 @@ def test_the_step_bound_of_a_linear_loop_holds_and_is_tight():
     slowest start on the rim of the proved ellipse and lies within x2 of it."""
     f = l1_funnel()
     q = V.quadratic_of(f, np.array([0.003, -0.002]))
-    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0)
+    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, (), CFG)
     assert pr.proved and math.isfinite(pr.steps)
     th = np.linspace(0, 2 * np.pi, 360, endpoint=False)
     rim = math.sqrt(pr.zc * 4) * (1 - 1e-9) * np.stack([np.cos(th), np.sin(th)], 1)
@@ -83,8 +84,8 @@ def test_the_step_bound_of_a_linear_loop_holds_and_is_tight():
 def test_tightening_only_lowers_the_step_bound():
     f = l1_funnel()
     q = V.quadratic_of(f, np.array([0.003, -0.002]))
-    loose = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, step_boxes=0)
-    tight = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, step_boxes=4000)
+    loose = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, (), cfg(step_boxes=0))
+    tight = V.prove_quadratic(q, np.zeros(2), 0.01, 2.0, (), cfg(step_boxes=4000))
     assert tight.steps <= loose.steps and loose.zc == tight.zc
 
 
@@ -101,8 +102,8 @@ def test_every_leafs_step_bound_encloses_sampled_steps(fixture_node):
     p, g, node = fixture_node
     f = V.node_funnel(node, p.system)
     _, zu = f.bounds((f.eq - 0.05)[None], (f.eq + 0.05)[None])
-    pr = V.prove_top(f, float(zu[0]), 1.5 * node.radius, (), p.verify.min_width,
-                     p.verify.max_boxes, keep_leaves=True, measure=False, step_boxes=None)
+    pr = V.prove_top(f, float(zu[0]), 1.5 * node.radius, (), p.verify, keep_leaves=True,
+                     measure=False, count_steps=False)
     lo, hi, kind, _, _, step = pr.leaves
     dec = np.flatnonzero(kind == V.DECREASE)
     rng = np.random.default_rng(1)
@@ -236,14 +237,13 @@ def test_forged_stored_proofs_are_refused_and_proved_anew(verified, tmp_path):
 def test_the_last_hop_into_the_goals_ball_is_proved_or_refused():
     f = l1_funnel()
     q = V.quadratic_of(f, np.array([0.003, -0.002]))
-    cfg = read_params(TINY).verify
-    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 1.0, (), cfg.min_width, cfg.max_boxes,
-                           cfg.region_factor, cfg.step_boxes)      # as the node's proof
+    tiny = read_params(TINY).verify
+    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 1.0, (), tiny)      # as the node's proof
     row = {"proved": True, "linked": False, "neural": {"steps": None},
            "quadratic": {"P": q.P.tolist(), "center": q.eq.tolist(), "g": pr.zc}}
-    near = V.prove_goal_hop(f, row, (0.004, 0.0), 0.01, 1.0, (), cfg)
+    near = V.prove_goal_hop(f, row, (0.004, 0.0), 0.01, 1.0, (), tiny)
     assert near["proved"] and near["steps"] >= pr.steps          # a smaller ball: later
-    far = V.prove_goal_hop(f, row, (0.02, 0.0), 0.01, 1.0, (), cfg)
+    far = V.prove_goal_hop(f, row, (0.02, 0.0), 0.01, 1.0, (), tiny)
     assert not far["proved"] and "outside the goal's ball" in far["reason"]
 
 

@@ -378,3 +378,14 @@ def test_citation_cff_and_the_readme_list_the_bibliographys_works():
     for e in bib.values():
         surname = e["author"].split(",")[0]
         assert surname in readme, surname
+
+
+def test_no_notebook_parses_a_result_file_itself():
+    """The notebooks read results through kit.results' loaders (typed, validated), never with
+    json themselves."""
+    import ast
+    for nb in sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.py")):
+        names = {a.name.split(".")[0] for n in ast.walk(ast.parse(nb.read_text()))
+                 if isinstance(n, (ast.Import, ast.ImportFrom))
+                 for a in (n.names if isinstance(n, ast.Import) else [ast.alias(n.module)])}
+        assert "json" not in names, nb.name

@@ -27,7 +27,9 @@ LAYERS: tuple[str, ...] = (
     "node.nets", "node.envs", "node.fastppo", "node.ppo", "node.batchppo", "node.lyapunov",
     "node.synthesis", "node.cache",
     "planning.planner", "planning.sweep", "planning.execute",
-    "checks.audit", "checks.verify",
+    "checks.audit", "checks.verify.rounding", "checks.verify.activations",
+    "checks.verify.bounds", "checks.verify.certificates", "checks.verify.bnb",
+    "checks.verify.proofs", "checks.verify", "checks.reports",
     "report.plots", "report.tables",
     "kit.workflows", "kit.results", "kit.render", "kit.bench", "kit.paths", "kit.cli", "__main__",
 )

@@ -27,7 +27,7 @@ from stable_baselines3 import PPO
 from torch import nn
 from torch.nn import functional as F
 
-from lyapgraph.node.fastppo import COLUMNS, LOG_SQRT_2PI, log_update, rollout_table
+from lyapgraph.node.fastppo import LOG_SQRT_2PI, columns, log_update, rollout_table
 
 
 class LeanPPO(PPO):
@@ -122,7 +122,9 @@ class LeanPPO(PPO):
         """One gradient step on a minibatch of the update's table; -> (loss, its 3 parts)."""
         # contiguous copies: strided inputs take other kernels and round differently
         obs, act, adv, ret, old_lp = (mb[:, a:b].contiguous().squeeze(1) if b - a == 1
-                                      else mb[:, a:b].contiguous() for a, b in COLUMNS)
+                                      else mb[:, a:b].contiguous() for a, b in columns(
+                                          self.observation_space.shape[0],
+                                          self.action_space.shape[0]))
         values, log_prob, entropy = self._evaluate(obs, act, self._views())
         if self.normalize_advantage and len(adv) > 1:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)

@@ -229,7 +229,13 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
     for row in runs:
         if "error" not in row:
             row.update(next(results))
+    return AuditResult(summarize(nodes, edge_rows, runs, bool(graph.obstacles)), nodes,
+                       edge_rows, runs)
 
+
+def summarize(nodes: list[dict[str, Any]], edge_rows: list[dict[str, Any]],
+              runs: list[dict[str, Any]], obstacles: bool) -> dict[str, Any]:
+    """audit.json's summary of the node, edge and execution rows."""
     def share(rows: list[dict[str, Any]], key: str) -> float | None:
         vals = [r[key] for r in rows if key in r]
         return float(np.mean(vals)) if vals else None
@@ -241,7 +247,8 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
     (bp, bn), (sp, sn) = pooled("ball"), pooled("sublevel")
     q = [r for r in runs if r["kind"] == "query"]
     rnd = [r for r in runs if r["kind"] == "random"]
-    summary = {
+    clearances = [r["clearance"] for r in runs if r.get("clearance") is not None]
+    return {
         "nodes": len(nodes),
         "ball_pass": share(nodes, "ball_pass"),
         "ball_nodes_all_pass": int(sum(r.get("ball_pass", 0) == 1.0 for r in nodes)),
@@ -257,8 +264,5 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
         "queries": len(q), "queries_reached": int(sum(r["reached"] for r in q)),
         "random_starts": len(rnd), "random_reached": int(sum(r["reached"] for r in rnd)),
         "collisions": int(sum(r["collided"] for r in runs)),
-        "min_clearance": (min(r["clearance"] for r in runs if r.get("clearance") is not None)
-                          if graph.obstacles and any(r.get("clearance") is not None
-                                                    for r in runs) else None),
+        "min_clearance": min(clearances) if obstacles and clearances else None,
     }
-    return AuditResult(summary, nodes, edge_rows, runs)

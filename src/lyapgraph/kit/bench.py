@@ -26,7 +26,7 @@ import torch
 
 from ..checks.audit import audit_node
 from ..node.lyapunov import LyapunovNet, Step, lyapunov_risk
-from ..node.synthesis import node_seed, synthesize_node
+from ..node.synthesis import node_seed, synthesize_node, synthesize_nodes, train_policies
 from ..systems import System
 from ..core.params import MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params
 from ..core.store import check_output, json_of_kind
@@ -88,22 +88,26 @@ def ablation(center: Sequence[float], system: System, cfg: NodeParams, seed: int
     """PPO alone, a fixed budget, each speed switch on its own: steps per second, and whether
     the trained policy equals the reference's (``fused`` rounds differently and ``vec_env``
     draws its initial states from another stream, so they train a different, equally good
-    policy: the deterministic return on the node's fixed starts says how good)."""
-    from ..node.ppo import eval_starts, rollout_return, train_policy
+    policy: the deterministic return on the node's fixed starts says how good). The batched
+    row trains this center and ``stack - 1`` others in one stack, the same budget each."""
+    from ..node.ppo import eval_starts, rollout_return
     target = np.asarray(center, dtype=np.float64)
     starts = eval_starts(target, cfg.env, cfg.ppo, seed)   # the ones training scores on
-    warm = dataclasses.replace(cfg.ppo, update="fused", early_stop=False,
-                               total_timesteps=cfg.ppo.n_steps * cfg.ppo.n_envs)
-    train_policy(center, system, cfg.env, warm, seed)     # imports and first-call costs
+
+    def train(targets: list, update: str, vec_env: str, steps: int) -> tuple[Any, float]:
+        conf = dataclasses.replace(cfg.ppo, update=update, vec_env=vec_env, early_stop=False,
+                                   total_timesteps=steps, stack=len(targets))
+        seeds = [seed] + [(seed + 1 + k) % (MAX_SEED + 1) for k in range(len(targets) - 1)]
+        t0 = time.perf_counter()
+        trained = train_policies(targets, seeds, system, cfg.env, conf)
+        return trained[0].policy, time.perf_counter() - t0
+
+    train([target], "fused", "numpy", cfg.ppo.n_steps * cfg.ppo.n_envs)   # first-call costs
     rows = []
     actors: dict[tuple[str, str], Any] = {}
     for update, vec_env in (("sb3", "dummy"), ("fused", "dummy"), ("sb3", "numpy"),
                             ("fused", "numpy")):
-        conf = dataclasses.replace(cfg.ppo, update=update, vec_env=vec_env, early_stop=False,
-                                   total_timesteps=timesteps)
-        t0 = time.perf_counter()
-        _, policy, _ = train_policy(center, system, cfg.env, conf, seed)
-        wall = time.perf_counter() - t0
+        policy, wall = train([target], update, vec_env, timesteps)
         actors[update, vec_env] = torch.cat([p.detach().reshape(-1)
                                              for p in policy.actor.parameters()])
         same = (bool(torch.equal(actors[update, vec_env], actors["sb3", vec_env]))
@@ -112,19 +116,8 @@ def ablation(center: Sequence[float], system: System, cfg: NodeParams, seed: int
         rows.append({"update": update, "vec_env": vec_env, "seconds": wall,
                      "steps_per_second": timesteps / wall, "same_policy_as_sb3": same,
                      "deterministic_return": ret})
-    # the batched trainer: this center and stack - 1 others in one stack, the same budget each
-    from ..node.batchppo import train_policies
-    from ..node.ppo import PolicyController, actor_from_model
     K = cfg.ppo.stack
-    others = stack_centers(K, system.scale)[1:]
-    conf = dataclasses.replace(cfg.ppo, update="batched", early_stop=False,
-                               total_timesteps=timesteps)
-    t0 = time.perf_counter()
-    seeds = [seed] + [(seed + 1 + k) % (MAX_SEED + 1) for k in range(len(others))]
-    models, _, _ = train_policies([target] + others, seeds, system, cfg.env, conf)
-    wall = time.perf_counter() - t0
-    policy = PolicyController(actor_from_model(models[0], cfg.ppo.pi_arch, cfg.ppo.activation),
-                              system)
+    policy, wall = train([target] + stack_centers(K, system)[1:], "batched", "numpy", timesteps)
     rows.append({"update": f"batched x{K}", "vec_env": "numpy", "seconds": wall / K,
                  "steps_per_second": K * timesteps / wall, "same_policy_as_sb3": False,
                  "deterministic_return": float(rollout_return(policy, starts, target, system,
@@ -146,13 +139,28 @@ def ablation_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def stack_centers(n: int, bound: float) -> list[tuple[float, float]]:
-    """n fixed centers spread over the box (a ring and its center), for the stack bench."""
-    if n == 1:
-        return [(0.0, 0.0)]
-    return [(0.0, 0.0)] + [(round(0.6 * bound * math.cos(2 * math.pi * k / (n - 1)), 3),
-                             round(0.6 * bound * math.sin(2 * math.pi * k / (n - 1)), 3))
-                            for k in range(n - 1)]
+def in_plane(system: System, points: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
+    """Points of the system's drawn plane as states: those two coordinates set, the others at
+    the box's middle (for the paper's system the points themselves)."""
+    if system.state_dim == 2 and tuple(system.plane) == (0, 1):
+        return [tuple(float(v) for v in p) for p in points]
+    mid = (system.lo + system.hi) / 2
+    out = []
+    for p in points:
+        x = mid.copy()
+        x[list(system.plane)] = p
+        out.append(tuple(float(v) for v in x))
+    return out
+
+
+def stack_centers(n: int, system: System) -> list[tuple[float, ...]]:
+    """n fixed centers spread over the drawn plane (a ring at 0.6 of the box's half-width and
+    its center), for the stack bench."""
+    bound = system.scale
+    ring = [(0.0, 0.0)] + [(round(0.6 * bound * math.cos(2 * math.pi * k / (n - 1)), 3),
+                            round(0.6 * bound * math.sin(2 * math.pi * k / (n - 1)), 3))
+                           for k in range(n - 1)]
+    return in_plane(system, ring[:max(n, 1)])
 
 
 def _nan_stat(fn: Any, xs: Sequence[float]) -> float:
@@ -166,7 +174,6 @@ def stack_compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeP
     ``update: batched`` with all centers in one stack, in the same run: wall seconds per
     node, and the quality of each (the mean deterministic return, eta and audit pass over
     the centers, and the least audit pass)."""
-    from ..node.synthesis import synthesize_nodes
     seeds = [node_seed(c, base_seed) for c in centers]
     rows = []
     for update in ("fused", "batched"):
@@ -290,7 +297,7 @@ def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, comp
         if echo:
             echo(text)
     if stack_nodes:
-        sc = stack_centers(stack_nodes, p.system.scale)
+        sc = stack_centers(stack_nodes, p.system)
         st = stack_compare(sc, p.system, p.node, p.seed + 2, p.audit)
         result["stack"] = st
         refs = [r["wall"] for r in result.get("rows", []) if r["setup"] == "reference"]
@@ -301,7 +308,7 @@ def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, comp
         if echo:
             echo(text)
     if workers_nodes:
-        extra = [(-3.0 + 1.5 * k, -1.0) for k in range(workers_nodes)]
+        extra = in_plane(p.system, [(-3.0 + 1.5 * k, -1.0) for k in range(workers_nodes)])
         sp, same = workers_speedup(extra, p.system, p.node, p.seed + 1)
         result["workers_seconds"] = sp
         result["workers_same_nodes"] = same

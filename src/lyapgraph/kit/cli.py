@@ -1,16 +1,22 @@
 """The ``lyapgraph`` command: thin entry points that read params.yaml, call the library, write.
 
-    lyapgraph node --center X Y --out DIR            one certified node (Algorithm 1)
+    lyapgraph systems                                the registered systems and their parameters
+    lyapgraph node --center X.. --out DIR            one certified node (Algorithm 1)
     lyapgraph build SCENARIO --out DIR               TPC / GPC of a scenario in params.yaml
-    lyapgraph query DIR --start X Y --goal X Y       plan, simulate, print (graph: new goals ok)
+    lyapgraph query DIR --start X.. --goal X..       plan, simulate, print (graph: new goals ok)
     lyapgraph audit DIR                              the soundness audit by simulation
     lyapgraph verify DIR                             the formal verification (branch and bound)
+    lyapgraph sweep --out FILE                       node counts against rho, eta_ub, the rim
+    lyapgraph spread --scenarios S.. --replicates K --out FILE   a scenario's seed spread
+    lyapgraph baseline --budget-from METRICS --out DIR           one policy for the whole box
     lyapgraph notebook NB --out OUT.ipynb            execute a notebook (papermill)
     lyapgraph report TEX --out DIR                   the LaTeX report (latexmk)
     lyapgraph bench                                  the reference setup vs ours
 
-Every command takes ``--params FILE`` (default ``params.yaml``). Bad input ends with one line
-``lyapgraph: error: ...`` and exit status 2, and leaves no half-written output.
+A state (X..) is one number per coordinate of the params' system. Every command but
+``systems``, ``notebook`` and ``report`` takes ``--params FILE`` (default ``params.yaml``). Bad
+input ends with one line ``lyapgraph: error: ...`` and exit status 2, and leaves no
+half-written output.
 """
 
 from __future__ import annotations
@@ -24,12 +30,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .results import read_params
-from ..core.params import MAX_SEED, ParamsError, check_point_free, show
-from ..planning.planner import PlanError
-from .render import RenderError
-from ..core.store import StoreError
-from .workflows import WorkflowError
+from ..core.fields import MAX_SEED, show
+
+# Each command imports what it uses inside it, so that a command loads (and a DVC stage
+# depends on) only its own part of the library (tests/test_dvc_deps.py reads these imports).
 
 
 class UsageError(ValueError):
@@ -41,11 +45,58 @@ def _progress_bar(total: int | None, desc: str, unit: str, **kw: Any) -> Any:
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, **kw)
 
 
+def _range(meta: Any) -> str:
+    """A field's allowed values as `lyapgraph systems` shows them: [lo, hi], (lo, hi] or the
+    choices; '' where the field checks its own shape."""
+    if meta.get("choices"):
+        return "one of " + ", ".join(meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is None and hi is None:
+        return ""
+    left = "(" if meta.get("open_lo") or lo is None else "["
+    return (f"{left}{'-inf' if lo is None else show(lo)}, "
+            f"{'inf)' if hi is None else show(hi) + ']'}")
+
+
+def systems_text(registry: Any) -> str:
+    """Every registered system: its name and summary, its state and control coordinates,
+    the two a figure draws, and each parameter with its allowed range and its doc."""
+    out: list[str] = []
+    for name in sorted(registry):
+        cls = registry[name]
+        if out:
+            out.append("")
+        fields = dataclasses.fields(cls)
+        i, j = cls.plane
+        out += [f"{name}: {cls.summary}",
+                f"  state ({len(cls.state_names)}): {', '.join(cls.state_names)}",
+                f"  control ({len(cls.control_names)}): {', '.join(cls.control_names)}",
+                f"  drawn: {cls.state_names[i]}, {cls.state_names[j]}"
+                + (f"; wraps: {', '.join(cls.state_names[k] for k in cls.wraps)}"
+                   if cls.wraps else ""),
+                "  parameters (params.yaml: system: {name: " + name + ", ...}):"]
+        width = max((len(f.name) for f in fields), default=0)
+        for f in fields:
+            rng = _range(f.metadata)
+            out.append(f"    {f.name:<{width}}  {f.metadata.get('doc', '')}"
+                       + (f"  {rng}" if rng else ""))
+    return "\n".join(out)
+
+
+def cmd_systems(a: argparse.Namespace) -> int:
+    from ..systems import REGISTRY, load_plugins
+    load_plugins()
+    print(systems_text(REGISTRY))
+    return 0
+
+
 def cmd_node(a: argparse.Namespace) -> int:
     from ..checks.audit import audit_node
-    from ..node.synthesis import node_seed, synthesize_node
+    from ..core.params import check_point_free
     from ..core.store import check_output
     from ..node.cache import is_node_folder, save_node
+    from ..node.synthesis import node_seed, synthesize_node
+    from .results import read_params
     p = read_params(a.params)
     center = tuple(a.center)
     check_point_free(center, p.system, (), "--center")
@@ -75,7 +126,7 @@ def cmd_node(a: argparse.Namespace) -> int:
 
 
 def cmd_build(a: argparse.Namespace) -> int:
-    from .results import check_build_folder, save_build
+    from .results import check_build_folder, read_params, save_build
     from ..core.store import clean_stale, locked, write_marker
     from .workflows import BUILD_PROOFS, build, replicate, scenario_of
     p = read_params(a.params)
@@ -108,7 +159,7 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 def cmd_query(a: argparse.Namespace) -> int:
     from .results import (check_query_file, load_controller, load_runs, query_dict,
-                            save_query_metrics)
+                          read_params, save_query_metrics)
     from ..core.store import locked, marked, write_json
     from .workflows import BUILD_PROOFS, check_query, query
     p = read_params(a.params)
@@ -161,7 +212,7 @@ def _checked_controller(a: argparse.Namespace, default_out: str, check_out: Any
     """What audit and verify start with, all before any work: params, the output path
     (checked), the controller (checked against the params and ``--scenario``) and the
     scenario's name."""
-    from .results import load_controller
+    from .results import load_controller, read_params
     from .workflows import scenario_of
     p = read_params(a.params)
     folder = Path(a.dir)
@@ -209,6 +260,7 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
+    from .results import read_params
     from ..planning.sweep import paper_fit, summarize, sweep
     from ..core.store import check_output, json_of_kind, marked, write_json
     from ..report.tables import PAPER
@@ -236,6 +288,7 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_baseline(a: argparse.Namespace) -> int:
+    from .results import read_params
     from ..core.store import (check_output, folder_of_kind, locked, read_json_object, write_json,
                         write_marker)
     from .workflows import baseline
@@ -269,7 +322,7 @@ def cmd_baseline(a: argparse.Namespace) -> int:
 
 
 def cmd_spread(a: argparse.Namespace) -> int:
-    from .results import load_build_metrics
+    from .results import load_build_metrics, read_params
     from ..core.store import check_output, json_of_kind, marked, write_json
     from .workflows import spread
     p = read_params(a.params)
@@ -317,8 +370,10 @@ def cmd_verify(a: argparse.Namespace) -> int:
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
-    from ..kit import bench
+    from ..core.params import check_point_free
     from ..core.store import marked, write_json, write_text
+    from . import bench
+    from .results import read_params
     p = read_params(a.params)
     n = p.system.state_dim
     if len(a.center) % n:
@@ -408,6 +463,9 @@ def parser() -> argparse.ArgumentParser:
     common = _Parser(add_help=False)
     common.add_argument("--params", default="params.yaml", help="params file (params.yaml)")
 
+    sy = sub.add_parser("systems", help="list the registered systems and their parameters")
+    sy.set_defaults(func=cmd_systems)
+
     n = sub.add_parser("node", parents=[common], help="synthesize one certified node")
     n.add_argument("--center", nargs="+", type=_point, required=True, metavar="X",
                    help="the node's centre, one number per state coordinate")
@@ -428,8 +486,10 @@ def parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("query", parents=[common], help="plan and simulate on a controller")
     q.add_argument("dir", help="controller folder written by build")
-    q.add_argument("--start", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
-    q.add_argument("--goal", nargs=2, type=_point, required=True, metavar=("X1", "X2"))
+    q.add_argument("--start", nargs="+", type=_point, required=True, metavar="X",
+                   help="the start state, one number per coordinate")
+    q.add_argument("--goal", nargs="+", type=_point, required=True, metavar="X",
+                   help="the goal state, one number per coordinate")
     q.add_argument("--json", default=None, help="also write the run here")
     q.set_defaults(func=cmd_query)
 
@@ -529,6 +589,20 @@ INTERRUPTED = {
 """What an interrupted command leaves, as its one line says (others: nothing)."""
 
 
+USER_ERRORS = (("lyapgraph.core.fields", "ParamsError"), ("lyapgraph.core.store", "StoreError"),
+               ("lyapgraph.planning.planner", "PlanError"),
+               ("lyapgraph.kit.workflows", "WorkflowError"),
+               ("lyapgraph.kit.render", "RenderError"))
+"""The errors that mean bad input (one line, exit status 2), by the module that defines each."""
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """:data:`USER_ERRORS` of the modules loaded: a command imports only what it uses, and
+    an error can come only from a module it loaded."""
+    return (UsageError,) + tuple(getattr(sys.modules[m], name) for m, name in USER_ERRORS
+                                 if m in sys.modules)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     import warnings
 
@@ -538,7 +612,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.simplefilter("always", ProofWarning)
     try:
         return int(args.func(args) or 0)
-    except (ParamsError, StoreError, PlanError, UsageError, WorkflowError, RenderError) as err:
+    except _user_errors() as err:     # evaluated as the error arrives: what has loaded
         print(f"lyapgraph: error: {one_line(err)}", file=sys.stderr)
         return 2
     except OSError as err:    # a write that failed mid-way: full or vanished file system

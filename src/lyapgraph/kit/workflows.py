@@ -317,9 +317,9 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
 
     edges = [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
     proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
-    goal_hops: dict[tuple[int, tuple[float, float]], dict[str, Any]] = {}
+    goal_hops: dict[tuple[int, tuple[float, ...]], dict[str, Any]] = {}
 
-    def last_hop(k: int, goal: tuple[float, float]) -> dict[str, Any]:
+    def last_hop(k: int, goal: tuple[float, ...]) -> dict[str, Any]:
         """The last hop's proof: the node's own when it ends at its rest point, else into
         the goal's ball (proved once per node and goal)."""
         if np.linalg.norm(eq[k] - np.asarray(goal)) >= tol:
@@ -398,17 +398,16 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
     -> the rows and how many were proved now."""
     from ..checks import verify
     from ..core.store import marker_kind, write_marker
-    from ..checks.verify import read_proof, save_proof
     funnels = [verify.node_funnel(n, p.system, p.verify.delta) for n in nodes]
     keys = proof_keys(node_keys, funnels, nodes, obstacles, p)
     rows: list[dict[str, Any] | None] = [None] * len(nodes)
     for i, k in enumerate(keys):
         limit = p.verify.region_factor * nodes[i].radius
         for d in (Path(proof_dir), *map(Path, reuse)):
-            rows[i] = read_proof(d, k, limit)
+            rows[i] = verify.read_proof(d, k, limit)
             if rows[i] is not None:
                 if d != Path(proof_dir):          # proof_dir holds every proof it used
-                    save_proof(Path(proof_dir), k, rows[i])
+                    verify.save_proof(Path(proof_dir), k, rows[i])
                 break
     todo = [i for i, r in enumerate(rows) if r is None]
     fresh = verify.prove_nodes([funnels[i] for i in todo], [nodes[i].radius for i in todo],
@@ -417,7 +416,7 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
                                p.node.lyapunov.exclude_radius)
     for i, r in zip(todo, fresh):
         rows[i] = {"key": keys[i], **r}
-        save_proof(Path(proof_dir), keys[i], rows[i])
+        verify.save_proof(Path(proof_dir), keys[i], rows[i])
     if Path(proof_dir).is_dir() and marker_kind(Path(proof_dir)) is None:
         write_marker(Path(proof_dir), "proofs")          # travels with the proofs (dvc pull)
     return rows, len(todo)  # type: ignore[return-value]
@@ -425,16 +424,15 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
 
 def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndarray]:
     """The boxes of node i's two proofs (the neural band's and the quadratic's), for a
-    figure: lo, hi (N, 2) and the leaf kind (:data:`lyapgraph.checks.verify.OUT`, TERMINAL,
+    figure: lo, hi (N, n) and the leaf kind (:data:`lyapgraph.checks.verify.OUT`, TERMINAL,
     DECREASE), keyed ``neural_*`` and ``quadratic_*`` (quadratic ones absent when it has
     no proof). One node's proofs take a second or two."""
     from ..checks import verify
     cfg, node = p.verify, graph.nodes[i]
     f = verify.node_funnel(node, p.system, cfg.delta)
     out: dict[str, np.ndarray] = {"node": np.array(i)}
-    neural = verify.prove_neural(f, node.radius, graph.obstacles, verify.terminal_boxes(cfg),
-                                 cfg.min_width, cfg.max_boxes, cfg.region_factor,
-                                 keep_leaves=True, step_boxes=None)
+    neural = verify.prove_neural(f, node.radius, graph.obstacles, cfg, keep_leaves=True,
+                                 count_steps=False)
     if neural.leaves is not None:
         out.update(neural_lo=neural.leaves[0], neural_hi=neural.leaves[1],
                    neural_kind=neural.leaves[2])
@@ -443,8 +441,7 @@ def proof_leaves(graph: ControllerGraph, p: Params, i: int) -> dict[str, np.ndar
         g0 = verify.quadratic_terminal(q, node.equilibrium, p.execution.switch_tol)
         if g0 > 0:
             pr = verify.prove_top(q, g0, cfg.region_factor * node.radius, graph.obstacles,
-                                  cfg.min_width, cfg.max_boxes, keep_leaves=True,
-                                  measure=False, step_boxes=None)
+                                  cfg, keep_leaves=True, measure=False, count_steps=False)
             if pr.leaves is not None:
                 out.update(quadratic_lo=pr.leaves[0], quadratic_hi=pr.leaves[1],
                            quadratic_kind=pr.leaves[2])
@@ -569,11 +566,10 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
     if prove and node.radius > 0:
         from ..checks import verify
         t0 = time.process_time()
+        # the node's funnel and step bound only: no claim, no disturbance bisection
         pr = verify.prove_node(verify.node_funnel(node, p.system, p.verify.delta), node.radius,
                                node.equilibrium, p.execution.switch_tol, (),
-                               verify.terminal_boxes(p.verify), p.verify.min_width,
-                               p.verify.max_boxes, p.verify.region_factor,
-                               step_boxes=p.verify.step_boxes)
+                               dataclasses.replace(p.verify, robustness_steps=0))
         row = verify.proof_row(pr, time.process_time() - t0)
         metrics.update(proved=row["proved"], r_in=row["r_in"], proved_share=share(row["r_in"]),
                        proof_seconds=row["seconds"])

@@ -26,7 +26,7 @@ import torch
 
 from .lyapunov import LyapunovNet
 from .nets import make_actor
-from .synthesis import REVISION, Node, node_seed, synthesize_nodes
+from .synthesis import REVISION, Node, node_seed, pack_size, synthesize_nodes
 from ..systems import System
 from ..core.params import MAX_SEED, ExecutorParams, NodeParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
@@ -169,10 +169,12 @@ def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
     cv = meta.get("curve")
     if not isinstance(cv, dict) or not isinstance(cv.get("stopped_early"), bool):
         raise StoreError(f"{where}: curve must hold the training curves and stopped_early")
-    curve = TrainingCurve(_series(cv, "timesteps", where, True),
-                          _series(cv, "episode_reward", where, False),   # NaN: no episode ended
-                          _series(cv, "eval_timesteps", where, True),
-                          _series(cv, "eval_reward", where, True), cv["stopped_early"])
+    curve = TrainingCurve(timesteps=_series(cv, "timesteps", where, True),
+                          # NaN: no episode ended in that rollout
+                          episode_reward=_series(cv, "episode_reward", where, False),
+                          eval_timesteps=_series(cv, "eval_timesteps", where, True),
+                          eval_reward=_series(cv, "eval_reward", where, True),
+                          stopped_early=cv["stopped_early"])
     loss = _series(meta, "lyapunov_loss", where, True)
     shift = (_vector(meta, "aim_shift", where, cfg.roa.eta_ub, n) if "aim_shift" in meta
              else np.zeros(n))     # folders from before the re-aim hold none
@@ -184,15 +186,18 @@ def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
         except RuntimeError as err:      # shapes or names of another architecture
             raise StoreError(f"{folder / name}: does not fit the params' network "
                              f"({str(err).splitlines()[0][:100]})") from None
-    return Node(center, eq, radius, level, sublevel, bool(meta["accepted"]), seed, speed, curve,
-                loss, seconds, PolicyController(actor.eval(), system), V.eval(), int(fits), shift)
+    return Node(center=center, equilibrium=eq, radius=radius, level=level,
+                sublevel_radius=sublevel, accepted=bool(meta["accepted"]), seed=seed,
+                rest_speed=speed, curve=curve, lyapunov_loss=loss, seconds=seconds,
+                controller=PolicyController(actor.eval(), system), lyapunov=V.eval(),
+                lyapunov_fits=int(fits), aim_shift=shift)
 
 
 Files = dict[str, bytes]
 """a node folder's files by name"""
 
 
-def _pack_job(centers: list[tuple[float, float]], system: System, cfg: NodeParams,
+def _pack_job(centers: list[tuple[float, ...]], system: System, cfg: NodeParams,
               seeds: list[int]) -> list[Files]:
     """Synthesize a pack of nodes (runs in a worker) -> each node folder's files."""
     import tempfile
@@ -249,7 +254,7 @@ class Synthesizer:
         return self.cache_dir / self.key(center)
 
     def __call__(self, centers: Sequence[Sequence[float]]) -> list[Node]:
-        todo = [(float(c[0]), float(c[1])) for c in centers
+        todo = [tuple(float(v) for v in c) for c in centers
                 if not (self.folder(c) / "node.json").exists()]
         if todo:
             self._run(todo)
@@ -260,11 +265,10 @@ class Synthesizer:
                 self.on_done(n)
         return nodes
 
-    def _run(self, todo: list[tuple[float, float]]) -> None:
+    def _run(self, todo: list[tuple[float, ...]]) -> None:
         kind, workers = self.executor.kind, self.executor.workers
-        stack = self.cfg.ppo.stack if self.cfg.ppo.update == "batched" else 1
         jobs = [(p, self.system, self.cfg, [node_seed(c, self.base_seed) for c in p])
-                for p in packs(todo, 1 if kind == "serial" else workers, stack)]
+                for p in packs(todo, 1 if kind == "serial" else workers, pack_size(self.cfg.ppo))]
 
         def store(pack: list, results: list[Files]) -> None:
             if len(results) != len(pack):
@@ -324,7 +328,7 @@ def ray_session(executor: ExecutorParams):
     dependencies (``make setup``), not the same files."""
     import ray
     if not ray.is_initialized():
-        env = {"py_modules": [str(Path(__file__).resolve().parent)]}
+        env = {"py_modules": [str(Path(__file__).resolve().parents[1])]}   # lyapgraph/
         if executor.address:
             ray.init(address=executor.address, runtime_env=env, log_to_driver=False)
         else:

@@ -1,16 +1,19 @@
 """The 'stabilize node x*' task as a gymnasium env and as a vectorized SB3 VecEnv.
 
-Both step the physics through the system's :meth:`~lyapgraph.systems.System.step`. The action
-is the normalized control a in [-1, 1]^m (SB3 recommends a symmetric unit box); the plant
-receives u = u_max * clip(a) (:meth:`~lyapgraph.systems.System.control`), which is exactly the
-paper's saturation |u_i| <= u_max. The observation is the system's normalisation of the state
-(the paper: [-5, 5]^2 mapped to [-1, 1]^2); it is not clipped, since a state may wander
-outside the box during training. The reward is the paper's R = -w_x e^T e - w_u u^T u with e = x - x* in
-raw units, evaluated at the state the action is applied in.
+Both step the physics through the system's :meth:`~lyapgraph.systems.System.step`. The state
+is n-dimensional and the control m-dimensional (m may be less than n). The action is the
+normalized control a in [-1, 1]^m (SB3 recommends a symmetric unit box); the plant receives
+u = u_bound * clip(a) (:meth:`~lyapgraph.systems.System.control`), which is exactly the paper's
+saturation |u_i| <= u_max. The observation is the system's normalisation of the state (the
+state box mapped to [-1, 1]^n); it is not clipped, since a state may wander outside the box
+during training. The reward is the paper's R = -w_x e^T e - w_u u^T u with e = x - x* in raw
+units, evaluated at the state the action is applied in. An episode starts uniformly in the
+ball of ``init_radius`` about the target (:func:`reset_state`, which every PPO path uses).
 
-:class:`NodeVecEnv` gives the same transitions as ``DummyVecEnv([NodeEnv] * n)`` for the same seeds
-(env i seeded with seed + i, auto-reset with ``terminal_observation`` and ``TimeLimit.truncated``),
-but steps all envs in one numpy call; a test checks the equivalence step by step.
+:class:`NodeVecEnv` gives the same transitions as ``DummyVecEnv([NodeEnv] * n)`` for the same
+seeds (env i seeded with seed + i, auto-reset with ``terminal_observation`` and
+``TimeLimit.truncated``), but steps all envs in one numpy call; a test checks the equivalence
+step by step.
 """
 
 from __future__ import annotations

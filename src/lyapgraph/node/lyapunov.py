@@ -213,8 +213,9 @@ def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
                    center: np.ndarray, cfg: RoAParams, exclude_radius: float,
                    rng: np.random.Generator) -> float:
     """Algorithm 1's annulus search: the largest eta (multiple of d_eta, <= eta_ub) such that
-    every sampled state in every annulus [r, r + d_eta] up to eta (outside the excluded ball)
-    has V > 0 and dV < 0. Returns 0 when the first annulus already fails."""
+    every sampled state in every annulus [r, r + d_eta] up to eta (outside the excluded ball;
+    a spherical shell in n dimensions, :func:`lyapgraph.systems.sample_shell`) has V > 0 and
+    dV < 0. Returns 0 when the first annulus already fails."""
     eta = 0.0
     while eta < cfg.eta_ub - 1e-12:
         r_out = min(eta + cfg.d_eta, cfg.eta_ub)
@@ -232,7 +233,7 @@ def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 class Sublevel:
     """The sound region inside a certified ball: {V < level}, and the largest ball in it."""
 
-    level: float    # c = min of V on the ball's boundary circle
+    level: float    # c = min of V on the ball's boundary sphere
     radius: float   # largest r with {|x - x_eq| < r} inside {V < c}
 
 
@@ -241,17 +242,18 @@ def sublevel_region(V: Callable[[np.ndarray], np.ndarray], center: np.ndarray, e
     """Largest sublevel set of V inside the ball of radius eta around ``center``.
 
     The component of {V < c} containing the equilibrium, with c below the minimum of V on the
-    circle |x - x_eq| = eta, cannot reach the circle, so it lies in the ball where dV < 0 was
+    sphere |x - x_eq| = eta, cannot reach the sphere, so it lies in the ball where dV < 0 was
     checked and is forward invariant there (up to the sampling). ``V`` maps (batch, n) states to
     (batch,) values; ``n`` sets the boundary sampling (:func:`sphere_directions`: n points on a
-    circle in the plane) and the grid of radii along them.
+    circle in the plane, (n + 2) dim directions in dim dimensions) and the grid of radii along
+    them.
     """
     if eta <= 0:
         return Sublevel(0.0, 0.0)
     dirs = sphere_directions(n, len(center))              # (D, dim) unit vectors
-    circle = center + eta * dirs
-    level = float(np.min(V(circle)))
-    radii = np.linspace(0.0, eta, n + 1)[1:-1]   # strictly inside: the circle itself is c
+    sphere = center + eta * dirs
+    level = float(np.min(V(sphere)))
+    radii = np.linspace(0.0, eta, n + 1)[1:-1]   # strictly inside: the sphere itself is c
     pts = (center + radii[:, None, None] * dirs[None]).reshape(-1, len(center))
     outside = V(pts).reshape(len(radii), len(dirs)) >= level
     bad = outside.any(axis=1) & (radii > exclude_radius)

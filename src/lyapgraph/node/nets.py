@@ -1,6 +1,6 @@
 """The networks' shared building blocks: MLP construction and the torch and numpy forwards.
 
-Both the PPO paths (the policy mean network, the fused trainer's stack) and the Lyapunov net
+Both the PPO paths (the policy mean network, FusedPPO's numpy rollout) and the Lyapunov net
 are plain MLPs of ``nn.Linear`` and activation modules. They are built by :func:`make_mlp`
 and evaluated by :func:`mlp_forward` (torch, the modules' own kernels called as functions) or
 :func:`numpy_mlp` (float32 numpy on views of the same parameters).

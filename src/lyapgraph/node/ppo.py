@@ -1,18 +1,21 @@
-"""One node's PPO policy (Algorithm 1, step 1) and its deterministic batched controller.
+"""One node's PPO policy (Algorithm 1, step 1), its deterministic batched controller, and
+the saturation stop every PPO path shares.
 
 Training uses stable-baselines3 PPO with the paper's hyperparameters, all read from
-:class:`~lyapgraph.core.params.PPOParams`. Three switches are ours and documented there: the
-vectorized env (``vec_env: numpy``), the PPO update (``update: sb3``, SB3's own; ``fused``, the
-same update written out in :mod:`lyapgraph.node.fastppo`) and a saturation stop (``early_stop``)
-that ends training once the *deterministic* policy's episode return has stopped improving.
-The per-update mean episode reward (the stochastic policy SB3 trains, as the paper plots) and
-the deterministic score are both kept.
+:class:`~lyapgraph.core.params.PPOParams`. :func:`train_policy` trains one node with SB3's
+``PPO`` (``update: sb3``) or a subclass of it that the caller chooses (``update: fused``,
+:class:`lyapgraph.node.fastppo.FusedPPO`); which update runs is decided in one place,
+:func:`lyapgraph.node.synthesis.train_policies`. Two switches of ours are documented with the
+params: the vectorized env (``vec_env: numpy``) and the saturation stop (``early_stop``,
+:class:`SaturationStop`), which ends training once the *deterministic* policy's episode return
+has stopped improving. The per-update mean episode reward (the stochastic policy SB3 trains,
+as the paper plots) and the deterministic score are both kept.
 """
 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable, Protocol, Sequence
 
 import numpy as np
@@ -21,15 +24,15 @@ from threadpoolctl import threadpool_limits
 from torch import nn
 
 from .envs import NodeEnv, NodeVecEnv, reward
-from .nets import ACTIVATIONS, linear_layers, make_actor, mlp_forward, numpy_layers, numpy_mlp
+from .nets import ACTIVATIONS, linear_layers, make_actor, mlp_forward
 from ..systems import System, sample_shell
 from ..core.params import EnvParams, PPOParams
 
 if TYPE_CHECKING:   # SB3 is imported lazily: importing the library stays cheap
     from stable_baselines3 import PPO
 
-FUSED_REVISION = 2   # part of a fused node's cache key: bump when lyapgraph.node.fastppo rounds
-                     # differently (2: its rollout forward in numpy)
+FUSED_REVISION = 3   # part of a fused node's cache key: bump when lyapgraph.node.fastppo's
+                     # update or FusedPPO's rollout round or draw differently
 
 
 class Controller(Protocol):
@@ -135,15 +138,54 @@ def ppo_kwargs(cfg: PPOParams, seed: int) -> dict:
                                    activation_fn=ACTIVATIONS[cfg.activation]), verbose=0)
 
 
+@dataclass
+class SaturationStop:
+    """The saturation stop (``node.ppo.early_stop``), one per node and the same on every PPO
+    path: the deterministic policy is scored every ``eval_every`` updates, a score that does
+    not beat the best by the fraction ``rel_tol`` is stale, and ``patience`` stale scores in a
+    row stop training once ``min_timesteps`` steps are done. Keeps the scores it saw."""
+
+    cfg: PPOParams
+    timesteps: list[int] = field(default_factory=list)   # when each score was taken
+    scores: list[float] = field(default_factory=list)
+    best: float = -np.inf
+    stale: int = 0
+    stopped: bool = False
+
+    def due(self, updates: int) -> bool:
+        """Whether the policy after ``updates`` updates is scored."""
+        return updates % self.cfg.eval_every == 0
+
+    def observe(self, timesteps: int, score: float) -> bool:
+        """Record the score after ``timesteps`` steps; -> whether training stops here."""
+        cfg = self.cfg
+        self.timesteps.append(timesteps)
+        self.scores.append(score)
+        gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(
+            self.best) else True
+        self.best = max(self.best, score)
+        self.stale = 0 if gain else self.stale + 1
+        if cfg.early_stop and self.stale >= cfg.patience and timesteps >= cfg.min_timesteps:
+            self.stopped = True
+        return self.stopped
+
+    def curve(self, timesteps: Sequence[int], episode_reward: Sequence[float]
+              ) -> TrainingCurve:
+        """The training curve of these rollouts (``timesteps``, mean ``episode_reward``) and
+        the scores."""
+        return TrainingCurve(np.asarray(timesteps), np.asarray(episode_reward),
+                             np.asarray(self.timesteps), np.asarray(self.scores), self.stopped)
+
+
 def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: PPOParams,
-                 seed: int, progress: Callable[[int, float], None] | None = None
+                 seed: int, algo: type["PPO"],
+                 progress: Callable[[int, float], None] | None = None
                  ) -> tuple["PPO", PolicyController, TrainingCurve]:
     """Train a PPO policy that stabilizes ``target``; deterministic for a given seed.
-    ``update: batched`` trains through :func:`lyapgraph.node.batchppo.train_policies` (called by
-    :func:`lyapgraph.node.synthesis.synthesize_nodes`), not here."""
-    if cfg.update == "batched":
-        raise ValueError("update 'batched' trains with lyapgraph.node.batchppo.train_policies")
-    from stable_baselines3 import PPO
+
+    ``algo``: SB3's ``PPO`` or a subclass with the same constructor (``FusedPPO``);
+    ``progress(timesteps, reward)`` follows every rollout. ``cfg.update`` is not read here:
+    :func:`lyapgraph.node.synthesis.train_policies` chooses the trainer."""
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
@@ -154,58 +196,31 @@ def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: P
     else:
         venv = DummyVecEnv([lambda: NodeEnv(tgt, system, env) for _ in range(cfg.n_envs)])
     venv = VecMonitor(venv)
-    algo: type[PPO] = PPO
-    if cfg.update == "fused":
-        from .fastppo import FusedPPO
-        algo = FusedPPO
     model = algo("MlpPolicy", venv, **ppo_kwargs(cfg, seed))
     starts = eval_starts(tgt, env, cfg, seed)
-    pol = model.policy
-    # 'fused' scores its policy with a numpy forward (its own rounding already) on views of the
-    # policy's parameters, which follow every update; the others copy the actor out each time
-    mean_net = numpy_layers(linear_layers(pol.mlp_extractor.policy_net)
-                            + [(pol.action_net.weight, pol.action_net.bias, None)])
-
-    def scorer() -> Controller:
-        """The deterministic policy as it is now."""
-        if cfg.update == "fused":
-            return lambda x: system.control(
-                numpy_mlp(system.normalize(x).astype(np.float32), mean_net))
-        return PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), system)
+    stop = SaturationStop(cfg)
 
     class _Curve(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.t: list[int] = []
             self.r: list[float] = []
-            self.et: list[int] = []
-            self.er: list[float] = []
             self.ep: list[float] = []
             self.updates = 0
-            self.best = -np.inf
-            self.stale = 0
-            self.stop = False
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
                 if "episode" in info:
                     self.ep.append(float(info["episode"]["r"]))
-            return not self.stop
+            return not stop.stopped
 
         def _on_rollout_start(self) -> None:
             # The policy here is the one the last update produced: score it, maybe stop.
-            if self.updates % cfg.eval_every:
-                return
-            score = float(rollout_return(scorer(), starts, tgt, system, env).mean())
-            self.et.append(self.num_timesteps)
-            self.er.append(score)
-            gain = score > self.best + cfg.rel_tol * abs(self.best) if np.isfinite(
-                self.best) else True
-            self.best = max(self.best, score)
-            self.stale = 0 if gain else self.stale + 1
-            if (cfg.early_stop and self.stale >= cfg.patience
-                    and self.num_timesteps >= cfg.min_timesteps):
-                self.stop = True
+            if stop.due(self.updates):
+                policy = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation),
+                                          system)
+                stop.observe(self.num_timesteps,
+                             float(rollout_return(policy, starts, tgt, system, env).mean()))
 
         def _on_rollout_end(self) -> None:
             self.updates += 1
@@ -222,6 +237,4 @@ def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: P
         model.learn(total_timesteps=cfg.total_timesteps, callback=cb)
     venv.close()
     policy = PolicyController(actor_from_model(model, cfg.pi_arch, cfg.activation), system)
-    curve = TrainingCurve(np.asarray(cb.t), np.asarray(cb.r), np.asarray(cb.et),
-                          np.asarray(cb.er), cb.stop)
-    return model, policy, curve
+    return model, policy, stop.curve(cb.t, cb.r)

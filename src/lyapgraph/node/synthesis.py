@@ -1,10 +1,13 @@
 """A certified node controller: Algorithm 1 ("NodeController").
 
-``synthesize_node`` trains the PPO policy for a center x_k, finds the closed-loop equilibrium
-x_eq the policy really settles at (a PPO policy rests near x_k, not on it), fits the Lyapunov net
-around x_eq, searches the certified radius eta around x_eq, and computes the sublevel-set region.
-The node's ball is centred on x_eq: that is the point the controller attracts to and the point
-the execution switches at. Node folders on disk (the node cache) are :mod:`lyapgraph.node.cache`'s.
+:func:`synthesize_nodes` trains the PPO policies for centers x_k (:func:`train_policies`, the
+one place that reads ``node.ppo.update`` and picks the trainer: SB3's PPO, FusedPPO, or the
+batched stack), then for each finds the closed-loop equilibrium x_eq the policy really settles
+at (a PPO policy rests near x_k, not on it; :func:`aim_policy` re-aims it onto x_k), fits the
+Lyapunov net around x_eq, searches the certified radius eta around x_eq, and computes the
+sublevel-set region (:func:`certify_node`). The node's ball is centred on x_eq: that is the
+point the controller attracts to and the point the execution switches at. Node folders on disk
+(the node cache) are :mod:`lyapgraph.node.cache`'s.
 """
 
 from __future__ import annotations
@@ -19,17 +22,16 @@ import numpy as np
 from .lyapunov import (LyapunovNet, StepFactory, certify_radius, fit_lyapunov, lyapunov_check,
                        sublevel_region)
 from ..systems import System
-from ..core.params import EquilibriumParams, NodeParams
-from .ppo import PolicyController, TrainingCurve, actor_into_model, train_policy
+from ..core.params import EnvParams, EquilibriumParams, NodeParams, PPOParams
+from .ppo import PolicyController, TrainingCurve, actor_from_model, actor_into_model, train_policy
 
 REVISION = 3   # the computation, part of every cache key (lyapgraph.node.cache.node_key): bump
-               # when a node's arithmetic changes (2: the Lyapunov fit's written-out gradient;
-               # 3: the re-aimed policy, aim_policy)
+               # when a node's arithmetic changes
 
 
 @dataclass(frozen=True, eq=False)
 class Node:
-    """One certified local controller. Positions are (2,) arrays in raw state units."""
+    """One certified local controller. Positions are (n,) arrays in raw state units."""
 
     center: np.ndarray          # x_k, the point PPO was trained to stabilize
     equilibrium: np.ndarray     # where the deterministic closed loop comes to rest
@@ -45,8 +47,13 @@ class Node:
     controller: PolicyController = field(repr=False)
     lyapunov: LyapunovNet = field(repr=False)
     lyapunov_fits: int = 1      # fits tried (1 + restarts used)
-    aim_shift: np.ndarray = field(default_factory=lambda: np.zeros(2))
-                                # s of the re-aimed controller u(x) = pi(x + s) (aim_policy)
+    aim_shift: np.ndarray | None = None
+                                # s of the re-aimed controller u(x) = pi(x + s) (aim_policy);
+                                # None: not re-aimed, zeros
+
+    def __post_init__(self) -> None:
+        if self.aim_shift is None:
+            object.__setattr__(self, "aim_shift", np.zeros(len(self.center)))
 
     def region_radius(self, region: str) -> float:
         """Radius of the ball the planner uses: 'ball' (paper) or 'sublevel' (sound)."""
@@ -111,22 +118,76 @@ def aim_policy(policy: PolicyController, target: np.ndarray, system: System,
     return best[1], best[2], best[3], best[4]
 
 
+@dataclass(frozen=True, eq=False)
+class Trained:
+    """A trained PPO policy: the SB3 model (``policy.zip``), its deterministic controller, its
+    training curve and the wall seconds of its training."""
+
+    model: Any
+    policy: PolicyController
+    curve: TrainingCurve
+    seconds: float
+
+
+def pack_size(cfg: PPOParams) -> int:
+    """How many nodes train together: ``stack`` for the batched trainer, else one."""
+    return cfg.stack if cfg.update == "batched" else 1
+
+
+def train_policies(centers: Sequence[Sequence[float]], seeds: Sequence[int], system: System,
+                   env: EnvParams, cfg: PPOParams,
+                   progress: Callable[[int, int], None] | None = None,
+                   on_rollout: Callable[[int, list[float]], None] | None = None
+                   ) -> list[Trained]:
+    """Algorithm 1, step 1, for several centers, by ``cfg.update`` (the one place it is read):
+    'batched' trains them in stacks of up to ``cfg.stack`` (:mod:`lyapgraph.node.batchppo`;
+    each policy equals its training alone, and its seconds are its share of its stack's wall
+    time: the stack's seconds times its share of the member-rollouts trained); 'fused'
+    (:class:`lyapgraph.node.fastppo.FusedPPO`) and 'sb3' (SB3's ``PPO``) train one after
+    another (:func:`lyapgraph.node.ppo.train_policy`). ``progress(done, total)`` counts
+    policies trained; ``on_rollout(timesteps, rewards)`` follows every rollout (the mean
+    episode reward of each policy still training)."""
+    out: list[Trained] = []
+    total = len(centers)
+    if cfg.update == "batched":
+        from .batchppo import train_policies as train_stack
+        for lo in range(0, total, cfg.stack):
+            done = len(out)
+            t0 = time.perf_counter()
+            models, curves, rollouts = train_stack(
+                centers[lo:lo + cfg.stack], seeds[lo:lo + cfg.stack], system, env, cfg,
+                None if progress is None else lambda k, n: progress(done + k, total),
+                on_rollout)
+            wall = time.perf_counter() - t0
+            share = max(sum(rollouts), 1)
+            out += [Trained(m, PolicyController(actor_from_model(m, cfg.pi_arch, cfg.activation),
+                                                system), c, wall * r / share)
+                    for m, c, r in zip(models, curves, rollouts)]
+        return out
+    if cfg.update == "fused":
+        from .fastppo import FusedPPO as algo
+    else:
+        from stable_baselines3 import PPO as algo
+    for c, s in zip(centers, seeds):
+        t0 = time.perf_counter()
+        model, policy, curve = train_policy(
+            np.asarray(c, dtype=np.float64), system, env, cfg, s, algo,
+            None if on_rollout is None else lambda t, r: on_rollout(t, [r]))
+        out.append(Trained(model, policy, curve, time.perf_counter() - t0))
+        if progress is not None:
+            progress(len(out), total)
+    return out
+
+
 def synthesize_node(center: Sequence[float], system: System, cfg: NodeParams, seed: int,
                     progress: Callable[[int, float], None] | None = None,
                     fit_step: StepFactory | None = None) -> tuple[Node, Any]:
     """Algorithm 1 for one center. Returns the Node and the SB3 model (for saving).
     ``progress(timesteps, reward)`` follows PPO; ``fit_step`` replaces the Lyapunov fit's
     optimizer step (:func:`lyapgraph.node.lyapunov.fit_lyapunov`)."""
-    if cfg.ppo.update == "batched":
-        ((node, model),) = synthesize_nodes(
-            [center], system, cfg, [seed], fit_step=fit_step,
-            on_rollout=None if progress is None else lambda t, r: progress(t, r[0]))
-        return node, model
-    c = np.asarray(center, dtype=np.float64)
-    t0 = time.perf_counter()
-    model, policy, curve = train_policy(c, system, cfg.env, cfg.ppo, seed, progress)
-    node = certify_node(c, policy, curve, system, cfg, seed, time.perf_counter() - t0, fit_step)
-    actor_into_model(node.controller.actor, model)
+    ((node, model),) = synthesize_nodes(
+        [center], system, cfg, [seed], fit_step=fit_step,
+        on_rollout=None if progress is None else lambda t, r: progress(t, r[0]))
     return node, model
 
 
@@ -135,50 +196,25 @@ def synthesize_nodes(centers: Sequence[Sequence[float]], system: System, cfg: No
                      fit_step: StepFactory | None = None,
                      on_rollout: Callable[[int, list[float]], None] | None = None
                      ) -> list[tuple[Node, Any]]:
-    """Algorithm 1 for several centers: with ``ppo.update: batched`` their policies train in
-    stacks of up to ``ppo.stack`` (:mod:`lyapgraph.node.batchppo`; each node equals its synthesis
-    alone), otherwise one after another. A batched node's PPO seconds are its share of its
-    stack's wall time (the stack's seconds times its share of the member-rollouts trained).
-    ``progress(done, total)`` counts policies trained; ``on_rollout(timesteps, rewards)``
-    follows a stack's rollouts (the mean episode reward of each member still training)."""
-    if cfg.ppo.update != "batched":
-        out = []
-        for k, (c, s) in enumerate(zip(centers, seeds)):
-            out.append(synthesize_node(c, system, cfg, s, fit_step=fit_step))
-            if progress is not None:
-                progress(k + 1, len(centers))
-        return out
+    """Algorithm 1 for several centers: each pack of :func:`pack_size` policies is trained
+    (:func:`train_policies`) and then certified (:func:`certify_node`), and its models receive
+    the certified controllers. ``progress(done, total)`` counts policies trained;
+    ``on_rollout(timesteps, rewards)`` follows the rollouts; ``fit_step``: as for
+    :func:`synthesize_node`. -> (node, SB3 model) per center."""
     out: list[tuple[Node, Any]] = []
-    for lo in range(0, len(centers), cfg.ppo.stack):
-        part = slice(lo, lo + cfg.ppo.stack)
+    size = pack_size(cfg.ppo)
+    for lo in range(0, len(centers), size):
+        part = slice(lo, lo + size)
         done = len(out)
-        out += _synthesize_stack(
-            centers[part], system, cfg, seeds[part], fit_step, on_rollout,
-            None if progress is None else lambda k, n: progress(done + k, len(centers)))
-    return out
-
-
-def _synthesize_stack(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
-                      seeds: Sequence[int], fit_step: StepFactory | None,
-                      on_rollout: Callable[[int, list[float]], None] | None,
-                      progress: Callable[[int, int], None] | None) -> list[tuple[Node, Any]]:
-    """One stack's PPO (:func:`lyapgraph.node.batchppo.train_policies`), then each node's
-    certificate."""
-    from .batchppo import train_policies
-    from .ppo import PolicyController, actor_from_model
-    t0 = time.perf_counter()
-    models, curves, rollouts = train_policies(centers, seeds, system, cfg.env, cfg.ppo, progress,
-                                              on_rollout)
-    wall = time.perf_counter() - t0
-    total = max(sum(rollouts), 1)
-    out = []
-    for c, s, model, curve, n in zip(centers, seeds, models, curves, rollouts):
-        policy = PolicyController(actor_from_model(model, cfg.ppo.pi_arch, cfg.ppo.activation),
-                                  system)
-        node = certify_node(np.asarray(c, dtype=np.float64), policy, curve, system, cfg, s,
-                            wall * n / total, fit_step)
-        actor_into_model(node.controller.actor, model)
-        out.append((node, model))
+        trained = train_policies(
+            centers[part], seeds[part], system, cfg.env, cfg.ppo,
+            None if progress is None else lambda k, n: progress(done + k, len(centers)),
+            on_rollout)
+        for c, s, t in zip(centers[part], seeds[part], trained):
+            node = certify_node(np.asarray(c, dtype=np.float64), t.policy, t.curve, system,
+                                cfg, s, t.seconds, fit_step)
+            actor_into_model(node.controller.actor, t.model)
+            out.append((node, t.model))
     return out
 
 
@@ -221,5 +257,7 @@ def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
         eta = 0.0   # the policy does not come to rest: nothing to certify around
     sub = sublevel_region(lambda x: values(x)[0], eq, eta, cfg.roa.n_level, lc.exclude_radius)
     secs["radius"] += time.perf_counter() - t0
-    return Node(c, eq, eta, sub.level, sub.radius, eta > cfg.roa.eta_lb, seed, speed, curve,
-                losses, secs, policy, V, attempt + 1, shift)
+    return Node(center=c, equilibrium=eq, radius=eta, level=sub.level,
+                sublevel_radius=sub.radius, accepted=eta > cfg.roa.eta_lb, seed=seed,
+                rest_speed=speed, curve=curve, lyapunov_loss=losses, seconds=secs,
+                controller=policy, lyapunov=V, lyapunov_fits=attempt + 1, aim_shift=shift)

@@ -1,9 +1,10 @@
 """Closed-loop execution with switching: the system driven from funnel to funnel.
 
-The active node's deterministic policy runs on the true system (:meth:`lyapgraph.systems.System.step`);
-when |x - x_eq| < switch_tol for the active node (paper: 0.01), the next node on the path takes
-over. The switch is measured from the node's closed-loop equilibrium, which the policy really
-converges to. A re-aimed node (``node.equilibrium.aim_*``) rests within aim_tol of its center;
+The active node's deterministic policy runs on the true system
+(:meth:`lyapgraph.systems.System.step`); when |x - x_eq| < switch_tol for the active node
+(paper: 0.01), the next node on the path takes over. The switch is measured from the node's
+closed-loop equilibrium, which the policy really converges to. States are (n,), controls (m,).
+A re-aimed node (``node.equilibrium.aim_*``) rests within aim_tol of its center;
 the last hop then ends within switch_tol of the requested goal itself.
 """
 
@@ -46,7 +47,8 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
     for hop, k in enumerate(path):
         node = nodes[k]
         # the last hop ends at the requested goal where its node rests within switch_tol of
-        # it (a re-aimed goal node, lyapgraph.node.synthesis.aim_policy), else at the node's rest point
+        # it (a re-aimed goal node, lyapgraph.node.synthesis.aim_policy), else at the node's
+        # rest point
         target = node.equilibrium
         if hop == len(path) - 1 and np.linalg.norm(node.equilibrium - g) < cfg.switch_tol:
             target = g
@@ -67,5 +69,6 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
     A = np.array(act + [act[-1] if act else (path[0] if path else -1)])
     collided = bool(obstacles) and bool(np.any(
         obstacle_distance(system.project(X), obstacles) < 0))
-    return Trajectory(np.arange(len(X)) * system.dt, X, U, A, tuple(int(p) for p in path),
-                      reached, collided, float(np.linalg.norm(X[-1] - g)))
+    return Trajectory(t=np.arange(len(X)) * system.dt, x=X, u=U, active=A,
+                      path=tuple(int(p) for p in path), reached=reached, collided=collided,
+                      goal_error=float(np.linalg.norm(X[-1] - g)))

@@ -1,8 +1,12 @@
 """Trees and graphs of certified controllers: eq. pcond, Algorithm 2 (TPC), Algorithm 3 (GPC).
 
 A :class:`ControllerGraph` is the value every build returns: the accepted nodes in order of
-addition, each with the radius the planner trusts (the paper's ball or the sublevel ball, shrunk so
-it never reaches into an obstacle), tree parents or graph edges, and the rejected candidates.
+addition, each with the radius the planner trusts (the paper's ball, the sublevel ball or the
+proved ball, shrunk so it never reaches into an obstacle), tree parents or graph edges, and
+the rejected candidates. The planner reads a node only through :class:`Funnel` (its center,
+rest point, radii and acceptance): a build's nodes are :class:`lyapgraph.node.synthesis.Node`
+values, the node-count sweep's are stand-ins of its own (:mod:`lyapgraph.planning.sweep`).
+Positions are (n,) states; obstacles are discs in the system's drawn plane.
 
 Our reading of the paper: a candidate must be at least rho from *every* earlier center
 and every rejected point, at least alpha from every obstacle center, and (for the tree always,
@@ -14,20 +18,47 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Sequence
+from typing import Callable, Iterator, Protocol, Sequence
 
 import networkx as nx
 import numpy as np
 
-from ..node.synthesis import Node
 from ..core.params import Obstacle, PlannerParams, Scenario, show
 from ..systems import System, sample_shell
 
-Synth = Callable[[Sequence[Sequence[float]]], list[Node]]
+
+class Funnel(Protocol):
+    """What the planner reads from a node."""
+
+    @property
+    def center(self) -> np.ndarray:
+        """(n,): the point the node was synthesized for."""
+
+    @property
+    def equilibrium(self) -> np.ndarray:
+        """(n,): where its closed loop rests, the centre of its balls."""
+
+    @property
+    def radius(self) -> float:
+        """eta, the certified ball's radius (recorded with a rejection)."""
+
+    @property
+    def accepted(self) -> bool:
+        """Whether eta > eta_lb."""
+
+    @property
+    def synthesis_seconds(self) -> float:
+        """Wall seconds its synthesis took (recorded with a rejection)."""
+
+    def region_radius(self, region: str) -> float:
+        """The radius of the ball a 'ball' or 'sublevel' region trusts."""
+
+
+Synth = Callable[[Sequence[Sequence[float]]], list[Funnel]]
 """centers -> their nodes, in order (synthesized or loaded from the node cache)"""
 KeyOf = Callable[[Sequence[float]], str]
 """center -> the node's cache key, recorded beside each node"""
-Prove = Callable[[Sequence[Node], Sequence[str]], list[float]]
+Prove = Callable[[Sequence[Funnel], Sequence[str]], list[float]]
 """nodes and their keys -> the radius of a proved ball about each equilibrium (0: none);
 what ``region: verified`` trusts"""
 
@@ -47,8 +78,8 @@ class ControllerGraph:
     kind: str                                  # 'tree' or 'graph'
     system: System
     obstacles: tuple[Obstacle, ...]
-    region: str                                # 'ball' or 'sublevel'
-    nodes: list[Node]
+    region: str                                # 'ball', 'sublevel' or 'verified'
+    nodes: list[Funnel]                        # a build's: lyapgraph.node.synthesis.Node
     parents: list[int | None]                  # tree: parent id; graph: all None
     goals: dict[tuple[float, ...], int]        # goal state -> node id
     rejected: list[dict]                       # {'center', 'radius', 'reason'}
@@ -84,7 +115,7 @@ class ControllerGraph:
         d = np.linalg.norm(self.equilibria - np.asarray(x), axis=1)
         return np.flatnonzero(d + margin < self.radii)
 
-    def holding(self, node: Node) -> np.ndarray:
+    def holding(self, node: Funnel) -> np.ndarray:
         """Ids of the nodes that can take over from ``node``: their balls hold its equilibrium
         (Algorithm 3), and for a verified region its whole switching ball."""
         return self.containing(node.equilibrium, self.handover)
@@ -108,7 +139,7 @@ class ControllerGraph:
         return g
 
 
-def trusted_radius(node: Node, region: str, obstacles: Sequence[Obstacle], system: System
+def trusted_radius(node: Funnel, region: str, obstacles: Sequence[Obstacle], system: System
                    ) -> float:
     """The region radius, shrunk so the ball never reaches into an obstacle (a disc in the
     drawn plane: the projection moves no point farther, so the ball stays off the cylinder
@@ -223,7 +254,7 @@ class CandidateStream:
         return candidates
 
     def synthesize(self, graph: ControllerGraph, candidates: Sequence[np.ndarray],
-                   synth: Synth) -> Iterator[tuple[Node, np.ndarray]]:
+                   synth: Synth) -> Iterator[tuple[Funnel, np.ndarray, float]]:
         """Synthesize a round together, then yield its admissible nodes in draw order with the
         ids of the nodes that can take over from them (their possible parents) and their
         proved radii (verified regions; else 0). A node with eta <= eta_lb, an unproved node
@@ -250,7 +281,7 @@ class CandidateStream:
             yield node, holders, r
 
 
-def proved_radii(graph: ControllerGraph, nodes: Sequence[Node], prove: Prove | None,
+def proved_radii(graph: ControllerGraph, nodes: Sequence[Funnel], prove: Prove | None,
                  key_of: KeyOf) -> list[float]:
     """The proved radii of accepted nodes for a verified region (0 for the rest), else 0s."""
     if graph.region != "verified":
@@ -262,12 +293,12 @@ def proved_radii(graph: ControllerGraph, nodes: Sequence[Node], prove: Prove | N
     return [float(next(radii)) if n.accepted else 0.0 for n in nodes]
 
 
-def _rejection(node: Node, reason: str) -> dict:
+def _rejection(node: Funnel, reason: str) -> dict:
     return {"center": node.center, "radius": node.radius, "reason": reason,
             "seconds": node.synthesis_seconds}
 
 
-def _accept(graph: ControllerGraph, node: Node, parent: int | None, key_of: KeyOf,
+def _accept(graph: ControllerGraph, node: Funnel, parent: int | None, key_of: KeyOf,
             proved: float = 0.0) -> int:
     graph.nodes.append(node)
     graph.parents.append(parent)
@@ -278,7 +309,7 @@ def _accept(graph: ControllerGraph, node: Node, parent: int | None, key_of: KeyO
 
 
 def _goal_node(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
-               prove: Prove | None, key_of: KeyOf) -> tuple[Node, float]:
+               prove: Prove | None, key_of: KeyOf) -> tuple[Funnel, float]:
     """The node at a goal, with its proved radius; PlanError when rejected or unproved."""
     (node,) = synth([goal])
     if not node.accepted:
@@ -333,7 +364,8 @@ def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerP
         raise PlanError(f"the tree did not reach the start {show(list(start))} within "
                         f"{planner.max_samples} draws / {planner.max_nodes} nodes")
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized + 1,
-                      coverage=coverage(graph, planner.coverage_grid, planner.coverage_rim), stopped_by="start covered")
+                      coverage=coverage(graph, planner.coverage_grid, planner.coverage_rim),
+                      stopped_by="start covered")
     return graph
 
 
@@ -384,7 +416,8 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
 
 def _empty(kind: str, scenario: Scenario, system: System, region: str, handover: float
            ) -> ControllerGraph:
-    return ControllerGraph(kind, system, scenario.obstacles, region, [], [], {}, [],
+    return ControllerGraph(kind=kind, system=system, obstacles=scenario.obstacles,
+                           region=region, nodes=[], parents=[], goals={}, rejected=[],
                            handover=handover if region == "verified" else 0.0)
 
 

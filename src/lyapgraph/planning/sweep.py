@@ -1,13 +1,15 @@
 """How many nodes a tree or graph needs against the radius and density choices, by geometry.
 
-The planner sees a node only through its rest point, its radius and whether it was accepted.
+The planner sees a node only through :class:`lyapgraph.planning.planner.Funnel`: its rest point,
+its radii and whether it was accepted.
 Measured on real nodes (``benchmarks/probe_radii.json``, and every build since the first
 release), every node certifies the cap: eta = eta_ub; and a re-aimed node rests within
 ``aim_tol`` of its center. So a build's node count, path length and coverage are a function of
 (rho, eta_ub, the stopping rule, the scenario and its draw seed) that the planner computes in
 milliseconds with a stand-in synthesizer: every candidate becomes a node resting at its center
-with radius eta_ub. :func:`sweep` runs the real planner (:func:`lyapgraph.planning.planner.grow`) this
-way over a grid of choices and seeds; the pipeline's real builds check it at the defaults.
+with radius eta_ub (:class:`CappedNode`). :func:`sweep` runs the real planner
+(:func:`lyapgraph.planning.planner.grow`) this way over a grid of choices and seeds; the
+pipeline's real builds check it at the defaults.
 """
 
 from __future__ import annotations
@@ -15,25 +17,37 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
-from ..node.synthesis import Node
 from ..core.params import PlannerParams, Scenario, SweepParams
 from ..systems import System
 from .planner import PlanError, grow, plan
 from ..core.pool import run_ordered
-from ..node.ppo import TrainingCurve
-
-_CURVE = TrainingCurve(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), False)
 
 
-def capped_node(center: Sequence[float], eta: float) -> Node:
-    """A stand-in node: it rests at its center and certifies the cap eta (no controller)."""
-    c = np.asarray(center, dtype=np.float64)
-    return Node(c, c.copy(), float(eta), float(eta) ** 2, float(eta), True, 0, 0.0, _CURVE,
-                np.zeros(1), {}, None, None)  # type: ignore[arg-type]
+@dataclass(frozen=True, eq=False)
+class CappedNode:
+    """A stand-in node for the planner (a :class:`~lyapgraph.planning.planner.Funnel`): it
+    rests at its center and certifies the cap eta, as its ball and its sublevel ball."""
+
+    center: np.ndarray
+    radius: float
+    accepted: bool = True
+    synthesis_seconds: float = 0.0
+
+    @property
+    def equilibrium(self) -> np.ndarray:
+        return self.center
+
+    def region_radius(self, region: str) -> float:
+        return self.radius
+
+    @classmethod
+    def at(cls, center: Sequence[float], eta: float) -> "CappedNode":
+        return cls(center=np.asarray(center, dtype=np.float64), radius=float(eta))
 
 
 def capped_build(scenario: Scenario, system: System, planner: PlannerParams, eta: float,
@@ -41,7 +55,7 @@ def capped_build(scenario: Scenario, system: System, planner: PlannerParams, eta
     """One build with every node at the cap: its counts (nodes, mean path nodes over the
     queries that plan, edges, coverage, draws, what stopped it); ``failed`` (and None
     counts) when the tree did not reach its start."""
-    synth = lambda cs: [capped_node(c, eta) for c in cs]   # noqa: E731
+    synth = lambda cs: [CappedNode.at(c, eta) for c in cs]   # noqa: E731
     try:
         g = grow(scenario, system, "ball", planner, synth, np.random.default_rng(seed))
     except PlanError:

@@ -1,0 +1,169 @@
+"""Sound bounds of an MLP over boxes, in float64, from its layers' bound objects
+(:mod:`.activations`), and the bound on float32's rounding of the policy the execution runs.
+
+Every bound is computed on batches of boxes ``lo, hi`` of shape (N, n_in) and widened by the
+rounding pad (:mod:`.rounding`).
+
+- :func:`ibp`: interval bounds through an MLP, layer by layer (and the pre-activation bounds
+  that the other bounds reuse);
+- :func:`crown`: linear (CROWN) bounds on the outputs, from the same pre-activation bounds;
+- :func:`gradient_bounds`: an interval of the gradient of an MLP's scalar output, from each
+  activation's derivative range (a ReLU whose pre-activation interval holds 0 contributes
+  every slope in [0, 1], which covers every one-sided and generalized gradient at the kinks);
+- :func:`directional_bounds`: the same dotted with a box of tangents, carried as a zonotope;
+- :func:`policy_rounding`: |float32 evaluation - exact evaluation| of the policy's outputs.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .activations import Layer
+from .rounding import EPS32, mul, pad, up
+
+Pre = list[tuple[np.ndarray, np.ndarray]]
+"""every layer's pre-activation bounds (l, u), each (N, width)"""
+
+
+def forward(layers: Sequence[Layer], x: np.ndarray) -> np.ndarray:
+    """The MLP at points x (N, n_in), float64."""
+    for Wt, b, act in layers:
+        x = act.value(x @ Wt + b)
+    return x
+
+
+def ibp(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray, Pre]:
+    """Interval bounds of the outputs over boxes [lo, hi] (N, n_in), and the pre-activation
+    bounds of every layer."""
+    pre = []
+    for Wt, b, act in layers:
+        c, r = (lo + hi) / 2, (hi - lo) / 2
+        aW = np.abs(Wt)
+        yc, yr = c @ Wt + b, r @ aW
+        l, u = pad(yc - yr, yc + yr, np.abs(c) @ aW + yr + np.abs(b))
+        pre.append((l, u))
+        lo, hi = act.interval(l, u)
+    return lo, hi, pre
+
+
+def crown(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray, pre: Pre
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """CROWN bounds of the outputs over the boxes, from ``pre`` (:func:`ibp`'s pre-activation
+    bounds): each activation is relaxed by two lines, propagated back to the input, and the
+    linear bounds are minimized and maximized over the box. -> (N, n_out) twice."""
+    N = len(lo)
+    WtL, bL, _ = layers[-1]
+    A_up = np.broadcast_to(WtL.T, (N,) + WtL.T.shape).copy()      # (N, n_out, width)
+    A_lo = A_up.copy()
+    c_up = np.broadcast_to(bL, (N, len(bL))).copy()
+    c_lo = c_up.copy()
+    mag = np.abs(c_up)
+    for k in range(len(layers) - 2, -1, -1):
+        Wt, b, act = layers[k]
+        l, u = pre[k]
+        a_lo, b_lo, a_up, b_up = act.relax(l, u)
+        P, M = np.maximum(A_up, 0), np.minimum(A_up, 0)
+        c_up = c_up + (P * b_up[:, None]).sum(-1) + (M * b_lo[:, None]).sum(-1)
+        A_up = P * a_up[:, None] + M * a_lo[:, None]
+        P, M = np.maximum(A_lo, 0), np.minimum(A_lo, 0)
+        c_lo = c_lo + (P * b_lo[:, None]).sum(-1) + (M * b_up[:, None]).sum(-1)
+        A_lo = P * a_lo[:, None] + M * a_up[:, None]
+        mag = mag + (np.abs(A_up) * np.abs(b_up)[:, None]).sum(-1) \
+            + (np.abs(A_lo) * np.abs(b_lo)[:, None]).sum(-1)
+        c_up, c_lo = c_up + A_up @ b, c_lo + A_lo @ b
+        mag = mag + np.abs(A_up) @ np.abs(b)
+        A_up, A_lo = A_up @ Wt.T, A_lo @ Wt.T
+    xc, xr = (lo + hi) / 2, (hi - lo) / 2
+    hi_ = np.einsum("noi,ni->no", A_up, xc) + np.einsum("noi,ni->no", np.abs(A_up), xr) + c_up
+    low = np.einsum("noi,ni->no", A_lo, xc) - np.einsum("noi,ni->no", np.abs(A_lo), xr) + c_lo
+    mag = mag + np.einsum("noi,ni->no", np.abs(A_up) + np.abs(A_lo), np.abs(xc) + xr)
+    return pad(low, hi_, mag)
+
+
+def output_bounds(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, Pre]:
+    """The tighter of :func:`ibp` and :func:`crown` for every output; and ibp's pre-activation
+    bounds."""
+    il, iu, pre = ibp(layers, lo, hi)
+    cl, cu = crown(layers, lo, hi, pre)
+    return np.maximum(il, cl), np.minimum(iu, cu), pre
+
+
+def gradient_bounds(layers: Sequence[Layer], pre: Pre) -> tuple[np.ndarray, np.ndarray]:
+    """An interval of the gradient of a scalar-output MLP with respect to its input, over the
+    boxes whose pre-activation bounds are ``pre``. -> (N, n_in) twice."""
+    WtL = layers[-1][0]
+    N = len(pre[0][0])
+    g_lo = np.broadcast_to(WtL[:, 0], (N, WtL.shape[0])).copy()
+    g_hi = g_lo.copy()
+    for k in range(len(layers) - 2, -1, -1):
+        Wt, _, act = layers[k]
+        s_lo, s_hi = act.derivative(*pre[k])          # the slopes the activation can take
+        g_lo, g_hi = mul(g_lo, g_hi, s_lo, s_hi)
+        c, r = (g_lo + g_hi) / 2, (g_hi - g_lo) / 2
+        gc, gr = c @ Wt.T, r @ np.abs(Wt).T
+        g_lo, g_hi = pad(gc - gr, gc + gr, np.abs(c) @ np.abs(Wt).T + gr)
+    return g_lo, g_hi
+
+
+def directional_bounds(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of grad z(y) . v for a scalar-output MLP z, over every y whose pre-activations
+    lie in ``pre`` and every v in [vlo, vhi] (N, n_in): the tangent v is carried forward as a
+    zonotope (a centre and generators), so its correlations survive the linear layers; a
+    neuron whose activation's derivative ranges over [s_lo, s_hi] scales the tangent by some s
+    there, taken as the middle factor plus one new generator for the rest. Tighter than
+    :func:`gradient_bounds` dotted with v, at more cost. -> (N,) twice."""
+    N, n_in = vlo.shape
+    c = (vlo + vhi) / 2
+    G = np.zeros((N, n_in, n_in))
+    idx = np.arange(n_in)
+    G[:, idx, idx] = (vhi - vlo) / 2
+    mag = np.abs(c) + (vhi - vlo) / 2
+    for k, (Wt, _, act) in enumerate(layers):
+        aW = np.abs(Wt)
+        c = c @ Wt
+        G = np.einsum("nim,io->nom", G, Wt)
+        mag = mag @ aW
+        if k == len(layers) - 1:
+            break
+        s_lo, s_hi = act.derivative(*pre[k])
+        r = np.abs(G).sum(-1)
+        mid = (s_lo + s_hi) / 2
+        nu = (s_hi - s_lo) / 2 * (np.abs(c) + r)
+        c, G = c * mid, G * mid[..., None]
+        w = nu.shape[1]
+        extra = np.zeros((N, w, w))
+        extra[:, np.arange(w), np.arange(w)] = nu
+        G = np.concatenate([G, extra], axis=2)
+        mag = mag * np.maximum(mid, 1.0) + nu
+    r = np.abs(G).sum(-1)[:, 0]
+    return pad(c[:, 0] - r, c[:, 0] + r, mag[:, 0])
+
+
+def policy_rounding(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray, pre: Pre
+                    ) -> np.ndarray:
+    """A bound on |float32 evaluation - exact evaluation| of the MLP's outputs over the boxes
+    (N, n_out): the input's rounding, then per layer the propagated error |W| e and the dot
+    products' own rounding gamma_n (|W| |h| + |b|), gamma_n = n u / (1 - n u), and what the
+    activation's own evaluation adds (:meth:`Activation.rounding`)."""
+    h = np.maximum(np.abs(lo), np.abs(hi))
+    e = EPS32 * h
+    for k, (Wt, b, act) in enumerate(layers):
+        n = Wt.shape[0] + 1
+        gamma = n * EPS32 / (1 - n * EPS32)
+        aW = np.abs(Wt)
+        e = e @ aW + gamma * (h @ aW + np.abs(b))
+        l, u = pre[k]
+        h = np.maximum(np.abs(l), np.abs(u))
+        e = e + act.rounding(h, e)
+    return e
+
+
+def dot_up(gl: np.ndarray, gh: np.ndarray, fl: np.ndarray, fh: np.ndarray) -> np.ndarray:
+    """An upper bound of g . F over g in [gl, gh], F in [fl, fh], (N,)."""
+    _, hi = mul(gl, gh, fl, fh)
+    return up(hi.sum(-1), np.abs(hi).sum(-1))
