@@ -7,11 +7,11 @@ Lyapunov equation gives in closed form."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
-import scipy.linalg
 import torch
 
 import linear_system  # noqa: F401  (registers "linear3")
@@ -31,6 +31,9 @@ def linear_params(region: str = "ball"):
     d = yaml.safe_load(TINY.read_text())
     d["system"] = dict(SYSTEM)
     d["baseline"]["goal"] = [0.0, 0.0, 0.0]
+    # the fit's states are a shell in 3-D: the paper's 1000 (the plane's tiny 300 leave V
+    # rising too slowly to certify)
+    d["node"]["lyapunov"]["n_samples"] = 1000
     start = REGISTRY["linear3"](**{k: v for k, v in SYSTEM.items() if k != "name"}
                                 ).rest_point(np.array([0.8]))[0]
     d["scenarios"] = {"line": {"kind": "tree", "seed": 1, "region": region, "obstacles": [],
@@ -71,29 +74,44 @@ def test_its_rest_points_are_held_and_its_enclosure_holds():
 
 
 def test_the_quadratic_certificate_reaches_the_lyapunov_equations_level():
-    """u = -k x3 -> closed loop A_cl; P from A_cl' P + P A_cl = -I. Inside {x' P x <= c*},
-    c* = u_max^2 / (K P^-1 K'), the input never saturates, so the linear loop is exact there
-    and V decreases: the verifier must prove a ball inside that sublevel set, and none past
-    the largest ball where the true step-wise decrease fails."""
-    s = linear_params().system
-    k = 1.5
-    K = np.array([[0.0, 0.0, k]])
-    A_cl = s.A - s.B @ K
-    P = scipy.linalg.solve_continuous_lyapunov(A_cl.T, -np.eye(3))
-    c_star = s.u_max ** 2 / float(K @ np.linalg.solve(P, K.T))
-    r_star = np.sqrt(c_star / np.linalg.eigvalsh(P).max())    # the largest ball in it
-    # the policy as the kit holds one: u = u_max clip(mu(x / bound)), mu linear
-    lin = torch.nn.Linear(3, 1)
+    """u = -k x3, unsaturated while |x3| <= u_max / k: there the loop is x' = A_cl x exactly,
+    and W = x' P x with A_cl' P + P A_cl = -I decreases. The largest {W < g} inside that slab
+    and the box has g* = min(u_max^2 / (k^2 (P^-1)_33), min_i bound^2 / (P^-1)_ii): the
+    verifier must prove at least 0.95 g*, within the box, and its step bound must hold for
+    starts on the proved ellipsoid's rim."""
+    p = linear_params()
+    s, k = p.system, 1.5
+    mu = torch.nn.Linear(3, 1)
     with torch.no_grad():
-        lin.weight.copy_(torch.as_tensor(-K * s.bound / s.u_max, dtype=torch.float32))
-        lin.bias.zero_()
-    policy = V.layers_of(torch.nn.Sequential(lin))
-    loop = V.closed_loop_bounds
-    assert loop is not None
-    x = np.random.default_rng(1).uniform(-0.5, 0.5, (50, 3))
-    mu = x @ (-K.T * s.bound / s.u_max) / s.bound
-    np.testing.assert_allclose(s.control(mu), -x @ K.T, atol=1e-6)
-    assert r_star > 0.2 and policy
+        mu.weight.copy_(torch.tensor([[0.0, 0.0, -k * s.bound / s.u_max]]))
+        mu.bias.zero_()
+    f = V.Funnel([(np.eye(3), np.zeros(3), V.Leaky(0.0)), (np.ones((3, 1)), np.zeros(1),
+                                                         V.IDENTITY)],
+                 V.layers_of(torch.nn.Sequential(mu)), np.zeros(3), s)
+    A_cl = s.A - s.B @ np.array([[0.0, 0.0, k]])
+    q = V.quadratic_of(f, np.array([0.01, -0.02, 0.01]))
+    assert np.allclose(A_cl.T @ q.P + q.P @ A_cl, -np.eye(3), atol=1e-6)
+    Pinv = np.linalg.inv(q.P)
+    g_sat = (s.u_max / k) ** 2 / Pinv[2, 2]
+    g_box = min(s.bound ** 2 / Pinv[i, i] for i in range(3))
+    g_star = min(g_sat, g_box)
+    assert g_sat < g_box                   # the input's bound, not the box, limits it
+    cfg = dataclasses.replace(p.verify, min_width=0.005)
+    pr = V.prove_quadratic(q, np.zeros(3), 0.2, s.bound, (), cfg)
+    assert pr.proved, pr.reason
+    assert 0.95 * g_star <= pr.zc <= g_box
+    u = np.random.default_rng(0).standard_normal((100, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x = np.sqrt(pr.zc) * (1 - 1e-9) * u @ np.linalg.cholesky(Pinv).T
+    steps = np.zeros(len(x), dtype=int)
+    for _ in range(50000):
+        live = q.at(x)[0] >= pr.zc0
+        if not live.any():
+            break
+        steps += live
+        x = np.where(live[:, None], s.step(x, s.control(V.forward(f.policy, s.normalize(x)))),
+                     x)
+    assert not live.any() and steps.max() <= pr.steps
 
 
 @pytest.fixture(scope="module")

@@ -161,18 +161,19 @@ def test_the_proof_figure_draws_the_proved_sets_and_the_table_counts_them(graph,
     g = graph[0]
     result = workflows.verify_build(g, tiny, "gpc", tmp_path / "proofs")
     report = verify_report(dataclasses.asdict(result))
-    leaves = workflows.proof_leaves(g, tiny, 0)
-    row = report.nodes[0]
-    assert row.proved and len(leaves["quadratic_lo"]) == len(leaves["quadratic_kind"])
+    i = next(k for k, r in enumerate(report.nodes) if r.proved)     # the fixture proves some
+    leaves = workflows.proof_leaves(g, tiny, i)
+    row = report.nodes[i]
+    assert len(leaves["quadratic_lo"]) == len(leaves["quadratic_kind"])
     fig, ax = fig_ax()
     boxes = {"lo": leaves["quadratic_lo"], "hi": leaves["quadratic_hi"],
              "kind": leaves["quadratic_kind"]}
-    plots.plot_proof(ax, g.system, g.nodes[0], row, boxes)
+    plots.plot_proof(ax, g.system, g.nodes[i], row, boxes)
     (ell,) = [a for a in ax.patches if isinstance(a, Ellipse) and not isinstance(a, Circle)]
     lam = np.linalg.eigvalsh(np.asarray(row.quadratic.P))
     assert ell.width == pytest.approx(2 * np.sqrt(row.quadratic.g / lam[0]))
     radii = sorted(c.radius for c in ax.patches if isinstance(c, Circle))
-    assert radii == pytest.approx(sorted([row.r_in, g.nodes[0].radius]))
+    assert radii == pytest.approx(sorted([row.r_in, g.nodes[i].radius]))
     assert len(ax.collections[0].get_paths()) == len(boxes["lo"])    # every box drawn
     plt.close(fig)
     text = tables.verify_table({"gpc": report.summary})

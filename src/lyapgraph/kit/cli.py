@@ -458,11 +458,20 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parser() -> argparse.ArgumentParser:
+    """The `lyapgraph` command: its subcommands, in three groups."""
     ap = _Parser(prog="lyapgraph", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     common = _Parser(add_help=False)
     common.add_argument("--params", default="params.yaml", help="params file (params.yaml)")
 
+    _work_commands(sub, common)
+    _check_commands(sub, common)
+    _render_commands(sub)
+    return ap
+
+
+def _work_commands(sub: Any, common: argparse.ArgumentParser) -> None:
+    """systems, node, build, query, bench: the commands that synthesize and plan."""
     sy = sub.add_parser("systems", help="list the registered systems and their parameters")
     sy.set_defaults(func=cmd_systems)
 
@@ -509,6 +518,9 @@ def parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default="benchmarks", help="folder for bench.json / bench.md")
     be.set_defaults(func=cmd_bench)
 
+
+def _check_commands(sub: Any, common: argparse.ArgumentParser) -> None:
+    """audit, baseline, spread, sweep, verify: the checks and studies of built controllers."""
     au = sub.add_parser("audit", parents=[common], help="soundness audit by simulation")
     au.add_argument("dir", help="controller folder written by build")
     au.add_argument("--scenario", default=None, help="scenario (default: the one built)")
@@ -547,6 +559,9 @@ def parser() -> argparse.ArgumentParser:
     ve.add_argument("--out", default=None, help="verification JSON (default DIR/verify.json)")
     ve.set_defaults(func=cmd_verify)
 
+
+def _render_commands(sub: Any) -> None:
+    """report, notebook: the figures, tables and PDF."""
     rp = sub.add_parser("report", help="build the LaTeX report (needs latexmk)")
     rp.add_argument("tex", help="paper/report.tex")
     rp.add_argument("--out", required=True, help="output folder (paper/build)")
@@ -558,7 +573,6 @@ def parser() -> argparse.ArgumentParser:
     nb.add_argument("-p", "--param", action="append", metavar="NAME=VALUE",
                     help="notebook parameter (VALUE parsed as YAML); repeatable")
     nb.set_defaults(func=cmd_notebook)
-    return ap
 
 
 def one_line(err: Exception, limit: int = 300) -> str:

@@ -181,23 +181,10 @@ def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: P
         except PapermillExecutionError as err:
             if err.ename == "KeyboardInterrupt":      # the kernel got the Ctrl-C
                 raise KeyboardInterrupt from None
-            n, total, line = _source_cell(src_nb, src_text, err.source)
-            where = (f"cell {n} of {total}" if n else "the injected parameters cell") + \
-                (f", line {line}" if line else "")
             kept = _keep_failed(tmp, failed, src, parameters)
-            evalue = " ".join(str(err.evalue).split())
-            raise RenderError(
-                f"{src}: {where} ({_first_line(err.source)}) raised {err.ename}: "
-                f"{evalue[:120]}; " + (f"the executed notebook is kept at {kept}" if kept
-                                       else "no executed notebook was kept")) from None
+            raise _cell_error(src, src_nb, src_text, err, kept) from None
         except (RuntimeError, TimeoutError) as err:   # the kernel died or never answered
-            tail = ""
-            if kernel_log.is_file():
-                lines = [ln for ln in kernel_log.read_text(errors="replace").splitlines()
-                         if ln.strip() and "WARNING" not in ln]
-                tail = f"; the kernel's last words: {lines[-1].strip()[:100]}" if lines else ""
-            raise RenderError(f"{src}: the kernel failed ({type(err).__name__}: "
-                              f"{' '.join(str(err).split())[:100]}){tail}") from None
+            raise _kernel_error(src, err, kernel_log) from None
         nb.metadata["lyapgraph"] = {"source": src.name, "parameters": dict(parameters)}
         nbformat.write(nb, str(tmp))
         html = notebook_html(nb)
@@ -208,6 +195,31 @@ def execute_notebook(src: Path, out: Path, parameters: Mapping[str, Any], cwd: P
     finally:
         tmp.unlink(missing_ok=True)
         kernel_log.unlink(missing_ok=True)
+
+
+def _cell_error(src: Path, src_nb: Any, src_text: str, err: Any, kept: Path | None
+                ) -> RenderError:
+    """A failing cell in one line: which cell of the source, its first line, the exception,
+    and where the partial notebook is kept."""
+    n, total, line = _source_cell(src_nb, src_text, err.source)
+    where = (f"cell {n} of {total}" if n else "the injected parameters cell") + \
+        (f", line {line}" if line else "")
+    evalue = " ".join(str(err.evalue).split())
+    return RenderError(
+        f"{src}: {where} ({_first_line(err.source)}) raised {err.ename}: "
+        f"{evalue[:120]}; " + (f"the executed notebook is kept at {kept}" if kept
+                               else "no executed notebook was kept"))
+
+
+def _kernel_error(src: Path, err: Exception, kernel_log: Path) -> RenderError:
+    """A kernel that died or never answered, in one line with its log's last words."""
+    tail = ""
+    if kernel_log.is_file():
+        lines = [ln for ln in kernel_log.read_text(errors="replace").splitlines()
+                 if ln.strip() and "WARNING" not in ln]
+        tail = f"; the kernel's last words: {lines[-1].strip()[:100]}" if lines else ""
+    return RenderError(f"{src}: the kernel failed ({type(err).__name__}: "
+                       f"{' '.join(str(err).split())[:100]}){tail}")
 
 
 def notebook_html(nb: Any) -> str:

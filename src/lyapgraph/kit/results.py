@@ -27,7 +27,7 @@ from ..checks.reports import (AuditNode, AuditReport, AuditSummary, NeuralCertif
 from ..planning.execute import Trajectory
 from ..core.params import Obstacle, Params, ParamsError, load_params, region_of, show
 from ..planning.planner import ControllerGraph
-from ..node.synthesis import node_seed
+from ..node.synthesis import Node, node_seed
 from ..core.store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, check_plain,
                     folder_of_kind, is_leftover, json_of_kind, marked, read_bounded, read_json,
                     read_json_object, write_bytes, write_json, write_text)
@@ -146,6 +146,44 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     if folder.exists() and not folder.is_dir():
         raise _fail(folder, "not a controller folder (a file)")
     d = read_json_object(path)
+    kind, region, handover, sc = _controller_header(path, d, p, scenario)
+    obstacles = _controller_obstacles(path, d)
+    if sc is not None and (sc.kind != kind or tuple(sc.obstacles) != tuple(obstacles)):
+        raise _fail(path, f"a {kind} with {len(obstacles)} obstacle(s), but scenario "
+                          f"{sc.name} is a {sc.kind} with {len(sc.obstacles)}")
+    rows = d.get("nodes")
+    if not isinstance(rows, list) or not rows:
+        raise _fail(path, "nodes must be a non-empty list")
+    if len(rows) > MAX_NODES:
+        raise _fail(path, f"{len(rows)} nodes, more than the {MAX_NODES} a controller holds")
+    nodes, keys, parents, proved = [], [], [], []
+    seen: dict[str, int] = {}
+    for i, nd in enumerate(rows):
+        node, key, parent, r = _controller_node(path, folder, i, nd, kind, region, p, seen)
+        nodes.append(node)
+        keys.append(key)
+        parents.append(parent)
+        if r is not None:
+            proved.append(r)
+    goals = _controller_goals(path, d, len(nodes), p)
+    if kind == "tree" and list(goals.values()) != [0]:
+        raise _fail(path, "a tree has exactly one goal, at its root")
+    rejected = d.get("rejected")
+    if not isinstance(rejected, list) or not all(isinstance(r, dict) for r in rejected):
+        raise _fail(path, "rejected must be a list of objects")
+    graph = ControllerGraph(kind=kind, system=p.system, obstacles=tuple(obstacles),
+                            region=region, nodes=nodes, parents=parents, goals=goals,
+                            rejected=list(rejected), keys=keys, info=dict(d["info"]),
+                            proved=proved, handover=handover)
+    if d.get("edges") != [list(e) for e in graph.edges()]:
+        raise _fail(path, "edges do not match the nodes' regions")
+    return graph
+
+
+def _controller_header(path: Path, d: dict[str, Any], p: Params, scenario: str | None
+                       ) -> tuple[str, str, float, Any]:
+    """controller.json's format, kind, region, handover and box against the params ->
+    (kind, region, handover, the scenario it names or None)."""
     if d.get("format") != FORMAT:
         raise _fail(path, f"format {show(d.get('format'))}, expected {FORMAT}")
     kind, region, bound = d.get("kind"), d.get("region"), d.get("bound")
@@ -169,6 +207,11 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     if bound != p.system.scale:
         raise _fail(path, f"bound {show(bound)}, but the params' system box has half-width "
                           f"{show(p.system.scale)} (built with other params?)")
+    return kind, region, handover, sc
+
+
+def _controller_obstacles(path: Path, d: dict[str, Any]) -> list[Obstacle]:
+    """controller.json's obstacles, each a disc {center, radius, clearance}."""
     obstacles = []
     for i, o in enumerate(d.get("obstacles") if isinstance(d.get("obstacles"), list) else [0]):
         if not isinstance(o, dict) or set(o) != {"center", "radius", "clearance"}:
@@ -179,58 +222,58 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
             raise _fail(path, f"obstacles[{i}]: radius and clearance must be in (0, 1e3)")
         obstacles.append(Obstacle(_points(path, f"obstacles[{i}].center", o["center"], 1e3),
                                   float(r), float(c)))
-    if sc is not None:
-        if sc.kind != kind or tuple(sc.obstacles) != tuple(obstacles):
-            raise _fail(path, f"a {kind} with {len(obstacles)} obstacle(s), but scenario "
-                              f"{name} is a {sc.kind} with {len(sc.obstacles)}")
-    rows = d.get("nodes")
-    if not isinstance(rows, list) or not rows:
-        raise _fail(path, "nodes must be a non-empty list")
-    if len(rows) > MAX_NODES:
-        raise _fail(path, f"{len(rows)} nodes, more than the {MAX_NODES} a controller holds")
-    nodes, keys, parents, proved = [], [], [], []
-    seen: dict[str, int] = {}
-    for i, nd in enumerate(rows):
-        if not isinstance(nd, dict) or nd.get("id") != i:
-            raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
-        key, center = nd.get("key"), _points(path, f"nodes[{i}].center", nd.get("center"),
-                                             p.system.scale, p.system.state_dim)
-        if not isinstance(key, str) or not KEY.fullmatch(key):
-            raise _fail(path, f"nodes[{i}].key must be a node cache key (16 hex digits), got "
-                              f"{show(key)}")
-        if key in seen:
-            raise _fail(path, f"nodes[{i}] repeats nodes[{seen[key]}] (key {key}); a "
-                              f"controller holds each node once")
-        seen[key] = i
-        if key != node_key(center, p.system, p.node, node_seed(center, p.seed)):
-            raise _fail(path, f"nodes[{i}].key does not match the params: this controller "
-                              f"was built with other node parameters or seed")
-        parent = nd.get("parent")
-        if kind == "graph" and parent is not None:
-            raise _fail(path, f"nodes[{i}].parent: a graph's nodes have no parent")
-        if kind == "tree" and (parent is None) != (i == 0):
-            raise _fail(path, f"nodes[{i}].parent: a tree has one root, node 0")
-        # a parent comes before its child (trees grow that way), so parents are acyclic
-        if parent is not None and (isinstance(parent, bool) or not isinstance(parent, int)
-                                   or not 0 <= parent < i):
-            raise _fail(path, f"nodes[{i}].parent must be an earlier node's id, got "
-                              f"{show(parent)}")
-        node = load_node(folder / "nodes" / key, p.system, p.node)
-        if tuple(node.center) != center:
-            raise _fail(path, f"nodes[{i}].center differs from its node folder's")
-        nodes.append(node)
-        keys.append(key)
-        parents.append(parent)
-        if region == "verified":
-            r = nd.get("trusted_radius")
-            if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < 1e3:
-                raise _fail(path, f"nodes[{i}].trusted_radius: a verified node's proved "
-                                  f"radius must be in (0, 1e3), got {show(r)}")
-            proved.append(float(r))
+    return obstacles
+
+
+def _controller_node(path: Path, folder: Path, i: int, nd: Any, kind: str, region: str,
+                     p: Params, seen: dict[str, int]) -> tuple[Node, str, int | None,
+                                                               float | None]:
+    """Row ``i`` of controller.json's nodes and its node folder, checked against the params
+    and the rows before it (``seen``: key -> row) -> (node, key, parent, proved radius of a
+    verified region or None)."""
+    if not isinstance(nd, dict) or nd.get("id") != i:
+        raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
+    key, center = nd.get("key"), _points(path, f"nodes[{i}].center", nd.get("center"),
+                                         p.system.scale, p.system.state_dim)
+    if not isinstance(key, str) or not KEY.fullmatch(key):
+        raise _fail(path, f"nodes[{i}].key must be a node cache key (16 hex digits), got "
+                          f"{show(key)}")
+    if key in seen:
+        raise _fail(path, f"nodes[{i}] repeats nodes[{seen[key]}] (key {key}); a "
+                          f"controller holds each node once")
+    seen[key] = i
+    if key != node_key(center, p.system, p.node, node_seed(center, p.seed)):
+        raise _fail(path, f"nodes[{i}].key does not match the params: this controller "
+                          f"was built with other node parameters or seed")
+    parent = nd.get("parent")
+    if kind == "graph" and parent is not None:
+        raise _fail(path, f"nodes[{i}].parent: a graph's nodes have no parent")
+    if kind == "tree" and (parent is None) != (i == 0):
+        raise _fail(path, f"nodes[{i}].parent: a tree has one root, node 0")
+    # a parent comes before its child (trees grow that way), so parents are acyclic
+    if parent is not None and (isinstance(parent, bool) or not isinstance(parent, int)
+                               or not 0 <= parent < i):
+        raise _fail(path, f"nodes[{i}].parent must be an earlier node's id, got "
+                          f"{show(parent)}")
+    node = load_node(folder / "nodes" / key, p.system, p.node)
+    if tuple(node.center) != center:
+        raise _fail(path, f"nodes[{i}].center differs from its node folder's")
+    if region != "verified":
+        return node, key, parent, None
+    r = nd.get("trusted_radius")
+    if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < 1e3:
+        raise _fail(path, f"nodes[{i}].trusted_radius: a verified node's proved "
+                          f"radius must be in (0, 1e3), got {show(r)}")
+    return node, key, parent, float(r)
+
+
+def _controller_goals(path: Path, d: dict[str, Any], n_nodes: int, p: Params
+                      ) -> dict[tuple[float, ...], int]:
+    """controller.json's goals: each a state of the box and an existing node, once."""
     goals = {}
     for j, g in enumerate(d.get("goals") if isinstance(d.get("goals"), list) else [0]):
         ok = isinstance(g, dict) and isinstance(g.get("node"), int) and not isinstance(
-            g.get("node"), bool) and 0 <= g["node"] < len(nodes)
+            g.get("node"), bool) and 0 <= g["node"] < n_nodes
         if not ok:
             raise _fail(path, f"goals[{j}] must name an existing node")
         pt = _points(path, f"goals[{j}].goal", g.get("goal"), p.system.scale,
@@ -238,16 +281,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         if pt in goals:
             raise _fail(path, f"goals[{j}] repeats the goal {show(list(pt))}")
         goals[pt] = g["node"]
-    if kind == "tree" and list(goals.values()) != [0]:
-        raise _fail(path, "a tree has exactly one goal, at its root")
-    rejected = d.get("rejected")
-    if not isinstance(rejected, list) or not all(isinstance(r, dict) for r in rejected):
-        raise _fail(path, "rejected must be a list of objects")
-    graph = ControllerGraph(kind, p.system, tuple(obstacles), region, nodes, parents, goals,
-                            list(rejected), keys, dict(info), proved, handover)
-    if d.get("edges") != [list(e) for e in graph.edges()]:
-        raise _fail(path, "edges do not match the nodes' regions")
-    return graph
+    return goals
 
 
 def trajectory_dict(tr: Trajectory, start: Any, goal: Any) -> dict[str, Any]:

@@ -294,20 +294,35 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     proved set into its switching ball) is below ``execution.max_steps_per_node``, the
     executor's budget per hop. An edge j -> i is proved when both nodes are and node j's
     switching ball lies in a ball inside node i's proved set (|x_j - x_i| + switch_tol <
-    r_in_i); a query when its start lies in the first node's inscribed ball, every hop is a
-    proved edge, and its last hop is proved into the ball the executor ends in (the goal's
-    own, :func:`lyapgraph.checks.verify.prove_goal_hop`, when the goal node rests within switch_tol
-    of the goal). Each node's proof is kept in ``proof_dir`` under a key of everything it
-    depends on (:func:`proof_keys`), so a rerun proves only what changed; ``reuse``: further
-    folders of such proofs, read only."""
-    from ..checks import verify
+    r_in_i; :func:`edge_rows`); a query when its start lies in the first node's inscribed
+    ball, every hop is a proved edge, and its last hop is proved into the ball the executor
+    ends in (the goal's own, :func:`lyapgraph.checks.verify.prove_goal_hop`, when the goal
+    node rests within switch_tol of the goal; :func:`query_rows`, :class:`LastHops`). Each
+    node's proof is kept in ``proof_dir`` under a key of everything it depends on
+    (:func:`proof_keys`), so a rerun proves only what changed; ``reuse``: further folders of
+    such proofs, read only."""
     sc = scenario_of(p, scenario or graph.info.get("scenario"))
-    budget, tol = p.execution.max_steps_per_node, p.execution.switch_tol
+    budget = p.execution.max_steps_per_node
     rows, fresh = prove_rows(graph.nodes, graph.keys, graph.obstacles, p, Path(proof_dir),
                              progress, reuse)
     nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r,
               "certified": r["proved"], "proved": hop_fits(r, budget)}
              for i, (n, r) in enumerate(zip(graph.nodes, rows))]
+    edges = edge_rows(graph, nodes, p.execution.switch_tol)
+    last_hops = LastHops(graph, rows, nodes, p)
+    queries = query_rows(graph, sc.queries, nodes, edges, last_hops, p.planner.edge_weight)
+    goal_hops = last_hops.goal_hops
+    summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh,
+               "max_steps_per_node": budget, "goal_hops": len(goal_hops),
+               "goal_hops_proved": sum(bool(h["proved"]) for h in goal_hops.values())}
+    return VerifyResult(summary, nodes, edges, queries)
+
+
+def edge_rows(graph: ControllerGraph, nodes: Sequence[dict[str, Any]], tol: float
+              ) -> list[dict[str, Any]]:
+    """One row per edge j -> i of the graph: proved when both nodes are (``nodes``: the
+    verifier's node rows) and node j's switching ball, of radius ``tol`` around its rest
+    point, lies in the ball of radius r_in_i inside node i's proved set."""
     eq = graph.equilibria
 
     def hop(j: int, i: int) -> bool:
@@ -315,41 +330,63 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
         return bool(a["proved"] and b["proved"]
                     and np.linalg.norm(eq[j] - eq[i]) + tol < b["r_in"])
 
-    edges = [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
+    return [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
+
+
+class LastHops:
+    """The proof of a query's last hop, into the ball the executor ends in: the node's own
+    when the node's rest point is at least ``execution.switch_tol`` from the goal, else into
+    the goal's ball (:func:`lyapgraph.checks.verify.prove_goal_hop`), proved once per node
+    and goal and kept in :attr:`goal_hops`, keyed by (node, goal), in the order first asked."""
+
+    def __init__(self, graph: ControllerGraph, rows: Sequence[dict[str, Any]],
+                 nodes: Sequence[dict[str, Any]], p: Params) -> None:
+        self.graph, self.rows, self.nodes, self.p = graph, rows, nodes, p
+        self.eq = graph.equilibria
+        self.goal_hops: dict[tuple[int, tuple[float, ...]], dict[str, Any]] = {}
+
+    def __call__(self, k: int, goal: tuple[float, ...]) -> dict[str, Any]:
+        from ..checks import verify
+        p, tol = self.p, self.p.execution.switch_tol
+        if np.linalg.norm(self.eq[k] - np.asarray(goal)) >= tol:
+            return {"proved": self.nodes[k]["proved"], "steps": self.nodes[k]["steps"],
+                    "into": "node"}
+        if (k, goal) not in self.goal_hops:
+            node = self.graph.nodes[k]
+            f = verify.node_funnel(node, p.system, p.verify.delta)
+            r = verify.prove_goal_hop(f, self.rows[k], goal, tol, node.radius,
+                                      self.graph.obstacles, p.verify)
+            fits = hop_fits(r, p.execution.max_steps_per_node)
+            self.goal_hops[(k, goal)] = {**r, "proved": fits, "into": "goal"}
+        return self.goal_hops[(k, goal)]
+
+
+def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[dict[str, Any]],
+               edges: Sequence[dict[str, Any]], last_hop: Callable[[int, tuple[float, ...]],
+                                                                   dict[str, Any]],
+               edge_weight: str) -> list[dict[str, Any]]:
+    """One row per start of each of the scenario's ``queries``, in order: the planned path
+    (``edge_weight``) and whether it is proved: its start lies in the first node's inscribed
+    ball, every hop is a proved edge and ``last_hop`` (:class:`LastHops`) proves the last;
+    a start the planner finds no path from is unproved, with the planner's error."""
     proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
-    goal_hops: dict[tuple[int, tuple[float, ...]], dict[str, Any]] = {}
-
-    def last_hop(k: int, goal: tuple[float, ...]) -> dict[str, Any]:
-        """The last hop's proof: the node's own when it ends at its rest point, else into
-        the goal's ball (proved once per node and goal)."""
-        if np.linalg.norm(eq[k] - np.asarray(goal)) >= tol:
-            return {"proved": nodes[k]["proved"], "steps": nodes[k]["steps"], "into": "node"}
-        if (k, goal) not in goal_hops:
-            f = verify.node_funnel(graph.nodes[k], p.system, p.verify.delta)
-            r = verify.prove_goal_hop(f, rows[k], goal, tol, graph.nodes[k].radius,
-                                      graph.obstacles, p.verify)
-            goal_hops[(k, goal)] = {**r, "proved": hop_fits(r, budget), "into": "goal"}
-        return goal_hops[(k, goal)]
-
-    queries = []
-    for q in sc.queries:
+    eq = graph.equilibria
+    rows = []
+    for q in queries:
         for s in q.starts:
             try:
-                path = plan(graph, s, q.goal, p.planner.edge_weight)
+                path = plan(graph, s, q.goal, edge_weight)
             except PlanError as err:
-                queries.append({"start": list(s), "goal": list(q.goal), "path": [],
-                                "proved": False, "error": str(err)})
+                rows.append({"start": list(s), "goal": list(q.goal), "path": [],
+                             "proved": False, "error": str(err)})
                 continue
             first, end = nodes[path[0]], last_hop(path[-1], tuple(map(float, q.goal)))
             ok = bool(first["proved"] and end["proved"]
                       and np.linalg.norm(np.asarray(s) - eq[path[0]]) < first["r_in"]
                       and all((a, b) in proved_edges for a, b in zip(path, path[1:])))
-            queries.append({"start": list(s), "goal": list(q.goal), "path": path,
-                            "proved": ok, "last_hop": end})
-    summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh,
-               "max_steps_per_node": budget, "goal_hops": len(goal_hops),
-               "goal_hops_proved": sum(bool(h["proved"]) for h in goal_hops.values())}
-    return VerifyResult(summary, nodes, edges, queries)
+            rows.append({"start": list(s), "goal": list(q.goal), "path": path,
+                         "proved": ok, "last_hop": end})
+    return rows
 
 
 def hop_fits(row: dict[str, Any], budget: int) -> bool:

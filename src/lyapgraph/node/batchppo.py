@@ -113,113 +113,213 @@ def train_policies(targets: Sequence[Sequence[float]], seeds: Sequence[int],
 
 
 def _train(targets, seeds, system, env, cfg, progress, on_rollout):
+    """:func:`train_policies`' loop: until the step budget is spent or every member has
+    stopped, the saturation stop where it is due, one rollout of the stack, its advantages,
+    the bookkeeping, and the update."""
     n, T = cfg.n_envs, cfg.n_steps
-    n_x, m_u = system.state_dim, system.control_dim
-    members = []
-    for tgt, seed in zip(targets, seeds):
-        tgt = np.asarray(tgt, dtype=np.float64)
-        model = member_model(tgt, system, env, cfg, seed)
-        ss = np.random.SeedSequence(seed, spawn_key=(NOISE_STREAM,))
-        seed = int(seed)
-        members.append(Member(tgt, seed, model,
-                              [seeding.np_random(seed + i)[0] for i in range(n)],
-                              np.random.Generator(np.random.PCG64(ss)),
-                              eval_starts(tgt, env, cfg, seed), SaturationStop(cfg)))
+    members = [new_member(tgt, seed, system, env, cfg) for tgt, seed in zip(targets, seeds)]
     models = [m.model for m in members]
     rule = UpdateRule.of(models[0])         # the same params, so the same rule, for every member
-    cols = columns(n_x, m_u)
+    cols = columns(system.state_dim, system.control_dim)
     stack = Stack(models)
     active = list(members)
-    x = np.stack([[reset_state(m.env_rngs[i], m.target, env) for i in range(n)]
-                  for m in members])                                  # (K, n_envs, n)
-    starts = np.ones((len(members), n), dtype=np.float32)
-    ep_ret = np.zeros((len(members), n), dtype=np.float32)
-    timesteps, updates, finished, t_env = 0, 0, 0, 0
-
-    def retire(keep: list[int]) -> None:
-        nonlocal active, x, starts, ep_ret, finished
-        for k in range(len(active)):
-            if k not in keep:
-                stack.write_back(k, active[k].model)
-                finished += 1
-                if progress is not None:
-                    progress(finished, len(members))
-        stack.keep(keep)
-        active = [active[k] for k in keep]
-        x, starts, ep_ret = x[keep], starts[keep], ep_ret[keep]
-
+    plants = Plants.reset(members, env, n)
+    timesteps, updates = 0, 0
     while timesteps < cfg.total_timesteps and active:
         if active[0].stop.due(updates):     # the saturation stop, at each rollout's start
-            for m, s in zip(active, score(stack, active, system, env).tolist()):
-                m.stop.observe(timesteps, s)
-            if any(m.stop.stopped for m in active):
-                retire([k for k, m in enumerate(active) if not m.stop.stopped])
-                if not active:
-                    break
-        K = len(active)
-        targets_k = np.repeat(np.stack([m.target for m in active]), n, 0)
-        noise = np.stack([m.rng.standard_normal((T, n, m_u), dtype=np.float32)
-                          for m in active], 1)                        # (T, K, n_envs, m)
-        std = np.exp(stack.log_std.numpy())[:, None, :stack.d]
-        lp_const = (stack.log_std.numpy().sum(1) + stack.d * LOG_SQRT_2PI).astype(np.float32)
-        obs_b = np.empty((T, K, n, n_x), np.float32)
-        act_b = np.empty((T, K, n, m_u), np.float32)
-        rew_b = np.empty((T, K, n), np.float32)
-        start_b = np.empty((T, K, n), np.float32)
-        val_b = np.empty((T, K, n), np.float32)
-        episodes: list[list[float]] = [[] for _ in range(K)]
-        for step in range(T):
-            obs = system.normalize(x).astype(np.float32)
-            mean, values = stack.mean_value(obs)
-            actions = mean + noise[step] * std
-            u = system.control(actions.reshape(-1, m_u))
-            r = reward(x.reshape(-1, n_x), u, targets_k, env).astype(np.float32).reshape(K, n)
-            x = system.step(x.reshape(-1, n_x), u).reshape(K, n, n_x)
-            ep_ret += r
-            t_env += 1
-            done = t_env >= env.episode_steps
-            if done:     # every env's episode ends here: bootstrap the timeout, then reset
-                term = system.normalize(x).astype(np.float32)
-                r = r + cfg.gamma * stack.mean_value(term)[1]
-                for k, m in enumerate(active):
-                    episodes[k].append(float(ep_ret[k].mean()))
-                    x[k] = [reset_state(m.env_rngs[i], m.target, env) for i in range(n)]
-                ep_ret[:] = 0
-                t_env = 0
-            obs_b[step], act_b[step], rew_b[step] = obs, actions, r
-            start_b[step], val_b[step] = starts, values
-            starts = np.full((K, n), float(done), np.float32)
+            active = saturation_stop(stack, active, plants, timesteps, system, env,
+                                     len(members), progress)
+            if not active:
+                break
+        rollout = collect(stack, active, plants, system, env, cfg)
         timesteps += T * n
-        last_values = stack.mean_value(system.normalize(x).astype(np.float32))[1]
-        adv = np.empty((T, K, n), np.float32)
-        gae = np.zeros((K, n), np.float32)
-        for step in range(T - 1, -1, -1):       # SB3's compute_returns_and_advantage
-            if step == T - 1:
-                nonterminal, nxt = 1.0 - starts, last_values
-            else:
-                nonterminal, nxt = 1.0 - start_b[step + 1], val_b[step + 1]
-            delta = rew_b[step] + cfg.gamma * nxt * nonterminal - val_b[step]
-            gae = delta + cfg.gamma * cfg.gae_lambda * nonterminal * gae
-            adv[step] = gae
-        ret = adv + val_b
-        logp = -0.5 * (noise * noise).sum(-1) - lp_const[None, :, None]
+        adv, ret = advantages(rollout, plants.starts, cfg.gamma, cfg.gae_lambda)
         updates += 1
-        for k, m in enumerate(active):
-            m.t.append(timesteps)
-            m.r.append(float(np.mean(episodes[k])) if episodes[k] else float("nan"))
-            m.rollouts += 1
-        if on_rollout is not None:
-            on_rollout(timesteps, [m.r[-1] for m in active])
-        # (T, K, n_envs, c) -> (K, n_envs * T, c) in SB3's env-major flattening
-        table = np.concatenate([obs_b, act_b, adv[..., None], ret[..., None],
-                                logp[..., None]], -1)
-        table = torch.from_numpy(np.ascontiguousarray(
-            table.transpose(1, 2, 0, 3).reshape(K, n * T, cols[-1][1])))
+        record(active, timesteps, rollout.episodes, on_rollout)
         # each member's minibatches in its own order
-        update(stack, table, cols,
+        update(stack, update_table(rollout, adv, ret, cols[-1][1]), cols,
                lambda: torch.from_numpy(np.stack([m.rng.permutation(n * T) for m in active])),
                rule)
     if active:
-        retire([])
+        retire(stack, active, plants, [], len(members), progress)
     return ([m.model for m in members], [m.curve() for m in members],
             [m.rollouts for m in members])
+
+
+def new_member(target: Sequence[float], seed: int, system: System, env: EnvParams,
+               cfg: PPOParams) -> Member:
+    """A member before training: its SB3 model (SB3's initial weights for ``seed``), one
+    environment generator per env (seeded ``seed + i``, as SB3 seeds a VecEnv), its own noise
+    and minibatch generator (:data:`NOISE_STREAM`) and the saturation stop's fixed starts."""
+    tgt = np.asarray(target, dtype=np.float64)
+    model = member_model(tgt, system, env, cfg, seed)
+    ss = np.random.SeedSequence(seed, spawn_key=(NOISE_STREAM,))
+    seed = int(seed)
+    return Member(tgt, seed, model, [seeding.np_random(seed + i)[0] for i in range(cfg.n_envs)],
+                  np.random.Generator(np.random.PCG64(ss)), eval_starts(tgt, env, cfg, seed),
+                  SaturationStop(cfg))
+
+
+@dataclass
+class Plants:
+    """The active members' environments between steps. Every episode has ``episode_steps``
+    steps and all start together, so one step counter serves every env."""
+
+    x: np.ndarray           # (K, n_envs, n) states
+    starts: np.ndarray      # (K, n_envs) float32: 1 where the next step starts an episode
+    ep_ret: np.ndarray      # (K, n_envs) float32: the running episodes' returns
+    t_env: int = 0          # steps into the running episodes
+
+    @classmethod
+    def reset(cls, members: Sequence[Member], env: EnvParams, n: int) -> "Plants":
+        """Every member's n envs at their first episode's start."""
+        x = np.stack([[reset_state(m.env_rngs[i], m.target, env) for i in range(n)]
+                      for m in members])
+        return cls(x, np.ones((len(members), n), dtype=np.float32),
+                   np.zeros((len(members), n), dtype=np.float32))
+
+    def keep(self, idx: list[int]) -> None:
+        """Keep only members ``idx`` (in that order), as :meth:`Stack.keep` does."""
+        self.x, self.starts, self.ep_ret = self.x[idx], self.starts[idx], self.ep_ret[idx]
+
+
+def retire(stack: Stack, active: list[Member], plants: Plants, keep: list[int], total: int,
+           progress: Callable[[int, int], None] | None) -> list[Member]:
+    """Write the active members not in ``keep`` back into their SB3 policies and drop them
+    from the stack and the plants (the others are untouched, so a member's result does not
+    depend on when its neighbours stop); -> the members kept. ``progress(done, total)``
+    follows each member written back."""
+    finished = total - len(active)
+    for k in range(len(active)):
+        if k not in keep:
+            stack.write_back(k, active[k].model)
+            finished += 1
+            if progress is not None:
+                progress(finished, total)
+    stack.keep(keep)
+    plants.keep(keep)
+    return [active[k] for k in keep]
+
+
+def saturation_stop(stack: Stack, active: list[Member], plants: Plants, timesteps: int,
+                    system: System, env: EnvParams, total: int,
+                    progress: Callable[[int, int], None] | None) -> list[Member]:
+    """Score every active member's current policy (:func:`score`), let its
+    :class:`~lyapgraph.node.ppo.SaturationStop` observe the score, and retire the members
+    whose stop fired; -> the members still training."""
+    for m, s in zip(active, score(stack, active, system, env).tolist()):
+        m.stop.observe(timesteps, s)
+    if any(m.stop.stopped for m in active):
+        return retire(stack, active, plants, [k for k, m in enumerate(active)
+                                              if not m.stop.stopped], total, progress)
+    return active
+
+
+@dataclass
+class Rollout:
+    """One rollout of the active members' envs, laid out (T, K, n_envs, ...) as SB3's
+    RolloutBuffer is (T, n_envs, ...)."""
+
+    obs: np.ndarray             # (T, K, n_envs, n) normalized observations, float32
+    act: np.ndarray             # (T, K, n_envs, m) the Gaussian actions (before saturation)
+    rew: np.ndarray             # (T, K, n_envs) rewards, timeouts bootstrapped with V(s_T)
+    start: np.ndarray           # (T, K, n_envs) 1 where the step starts an episode
+    val: np.ndarray             # (T, K, n_envs) the value net's V(s_t)
+    logp: np.ndarray            # (T, K, n_envs) log-probabilities of the actions
+    last_values: np.ndarray     # (K, n_envs) V of the state after the last step
+    episodes: list[list[float]]     # each member's mean return of every episode that ended
+
+
+def collect(stack: Stack, active: list[Member], plants: Plants, system: System,
+            env: EnvParams, cfg: PPOParams) -> Rollout:
+    """``cfg.n_steps`` steps of every active member's envs with its Gaussian policy, the
+    plants advanced in place. A member's action noise for the whole rollout is drawn first,
+    from its own generator, so its draws do not depend on the stack."""
+    n, T = cfg.n_envs, cfg.n_steps
+    n_x, m_u = system.state_dim, system.control_dim
+    K = len(active)
+    targets_k = np.repeat(np.stack([m.target for m in active]), n, 0)
+    noise = np.stack([m.rng.standard_normal((T, n, m_u), dtype=np.float32)
+                      for m in active], 1)                        # (T, K, n_envs, m)
+    std = np.exp(stack.log_std.numpy())[:, None, :stack.d]
+    lp_const = (stack.log_std.numpy().sum(1) + stack.d * LOG_SQRT_2PI).astype(np.float32)
+    obs_b, act_b = np.empty((T, K, n, n_x), np.float32), np.empty((T, K, n, m_u), np.float32)
+    rew_b, start_b, val_b = (np.empty((T, K, n), np.float32) for _ in range(3))
+    episodes: list[list[float]] = [[] for _ in range(K)]
+    for step in range(T):
+        obs = system.normalize(plants.x).astype(np.float32)
+        mean, values = stack.mean_value(obs)
+        actions = mean + noise[step] * std
+        u = system.control(actions.reshape(-1, m_u))
+        r = reward(plants.x.reshape(-1, n_x), u, targets_k, env).astype(np.float32).reshape(K, n)
+        plants.x = system.step(plants.x.reshape(-1, n_x), u).reshape(K, n, n_x)
+        plants.ep_ret += r
+        plants.t_env += 1
+        done = plants.t_env >= env.episode_steps
+        if done:     # every env's episode ends here
+            r = end_episodes(stack, active, plants, r, episodes, system, env, cfg.gamma)
+        obs_b[step], act_b[step], rew_b[step] = obs, actions, r
+        start_b[step], val_b[step] = plants.starts, values
+        plants.starts = np.full((K, n), float(done), np.float32)
+    last_values = stack.mean_value(system.normalize(plants.x).astype(np.float32))[1]
+    # log N(a; mean, std) = -|noise|^2 / 2 - sum(log std) - d log sqrt(2 pi)
+    logp = -0.5 * (noise * noise).sum(-1) - lp_const[None, :, None]
+    return Rollout(obs_b, act_b, rew_b, start_b, val_b, logp, last_values, episodes)
+
+
+def end_episodes(stack: Stack, active: list[Member], plants: Plants, r: np.ndarray,
+                 episodes: list[list[float]], system: System, env: EnvParams, gamma: float
+                 ) -> np.ndarray:
+    """At a timeout (every env's at once): record each member's mean episode return, reset
+    every env (from its own generator) and the running returns; -> the step's rewards (K,
+    n_envs) with SB3's timeout bootstrap ``r + gamma V(s_T)`` added."""
+    term = system.normalize(plants.x).astype(np.float32)
+    r = r + gamma * stack.mean_value(term)[1]
+    for k, m in enumerate(active):
+        episodes[k].append(float(plants.ep_ret[k].mean()))
+        plants.x[k] = [reset_state(m.env_rngs[i], m.target, env) for i in range(len(m.env_rngs))]
+    plants.ep_ret[:] = 0
+    plants.t_env = 0
+    return r
+
+
+def advantages(ro: Rollout, last_starts: np.ndarray, gamma: float, gae_lambda: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """GAE as SB3's ``RolloutBuffer.compute_returns_and_advantage`` computes it, in float32;
+    ``last_starts`` (K, n_envs): whether the step after the rollout starts an episode. ->
+    advantages and returns (T, K, n_envs)."""
+    T = ro.rew.shape[0]
+    adv = np.empty(ro.rew.shape, np.float32)
+    gae = np.zeros(ro.rew.shape[1:], np.float32)
+    for step in range(T - 1, -1, -1):
+        if step == T - 1:
+            nonterminal, nxt = 1.0 - last_starts, ro.last_values
+        else:
+            nonterminal, nxt = 1.0 - ro.start[step + 1], ro.val[step + 1]
+        delta = ro.rew[step] + gamma * nxt * nonterminal - ro.val[step]
+        gae = delta + gamma * gae_lambda * nonterminal * gae
+        adv[step] = gae
+    return adv, adv + ro.val
+
+
+def record(active: list[Member], timesteps: int, episodes: list[list[float]],
+           on_rollout: Callable[[int, list[float]], None] | None) -> None:
+    """Each active member's training-curve point after a rollout (its mean episode reward;
+    NaN where no episode ended), its rollout count, and ``on_rollout``."""
+    for k, m in enumerate(active):
+        m.t.append(timesteps)
+        m.r.append(float(np.mean(episodes[k])) if episodes[k] else float("nan"))
+        m.rollouts += 1
+    if on_rollout is not None:
+        on_rollout(timesteps, [m.r[-1] for m in active])
+
+
+def update_table(ro: Rollout, adv: np.ndarray, ret: np.ndarray, width: int) -> torch.Tensor:
+    """The rollout as :func:`~lyapgraph.node.fastppo.update`'s (K, n_envs * T, width) table
+    (:func:`~lyapgraph.node.fastppo.columns`), each member's rows in SB3's env-major
+    flattening."""
+    T, K, n = adv.shape
+    table = np.concatenate([ro.obs, ro.act, adv[..., None], ret[..., None],
+                            ro.logp[..., None]], -1)
+    return torch.from_numpy(np.ascontiguousarray(
+        table.transpose(1, 2, 0, 3).reshape(K, n * T, width)))

@@ -44,6 +44,8 @@ LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 ALIGN = 16      # floats: every tensor of a Stack holds a multiple of this per member
 SLOPE = 0.01    # nn.LeakyReLU's default negative slope, which SB3's MlpPolicy uses
 BUFFER_FIELDS = ("observations", "actions", "advantages", "returns", "log_probs")
+# what FusedPPO.collect_rollouts gathers per step, in FusedPPO._rollout_arrays' order
+ROLLOUT_FIELDS = ("observations", "actions", "rewards", "episode_starts", "values")
 
 _NAMES = {nn.LeakyReLU: "leaky_relu", nn.ReLU: "relu", nn.Tanh: "tanh"}
 _BACKWARD = {   # d activation from its output a (its sign is the input's for these three)
@@ -416,8 +418,9 @@ class FusedPPO(PPO):
         ``env.step``, the callback's ``on_step``, the episode-info buffer, the timeout bootstrap
         ``r += gamma V(s_T)`` and GAE. Both MLPs run as one float32 numpy chain on views of the
         stack (loaded from the policy after ``on_rollout_start``), and the buffer is written
-        once at the end. A callback sees ``values`` as a numpy array and no ``obs_tensor``; an
-        edit to the policy inside ``on_step`` takes effect at the next rollout."""
+        once at the end (:meth:`_fill_buffer`). A callback sees ``values`` as a numpy array and
+        no ``obs_tensor``; an edit to the policy inside ``on_step`` takes effect at the next
+        rollout."""
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
         rollout_buffer.reset()
@@ -430,13 +433,7 @@ class FusedPPO(PPO):
         lp_const = np.float32(log_std.sum() + d * LOG_SQRT_2PI)
         low, high = self.action_space.low, self.action_space.high
         n_envs = env.num_envs
-        shape = (n_rollout_steps, n_envs)
-        obs_buf = np.empty(shape + self.observation_space.shape, dtype=np.float32)
-        act_buf = np.empty(shape + self.action_space.shape, dtype=np.float32)
-        rew_buf = np.empty(shape, dtype=np.float32)
-        start_buf = np.empty(shape, dtype=np.float32)
-        val_buf = np.empty(shape, dtype=np.float32)
-        noise_buf = np.empty(shape + self.action_space.shape, dtype=np.float32)
+        bufs = self._rollout_arrays(n_rollout_steps, n_envs)
         obs = self._last_obs
         new_obs, dones = obs, self._last_episode_starts
         for n_steps in range(n_rollout_steps):
@@ -452,29 +449,52 @@ class FusedPPO(PPO):
             if not callback.on_step():
                 return False
             self._update_info_buffer(infos, dones)
-            for idx in np.flatnonzero(dones):   # timeouts: bootstrap with V(terminal state)
-                info = infos[idx]
-                if info.get("terminal_observation") is not None and info.get(
-                        "TimeLimit.truncated", False):
-                    term = np.asarray(info["terminal_observation"], dtype=np.float32)
-                    rewards[idx] += self.gamma * numpy_mlp(term.reshape(1, -1), stack)[1, 0, 0]
-            obs_buf[n_steps], act_buf[n_steps], rew_buf[n_steps] = x, actions, rewards
-            start_buf[n_steps], val_buf[n_steps] = self._last_episode_starts, values
-            noise_buf[n_steps] = noise
+            self._bootstrap_timeouts(rewards, dones, infos)
+            for buf, v in zip(bufs, (x, actions, rewards, self._last_episode_starts, values,
+                                     noise)):
+                buf[n_steps] = v
             obs = self._last_obs = new_obs
             self._last_episode_starts = dones
-        rb = rollout_buffer
-        rb.observations[:], rb.actions[:], rb.rewards[:] = obs_buf, act_buf, rew_buf
-        rb.episode_starts[:], rb.values[:] = start_buf, val_buf
-        # log N(a; mean, std) = -|noise|^2 / 2 - sum(log std) - d log sqrt(2 pi), the rollout
-        rb.log_probs[:] = -0.5 * (noise_buf * noise_buf).sum(-1) - lp_const
-        rb.pos, rb.full = n_rollout_steps, True
-        last = numpy_mlp(np.asarray(new_obs, dtype=np.float32).reshape(n_envs, -1), stack)
-        rb.compute_returns_and_advantage(last_values=torch.from_numpy(last[1, :, :1]),
-                                         dones=dones)
+        self._fill_buffer(rollout_buffer, bufs, lp_const, new_obs, dones)
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _rollout_arrays(self, n_rollout_steps: int, n_envs: int) -> tuple[np.ndarray, ...]:
+        """Empty float32 (n_rollout_steps, n_envs, ...) arrays for one rollout's
+        :data:`ROLLOUT_FIELDS`, then its Gaussian noise (its log-probabilities' source)."""
+        shape = (n_rollout_steps, n_envs)
+        obs, act = self.observation_space.shape, self.action_space.shape
+        return tuple(np.empty(shape + s, dtype=np.float32) for s in (obs, act, (), (), (), act))
+
+    def _bootstrap_timeouts(self, rewards: np.ndarray, dones: np.ndarray, infos: list[dict]
+                            ) -> None:
+        """SB3's timeout bootstrap, in place: an env whose episode was truncated (not ended by
+        the task) gets ``gamma V(terminal state)`` added to its reward."""
+        for idx in np.flatnonzero(dones):
+            info = infos[idx]
+            if info.get("terminal_observation") is not None and info.get(
+                    "TimeLimit.truncated", False):
+                term = np.asarray(info["terminal_observation"], dtype=np.float32)
+                rewards[idx] += self.gamma * numpy_mlp(term.reshape(1, -1),
+                                                       self._numpy_stack)[1, 0, 0]
+
+    def _fill_buffer(self, rb: RolloutBuffer, bufs: tuple[np.ndarray, ...],
+                     lp_const: np.float32, last_obs: np.ndarray, dones: np.ndarray) -> None:
+        """Write a rollout's arrays (:meth:`_rollout_arrays`) into SB3's buffer, with the
+        actions' log-probabilities, and compute its returns and advantages (SB3's
+        ``compute_returns_and_advantage``, bootstrapped with V(``last_obs``))."""
+        for k, buf in zip(ROLLOUT_FIELDS, bufs):
+            getattr(rb, k)[:] = buf
+        noise = bufs[-1]
+        n_steps, n_envs = noise.shape[:2]
+        # log N(a; mean, std) = -|noise|^2 / 2 - sum(log std) - d log sqrt(2 pi), the rollout
+        rb.log_probs[:] = -0.5 * (noise * noise).sum(-1) - lp_const
+        rb.pos, rb.full = n_steps, True
+        last = numpy_mlp(np.asarray(last_obs, dtype=np.float32).reshape(n_envs, -1),
+                         self._numpy_stack)
+        rb.compute_returns_and_advantage(last_values=torch.from_numpy(last[1, :, :1]),
+                                         dones=dones)
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["_stack", "_numpy_stack"]

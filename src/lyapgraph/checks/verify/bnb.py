@@ -271,12 +271,24 @@ def prove_band(f: Certificate, zc: float, zc0: float, radius: float, obstacles: 
     decrease is a counterexample. ``measure``: also the inscribed radius of S_c (refined),
     the outer radius of S_c0 and the volume of S_c; ``count_steps``: also the step bound
     (:func:`band_steps`, tightened with ``cfg.step_boxes`` boxes)."""
-    eq = f.eq
     D_lo, D_hi = region(f, radius)
-    scale = D_hi - D_lo
-    zeq, _ = f.at(eq[None])
+    zeq, _ = f.at(f.eq[None])
     if not zeq[0] < zc0:
         return refused(zc, zc0, 0, f"z(eq) = {zeq[0]:.3g} >= zc0")
+    pr = _band_search(f, zc, zc0, D_lo, D_hi, obstacles, cfg)
+    if not pr.proved:
+        return pr
+    return _concluded(f, pr, radius, cfg, D_hi - D_lo, keep_leaves=keep_leaves,
+                      measure=measure, count_steps=count_steps)
+
+
+def _band_search(f: Certificate, zc: float, zc0: float, D_lo: np.ndarray, D_hi: np.ndarray,
+                 obstacles: Sequence, cfg: VerifyParams) -> Proof:
+    """:func:`prove_band`'s branch and bound over D = [D_lo, D_hi], from its initial grid:
+    each round decides what it can (:func:`_band_round`), stops at a counterexample or a box
+    that stays undecided at the smallest width (:func:`_band_refusal`) and splits the rest.
+    -> the proof with its leaves, not yet counted or measured, or why it failed."""
+    scale = D_hi - D_lo
     lo, hi = initial_grid(D_lo, D_hi)
     leaves: list[Leaves] = []
     boxes = 0
@@ -284,41 +296,79 @@ def prove_band(f: Certificate, zc: float, zc0: float, radius: float, obstacles: 
         boxes += len(lo)
         if boxes > cfg.max_boxes:
             return refused(zc, zc0, boxes, "box budget spent")
-        zl, zu = f.bounds(lo, hi)
-        edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles)
-        out = zl >= zc
-        term = (zu < zc0) & ~edge
-        band = ~out & ~term & ~edge
-        ok = np.zeros(len(lo), dtype=bool)
-        step = np.full(len(lo), np.nan)
-        if band.any():
-            ok[band], step[band] = f.decrease_step(lo[band], hi[band])
-        done = out | term | ok
-        kind = np.where(out, OUT, np.where(term, TERMINAL, DECREASE))
-        leaves.append((lo[done], hi[done], kind[done], zl[done], zu[done], step[done]))
-        todo = ~done
-        if not todo.any():
+        leaf, tl, th, bad = _band_round(f, lo, hi, zc, zc0, D_lo, D_hi, obstacles)
+        leaves.append(leaf)
+        if not len(tl):
             break
-        tl, th = lo[todo], hi[todo]
-        bad = band[todo]
-        ctr = (tl + th) / 2
-        cz, cd = f.at(ctr)
-        viol = bad & (cz >= zc0) & (cz < zc) & (cd >= 0)
-        if viol.any():
-            i = int(np.flatnonzero(viol)[0])
-            return refused(zc, zc0, boxes, "counterexample",
-                           _counterexample(ctr[i], cz[i], cd[i]))
-        thin = narrow(tl, th, cfg.min_width)
-        if thin.any():
-            i = int(np.flatnonzero(thin)[0])
-            why = "undecided at the border of D or an obstacle" if not bad[i] else \
-                "decrease undecided"
-            return refused(zc, zc0, boxes,
-                           f"{why} near {np.round(ctr[i], 4).tolist()} (min width)")
+        failed = _band_refusal(f, tl, th, bad, zc, zc0, boxes, cfg.min_width)
+        if failed is not None:
+            return failed
         lo, hi = split(tl, th, scale)
     L = tuple(np.concatenate(v) for v in zip(*leaves))
-    pr = _counted(f, Proof(True, zc, zc0, boxes, 0.0, math.inf, 0.0, leaves=L), cfg,
-                  count_steps, scale)
+    return Proof(True, zc, zc0, boxes, 0.0, math.inf, 0.0, leaves=L)
+
+
+def _band_round(f: Certificate, lo: np.ndarray, hi: np.ndarray, zc: float, zc0: float,
+                D_lo: np.ndarray, D_hi: np.ndarray, obstacles: Sequence
+                ) -> tuple[Leaves, np.ndarray, np.ndarray, np.ndarray]:
+    """One round of :func:`prove_band` over the boxes lo, hi (N, n): a box is done when
+    z >= zc on it (OUT), z < zc0 on it away from the border and obstacles (TERMINAL), or it
+    lies in the band and its decrease is proved (DECREASE). -> the done boxes' leaves, the
+    boxes left (lo, hi) and which of those lie in the band (the rest meet the border of D
+    or an obstacle)."""
+    zl, zu = f.bounds(lo, hi)
+    edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles)
+    out = zl >= zc
+    term = (zu < zc0) & ~edge
+    band = ~out & ~term & ~edge
+    ok, step = _decrease_where(f, lo, hi, band)
+    done = out | term | ok
+    kind = np.where(out, OUT, np.where(term, TERMINAL, DECREASE))
+    todo = ~done
+    return ((lo[done], hi[done], kind[done], zl[done], zu[done], step[done]),
+            lo[todo], hi[todo], band[todo])
+
+
+def _band_refusal(f: Certificate, lo: np.ndarray, hi: np.ndarray, bad: np.ndarray,
+                  zc: float, zc0: float, boxes: int, min_width: float) -> Proof | None:
+    """Why :func:`prove_band` fails on the undecided boxes lo, hi (``bad``: those in the
+    band), if it does: the first band box whose centre lies in the band and violates the
+    decrease (a counterexample), else the first box narrower than ``min_width`` (it cannot
+    be split again). None when every box may still be split."""
+    ctr = (lo + hi) / 2
+    cz, cd = f.at(ctr)
+    viol = bad & (cz >= zc0) & (cz < zc) & (cd >= 0)
+    if viol.any():
+        i = int(np.flatnonzero(viol)[0])
+        return refused(zc, zc0, boxes, "counterexample", _counterexample(ctr[i], cz[i], cd[i]))
+    thin = narrow(lo, hi, min_width)
+    if thin.any():
+        i = int(np.flatnonzero(thin)[0])
+        why = "undecided at the border of D or an obstacle" if not bad[i] else \
+            "decrease undecided"
+        return refused(zc, zc0, boxes, f"{why} near {np.round(ctr[i], 4).tolist()} (min width)")
+    return None
+
+
+def _decrease_where(f: Certificate, lo: np.ndarray, hi: np.ndarray, band: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The decrease proved on the boxes where ``band`` (N,) holds: (ok (N,) bool, the step
+    change's upper bound (N,), NaN off the band); the certificate is asked only about those
+    boxes."""
+    ok = np.zeros(len(lo), dtype=bool)
+    step = np.full(len(lo), np.nan)
+    if band.any():
+        ok[band], step[band] = f.decrease_step(lo[band], hi[band])
+    return ok, step
+
+
+def _concluded(f: Certificate, pr: Proof, radius: float, cfg: VerifyParams,
+               scale: np.ndarray, *, keep_leaves: bool, measure: bool, count_steps: bool
+               ) -> Proof:
+    """A proved band made whole: its step bound when ``count_steps`` (:func:`_counted`),
+    then its sets measured when ``measure`` (:func:`measured`); the leaves stay only when
+    ``keep_leaves``."""
+    pr = _counted(f, pr, cfg, count_steps, scale)
     if not measure:
         return pr if keep_leaves else replace(pr, leaves=None)
     return measured(f, pr, radius, cfg, keep_leaves)
@@ -377,12 +427,26 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence,
     only if it is terminal (z < zc0) or its decrease is proved, so the leaves prove the band
     at the final level. When ``cfg.max_boxes`` is spent the level drops below every box still
     open. -> the proof (measured) or why no band above zc0 exists."""
-    eq = f.eq
     D_lo, D_hi = region(f, radius)
-    scale = D_hi - D_lo
     level = float(f.at(border_points(D_lo, D_hi))[0].min())     # no set above it stays in D
-    if not f.at(eq[None])[0][0] < zc0 < level:
+    if not f.at(f.eq[None])[0][0] < zc0 < level:
         return refused(level, zc0, 0, "no level above the terminal box")
+    pr = _top_search(f, zc0, level, D_lo, D_hi, obstacles, cfg)
+    if not pr.proved:
+        return pr
+    return _concluded(f, pr, radius, cfg, D_hi - D_lo, keep_leaves=keep_leaves,
+                      measure=measure, count_steps=count_steps)
+
+
+def _top_search(f: Certificate, zc0: float, level: float, D_lo: np.ndarray,
+                D_hi: np.ndarray, obstacles: Sequence, cfg: VerifyParams) -> Proof:
+    """:func:`prove_top`'s branch and bound over D = [D_lo, D_hi], from the top level
+    ``level`` the border of D allows: each round lowers the level to what stops it (the box
+    budget, :func:`_spent_level`; a counterexample, :func:`_counterexample_level`; a box
+    undecided at the smallest width, :func:`_undecided_level`), keeps the boxes it decides
+    and splits the rest. -> the proof at the final level with its leaves (not yet counted
+    or measured; its reason says what set the level), or why the level fell to zc0."""
+    scale = D_hi - D_lo
     lo, hi = initial_grid(D_lo, D_hi)
     kept: list[Leaves] = []
     boxes, stop, cex = 0, "the border of D", None
@@ -392,38 +456,20 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence,
         edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles)
         term = (zu < zc0) & ~edge
         if boxes > cfg.max_boxes:
-            # the budget is spent: the level drops below every box still open (terminal
-            # ones excepted), which then lie outside S_c
-            open_ = ~term & (zl < level)
-            if open_.any():
-                level, stop = min(level, float(zl[open_].min())), "the box budget"
+            level, stop = _spent_level(zl, term, level, stop)
             if level <= zc0:
                 return refused(level, zc0, boxes, "box budget spent at or below zc0", cex)
             kept.append((lo, hi, np.where(term, TERMINAL, OUT), zl, zu,
                          np.full(len(lo), np.nan)))
             break
         band = ~term & ~edge & (zl < level)
-        ok = np.zeros(len(lo), dtype=bool)
-        step = np.full(len(lo), np.nan)
-        if band.any():
-            ok[band], step[band] = f.decrease_step(lo[band], hi[band])
+        ok, step = _decrease_where(f, lo, hi, band)
         thin = narrow(lo, hi, cfg.min_width)
-        # a failed band box whose centre violates the decrease caps the level at its z
         fail = band & ~ok
-        if fail.any():
-            ctr = (lo[fail] + hi[fail]) / 2
-            cz, cd = f.at(ctr)
-            viol = (cz >= zc0) & (cd >= 0)
-            if viol.any() and cz[viol].min() < level:
-                j = np.flatnonzero(viol)[np.argmin(cz[viol])]
-                level, stop = float(cz[j]), "a counterexample"
-                cex = _counterexample(ctr[j], cz[j], cd[j])
+        level, stop, cex = _counterexample_level(f, lo, hi, fail, zc0, level, stop, cex)
         # boxes that stay undecided at the smallest width cap the level at their z lower bound
         capped = thin & ((fail & (zl < level)) | (edge & (zl < level)))
-        if capped.any() and zl[capped].min() < level:
-            level = float(zl[capped].min())
-            stop = "the border of D or an obstacle" if np.any(edge & capped & (
-                zl <= level)) else "an undecided decrease"
+        level, stop = _undecided_level(zl, edge, capped, level, stop)
         if level <= zc0:
             return refused(level, zc0, boxes, f"stopped at or below zc0 by {stop}", cex)
         done = term | ok | (zl >= level) | capped
@@ -432,11 +478,48 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence,
         lo, hi = split(lo[~done], hi[~done], scale)
     L = tuple(np.concatenate(v) for v in zip(*kept))
     # the final level is below every capped box's z: those leaves are outside S_c
-    pr = _counted(f, Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop,
-                           counterexample=cex, leaves=L), cfg, count_steps, scale)
-    if not measure:
-        return pr if keep_leaves else replace(pr, leaves=None)
-    return measured(f, pr, radius, cfg, keep_leaves)
+    return Proof(True, level, zc0, boxes, 0.0, math.inf, 0.0, reason=stop,
+                 counterexample=cex, leaves=L)
+
+
+def _spent_level(zl: np.ndarray, term: np.ndarray, level: float, stop: str
+                 ) -> tuple[float, str]:
+    """The level once the box budget is spent: below every box still open (terminal ones
+    excepted; z's lower bound ``zl`` (N,) under ``level``), which then lie outside S_c.
+    -> (level, what stopped it)."""
+    open_ = ~term & (zl < level)
+    if open_.any():
+        level, stop = min(level, float(zl[open_].min())), "the box budget"
+    return level, stop
+
+
+def _counterexample_level(f: Certificate, lo: np.ndarray, hi: np.ndarray, fail: np.ndarray,
+                          zc0: float, level: float, stop: str, cex: dict | None
+                          ) -> tuple[float, str, dict | None]:
+    """The level capped by the failed band boxes (``fail`` (N,)): the lowest centre at or
+    above zc0 and under ``level`` where the decrease is violated sets the level to its z (no
+    proved band can hold it). -> (level, what stopped it, the counterexample)."""
+    if fail.any():
+        ctr = (lo[fail] + hi[fail]) / 2
+        cz, cd = f.at(ctr)
+        viol = (cz >= zc0) & (cd >= 0)
+        if viol.any() and cz[viol].min() < level:
+            j = np.flatnonzero(viol)[np.argmin(cz[viol])]
+            level, stop = float(cz[j]), "a counterexample"
+            cex = _counterexample(ctr[j], cz[j], cd[j])
+    return level, stop, cex
+
+
+def _undecided_level(zl: np.ndarray, edge: np.ndarray, capped: np.ndarray, level: float,
+                     stop: str) -> tuple[float, str]:
+    """The level capped by the boxes that stay undecided at the smallest width (``capped``
+    (N,): failed band boxes or boxes at the border of D or an obstacle): the least of their
+    z lower bounds ``zl``, so they lie outside S_c. -> (level, what stopped it)."""
+    if capped.any() and zl[capped].min() < level:
+        level = float(zl[capped].min())
+        stop = "the border of D or an obstacle" if np.any(edge & capped & (
+            zl <= level)) else "an undecided decrease"
+    return level, stop
 
 
 # ------------------------------------------------------------------------ the paper's claim
