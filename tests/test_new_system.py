@@ -32,8 +32,15 @@ def linear_params(region: str = "ball"):
     d["system"] = dict(SYSTEM)
     d["baseline"]["goal"] = [0.0, 0.0, 0.0]
     # the fit's states are a shell in 3-D: the paper's 1000 (the plane's tiny 300 leave V
-    # rising too slowly to certify)
-    d["node"]["lyapunov"]["n_samples"] = 1000
+    # rising too slowly to certify); radii sized to the box [-2, 2]^3
+    d["node"]["lyapunov"].update(n_samples=1000, sample_radius=0.6)
+    d["node"]["env"]["init_radius"] = 0.6
+    d["node"]["roa"].update(eta_ub=0.6, eta_lb=0.42)
+    d["planner"]["rho"] = 0.36
+    # a switching ball the verifier's boxes resolve in 3-D at min_width 0.01 (at the plane's
+    # 0.01 the quadratic's terminal set is narrower than its boxes)
+    d["execution"]["switch_tol"] = 0.2
+    d["verify"].update(min_width=0.01, max_boxes=30000)
     start = REGISTRY["linear3"](**{k: v for k, v in SYSTEM.items() if k != "name"}
                                 ).rest_point(np.array([0.8]))[0]
     d["scenarios"] = {"line": {"kind": "tree", "seed": 1, "region": region, "obstacles": [],
@@ -52,6 +59,24 @@ def test_the_params_choose_it_by_name_and_check_its_fields():
         d["system"] = dict(SYSTEM)
         d["baseline"]["goal"] = [0.0, 0.0]
         load_params(d)
+
+
+def test_a_module_named_in_the_environment_registers_its_system(tmp_path):
+    """`lyapgraph` in a fresh process knows linear3 only when $LYAPGRAPH_SYSTEMS names its
+    module; a name that does not import is refused in one line."""
+    import os
+    import subprocess
+    import sys
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "tests")}
+    cmd = [sys.executable, "-m", "lyapgraph", "systems"]
+    plain = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert plain.returncode == 0 and "linear3" not in plain.stdout
+    named = subprocess.run(cmd, capture_output=True, text=True,
+                           env={**env, "LYAPGRAPH_SYSTEMS": "linear_system"})
+    assert named.returncode == 0 and "linear3: a test system" in named.stdout
+    bad = subprocess.run(cmd, capture_output=True, text=True,
+                         env={**env, "LYAPGRAPH_SYSTEMS": "no_such_module"})
+    assert bad.returncode == 2 and "LYAPGRAPH_SYSTEMS" in bad.stderr, bad.stderr
 
 
 def test_its_rest_points_are_held_and_its_enclosure_holds():
@@ -96,7 +121,7 @@ def test_the_quadratic_certificate_reaches_the_lyapunov_equations_level():
     g_box = min(s.bound ** 2 / Pinv[i, i] for i in range(3))
     g_star = min(g_sat, g_box)
     assert g_sat < g_box                   # the input's bound, not the box, limits it
-    cfg = dataclasses.replace(p.verify, min_width=0.005)
+    cfg = dataclasses.replace(p.verify, min_width=0.005, max_boxes=400_000)
     pr = V.prove_quadratic(q, np.zeros(3), 0.2, s.bound, (), cfg)
     assert pr.proved, pr.reason
     assert 0.95 * g_star <= pr.zc <= g_box
@@ -132,10 +157,19 @@ def test_a_tree_over_its_rest_line_reaches_the_goal(line_tree):
     assert np.linalg.norm(run.trajectory.x[-1]) < p.execution.switch_tol
 
 
-def test_its_nodes_pass_the_audit_and_are_proved(line_tree, tmp_path):
+def test_its_nodes_pass_the_audit(line_tree):
     p, b = line_tree
     a = audit_build(b.graph, p, "line")
-    assert a.summary["ball_pass"] == 1.0
+    assert a.summary["ball_pass"] == 1.0 and a.summary["queries_reached"] == 1
+
+
+@pytest.mark.slow
+def test_its_nodes_and_query_are_proved(line_tree, tmp_path):
+    """The verifier in 3-D on trained nodes: about two minutes a node on one core
+    (benchmarks/README.md, "The house for many systems")."""
+    p, b = line_tree
     v = verify_build(b.graph, p, "line", tmp_path / "proofs")
-    assert v.summary["nodes_proved"] >= 1, json.dumps(v.summary)[:400]
-    assert ROOT.exists()
+    s = v.summary
+    assert s["nodes_proved"] == s["nodes"] == len(b.graph.nodes), json.dumps(s)[:400]
+    assert s["queries_proved"] == s["queries"] == 1
+    assert all(r["r_in"] > 0 and r["steps"] < p.execution.max_steps_per_node for r in v.nodes)

@@ -304,10 +304,11 @@ def query_dict(r: QueryResult) -> dict[str, Any]:
 
 def trajectory_from_dict(d: dict[str, Any]) -> Trajectory:
     n, m = len(d["start"]), np.asarray(d["u"]).shape[-1]
-    return Trajectory(np.asarray(d["t"]), np.asarray(d["x"]).reshape(-1, n),
-                      np.asarray(d["u"]).reshape(-1, m), np.asarray(d["active"], dtype=int),
-                      tuple(d["path"]), bool(d["reached"]), bool(d["collided"]),
-                      float(d["goal_error"]))
+    return Trajectory(t=np.asarray(d["t"]), x=np.asarray(d["x"]).reshape(-1, n),
+                      u=np.asarray(d["u"]).reshape(-1, m),
+                      active=np.asarray(d["active"], dtype=int), path=tuple(d["path"]),
+                      reached=bool(d["reached"]), collided=bool(d["collided"]),
+                      goal_error=float(d["goal_error"]))
 
 
 def query_from_dict(d: dict[str, Any]) -> QueryResult:

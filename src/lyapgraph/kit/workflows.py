@@ -62,9 +62,12 @@ class Build:
     metrics: dict[str, Any]
 
 
-def _unplanned(start: Sequence[float]) -> Trajectory:
-    return Trajectory(np.zeros(1), np.asarray([start], dtype=np.float64).reshape(1, 2),
-                      np.zeros((1, 2)), np.array([-1]), (), False, False, float("nan"))
+def _unplanned(start: Sequence[float], system: System) -> Trajectory:
+    """The run of a query that could not be planned: it stays at its start."""
+    return Trajectory(t=np.zeros(1),
+                      x=np.asarray([start], dtype=np.float64).reshape(1, system.state_dim),
+                      u=np.zeros((1, system.control_dim)), active=np.array([-1]), path=(),
+                      reached=False, collided=False, goal_error=float("nan"))
 
 
 def run_queries(graph: ControllerGraph, system: System, ex: ExecutionParams, weight: str,
@@ -76,13 +79,13 @@ def run_queries(graph: ControllerGraph, system: System, ex: ExecutionParams, wei
     every query of its scenario."""
     out = []
     for start, goal in queries:
-        s, g = (float(start[0]), float(start[1])), (float(goal[0]), float(goal[1]))
+        s, g = tuple(float(v) for v in start), tuple(float(v) for v in goal)
         t0 = time.perf_counter()
         try:
             path = plan(graph, start, goal, weight)
         except PlanError as err:
-            out.append(QueryResult(s, g, _unplanned(start), time.perf_counter() - t0, 0.0,
-                                   str(err)))
+            out.append(QueryResult(s, g, _unplanned(start, system), time.perf_counter() - t0,
+                                   0.0, str(err)))
             continue
         t_plan = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -131,7 +134,7 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
 
 def _rest_error(graph: ControllerGraph, goal: Sequence[float]) -> float | None:
     """|x_eq - goal| of the goal's node (None: the goal has no node)."""
-    i = graph.goals.get((float(goal[0]), float(goal[1])))
+    i = graph.goals.get(tuple(float(v) for v in goal))
     return None if i is None else float(np.linalg.norm(graph.nodes[i].equilibrium
                                                        - np.asarray(goal, dtype=float)))
 
@@ -243,7 +246,7 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
     -> (result, whether a goal node was added to ``graph``). Raises PlanError when the query
     cannot be planned; the caller keeps ``graph`` only when it can."""
     added = check_query(graph, p, start, goal)
-    g = (float(goal[0]), float(goal[1]))
+    g = tuple(float(v) for v in goal)
     if added:
         if on_new_goal:
             on_new_goal(g)

@@ -173,8 +173,10 @@ class SaturationStop:
               ) -> TrainingCurve:
         """The training curve of these rollouts (``timesteps``, mean ``episode_reward``) and
         the scores."""
-        return TrainingCurve(np.asarray(timesteps), np.asarray(episode_reward),
-                             np.asarray(self.timesteps), np.asarray(self.scores), self.stopped)
+        return TrainingCurve(timesteps=np.asarray(timesteps),
+                             episode_reward=np.asarray(episode_reward),
+                             eval_timesteps=np.asarray(self.timesteps),
+                             eval_reward=np.asarray(self.scores), stopped_early=self.stopped)
 
 
 def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: PPOParams,
