@@ -4,7 +4,6 @@ x' = A x + B sat(u) defined here (not registered), and the batched trainer is de
 for its seeds and independent of its stack there too."""
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -19,63 +18,17 @@ from lyapgraph.node.synthesis import synthesize_nodes, train_policies
 from lyapgraph.planning.execute import simulate
 from lyapgraph.planning.planner import grow, plan
 from lyapgraph.planning.sweep import CappedNode
-from lyapgraph.systems import System, grid
+from linear_system import LinearPlant
 
 A = np.array([[-1.0, 1.0, 0.0], [0.0, -1.0, 1.0], [0.0, 0.0, -1.0]])
 B = np.array([[0.0], [0.0], [1.0]])
 
 
-@dataclass(frozen=True)
-class Chain(System):
+def Chain() -> LinearPlant:
     """x' = A x + B sat(u): three stable first-order lags in a chain driven by one input.
     A constant u holds x = (u, u, u) still, so the rest set is that segment of the diagonal."""
-
-    name = "chain3"
-    summary = "a test system: three lags in a chain, one input"
-    state_names = ("x1", "x2", "x3")
-    control_names = ("u",)
-
-    bound: float = 2.0
-    u_max: float = 1.0
-    dt: float = 0.05
-
-    @property
-    def lo(self):
-        return np.full(3, -self.bound)
-
-    @property
-    def hi(self):
-        return np.full(3, self.bound)
-
-    @property
-    def u_bound(self):
-        return np.full(1, self.u_max)
-
-    def dynamics(self, x, u):
-        if isinstance(x, torch.Tensor):
-            a, b = (torch.as_tensor(M, dtype=x.dtype) for M in (A, B))
-            return x @ a.T + self.saturate(u) @ b.T
-        return x @ A.T + self.saturate(u) @ B.T
-
-    def enclosure(self, x_lo, x_hi, u_lo, u_hi):
-        lo_hi = [(np.minimum(M * a[:, None, :], M * b[:, None, :]),
-                  np.maximum(M * a[:, None, :], M * b[:, None, :]))
-                 for M, a, b in ((A, x_lo, x_hi), (B, u_lo, u_hi))]
-        F_lo = sum(lo.sum(-1) for lo, _ in lo_hi)
-        F_hi = sum(hi.sum(-1) for _, hi in lo_hi)
-        mag = sum(np.maximum(abs(lo), abs(hi)).sum(-1) for lo, hi in lo_hi)
-        return F_lo, F_hi, mag
-
-    def rest_control(self, x):
-        x = np.asarray(x, dtype=np.float64)
-        on_line = np.all(np.isclose(x, x[:, :1], atol=1e-9), axis=1)
-        return np.where(on_line[:, None], x[:, 2:3], np.nan)
-
-    def sample_centre(self, rng):
-        return np.full(3, rng.uniform(-self.u_max, self.u_max))
-
-    def coverage_grid(self, k):
-        return np.repeat(grid([-self.u_max], [self.u_max], k), 3, axis=1)
+    return LinearPlant(A=tuple(map(tuple, A)), B=tuple(map(tuple, B)), u_max=1.0, bound=2.0,
+                       dt=0.05)
 
 
 SYS = Chain()

@@ -589,63 +589,12 @@ def test_the_digest_records_each_layers_activation():
 
 # ------------------------------------------------------------------ n dimensions
 
-import dataclasses as _dc  # noqa: E402
 
-from lyapgraph.systems import System, ball_volume  # noqa: E402
+from linear_system import LinearPlant  # noqa: E402
+from lyapgraph.systems import ball_volume  # noqa: E402
 
 
-@_dc.dataclass(frozen=True)
-class Linear(System):
-    """x' = A x + B sat(u) on [-bound, bound]^n: a test plant of any size (not registered)."""
-
-    name = "test_linear"
-    summary = "x' = A x + B sat(u)"
-    state_names = ("x1", "x2", "x3")
-    control_names = ("u",)
-
-    A: tuple = ((-1.0, 1.0, 0.0), (0.0, -1.0, 1.0), (0.0, 0.0, 0.5))
-    B: tuple = ((0.0,), (0.0,), (1.0,))
-    u_max: float = 4.0
-    bound: float = 1.0
-    dt: float = 0.01
-
-    @property
-    def lo(self):
-        return np.full(3, -self.bound)
-
-    @property
-    def hi(self):
-        return np.full(3, self.bound)
-
-    @property
-    def u_bound(self):
-        return np.full(1, self.u_max)
-
-    def dynamics(self, x, u):
-        A, B = np.asarray(self.A), np.asarray(self.B)
-        return x @ A.T + self.saturate(u) @ B.T
-
-    def enclosure(self, x_lo, x_hi, u_lo, u_hi):
-        """Interval products A_ij [x_lo_j, x_hi_j] and B_ij [u_lo_j, u_hi_j], summed."""
-        A, B = np.asarray(self.A), np.asarray(self.B)
-        lo = np.zeros_like(x_lo)
-        hi = np.zeros_like(x_hi)
-        mag = np.zeros_like(x_lo)
-        for M, a, b in ((A, x_lo, x_hi), (B, u_lo, u_hi)):
-            p, q = M[None] * a[:, None, :], M[None] * b[:, None, :]
-            lo = lo + np.minimum(p, q).sum(-1)
-            hi = hi + np.maximum(p, q).sum(-1)
-            mag = mag + np.maximum(np.abs(p), np.abs(q)).sum(-1)
-        return lo, hi, mag
-
-    def rest_control(self, x):
-        return np.where(np.all(x == 0, axis=-1, keepdims=True), 0.0, np.nan)
-
-    def sample_centre(self, rng):
-        return np.zeros(3)
-
-    def coverage_grid(self, k):
-        return np.zeros((1, 3))
+Linear = LinearPlant
 
 
 CHAIN = Linear()
