@@ -21,12 +21,12 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from ..planning.execute import simulate
-from ..node.synthesis import Node
-from ..systems import System, obstacle_distance
 from ..core.params import AuditParams, ExecutionParams, Scenario
-from ..planning.planner import ControllerGraph, PlanError, plan
 from ..core.pool import run_ordered
+from ..node.synthesis import Node
+from ..planning.execute import simulate
+from ..planning.planner import ControllerGraph, PlanError, plan
+from ..systems import System, obstacle_distance
 
 
 @dataclass(frozen=True)

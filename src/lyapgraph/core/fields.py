@@ -15,7 +15,6 @@ import typing
 from dataclasses import field
 from typing import Any, Callable, Mapping
 
-
 MAX_SEED = 2 ** 32 - 1   # seeds are unsigned 32-bit, as numpy's and SB3's generators take them
 
 

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from ..systems import System, build_system
-from .fields import (MAX_SEED, ParamsError, build, check_number, digest, field_range, key_name,
-                     option as _f, point, show)
+from .fields import MAX_SEED, ParamsError, build, check_number, digest, field_range, key_name
+from .fields import option as _f
+from .fields import point, show
 
 __all__ = ["MAX_SEED", "ParamsError", "Params", "digest", "field_range", "load_params", "show"]
 

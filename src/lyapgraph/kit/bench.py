@@ -25,11 +25,11 @@ import numpy as np
 import torch
 
 from ..checks.audit import audit_node
+from ..core.params import MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params
+from ..core.store import check_output, json_of_kind
 from ..node.lyapunov import LyapunovNet, Step, lyapunov_risk
 from ..node.synthesis import node_seed, synthesize_node, synthesize_nodes, train_policies
 from ..systems import System
-from ..core.params import MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params
-from ..core.store import check_output, json_of_kind
 
 
 def plain_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:

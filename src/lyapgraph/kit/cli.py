@@ -126,8 +126,8 @@ def cmd_node(a: argparse.Namespace) -> int:
 
 
 def cmd_build(a: argparse.Namespace) -> int:
-    from .results import check_build_folder, read_params, save_build
     from ..core.store import clean_stale, locked, write_marker
+    from .results import check_build_folder, read_params, save_build
     from .workflows import BUILD_PROOFS, build, replicate, scenario_of
     p = read_params(a.params)
     scenario_of(p, a.scenario)
@@ -158,9 +158,9 @@ def cmd_build(a: argparse.Namespace) -> int:
 
 
 def cmd_query(a: argparse.Namespace) -> int:
-    from .results import (check_query_file, load_controller, load_runs, query_dict,
-                          read_params, save_query_metrics)
     from ..core.store import locked, marked, write_json
+    from .results import (check_query_file, load_controller, load_runs, query_dict, read_params,
+                          save_query_metrics)
     from .workflows import BUILD_PROOFS, check_query, query
     p = read_params(a.params)
     folder = Path(a.dir)
@@ -240,9 +240,9 @@ def _task_bar(desc: str, unit: str) -> Any:
 
 
 def cmd_audit(a: argparse.Namespace) -> int:
+    from ..core.store import recover
     from .results import check_audit_file, save_audit
     from .workflows import audit_build
-    from ..core.store import recover
     p, out, graph, name = _checked_controller(a, "audit.json", check_audit_file)
     recover(out)                             # a killed run's temporaries of the file
     with _task_bar(f"audit {name}", "task") as progress:
@@ -260,10 +260,10 @@ def cmd_audit(a: argparse.Namespace) -> int:
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
-    from .results import read_params
-    from ..planning.sweep import paper_fit, summarize, sweep
     from ..core.store import check_output, json_of_kind, marked, write_json
+    from ..planning.sweep import paper_fit, summarize, sweep
     from ..report.tables import PAPER
+    from .results import read_params
     p = read_params(a.params)
     names = a.scenarios or [s for s in p.scenarios if s in PAPER]
     scenarios = [p.scenarios[s] for s in names if s in p.scenarios]
@@ -288,9 +288,9 @@ def cmd_sweep(a: argparse.Namespace) -> int:
 
 
 def cmd_baseline(a: argparse.Namespace) -> int:
-    from .results import read_params
     from ..core.store import (check_output, folder_of_kind, locked, read_json_object, write_json,
-                        write_marker)
+                              write_marker)
+    from .results import read_params
     from .workflows import baseline
     p = read_params(a.params)
     if a.budget is not None:
@@ -322,8 +322,8 @@ def cmd_baseline(a: argparse.Namespace) -> int:
 
 
 def cmd_spread(a: argparse.Namespace) -> int:
-    from .results import load_build_metrics, read_params
     from ..core.store import check_output, json_of_kind, marked, write_json
+    from .results import load_build_metrics, read_params
     from .workflows import spread
     p = read_params(a.params)
     check_output(Path(a.out), "spread result", False, json_of_kind("spread"))
@@ -343,8 +343,8 @@ def cmd_spread(a: argparse.Namespace) -> int:
 
 
 def cmd_verify(a: argparse.Namespace) -> int:
-    from .results import check_leaves_file, check_verify_file, save_leaves, save_verify
     from ..core.store import clean_stale, locked, recover
+    from .results import check_leaves_file, check_verify_file, save_leaves, save_verify
     from .workflows import BUILD_PROOFS, proof_leaves, verify_build
     leaves = (Path(a.out).parent if a.out else Path(a.dir)) / "verify_leaves.npz"
     p, out, graph, name = _checked_controller(

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..core.store import (atomic_dir, check_output, marker_kind, peek_json, recover, write_marker,
-                    write_text)
+                          write_text)
 
 NO_LATEXMK = ("latexmk not found: the PDF was not built. Every figure and table is in "
               "paper/figures and paper/tables; install latexmk and a TeX distribution "

@@ -21,17 +21,16 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..checks.audit import AuditResult
-from ..checks.reports import (AuditNode, AuditReport, AuditSummary, NeuralCertificate,
-                              NodeProof, QuadraticCertificate, QueryProof, VerifyReport,
-                              VerifySummary)
-from ..planning.execute import Trajectory
+from ..checks.reports import (AuditNode, AuditReport, AuditSummary, NeuralCertificate, NodeProof,
+                              QuadraticCertificate, QueryProof, VerifyReport, VerifySummary)
 from ..core.params import Obstacle, Params, ParamsError, load_params, region_of, show
-from ..planning.planner import ControllerGraph
-from ..node.synthesis import Node, node_seed
 from ..core.store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, check_plain,
-                    folder_of_kind, is_leftover, json_of_kind, marked, read_bounded, read_json,
-                    read_json_object, write_bytes, write_json, write_text)
+                          folder_of_kind, is_leftover, json_of_kind, marked, read_bounded,
+                          read_json, read_json_object, write_bytes, write_json, write_text)
 from ..node.cache import load_node, node_key
+from ..node.synthesis import Node, node_seed
+from ..planning.execute import Trajectory
+from ..planning.planner import ControllerGraph
 from .workflows import SPREAD_KEYS, Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
 FORMAT = 1

@@ -19,12 +19,13 @@ import networkx as nx
 import numpy as np
 
 from ..checks.audit import AuditResult, audit
-from ..planning.execute import Trajectory, simulate
-from ..node.synthesis import Node, node_seed
-from ..systems import System, grid
-from ..core.params import (ExecutionParams, NodeParams, Params, check_point_free, digest, region_of, show)
-from ..planning.planner import ControllerGraph, PlanError, add_goal, grow, plan
+from ..core.params import (ExecutionParams, NodeParams, Params, check_point_free, digest,
+                           region_of, show)
 from ..node.cache import Synthesizer
+from ..node.synthesis import Node, node_seed
+from ..planning.execute import Trajectory, simulate
+from ..planning.planner import ControllerGraph, PlanError, add_goal, grow, plan
+from ..systems import System, grid
 
 
 class WorkflowError(ValueError):

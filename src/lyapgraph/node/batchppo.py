@@ -37,10 +37,10 @@ import torch
 from gymnasium.utils import seeding
 from threadpoolctl import threadpool_limits
 
+from ..core.params import EnvParams, PPOParams
+from ..systems import System
 from .envs import NodeVecEnv, reset_state, reward
 from .fastppo import LOG_SQRT_2PI, Stack, UpdateRule, columns, update
-from ..systems import System
-from ..core.params import EnvParams, PPOParams
 from .ppo import SaturationStop, TrainingCurve, eval_starts, ppo_kwargs
 
 BATCHED_REVISION = 1   # part of a batched node's cache key: bump when this module's arithmetic

@@ -24,15 +24,15 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from ..core.params import MAX_SEED, ExecutorParams, NodeParams, digest, show
+from ..core.store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind, read_bounded,
+                          read_json_object, write_json, write_marker)
+from ..systems import System
+from .batchppo import BATCHED_REVISION
 from .lyapunov import LyapunovNet
 from .nets import make_actor
-from .synthesis import REVISION, Node, node_seed, pack_size, synthesize_nodes
-from ..systems import System
-from ..core.params import MAX_SEED, ExecutorParams, NodeParams, digest, show
 from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
-from .batchppo import BATCHED_REVISION
-from ..core.store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind, read_bounded,
-                    read_json_object, write_json, write_marker)
+from .synthesis import REVISION, Node, node_seed, pack_size, synthesize_nodes
 
 FORMAT = 1     # the folder's layout (node.json's fields)
 

@@ -25,8 +25,8 @@ import numpy as np
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env import VecEnv
 
-from ..systems import System, sample_shell
 from ..core.params import EnvParams
+from ..systems import System, sample_shell
 
 
 def _spaces(system: System, env: EnvParams) -> tuple[gym.spaces.Box, gym.spaces.Box]:

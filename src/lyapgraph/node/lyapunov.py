@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from .nets import linear_layers, make_mlp, mlp_forward
 from ..core.params import LyapunovParams, RoAParams
 from ..systems import sample_shell, sphere_directions
+from .nets import linear_layers, make_mlp, mlp_forward
 
 
 class LyapunovNet(nn.Module):

@@ -23,10 +23,10 @@ import torch
 from threadpoolctl import threadpool_limits
 from torch import nn
 
+from ..core.params import EnvParams, PPOParams
+from ..systems import System, sample_shell
 from .envs import NodeEnv, NodeVecEnv, reward
 from .nets import ACTIVATIONS, linear_layers, make_actor, mlp_forward
-from ..systems import System, sample_shell
-from ..core.params import EnvParams, PPOParams
 
 if TYPE_CHECKING:   # SB3 is imported lazily: importing the library stays cheap
     from stable_baselines3 import PPO

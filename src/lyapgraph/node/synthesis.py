@@ -19,10 +19,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..core.params import EnvParams, EquilibriumParams, NodeParams, PPOParams
+from ..systems import System
 from .lyapunov import (LyapunovNet, StepFactory, certify_radius, fit_lyapunov, lyapunov_check,
                        sublevel_region)
-from ..systems import System
-from ..core.params import EnvParams, EquilibriumParams, NodeParams, PPOParams
 from .ppo import PolicyController, TrainingCurve, actor_from_model, actor_into_model, train_policy
 
 REVISION = 3   # the computation, part of every cache key (lyapgraph.node.cache.node_key): bump

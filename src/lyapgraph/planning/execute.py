@@ -15,9 +15,9 @@ from typing import Sequence
 
 import numpy as np
 
+from ..core.params import ExecutionParams, Obstacle
 from ..node.synthesis import Node
 from ..systems import System, obstacle_distance
-from ..core.params import ExecutionParams, Obstacle
 
 
 @dataclass(frozen=True)

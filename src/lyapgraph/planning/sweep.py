@@ -23,9 +23,9 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from ..core.params import PlannerParams, Scenario, SweepParams
+from ..core.pool import run_ordered
 from ..systems import System
 from .planner import PlanError, grow, plan
-from ..core.pool import run_ordered
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,6 +17,7 @@ def _tabular(caption: str, label: str, header: list[str], rows: list[list[Any]],
     stacked, its lines aligned as its column is: what keeps a column of "share (count,
     bound)" cells narrow. An empty row is a little vertical space (booktabs' addlinespace)."""
     import re
+
     # each column's alignment: its letter, or what its >{...} prefix sets (X and p wrap left)
     cols = ["r" if "raggedleft" in pre else "c" if "centering" in pre else
             col if col in "lcr" else "l"

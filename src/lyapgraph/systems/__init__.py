@@ -17,8 +17,7 @@ from importlib.metadata import entry_points
 from typing import Any, Mapping
 
 from ..core.fields import ParamsError, build, show
-from .base import (System, ball_volume, grid, obstacle_distance, sample_shell,
-                   sphere_directions)
+from .base import System, ball_volume, grid, obstacle_distance, sample_shell, sphere_directions
 from .paper import GaussianField
 
 REGISTRY: dict[str, type[System]] = {}

@@ -20,8 +20,8 @@ the order its modules import each other:
 Every prover takes the verifier's options whole (:class:`~lyapgraph.core.params.VerifyParams`).
 """
 
-from .activations import (GELU, IDENTITY, MODULES, Activation, Gelu, Identity, Layer, Leaky,
-                          Tanh, activation_of, layers_of)
+from .activations import (GELU, IDENTITY, MODULES, Activation, Gelu, Identity, Layer, Leaky, Tanh,
+                          activation_of, layers_of)
 from .bnb import (DECREASE, OUT, TERMINAL, Certificate, Claim, Proof, band_steps, border_points,
                   initial_grid, inscribed_radius, measured, prove_band, prove_claim, prove_top,
                   region, split)

@@ -24,8 +24,8 @@ import numpy as np
 
 from ...systems import System
 from .activations import Layer
-from .bounds import (Pre, directional_bounds, dot_up, forward, gradient_bounds,
-                     output_bounds, policy_rounding)
+from .bounds import (Pre, directional_bounds, dot_up, forward, gradient_bounds, output_bounds,
+                     policy_rounding)
 from .rounding import mul, pad, up
 
 
