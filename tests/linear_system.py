@@ -123,3 +123,24 @@ class Linear3(_LinearDynamics, System):
     @property
     def B(self) -> np.ndarray:
         return np.array([[0.0], [1.0], [1.0]])
+
+
+def rim_steps(q, pr, f, starts: int, limit: int) -> tuple[np.ndarray, bool]:
+    """Euler steps each of ``starts`` states on the rim of a proved quadratic's ellipsoid
+    {W = pr.zc} (fixed-seed directions) takes to enter its terminal set {W < zc0} under the
+    funnel's policy -> (steps per start, whether all entered within ``limit`` steps)."""
+    from lyapgraph.checks import verify as V
+    s, pr_zc, zc0 = f.system, pr.zc, pr.zc0
+    u = np.random.default_rng(0).standard_normal((starts, len(q.eq)))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x = np.sqrt(pr_zc) * (1 - 1e-9) * u @ np.linalg.cholesky(np.linalg.inv(q.P)).T
+    steps = np.zeros(len(x), dtype=int)
+    live = np.ones(len(x), bool)
+    for _ in range(limit):
+        live = q.at(x)[0] >= zc0
+        if not live.any():
+            break
+        steps += live
+        x = np.where(live[:, None], s.step(x, s.control(V.forward(f.policy, s.normalize(x)))),
+                     x)
+    return steps, not live.any()

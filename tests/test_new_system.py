@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-import linear_system  # noqa: F401  (registers "linear3")
+from linear_system import rim_steps  # (importing it registers "linear3")
 from conftest import ROOT, TINY
 from lyapgraph.checks import verify as V
 from lyapgraph.core.params import load_params
@@ -125,18 +125,8 @@ def test_the_quadratic_certificate_reaches_the_lyapunov_equations_level():
     pr = V.prove_quadratic(q, np.zeros(3), 0.2, s.bound, (), cfg)
     assert pr.proved, pr.reason
     assert 0.95 * g_star <= pr.zc <= g_box
-    u = np.random.default_rng(0).standard_normal((100, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    x = np.sqrt(pr.zc) * (1 - 1e-9) * u @ np.linalg.cholesky(Pinv).T
-    steps = np.zeros(len(x), dtype=int)
-    for _ in range(50000):
-        live = q.at(x)[0] >= pr.zc0
-        if not live.any():
-            break
-        steps += live
-        x = np.where(live[:, None], s.step(x, s.control(V.forward(f.policy, s.normalize(x)))),
-                     x)
-    assert not live.any() and steps.max() <= pr.steps
+    steps, entered = rim_steps(q, pr, f, 100, 50000)
+    assert entered and steps.max() <= pr.steps
 
 
 @pytest.fixture(scope="module")

@@ -590,7 +590,7 @@ def test_the_digest_records_each_layers_activation():
 # ------------------------------------------------------------------ n dimensions
 
 
-from linear_system import LinearPlant  # noqa: E402
+from linear_system import LinearPlant, rim_steps  # noqa: E402
 from lyapgraph.systems import ball_volume  # noqa: E402
 
 
@@ -665,17 +665,7 @@ def test_a_three_state_linear_loop_is_proved_up_to_its_lyapunov_level():
     assert pr.area == pytest.approx(4 / 3 * np.pi * pr.zc ** 1.5 / np.sqrt(np.linalg.det(q.P)))
     assert ball_volume(1.0, 3) == pytest.approx(4 / 3 * np.pi)
     # the step bound holds for the slowest of the starts on the ellipsoid's rim
-    u = np.random.default_rng(0).standard_normal((200, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    x = np.sqrt(pr.zc) * (1 - 1e-9) * u @ np.linalg.cholesky(np.linalg.inv(q.P)).T
-    steps = np.zeros(len(x), dtype=int)
-    for _ in range(20000):
-        live = q.at(x)[0] >= pr.zc0
-        if not live.any():
-            break
-        steps += live
-        x = np.where(live[:, None], CHAIN.step(x, f.system.control(
-            V.forward(f.policy, CHAIN.normalize(x)))), x)
+    steps, _ = rim_steps(q, pr, f, 200, 20000)
     assert steps.max() <= pr.steps < np.inf
     # above g*, the ellipsoid leaves the box: refused
     assert not V.prove_band(q, 1.02 * g_star, pr.zc0, 2.0, (), c3, measure=False,

@@ -11,6 +11,7 @@ distribution does.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 from importlib.metadata import entry_points
@@ -43,6 +44,13 @@ def load_plugins() -> None:
             importlib.import_module(name)
         except ImportError as err:
             raise ParamsError(f"LYAPGRAPH_SYSTEMS: cannot import {name!r} ({err})") from None
+    _load_entry_points()
+
+
+@functools.cache
+def _load_entry_points() -> None:
+    """The installed distributions' ``lyapgraph.systems`` entry points, loaded once a process
+    (scanning every distribution's metadata is the slow part of a params load)."""
     for ep in entry_points(group="lyapgraph.systems"):
         ep.load()
 
