@@ -14,6 +14,13 @@ system:
   dt: 0.01              # ours: with 600-step episodes this gives the paper's -15 -> -5 curves
 
 node:
+  init: nearest         # ours: a node's PPO starts from the nearest accepted node of the build's
+                        # earlier rounds, shifted onto its center ('scratch' = paper; README,
+                        # "Warm start")
+  warm:                 # read with init: nearest
+    max_distance: 4.6   # 2 eta_ub: a farther neighbour is no start (scratch)
+    total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
+    min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
   env:
     episode_steps: 600  # ours (6 s of system time)
     init_radius: 2.3    # ours: >= eta_ub, so the policy is trained where it will be certified

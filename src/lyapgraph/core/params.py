@@ -124,14 +124,34 @@ class EquilibriumParams:
 
 
 @dataclass(frozen=True)
-class NodeParams:
-    """Everything that decides one node (Algorithm 1). Its hash keys the node cache."""
+class WarmParams:
+    """The warm start (``node.init: nearest``): a node's PPO starts from the nearest accepted
+    node of the build's earlier rounds, its policy and value net shifted onto the new center
+    (lyapgraph.node.synthesis.warm_model), and trains until the saturation stop; a warm node
+    that the certificate rejects is trained again from scratch (the fallback)."""
 
-    env: EnvParams
-    ppo: PPOParams
-    lyapunov: LyapunovParams
-    roa: RoAParams
-    equilibrium: EquilibriumParams
+    max_distance: float = _f("a neighbour farther than this from the new center is no start: "
+                             "the node trains from scratch", 0.0, 1e6, open_lo=True)
+    total_timesteps: int = _f("a warm node's PPO budget (a cold one's: ppo.total_timesteps)",
+                              1, 10**9)
+    min_timesteps: int = _f("the saturation stop's floor for a warm node (a cold one's: "
+                            "ppo.min_timesteps)", 0, 10**9)
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """Everything that decides one node (Algorithm 1). Its hash keys the node cache (``init``
+    and ``warm`` only for a node that starts from a neighbour: lyapgraph.node.cache.node_key)."""
+
+    init: str = _f("where a node's PPO starts: 'scratch', SB3's initial weights (the paper), or "
+                   "'nearest', the nearest accepted node of the build's earlier rounds (ours)",
+                   choices=("scratch", "nearest"))
+    warm: WarmParams = _f("the warm start's budget and reach (read with init: nearest)")
+    env: EnvParams = _f("the training task")
+    ppo: PPOParams = _f("PPO")
+    lyapunov: LyapunovParams = _f("the Lyapunov net and its fit")
+    roa: RoAParams = _f("the radius search")
+    equilibrium: EquilibriumParams = _f("the rest point and re-aim")
 
 
 REGIONS = ("ball", "sublevel", "verified")   # what a planner may trust

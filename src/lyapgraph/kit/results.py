@@ -27,7 +27,7 @@ from ..core.params import Obstacle, Params, ParamsError, load_params, region_of,
 from ..core.store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_output, check_plain,
                           folder_of_kind, is_leftover, json_of_kind, marked, read_bounded,
                           read_json, read_json_object, write_bytes, write_json, write_text)
-from ..node.cache import load_node, node_key
+from ..node.cache import KEY, load_node, node_key
 from ..node.synthesis import Node, node_seed
 from ..planning.execute import Trajectory
 from ..planning.planner import ControllerGraph
@@ -114,7 +114,6 @@ def save_controller(graph: ControllerGraph, folder: Path) -> None:
 
 
 MAX_NODES = 100_000                # far above any build's (tens); refuses a runaway file
-KEY = re.compile(r"[0-9a-f]{16}")   # a node cache key: sha256 hex, 16 digits (params.digest)
 
 
 def _fail(path: Path, what: str) -> StoreError:
@@ -241,9 +240,6 @@ def _controller_node(path: Path, folder: Path, i: int, nd: Any, kind: str, regio
         raise _fail(path, f"nodes[{i}] repeats nodes[{seen[key]}] (key {key}); a "
                           f"controller holds each node once")
     seen[key] = i
-    if key != node_key(center, p.system, p.node, node_seed(center, p.seed)):
-        raise _fail(path, f"nodes[{i}].key does not match the params: this controller "
-                          f"was built with other node parameters or seed")
     parent = nd.get("parent")
     if kind == "graph" and parent is not None:
         raise _fail(path, f"nodes[{i}].parent: a graph's nodes have no parent")
@@ -257,6 +253,10 @@ def _controller_node(path: Path, folder: Path, i: int, nd: Any, kind: str, regio
     node = load_node(folder / "nodes" / key, p.system, p.node)
     if tuple(node.center) != center:
         raise _fail(path, f"nodes[{i}].center differs from its node folder's")
+    if key != node_key(center, p.system, p.node, node_seed(center, p.seed),
+                       node.warm.start if node.warm else None):
+        raise _fail(path, f"nodes[{i}].key does not match the params: this controller "
+                          f"was built with other node parameters or seed")
     if region != "verified":
         return node, key, parent, None
     r = nd.get("trusted_radius")

@@ -251,7 +251,8 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
     if added:
         if on_new_goal:
             on_new_goal(g)
-        synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor)
+        synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor,
+                            known=list(zip(graph.keys, graph.nodes)))
         prove = node_prover(p, graph.obstacles, Path(cache_dir).parent / BUILD_PROOFS) \
             if graph.region == "verified" else None
         try:

@@ -41,7 +41,7 @@ from ..core.params import EnvParams, PPOParams
 from ..systems import System
 from .envs import NodeVecEnv, reset_state, reward
 from .fastppo import LOG_SQRT_2PI, Stack, UpdateRule, columns, update
-from .ppo import SaturationStop, TrainingCurve, eval_starts, ppo_kwargs
+from .ppo import SaturationStop, Start, TrainingCurve, eval_starts, ppo_kwargs, warm_model
 
 BATCHED_REVISION = 1   # part of a batched node's cache key: bump when this module's arithmetic
                        # or draws change
@@ -98,26 +98,30 @@ def score(stack: Stack, members: Sequence[Member], system: System, env: EnvParam
 def train_policies(targets: Sequence[Sequence[float]], seeds: Sequence[int],
                    system: System, env: EnvParams, cfg: PPOParams,
                    progress: Callable[[int, int], None] | None = None,
-                   on_rollout: Callable[[int, list[float]], None] | None = None
+                   on_rollout: Callable[[int, list[float]], None] | None = None,
+                   starts: Sequence[Start | None] | None = None
                    ) -> tuple[list, list[TrainingCurve], list[int]]:
     """Train one PPO policy per target, all in one stack; deterministic for the seeds, and a
     member's result independent of the others. -> (SB3 models holding the trained policies,
     training curves, rollouts each member was trained on). ``progress(done, total)``
     counts members finished; ``on_rollout(timesteps, rewards)`` follows every rollout (the
-    mean episode reward of each member still training)."""
+    mean episode reward of each member still training); ``starts``: each member's warm start
+    (:func:`lyapgraph.node.ppo.warm_model`) or None (SB3's initial weights)."""
     if not len(targets):
         return [], [], []
     torch.set_num_threads(cfg.torch_threads)
     with threadpool_limits(limits=cfg.torch_threads, user_api="blas"):
-        return _train(targets, seeds, system, env, cfg, progress, on_rollout)
+        return _train(targets, seeds, system, env, cfg, progress, on_rollout,
+                      starts or [None] * len(targets))
 
 
-def _train(targets, seeds, system, env, cfg, progress, on_rollout):
+def _train(targets, seeds, system, env, cfg, progress, on_rollout, starts):
     """:func:`train_policies`' loop: until the step budget is spent or every member has
     stopped, the saturation stop where it is due, one rollout of the stack, its advantages,
     the bookkeeping, and the update."""
     n, T = cfg.n_envs, cfg.n_steps
-    members = [new_member(tgt, seed, system, env, cfg) for tgt, seed in zip(targets, seeds)]
+    members = [new_member(tgt, seed, system, env, cfg, start)
+               for tgt, seed, start in zip(targets, seeds, starts)]
     models = [m.model for m in members]
     rule = UpdateRule.of(models[0])         # the same params, so the same rule, for every member
     cols = columns(system.state_dim, system.control_dim)
@@ -147,12 +151,15 @@ def _train(targets, seeds, system, env, cfg, progress, on_rollout):
 
 
 def new_member(target: Sequence[float], seed: int, system: System, env: EnvParams,
-               cfg: PPOParams) -> Member:
-    """A member before training: its SB3 model (SB3's initial weights for ``seed``), one
-    environment generator per env (seeded ``seed + i``, as SB3 seeds a VecEnv), its own noise
-    and minibatch generator (:data:`NOISE_STREAM`) and the saturation stop's fixed starts."""
+               cfg: PPOParams, start: Start | None = None) -> Member:
+    """A member before training: its SB3 model (SB3's initial weights for ``seed``, or
+    ``start``'s shifted onto the target), one environment generator per env (seeded
+    ``seed + i``, as SB3 seeds a VecEnv), its own noise and minibatch generator
+    (:data:`NOISE_STREAM`) and the saturation stop's fixed starts."""
     tgt = np.asarray(target, dtype=np.float64)
     model = member_model(tgt, system, env, cfg, seed)
+    if start is not None:
+        warm_model(model, start, tgt, system)
     ss = np.random.SeedSequence(seed, spawn_key=(NOISE_STREAM,))
     seed = int(seed)
     return Member(tgt, seed, model, [seeding.np_random(seed + i)[0] for i in range(cfg.n_envs)],

@@ -17,7 +17,10 @@ no shared file system.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
+import re
+import zipfile
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -31,27 +34,35 @@ from ..systems import System
 from .batchppo import BATCHED_REVISION
 from .lyapunov import LyapunovNet
 from .nets import make_actor
-from .ppo import FUSED_REVISION, PolicyController, TrainingCurve
-from .synthesis import REVISION, Node, node_seed, pack_size, synthesize_nodes
+from .ppo import FUSED_REVISION, PolicyController, Start, TrainingCurve
+from .synthesis import REVISION, Node, Warm, node_seed, pack_size, synthesize_nodes
 
 FORMAT = 1     # the folder's layout (node.json's fields)
+KEY = re.compile(r"[0-9a-f]{16}")   # a node cache key (core.fields.digest: 16 hex digits)
 
 
-def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int) -> str:
+def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int,
+             start: str | None = None) -> str:
     """The cache key: everything that decides the node.
 
     ``ppo.update: sb3`` leaves the update out of the key (SB3's own update is the reference
     the key always meant); 'fused' and 'batched' round and draw differently and key their own
     nodes, with their revisions (``ppo.FUSED_REVISION``, ``batchppo.BATCHED_REVISION``). The
-    stack size is not in the key: a batched node does not depend on its stack."""
+    stack size is not in the key: a batched node does not depend on its stack. ``start``: the
+    key of the node a warm node starts from; then the warm params are in the key too. A node
+    trained from scratch has the same key whatever ``init`` says (it is the same node)."""
     ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items()
            if (k != "update" or v != "sb3") and k != "stack"}
     if cfg.ppo.update == "fused":
         ppo["update"] = f"fused/{FUSED_REVISION}"
     elif cfg.ppo.update == "batched":
         ppo["update"] = f"batched/{BATCHED_REVISION}"
-    return digest([float(c) for c in center], system,
-                  {**dataclasses.asdict(cfg), "ppo": ppo}, seed, FORMAT, REVISION)
+    node = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("init", "warm")}
+    parts: list[Any] = [[float(c) for c in center], system, {**node, "ppo": ppo}, seed, FORMAT,
+                        REVISION]
+    if start is not None:
+        parts += [{"start": start, "warm": dataclasses.asdict(cfg.warm)}]
+    return digest(*parts)
 
 
 def save_node(node: Node, model: Any, folder: Path) -> None:
@@ -69,6 +80,7 @@ def save_node(node: Node, model: Any, folder: Path) -> None:
             "accepted": node.accepted, "seed": node.seed, "rest_speed": node.rest_speed,
             "seconds": node.seconds, "lyapunov_fits": node.lyapunov_fits,
             "lyapunov_loss": node.lyapunov_loss, "aim_shift": node.aim_shift,
+            **({} if node.warm is None else {"warm": dataclasses.asdict(node.warm)}),
             "curve": {"timesteps": node.curve.timesteps,
                       "episode_reward": node.curve.episode_reward,
                       "eval_timesteps": node.curve.eval_timesteps,
@@ -85,8 +97,11 @@ def is_node_folder(folder: Path) -> bool:
 def _state_dict(path: Path) -> dict[str, torch.Tensor]:
     """A plain tensor state dict, finite, from a regular file of at most MAX_BYTES; refuses
     anything that needs unpickling."""
-    import io
-    data = read_bounded(path)
+    return _tensors(read_bounded(path), path)
+
+
+def _tensors(data: bytes, path: Path) -> dict[str, torch.Tensor]:
+    """:func:`_state_dict` of bytes read from ``path`` (named in the errors)."""
     try:
         sd = torch.load(io.BytesIO(data), weights_only=True)
     except FileNotFoundError:
@@ -178,6 +193,7 @@ def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
     loss = _series(meta, "lyapunov_loss", where, True)
     shift = (_vector(meta, "aim_shift", where, cfg.roa.eta_ub, n) if "aim_shift" in meta
              else np.zeros(n))     # folders from before the re-aim hold none
+    warm = _warm(meta, where) if "warm" in meta else None    # a cold node holds none
     actor = make_actor(n, cfg.ppo.pi_arch, cfg.ppo.activation, system.control_dim)
     V = LyapunovNet(cfg.lyapunov.hidden, eq)
     for net, name in ((actor, "actor.pt"), (V, "lyapunov.pt")):
@@ -190,7 +206,35 @@ def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
                 sublevel_radius=sublevel, accepted=bool(meta["accepted"]), seed=seed,
                 rest_speed=speed, curve=curve, lyapunov_loss=loss, seconds=seconds,
                 controller=PolicyController(actor.eval(), system), lyapunov=V.eval(),
-                lyapunov_fits=int(fits), aim_shift=shift)
+                lyapunov_fits=int(fits), aim_shift=shift, warm=warm)
+
+
+def _warm(meta: dict, where: str) -> Warm:
+    w = meta["warm"]
+    if not isinstance(w, dict) or set(w) != {"start", "timesteps", "fallback"}:
+        raise StoreError(f"{where}: warm must hold start, timesteps and fallback")
+    if not isinstance(w["start"], str) or not KEY.fullmatch(w["start"]):
+        raise StoreError(f"{where}: warm.start must be a node cache key (16 hex digits), got "
+                         f"{show(w['start'])}")
+    if not isinstance(w["fallback"], bool):
+        raise StoreError(f"{where}: warm.fallback must be true or false")
+    return Warm(w["start"], int(_number(w, "timesteps", f"{where}: warm", 0, 10**12)),
+                w["fallback"])
+
+
+def read_start(folder: Path, node: Node) -> Start:
+    """The warm start a node folder offers: its SB3 policy's weights, read from
+    ``policy.zip``'s ``policy.pth`` as a plain tensor state dict (the archive's pickled
+    ``data`` entry is never read)."""
+    folder = Path(folder)
+    try:
+        with zipfile.ZipFile(io.BytesIO(read_bounded(folder / "policy.zip"))) as z:
+            data = z.read("policy.pth")
+    except (zipfile.BadZipFile, KeyError):
+        raise StoreError(f"{folder / 'policy.zip'}: not an SB3 model archive with "
+                         f"policy.pth") from None
+    return Start(folder.name, np.asarray(node.equilibrium, dtype=np.float64),
+                 _tensors(data, folder / "policy.zip"))
 
 
 Files = dict[str, bytes]
@@ -198,13 +242,14 @@ Files = dict[str, bytes]
 
 
 def _pack_job(centers: list[tuple[float, ...]], system: System, cfg: NodeParams,
-              seeds: list[int]) -> list[Files]:
+              seeds: list[int], starts: list[Start | None]) -> list[Files]:
     """Synthesize a pack of nodes (runs in a worker) -> each node folder's files."""
     import tempfile
     torch.set_num_threads(cfg.ppo.torch_threads)
     out = []
     with tempfile.TemporaryDirectory(prefix="lyapgraph-pack-") as tmp:
-        for k, (node, model) in enumerate(synthesize_nodes(centers, system, cfg, seeds)):
+        for k, (node, model) in enumerate(synthesize_nodes(centers, system, cfg, seeds,
+                                                           starts=starts)):
             folder = Path(tmp) / str(k)
             save_node(node, model, folder)
             out.append({f.name: f.read_bytes() for f in sorted(folder.iterdir())
@@ -231,43 +276,86 @@ def packs(todo: Sequence, workers: int, stack: int) -> list[list]:
 
 
 class Synthesizer:
-    """Callable: centers -> Nodes, using the cache in ``cache_dir`` and the chosen executor."""
+    """Callable: centers -> Nodes, using the cache in ``cache_dir`` and the chosen executor.
+
+    With ``node.init: nearest`` a center starts from the nearest accepted node among those
+    earlier calls returned (and ``known``, a built graph's nodes with their keys), within
+    ``node.warm.max_distance``, ties to the earlier; the centers of one call (a planner's
+    round) all choose from the nodes before it, so the choice depends on the rounds, never on
+    timing or the executor. The start's key is part of the node's key (:func:`node_key`)."""
 
     def __init__(self, system: System, cfg: NodeParams, base_seed: int, cache_dir: Path,
                  executor: ExecutorParams,
-                 on_done: Callable[[Node], None] | None = None) -> None:
+                 on_done: Callable[[Node], None] | None = None,
+                 known: Sequence[tuple[str, Node]] = ()) -> None:
         self.system, self.cfg, self.base_seed = system, cfg, base_seed
         self.cache_dir = Path(cache_dir)
         self.executor = executor
         self.on_done = on_done
         self._pool = None
         self.computed = 0   # nodes synthesized by this instance (not loaded from cache)
+        self._keys: dict[tuple[float, ...], str] = {}
+        self._starts: list[tuple[str, Node]] = []     # accepted nodes a later round may start from
+        for key, node in known:
+            self._offer(key, node)
         clean_stale(self.cache_dir)
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         if marker_kind(self.cache_dir) is None:
             write_marker(self.cache_dir, "node cache")   # travels with the cache (dvc pull)
 
     def key(self, center: Sequence[float]) -> str:
-        return node_key(center, self.system, self.cfg, node_seed(center, self.base_seed))
+        """The key of the node this instance gave for ``center`` (before it gave one: the key
+        a node from scratch has)."""
+        c = tuple(float(v) for v in center)
+        return self._keys.get(c) or node_key(c, self.system, self.cfg,
+                                              node_seed(c, self.base_seed))
 
     def folder(self, center: Sequence[float]) -> Path:
         return self.cache_dir / self.key(center)
 
+    def start_of(self, center: Sequence[float]) -> tuple[str, Node] | None:
+        """The node a new node at ``center`` starts from: None for ``init: scratch``, or
+        when no accepted node is within ``warm.max_distance``."""
+        if self.cfg.init == "scratch" or not self._starts:
+            return None
+        d = [float(np.linalg.norm(np.asarray(n.center) - np.asarray(center)))
+             for _, n in self._starts]
+        k = int(np.argmin(d))       # the first of equals
+        return self._starts[k] if d[k] <= self.cfg.warm.max_distance else None
+
+    def _offer(self, key: str, node: Node) -> None:
+        if node.accepted and all(k != key for k, _ in self._starts):
+            self._starts.append((key, node))
+
     def __call__(self, centers: Sequence[Sequence[float]]) -> list[Node]:
-        todo = [tuple(float(v) for v in c) for c in centers
-                if not (self.folder(c) / "node.json").exists()]
+        cs = [tuple(float(v) for v in c) for c in centers]
+        starts = {}
+        for c in cs:
+            if c not in self._keys:
+                start = self.start_of(c)
+                starts[c] = start
+                self._keys[c] = node_key(c, self.system, self.cfg,
+                                         node_seed(c, self.base_seed),
+                                         None if start is None else start[0])
+        todo = list(dict.fromkeys(c for c in cs if not (self.folder(c) / "node.json").exists()))
         if todo:
-            self._run(todo)
+            self._run(todo, [None if starts.get(c) is None else
+                             read_start(self.cache_dir / starts[c][0], starts[c][1])
+                             for c in todo])
             self.computed += len(todo)
-        nodes = [load_node(self.folder(c), self.system, self.cfg) for c in centers]
+        nodes = [load_node(self.folder(c), self.system, self.cfg) for c in cs]
+        for c, n in zip(cs, nodes):
+            self._offer(self._keys[c], n)
         if self.on_done:
             for n in nodes:
                 self.on_done(n)
         return nodes
 
-    def _run(self, todo: list[tuple[float, ...]]) -> None:
+    def _run(self, todo: list[tuple[float, ...]], starts: list[Start | None]) -> None:
         kind, workers = self.executor.kind, self.executor.workers
-        jobs = [(p, self.system, self.cfg, [node_seed(c, self.base_seed) for c in p])
+        start_of = dict(zip(todo, starts))
+        jobs = [(p, self.system, self.cfg, [node_seed(c, self.base_seed) for c in p],
+                 [start_of[c] for c in p])
                 for p in packs(todo, 1 if kind == "serial" else workers, pack_size(self.cfg.ppo))]
 
         def store(pack: list, results: list[Files]) -> None:

@@ -99,6 +99,33 @@ def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.S
     return actor
 
 
+@dataclass(frozen=True, eq=False)
+class Start:
+    """Where a warm node's PPO starts (``node.init: nearest``): the neighbour node's cache key,
+    the point its controller rests at, and its SB3 policy's weights (policy and value nets and
+    log std, as ``policy.zip`` holds them)."""
+
+    key: str
+    equilibrium: np.ndarray
+    weights: dict[str, torch.Tensor] = field(repr=False)
+
+
+def warm_model(model: "PPO", start: Start, target: np.ndarray, system: System) -> None:
+    """Load ``start``'s weights into ``model`` (in place), both nets' inputs shifted by
+    s = x_eq - target: the policy x -> pi(x + s) rests where the neighbour's rested, moved onto
+    ``target`` (as :meth:`PolicyController.shifted` moves it), and the value net is the
+    neighbour's value of the same offset from its own target. Its log std is the neighbour's,
+    so the first rollouts explore as little as the neighbour had come to. Adam starts fresh."""
+    model.policy.load_state_dict(start.weights)
+    ext = model.policy.mlp_extractor
+    shift = torch.as_tensor(system.normalize_shift(
+        np.asarray(start.equilibrium, dtype=np.float64) - np.asarray(target, dtype=np.float64)))
+    with torch.no_grad():
+        for net in (ext.policy_net, ext.value_net):
+            first = next(m for m in net if isinstance(m, nn.Linear))
+            first.bias.copy_((first.bias.double() + first.weight.double() @ shift).float())
+
+
 @dataclass(frozen=True)
 class TrainingCurve:
     """What training left to plot. Timesteps are environment steps summed over all envs."""
@@ -181,12 +208,14 @@ class SaturationStop:
 
 def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: PPOParams,
                  seed: int, algo: type["PPO"],
-                 progress: Callable[[int, float], None] | None = None
+                 progress: Callable[[int, float], None] | None = None,
+                 start: Start | None = None
                  ) -> tuple["PPO", PolicyController, TrainingCurve]:
     """Train a PPO policy that stabilizes ``target``; deterministic for a given seed.
 
     ``algo``: SB3's ``PPO`` or a subclass with the same constructor (``FusedPPO``);
-    ``progress(timesteps, reward)`` follows every rollout. ``cfg.update`` is not read here:
+    ``progress(timesteps, reward)`` follows every rollout; ``start``: a warm start
+    (:func:`warm_model`), else SB3's initial weights. ``cfg.update`` is not read here:
     :func:`lyapgraph.node.synthesis.train_policies` chooses the trainer."""
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
@@ -199,6 +228,8 @@ def train_policy(target: Sequence[float], system: System, env: EnvParams, cfg: P
         venv = DummyVecEnv([lambda: NodeEnv(tgt, system, env) for _ in range(cfg.n_envs)])
     venv = VecMonitor(venv)
     model = algo("MlpPolicy", venv, **ppo_kwargs(cfg, seed))
+    if start is not None:
+        warm_model(model, start, tgt, system)
     starts = eval_starts(tgt, env, cfg, seed)
     stop = SaturationStop(cfg)
 

@@ -12,6 +12,7 @@ point the controller attracts to and the point the execution switches at. Node f
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 from dataclasses import dataclass, field
@@ -19,14 +20,26 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..core.params import EnvParams, EquilibriumParams, NodeParams, PPOParams
+from ..core.params import EnvParams, EquilibriumParams, NodeParams, PPOParams, WarmParams
 from ..systems import System
 from .lyapunov import (LyapunovNet, StepFactory, certify_radius, fit_lyapunov, lyapunov_check,
                        sublevel_region)
-from .ppo import PolicyController, TrainingCurve, actor_from_model, actor_into_model, train_policy
+from .ppo import (PolicyController, Start, TrainingCurve, actor_from_model, actor_into_model,
+                  train_policy)
 
 REVISION = 3   # the computation, part of every cache key (lyapgraph.node.cache.node_key): bump
                # when a node's arithmetic changes
+
+
+@dataclass(frozen=True)
+class Warm:
+    """How a warm-started node came to be (``node.init: nearest``): the cache key of the node
+    its PPO started from, the PPO steps the warm attempt spent, and whether the certificate
+    rejected that attempt so the node was trained again from scratch (the fallback)."""
+
+    start: str
+    timesteps: int
+    fallback: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +63,7 @@ class Node:
     aim_shift: np.ndarray | None = None
                                 # s of the re-aimed controller u(x) = pi(x + s) (aim_policy);
                                 # None: not re-aimed, zeros
+    warm: Warm | None = None    # None: trained from scratch
 
     def __post_init__(self) -> None:
         if self.aim_shift is None:
@@ -63,6 +77,13 @@ class Node:
     def synthesis_seconds(self) -> float:
         """Wall seconds the whole synthesis took when it was computed."""
         return float(sum(self.seconds.values()))
+
+    @property
+    def ppo_timesteps(self) -> int:
+        """PPO steps the node cost: its training's, and a rejected warm attempt's before a
+        fallback."""
+        steps = int(self.curve.timesteps[-1]) if len(self.curve.timesteps) else 0
+        return steps + (self.warm.timesteps if self.warm and self.warm.fallback else 0)
 
     @property
     def offset(self) -> float:
@@ -137,8 +158,8 @@ def pack_size(cfg: PPOParams) -> int:
 def train_policies(centers: Sequence[Sequence[float]], seeds: Sequence[int], system: System,
                    env: EnvParams, cfg: PPOParams,
                    progress: Callable[[int, int], None] | None = None,
-                   on_rollout: Callable[[int, list[float]], None] | None = None
-                   ) -> list[Trained]:
+                   on_rollout: Callable[[int, list[float]], None] | None = None,
+                   starts: Sequence[Start | None] | None = None) -> list[Trained]:
     """Algorithm 1, step 1, for several centers, by ``cfg.update`` (the one place it is read):
     'batched' trains them in stacks of up to ``cfg.stack`` (:mod:`lyapgraph.node.batchppo`;
     each policy equals its training alone, and its seconds are its share of its stack's wall
@@ -146,9 +167,11 @@ def train_policies(centers: Sequence[Sequence[float]], seeds: Sequence[int], sys
     (:class:`lyapgraph.node.fastppo.FusedPPO`) and 'sb3' (SB3's ``PPO``) train one after
     another (:func:`lyapgraph.node.ppo.train_policy`). ``progress(done, total)`` counts
     policies trained; ``on_rollout(timesteps, rewards)`` follows every rollout (the mean
-    episode reward of each policy still training)."""
+    episode reward of each policy still training); ``starts``: each policy's warm start
+    (:func:`lyapgraph.node.ppo.warm_model`) or None."""
     out: list[Trained] = []
     total = len(centers)
+    starts = list(starts) if starts is not None else [None] * total
     if cfg.update == "batched":
         from .batchppo import train_policies as train_stack
         for lo in range(0, total, cfg.stack):
@@ -157,7 +180,7 @@ def train_policies(centers: Sequence[Sequence[float]], seeds: Sequence[int], sys
             models, curves, rollouts = train_stack(
                 centers[lo:lo + cfg.stack], seeds[lo:lo + cfg.stack], system, env, cfg,
                 None if progress is None else lambda k, n: progress(done + k, total),
-                on_rollout)
+                on_rollout, starts[lo:lo + cfg.stack])
             wall = time.perf_counter() - t0
             share = max(sum(rollouts), 1)
             out += [Trained(m, PolicyController(actor_from_model(m, cfg.pi_arch, cfg.activation),
@@ -168,11 +191,11 @@ def train_policies(centers: Sequence[Sequence[float]], seeds: Sequence[int], sys
         from .fastppo import FusedPPO as algo
     else:
         from stable_baselines3 import PPO as algo
-    for c, s in zip(centers, seeds):
+    for c, s, start in zip(centers, seeds, starts):
         t0 = time.perf_counter()
         model, policy, curve = train_policy(
             np.asarray(c, dtype=np.float64), system, env, cfg, s, algo,
-            None if on_rollout is None else lambda t, r: on_rollout(t, [r]))
+            None if on_rollout is None else lambda t, r: on_rollout(t, [r]), start)
         out.append(Trained(model, policy, curve, time.perf_counter() - t0))
         if progress is not None:
             progress(len(out), total)
@@ -191,31 +214,77 @@ def synthesize_node(center: Sequence[float], system: System, cfg: NodeParams, se
     return node, model
 
 
+def warm_ppo(cfg: PPOParams, warm: WarmParams) -> PPOParams:
+    """The PPO params of a warm node: the warm budget and the warm floor of the stop."""
+    return dataclasses.replace(cfg, total_timesteps=warm.total_timesteps,
+                               min_timesteps=warm.min_timesteps)
+
+
 def synthesize_nodes(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                      seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
                      fit_step: StepFactory | None = None,
-                     on_rollout: Callable[[int, list[float]], None] | None = None
+                     on_rollout: Callable[[int, list[float]], None] | None = None,
+                     starts: Sequence[Start | None] | None = None
                      ) -> list[tuple[Node, Any]]:
     """Algorithm 1 for several centers: each pack of :func:`pack_size` policies is trained
     (:func:`train_policies`) and then certified (:func:`certify_node`), and its models receive
     the certified controllers. ``progress(done, total)`` counts policies trained;
     ``on_rollout(timesteps, rewards)`` follows the rollouts; ``fit_step``: as for
-    :func:`synthesize_node`. -> (node, SB3 model) per center."""
+    :func:`synthesize_node`.
+
+    ``starts``: a center's warm start or None. A warm policy trains with ``cfg.warm``'s budget
+    (:func:`warm_ppo`) and must pass the bar every node passes, the certificate's acceptance
+    (eta > eta_lb); one that does not is trained again from scratch with the cold budget and
+    its seed, exactly as a cold node (the fallback, recorded in :attr:`Node.warm`).
+    -> (node, SB3 model) per center."""
     out: list[tuple[Node, Any]] = []
+    starts = list(starts) if starts is not None else [None] * len(centers)
     size = pack_size(cfg.ppo)
     for lo in range(0, len(centers), size):
-        part = slice(lo, lo + size)
+        part = list(range(lo, min(lo + size, len(centers))))
         done = len(out)
-        trained = train_policies(
-            centers[part], seeds[part], system, cfg.env, cfg.ppo,
-            None if progress is None else lambda k, n: progress(done + k, len(centers)),
-            on_rollout)
-        for c, s, t in zip(centers[part], seeds[part], trained):
-            node = certify_node(np.asarray(c, dtype=np.float64), t.policy, t.curve, system,
-                                cfg, s, t.seconds, fit_step)
-            actor_into_model(node.controller.actor, t.model)
-            out.append((node, t.model))
+        tick = None if progress is None else lambda k, n: progress(done + k, len(centers))
+        results = _synthesize_pack([centers[i] for i in part], [seeds[i] for i in part],
+                                   [starts[i] for i in part], system, cfg, tick, fit_step,
+                                   on_rollout)
+        out += results
     return out
+
+
+def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
+                     cfg: NodeParams, progress, fit_step, on_rollout
+                     ) -> list[tuple[Node, Any]]:
+    """One pack of :func:`synthesize_nodes`: the cold members and the warm ones trained as two
+    groups (each member's result is its own, whoever it trains beside), every policy
+    certified, and the warm ones the certificate rejects trained again cold."""
+    def run(idx: list[int], ppo: PPOParams, warm: bool) -> dict[int, tuple[Node, Any]]:
+        if not idx:
+            return {}
+        trained = train_policies([centers[i] for i in idx], [seeds[i] for i in idx], system,
+                                 cfg.env, ppo, progress, on_rollout,
+                                 [starts[i] for i in idx] if warm else None)
+        out = {}
+        for i, t in zip(idx, trained):
+            node = certify_node(np.asarray(centers[i], dtype=np.float64), t.policy, t.curve,
+                                system, cfg, seeds[i], t.seconds, fit_step)
+            actor_into_model(node.controller.actor, t.model)
+            out[i] = (node, t.model)
+        return out
+
+    every = range(len(centers))
+    nodes = run([i for i in every if starts[i] is None], cfg.ppo, False)
+    warm = run([i for i in every if starts[i] is not None], warm_ppo(cfg.ppo, cfg.warm), True)
+    failed = [i for i in warm if not warm[i][0].accepted]
+    cold = run(failed, cfg.ppo, False)
+    for i, (node, model) in warm.items():
+        spent = node.ppo_timesteps
+        if i in cold:
+            node, model = cold[i]
+            node = dataclasses.replace(node, seconds={
+                **node.seconds, "warm_attempt": warm[i][0].synthesis_seconds})
+        nodes[i] = (dataclasses.replace(node, warm=Warm(starts[i].key, spent, i in cold)),
+                    model)
+    return [nodes[i] for i in every]
 
 
 def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
