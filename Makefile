@@ -38,8 +38,8 @@ studies: setup              ## the seed spread (every paper scenario over 3 seed
 	dvc repro --force --single-item density comparison   # the notebooks that draw the studies' results
 	dvc repro
 
-paper-strict: setup         ## the paper's exact budget: 1e6 PPO steps per node, no early stop
-	dvc exp run -S node.ppo.early_stop=false -S node.lyapunov.restarts=0
+paper-strict: setup         ## the paper's cold start and exact budget: every node from scratch, 1e6 PPO steps, no early stop
+	dvc exp run -S node.init=scratch -S node.ppo.early_stop=false -S node.lyapunov.restarts=0
 
 gallery: setup              ## refresh the README's snapshot of the figures and the numbers
 	mkdir -p docs/gallery && cp paper/figures/*.png docs/gallery/

@@ -101,6 +101,8 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
     node_seconds = [n.synthesis_seconds for n in graph.nodes]
     base = [i for i in range(len(graph.nodes)) if i not in graph.goals.values()] \
         if graph.kind == "graph" else list(range(len(graph.nodes)))
+    warm = [n for n in graph.nodes if n.warm is not None and not n.warm.fallback]
+    cold = [n for n in graph.nodes if n.warm is None or n.warm.fallback]
     return {
         "kind": graph.kind, "nodes": len(graph.nodes),
         "nodes_before_goals": len(base), "rejected": len(graph.rejected),
@@ -126,11 +128,20 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
         "all_reached": all(r.reached for r in runs),
         "any_collided": any(r.trajectory.collided for r in runs),
         "goal_error_max": max((r.trajectory.goal_error for r in runs), default=None),
-        # the training curves' ends (the paper's -15 -> -5), mean over nodes
-        "reward_start": _curve_end(graph.nodes, 0), "reward_end": _curve_end(graph.nodes, -1),
-        "ppo_timesteps_mean": float(np.mean([n.curve.timesteps[-1] for n in graph.nodes])),
-        "ppo_timesteps_total": int(sum(int(n.curve.timesteps[-1]) for n in graph.nodes)),
+        # the training curves' ends (the paper's -15 -> -5), mean over the nodes trained from
+        # scratch (a warm node's curve starts where its neighbour's ended)
+        "reward_start": _curve_end(cold, 0), "reward_end": _curve_end(cold, -1),
+        "reward_end_warm": _curve_end(warm, -1),
+        "ppo_timesteps_mean": float(np.mean([n.ppo_timesteps for n in graph.nodes])),
+        "ppo_timesteps_total": int(sum(n.ppo_timesteps for n in graph.nodes)),
+        "cold_nodes": len(cold), "warm_nodes": len(warm),
+        "warm_fallbacks": sum(1 for n in graph.nodes if n.warm and n.warm.fallback),
+        "ppo_timesteps_mean_cold": _mean_steps(cold), "ppo_timesteps_mean_warm": _mean_steps(warm),
     }
+
+
+def _mean_steps(nodes: Sequence[Node]) -> float | None:
+    return float(np.mean([n.ppo_timesteps for n in nodes])) if nodes else None
 
 
 def _rest_error(graph: ControllerGraph, goal: Sequence[float]) -> float | None:

@@ -84,23 +84,35 @@ def plot_vector_field(ax: Axes, system: System, n: int = 21) -> list[Any]:
     return [q]
 
 
-def _band(ax: Axes, x: np.ndarray, ys: np.ndarray, label: str) -> list[Any]:
+def _band(ax: Axes, x: np.ndarray, ys: np.ndarray, label: str, color: str = "k",
+          band: str = "0.6", band_label: str = "min-max") -> list[Any]:
     """Mean line and min-max band over the rows, NaN ignored (an all-NaN column: a gap)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)      # all-NaN columns give NaN
         mean, lo, hi = np.nanmean(ys, 0), np.nanmin(ys, 0), np.nanmax(ys, 0)
-    fill = ax.fill_between(x, lo, hi, color="0.6", alpha=0.5, lw=0, label="min-max")
-    (line,) = ax.plot(x, mean, color="k", lw=1.5, label=label)
+    fill = ax.fill_between(x, lo, hi, color=band, alpha=0.5, lw=0, label=band_label)
+    (line,) = ax.plot(x, mean, color=color, lw=1.5, label=label)
     return [fill, line]
 
 
 def plot_rewards(ax: Axes, grid: np.ndarray, rewards: np.ndarray, title: str = "",
-                 budget: float | None = None) -> list[Any]:
+                 budget: float | None = None, warm: np.ndarray | None = None) -> list[Any]:
     """fig:tr / fig:gr: mean episode reward across the nodes still training (NaN past a
     node's last rollout: an early-stopped curve ends where it stopped), the min-max band, and
     on a second axis how many nodes are still training. ``budget``: the x axis runs to the
-    paper's budget of PPO steps, so the early stop shows as curves that end."""
-    arts = _band(ax, grid, rewards, f"mean over the nodes training ({len(rewards)} nodes)")
+    paper's budget of PPO steps, so the early stop shows as curves that end. ``warm``: which
+    rows are warm-started nodes (``node.init: nearest``); they get a band of their own, so the
+    cold nodes' curve is the paper's from-scratch training."""
+    warm = np.zeros(len(rewards), bool) if warm is None else np.asarray(warm, bool)
+    arts: list[Any] = []
+    if (~warm).any():
+        arts += _band(ax, grid, rewards[~warm],
+                      f"mean over the nodes training ({int((~warm).sum())} nodes"
+                      + (" from scratch)" if warm.any() else ")"))
+    if warm.any():
+        arts += _band(ax, grid, rewards[warm],
+                      f"warm-started nodes ({int(warm.sum())}), mean", color="tab:orange",
+                      band="tab:orange", band_label="warm min-max")
     ax.set(xlabel="timesteps", ylabel="episode reward", title=title)
     if budget is not None:
         ax.set_xlim(0, budget)
