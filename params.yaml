@@ -81,7 +81,8 @@ node:
 
 planner:
   rho: 1.3              # ours, inside the paper's eta_ub/2 < rho < eta_lb (the density sweep)
-  max_samples: 20000    # K
+  max_samples: 40000    # K (ours; the paper leaves it open): a verified tree beside the obstacle
+                        # crawls along small proved balls and needs more than 20000 draws
   max_nodes: 80
   tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
   graph_batch: 4

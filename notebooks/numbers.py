@@ -32,7 +32,8 @@ p = read_params(paths.root() / params_file)
 metrics = {s: load_build_metrics(paths.data(s, "metrics.json")) for s in scenarios}
 audits = {s: load_audit(paths.data(s, "audit.json")).summary for s in scenarios}
 verifies = {s: load_verify(paths.data(s, "verify.json")).summary for s in scenarios}
-# the reward curves' ends: the mean over a build's nodes of its first and last rollout's reward
+# the reward curves' ends: the mean over a build's nodes trained from scratch of its first and
+# last rollout's reward (a warm node's curve starts where its neighbour's ended)
 results = tables.results_snapshot(metrics, audits, verifies,
                                   {s: (m["reward_start"], m["reward_end"])
                                    for s, m in metrics.items()})

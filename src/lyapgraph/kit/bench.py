@@ -28,6 +28,7 @@ from ..checks.audit import audit_node
 from ..core.params import MAX_SEED, AuditParams, ExecutorParams, LyapunovParams, NodeParams, Params
 from ..core.store import check_output, json_of_kind
 from ..node.lyapunov import LyapunovNet, Step, lyapunov_risk
+from ..node.ppo import Start
 from ..node.synthesis import node_seed, synthesize_node, synthesize_nodes, train_policies
 from ..systems import System
 
@@ -61,7 +62,7 @@ def _quality(node: Any, system: System, audit: AuditParams) -> dict[str, float]:
             "deterministic_return": float(node.curve.eval_reward[-1])
             if len(node.curve.eval_reward) else float("nan"),
             "eta": node.radius, "audit_pass": a.get("ball_pass", float("nan")),
-            "timesteps": float(node.curve.timesteps[-1])}
+            "timesteps": float(node.ppo_timesteps)}
 
 
 def compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
@@ -171,17 +172,26 @@ def _nan_stat(fn: Any, xs: Sequence[float]) -> float:
 def stack_compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeParams,
                   base_seed: int, audit: AuditParams) -> list[dict[str, Any]]:
     """Whole node syntheses on one core, ``update: fused`` one node at a time against
-    ``update: batched`` with all centers in one stack, in the same run: wall seconds per
-    node, and the quality of each (the mean deterministic return, eta and audit pass over
-    the centers, and the least audit pass)."""
+    ``update: batched`` with all centers in one stack, and the same stack warm-started
+    (``init: nearest``: each center from the batched node of the nearest other center, with
+    ``cfg.warm``'s budget), in the same run: wall seconds per node, and the quality of each
+    (the mean deterministic return, eta and audit pass over the centers, and the least audit
+    pass)."""
     seeds = [node_seed(c, base_seed) for c in centers]
     rows = []
-    for update in ("fused", "batched"):
+    cold: list = []
+    for update in ("fused", "batched", "warm"):
         conf = dataclasses.replace(cfg, ppo=dataclasses.replace(
-            cfg.ppo, update=update, stack=max(len(centers), 1)))
+            cfg.ppo, update="batched" if update == "warm" else update,
+            stack=max(len(centers), 1)))
+        starts = [nearest_start(centers, i, cold) for i in range(len(centers))] \
+            if update == "warm" else None
         t0 = time.perf_counter()
-        nodes = [n for n, _ in synthesize_nodes(centers, system, conf, seeds)]
+        made = synthesize_nodes(centers, system, conf, seeds, starts=starts)
         wall = time.perf_counter() - t0
+        if update == "batched":
+            cold = made
+        nodes = [n for n, _ in made]
         q = [_quality(n, system, audit) for n in nodes]
         rows.append({"update": update, "nodes": len(nodes), "wall": wall,
                      "wall_per_node": wall / len(nodes),
@@ -193,8 +203,19 @@ def stack_compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeP
                      # over the nodes with a ball to audit (an eta of 0 has none)
                      "audit_pass_mean": _nan_stat(np.nanmean, [x["audit_pass"] for x in q]),
                      "audit_pass_min": _nan_stat(np.nanmin, [x["audit_pass"] for x in q]),
-                     "accepted": int(sum(n.accepted for n in nodes))})
+                     "accepted": int(sum(n.accepted for n in nodes)),
+                     "fallbacks": int(sum(bool(n.warm and n.warm.fallback) for n in nodes))})
     return rows
+
+
+def nearest_start(centers: Sequence[Sequence[float]], i: int, made: Sequence[tuple[Any, Any]]
+                  ) -> Start:
+    """The warm start of center i from the nearest other center's (node, SB3 model)."""
+    d = [math.dist(centers[i], c) if j != i else math.inf for j, c in enumerate(centers)]
+    j = int(np.argmin(d))
+    node, model = made[j]
+    return Start(f"{j:016x}", node.equilibrium,
+                 {k: v.clone() for k, v in model.policy.state_dict().items()})
 
 
 def stack_table(rows: list[dict[str, Any]], reference_per_node: float | None) -> str:
@@ -203,10 +224,12 @@ def stack_table(rows: list[dict[str, Any]], reference_per_node: float | None) ->
     lines = [f"| update | nodes | wall s | s per node | PPO s per node | steps (mean) | det. "
              f"return (mean) | eta (mean) | audit pass (mean / min) | accepted | x fused{ref} |",
              "|" + "---|" * (11 + bool(reference_per_node))]
+    names = {"warm": "batched, warm start"}
     for r in rows:
         x_ref = (f" | x{reference_per_node / r['wall_per_node']:.1f}"
                  if reference_per_node else "")
-        lines.append(f"| {r['update']} | {r['nodes']} | {r['wall']:.1f} | "
+        lines.append(f"| {names.get(r['update'], r['update'])} | {r['nodes']} | "
+                     f"{r['wall']:.1f} | "
                      f"{r['wall_per_node']:.2f} | {r['ppo_per_node']:.2f} | "
                      f"{r['timesteps_mean']:.0f} | {r['deterministic_return_mean']:.2f} | "
                      f"{r['eta_mean']:.2f} | {r['audit_pass_mean']:.3f} / "
@@ -302,8 +325,9 @@ def run(p: Params, centers: Sequence[Sequence[float]], ablation_steps: int, comp
         result["stack"] = st
         refs = [r["wall"] for r in result.get("rows", []) if r["setup"] == "reference"]
         text += (f"\n\nWhole syntheses on one core, {stack_nodes} nodes, fused one at a time "
-                 f"vs one batched stack (x reference: the reference rows' mean wall per node "
-                 f"over ours):\n\n"
+                 f"vs one batched stack, cold and warm-started from the nearest other center's "
+                 f"batched node (x reference: the reference rows' mean wall per node over "
+                 f"ours):\n\n"
                  + stack_table(st, float(np.mean(refs)) if refs else None))
         if echo:
             echo(text)

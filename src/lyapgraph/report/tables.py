@@ -327,7 +327,8 @@ def results_snapshot(metrics: Mapping[str, Mapping[str, Any]],
     first and last value of the reward curve) (a plain dict, written as results.json)."""
     keep = ("nodes", "nodes_before_goals", "rejected", "synthesized", "coverage",
             "stopped_by", "build_seconds", "edges", "strongly_connected", "synthesis_seconds",
-            "node_seconds_mean")
+            "node_seconds_mean", "cold_nodes", "warm_nodes", "warm_fallbacks",
+            "ppo_timesteps_mean_cold", "ppo_timesteps_mean_warm")
     out: dict[str, Any] = {}
     for s, m in metrics.items():
         out[s] = {"build": {k: m.get(k) for k in keep},
@@ -379,6 +380,13 @@ def _result_macros(put: Callable[[str, Any], None], s: str, r: Mapping[str, Any]
             put(_macro(s, "GoalRestMax"), f"{max(rest):.4f}")
     if b.get("synthesis_seconds") is not None:
         put(_macro(s, "SynthesisSeconds"), f"{b['synthesis_seconds']:.0f}")
+    if b.get("warm_nodes") is not None:      # builds from before the warm start hold none
+        put(_macro(s, "WarmNodes"), b["warm_nodes"])
+        put(_macro(s, "ColdNodes"), b["cold_nodes"])
+        put(_macro(s, "WarmFallbacks"), b["warm_fallbacks"])
+        for k, name in (("ppo_timesteps_mean_warm", "StepsWarm"),
+                        ("ppo_timesteps_mean_cold", "StepsCold")):
+            put(_macro(s, name), "--" if b.get(k) is None else f"{b[k]:,.0f}".replace(",", "{,}"))
     if a:
         put(_macro(s, "AuditBall"), f"{100 * a['ball_pass']:.1f}\\%")
         put(_macro(s, "AuditSublevel"), f"{100 * a['sublevel_pass']:.1f}\\%")
@@ -439,6 +447,10 @@ def _params_macros(put: Callable[[str, Any], None], p: Params) -> None:
     put("ExcludeRadius", f"{p.node.lyapunov.exclude_radius:g}")
     put("StallSamples", p.planner.stall_samples)
     put("TotalTimesteps", _sci(float(p.node.ppo.total_timesteps)))
+    put("NodeInit", p.node.init)
+    put("WarmBudget", f"{p.node.warm.total_timesteps:,}".replace(",", "{,}"))
+    put("WarmMinSteps", f"{p.node.warm.min_timesteps:,}".replace(",", "{,}"))
+    put("WarmReach", f"{p.node.warm.max_distance:g}")
 
 
 def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
@@ -446,9 +458,9 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
     """The README's results table (markdown) from a results snapshot, and the measured wall
     times (``timings``: records of benchmarks/repro.json: what, command, date, seconds)."""
     rows = ["| scenario | nodes (paper) | path nodes (paper) | queries reached | largest goal "
-            "error | collisions | synthesis (node-s) | audit: ball / sublevel | random starts "
-            "reached | proved: nodes / edges / queries |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+            "error | collisions | synthesis (node-s) | nodes warm / cold (fallbacks) | audit: "
+            "ball / sublevel | random starts reached | proved: nodes / edges / queries |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s, r in results.items():
         b, q, a, v, pp = r["build"], r["queries"], r["audit"], r["verify"], r["paper"]
         nodes = f"{b['nodes']}" + (f" ({pp['nodes']})" if "nodes" in pp else "")
@@ -462,9 +474,11 @@ def readme_block(results: Mapping[str, Mapping[str, Any]], date: str,
         wall = (f"{b['synthesis_seconds']:.0f}" if b.get("synthesis_seconds") is not None
                 else "--")
         err = f"{max(x['goal_error'] for x in q):.5f}" if q else "--"
+        warm = (f"{b['warm_nodes']} / {b['cold_nodes']} ({b['warm_fallbacks']})"
+                if b.get("warm_nodes") is not None else "--")
         rows.append(f"| {s} | {nodes} | {path} | {sum(x['reached'] for x in q)}/{len(q)} | "
-                    f"{err} | {sum(x['collided'] for x in q)} | {wall} | {audit} | {rand} | "
-                    f"{proved} |")
+                    f"{err} | {sum(x['collided'] for x in q)} | {wall} | {warm} | {audit} | "
+                    f"{rand} | {proved} |")
     if timings:
         rows += ["", "| measured | wall | command | date |", "|---|---|---|---|"]
         for t in timings:
