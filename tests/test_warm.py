@@ -176,3 +176,25 @@ def test_a_rejected_warm_node_falls_back_to_the_cold_node(tiny, tmp_path, serial
     from lyapgraph.node.cache import save_node
     save_node(warm, None, tmp_path / "saved")
     assert load_node(tmp_path / "saved", tiny.system, cfg).warm == warm.warm
+
+
+def test_a_warm_node_failing_the_builds_bar_is_replaced_by_the_cold_node(tiny, tmp_path,
+                                                                          serial):
+    """A verified build's bar (the proof) refuses every warm node: each is replaced by the
+    node trained from scratch at its center, under the scratch key, and counted."""
+    seen = []
+
+    def refuse(nodes, keys):
+        seen.extend(keys)
+        return [False] * len(nodes)
+    s = Synthesizer(tiny.system, warm_cfg(tiny), tiny.seed, tmp_path,
+                    ExecutorParams("serial", 1), bar=refuse)
+    for r in ROUNDS[:2]:
+        got = s(r)
+    warm_keys = list(serial[0])[1:3]
+    assert seen == warm_keys                        # only the warm nodes meet the bar
+    assert s.proof_fallbacks == 2
+    for c, node in zip(ROUNDS[1], got):
+        scratch = node_key(c, tiny.system, tiny.node, node_seed(c, tiny.seed))
+        assert node.warm is None and s.key(c) == scratch
+        assert (tmp_path / scratch / "node.json").exists()

@@ -136,6 +136,8 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
         "ppo_timesteps_total": int(sum(n.ppo_timesteps for n in graph.nodes)),
         "cold_nodes": len(cold), "warm_nodes": len(warm),
         "warm_fallbacks": sum(1 for n in graph.nodes if n.warm and n.warm.fallback),
+        # warm nodes of a verified build whose proof failed, replaced by their cold twins
+        "proof_fallbacks": graph.info.get("proof_fallbacks", 0),
         "ppo_timesteps_mean_cold": _mean_steps(cold), "ppo_timesteps_mean_warm": _mean_steps(warm),
     }
 
@@ -217,7 +219,8 @@ def build(p: Params, scenario: str, cache_dir: Path,
         if proof_dir is None:
             raise WorkflowError(f"scenario {sc.name}: a verified region needs a proof folder")
         prove = node_prover(p, sc.obstacles, Path(proof_dir))
-    synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node)
+    synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node,
+                        bar=proof_bar(prove))
     t0 = time.perf_counter()
     try:
         graph = grow(sc, p.system, region, p.planner, synth,
@@ -226,7 +229,7 @@ def build(p: Params, scenario: str, cache_dir: Path,
     finally:
         synth.close()
     graph.info.update(build_seconds=time.perf_counter() - t0, computed_nodes=synth.computed,
-                      scenario=sc.name)
+                      scenario=sc.name, proof_fallbacks=synth.proof_fallbacks)
     runs = run_queries(graph, p.system, p.execution, p.planner.edge_weight,
                        [(s, q.goal) for q in sc.queries for s in q.starts])
     return Build(sc.name, graph, runs, metrics_of(graph, runs))
@@ -262,10 +265,10 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
     if added:
         if on_new_goal:
             on_new_goal(g)
-        synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor,
-                            known=list(zip(graph.keys, graph.nodes)))
         prove = node_prover(p, graph.obstacles, Path(cache_dir).parent / BUILD_PROOFS) \
             if graph.region == "verified" else None
+        synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor,
+                            known=list(zip(graph.keys, graph.nodes)), bar=proof_bar(prove))
         try:
             add_goal(graph, g, synth, synth.key, prove, p.planner,
                      np.random.default_rng(node_seed(g, p.seed)))
@@ -428,6 +431,15 @@ def proof_keys(node_keys: Sequence[str], funnels: Sequence[Any], nodes: Sequence
                    tuple(obstacles), p.execution.switch_tol, p.node.lyapunov.exclude_radius,
                    p.verify, verify.REVISION)
             for k, f, n in zip(node_keys, funnels, nodes)]
+
+
+def proof_bar(prove: Callable[..., list[float]] | None
+              ) -> Callable[[Sequence[Node], Sequence[str]], list[bool]] | None:
+    """A verified build's bar for warm nodes (:class:`lyapgraph.node.cache.Synthesizer`): the
+    node is proved, with a step bound the executor's budget holds (None: no prover, no bar)."""
+    if prove is None:
+        return None
+    return lambda nodes, keys: [r > 0 for r in prove(nodes, keys)]
 
 
 def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[float]]:

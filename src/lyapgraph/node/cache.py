@@ -282,12 +282,18 @@ class Synthesizer:
     earlier calls returned (and ``known``, a built graph's nodes with their keys), within
     ``node.warm.max_distance``, ties to the earlier; the centers of one call (a planner's
     round) all choose from the nodes before it, so the choice depends on the rounds, never on
-    timing or the executor. The start's key is part of the node's key (:func:`node_key`)."""
+    timing or the executor. The start's key is part of the node's key (:func:`node_key`).
+
+    ``bar(nodes, keys) -> passed``: a further bar a warm node must pass (a verified build's:
+    its proof); a warm node that fails it is replaced by the node trained from scratch at its
+    center (counted in :attr:`proof_fallbacks`), as one the certificate rejects is."""
 
     def __init__(self, system: System, cfg: NodeParams, base_seed: int, cache_dir: Path,
                  executor: ExecutorParams,
                  on_done: Callable[[Node], None] | None = None,
-                 known: Sequence[tuple[str, Node]] = ()) -> None:
+                 known: Sequence[tuple[str, Node]] = (),
+                 bar: Callable[[Sequence[Node], Sequence[str]], Sequence[bool]] | None = None
+                 ) -> None:
         self.system, self.cfg, self.base_seed = system, cfg, base_seed
         self.cache_dir = Path(cache_dir)
         self.executor = executor
@@ -295,6 +301,8 @@ class Synthesizer:
         self._pool = None
         self.computed = 0   # nodes synthesized by this instance (not loaded from cache)
         self._keys: dict[tuple[float, ...], str] = {}
+        self.bar = bar
+        self.proof_fallbacks = 0   # warm nodes replaced by cold ones for failing ``bar``
         self._starts: list[tuple[str, Node]] = []     # accepted nodes a later round may start from
         for key, node in known:
             self._offer(key, node)
@@ -344,12 +352,38 @@ class Synthesizer:
                              for c in todo])
             self.computed += len(todo)
         nodes = [load_node(self.folder(c), self.system, self.cfg) for c in cs]
+        if self.bar is not None:
+            nodes = self._bar(cs, nodes)
         for c, n in zip(cs, nodes):
             self._offer(self._keys[c], n)
         if self.on_done:
             for n in nodes:
                 self.on_done(n)
         return nodes
+
+    def _bar(self, cs: list[tuple[float, ...]], nodes: list[Node]) -> list[Node]:
+        """The warm nodes that fail ``bar`` replaced by the cold nodes at their centers
+        (synthesized, or loaded from the cache), their keys with them."""
+        warm = [i for i, n in enumerate(nodes)
+                if n.warm is not None and not n.warm.fallback and n.accepted]
+        if not warm:
+            return nodes
+        assert self.bar is not None
+        passed = self.bar([nodes[i] for i in warm], [self._keys[cs[i]] for i in warm])
+        redo = [i for i, ok in zip(warm, passed) if not ok]
+        for i in redo:
+            c = cs[i]
+            self._keys[c] = node_key(c, self.system, self.cfg, node_seed(c, self.base_seed))
+        todo = list(dict.fromkeys(cs[i] for i in redo
+                                  if not (self.folder(cs[i]) / "node.json").exists()))
+        if todo:
+            self._run(todo, [None] * len(todo))
+            self.computed += len(todo)
+        self.proof_fallbacks += len(redo)
+        out = list(nodes)
+        for i in redo:
+            out[i] = load_node(self.folder(cs[i]), self.system, self.cfg)
+        return out
 
     def _run(self, todo: list[tuple[float, ...]], starts: list[Start | None]) -> None:
         kind, workers = self.executor.kind, self.executor.workers

@@ -244,10 +244,9 @@ def synthesize_nodes(centers: Sequence[Sequence[float]], system: System, cfg: No
         part = list(range(lo, min(lo + size, len(centers))))
         done = len(out)
         tick = None if progress is None else lambda k, n: progress(done + k, len(centers))
-        results = _synthesize_pack([centers[i] for i in part], [seeds[i] for i in part],
-                                   [starts[i] for i in part], system, cfg, tick, fit_step,
-                                   on_rollout)
-        out += results
+        out += _synthesize_pack([centers[i] for i in part], [seeds[i] for i in part],
+                                [starts[i] for i in part], system, cfg, tick, fit_step,
+                                on_rollout)
     return out
 
 
@@ -257,11 +256,19 @@ def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
     """One pack of :func:`synthesize_nodes`: the cold members and the warm ones trained as two
     groups (each member's result is its own, whoever it trains beside), every policy
     certified, and the warm ones the certificate rejects trained again cold."""
+    finished = [0]          # policies of the pack trained so far, for ``progress``
+
     def run(idx: list[int], ppo: PPOParams, warm: bool) -> dict[int, tuple[Node, Any]]:
         if not idx:
             return {}
+        before = finished[0]
+
+        def tick(k: int, n: int) -> None:
+            finished[0] = before + k
+            if progress is not None:
+                progress(min(finished[0], len(centers)), len(centers))
         trained = train_policies([centers[i] for i in idx], [seeds[i] for i in idx], system,
-                                 cfg.env, ppo, progress, on_rollout,
+                                 cfg.env, ppo, tick, on_rollout,
                                  [starts[i] for i in idx] if warm else None)
         out = {}
         for i, t in zip(idx, trained):
