@@ -14,9 +14,9 @@ system:
   dt: 0.01              # ours: with 600-step episodes this gives the paper's -15 -> -5 curves
 
 node:
-  init: nearest         # ours: a node's PPO starts from the nearest accepted node of the build's
-                        # earlier rounds, shifted onto its center ('scratch' = paper; README,
-                        # "Warm start")
+  init: scratch         # paper: every node from SB3's initial weights ('nearest': from the nearest
+                        # accepted node of earlier rounds, x8 fewer PPO steps; not the default:
+                        # README, "Warm start")
   warm:                 # read with init: nearest
     max_distance: 4.6   # 2 eta_ub: a farther neighbour is no start (scratch)
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
@@ -81,8 +81,7 @@ node:
 
 planner:
   rho: 1.3              # ours, inside the paper's eta_ub/2 < rho < eta_lb (the density sweep)
-  max_samples: 40000    # K (ours; the paper leaves it open): a verified tree beside the obstacle
-                        # crawls along small proved balls and needs more than 20000 draws
+  max_samples: 20000    # K
   max_nodes: 80
   tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
   graph_batch: 4

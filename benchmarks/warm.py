@@ -8,7 +8,8 @@ stored proofs are reused where their keys match) and the audit of its ball. For 
 the centers the cold node is trained with two more seeds, so that the warm return can be
 placed in the cold seeds' spread.
 
-    python benchmarks/warm.py --root /tmp/warmrepro --out benchmarks/warm.json
+    python benchmarks/warm.py --root /tmp/warmrepro --cold-root /tmp/coldrepro \
+        --out benchmarks/warm.json
 
 (2-core machine; ~20 min for the four paper scenarios.)
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -39,10 +41,18 @@ def main() -> None:
     ap.add_argument("--scenarios", nargs="+", default=["tpc", "tpc_obstacle", "gpc",
                                                        "gpc_obstacle"])
     ap.add_argument("--cache", type=Path, default=Path("/tmp/lyapgraph-warm-bench"))
+    ap.add_argument("--cold-root", type=Path, default=None,
+                    help="a repro of the cold build (init: scratch): its nodes and proofs are "
+                         "reused where a cold twin has the same key")
     ap.add_argument("--spread-every", type=int, default=4,
                     help="every k-th warm node also gets two more cold seeds")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--table", action="store_true",
+                    help="print the markdown table of --out (or of several, merged) and stop")
     a = ap.parse_args()
+    if a.table:
+        print(table(json.loads(a.out.read_text())))
+        return
     p = read_params(a.root / "params.yaml")
     cold_cfg = dataclasses.replace(p.node, init="scratch")
     out = {"date": time.strftime("%Y-%m-%d"), "root": str(a.root),
@@ -54,6 +64,13 @@ def main() -> None:
         warm = [graph.nodes[i] for i in idx]
         centers = [tuple(n.center) for n in warm]
         t0 = time.perf_counter()
+        cold_dirs = [] if a.cold_root is None else [a.cold_root / "data" / name / d
+                                                    for d in ("proofs", "build_proofs")]
+        if a.cold_root is not None:        # the cold build's nodes: the same keys, reused
+            (a.cache / name).mkdir(parents=True, exist_ok=True)
+            for f in (a.cold_root / "data" / name / "nodes").iterdir():
+                if f.is_dir() and not (a.cache / name / f.name).exists():
+                    shutil.copytree(f, a.cache / name / f.name)
         synth = Synthesizer(p.system, cold_cfg, p.seed, a.cache / name, p.executor)
         try:
             cold = synth(centers)
@@ -75,7 +92,8 @@ def main() -> None:
         stored = [a.root / "data" / name / d for d in ("proofs", "build_proofs")]
         w_rows, _ = prove_rows(warm, [graph.keys[i] for i in idx], sc.obstacles, p, proofs,
                                reuse=[d for d in stored if d.is_dir()])
-        c_rows, _ = prove_rows(cold, cold_keys, sc.obstacles, p, proofs)
+        c_rows, _ = prove_rows(cold, cold_keys, sc.obstacles, p, proofs,
+                               reuse=[d for d in cold_dirs if d.is_dir()])
         prove_s = time.perf_counter() - t0
         rows = []
         for k, (w, c, wr, cr) in enumerate(zip(warm, cold, w_rows, c_rows)):
@@ -126,6 +144,24 @@ def summarize(rows: list[dict]) -> dict:
                                           for r in spread),
             "warm_above_cold_spread": sum(r["return"][0] > max(r["cold_seed_returns"])
                                           for r in spread)}
+
+
+def table(result: dict) -> str:
+    """The per-scenario markdown table of a result: warm against cold at the same centers."""
+    lines = ["| scenario | warm nodes | PPO steps a node, warm / cold | x fewer | final det. "
+             "return, warm / cold | warm below / above the cold seeds' range | eta | proved "
+             "nodes, warm / cold | proved r_in (mean), warm / cold | audit (least) |",
+             "|" + "---|" * 10]
+    for name, sc in result["scenarios"].items():
+        s = sc["summary"]
+        lines.append(
+            f"| {name} | {s['nodes']} | {s['steps_warm']:,.0f} / {s['steps_cold']:,.0f} | "
+            f"x{s['steps_ratio']:.1f} | {s['return_warm']:.2f} / {s['return_cold']:.2f} | "
+            f"{s['warm_below_cold_spread']} / {s['warm_above_cold_spread']} of "
+            f"{s['spread_centers']} | {s['eta_warm']:.2f} / {s['eta_cold']:.2f} | "
+            f"{s['proved_warm']} / {s['proved_cold']} | {s['r_in_warm']:.3f} / "
+            f"{s['r_in_cold']:.3f} | {s['audit_warm_min']:.3f} / {s['audit_cold_min']:.3f} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

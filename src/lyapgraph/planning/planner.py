@@ -334,12 +334,10 @@ def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerP
     A verified region (``prove``) trusts each node's proved ball and admits a child only
     where its parent's ball holds the child's whole switching ball (``handover``). Proved
     balls stop at the box's rim, so a root near a corner may prove a ball smaller than rho,
-    where no candidate can lie in R_k and rho from the root, and the valid candidates beside
-    the obstacle may be slivers that uniform draws seldom hit: there a round that finds none
-    in ``planner.stall_samples`` draws is followed by one drawn inside the trusted balls at
-    rho / 2 (:func:`_inside_balls`, the rejected points blocked, as a graph's bridge nodes
-    are), after which the ordinary draws get ``planner.round_stall`` tries before the next
-    such round (as :func:`grow_graph` does), so the draw budget lasts for many of them."""
+    where no candidate can lie in R_k and rho from the root: there a round that finds none in
+    ``planner.stall_samples`` draws is followed by one drawn inside the trusted balls at
+    rho / 2 (:func:`_inside_balls`, as a graph's bridge nodes are), and the ordinary draws
+    resume."""
     graph = _empty("tree", scenario, system, region, handover)
     start = np.asarray(scenario.queries[0].starts[0])
     goal = scenario.queries[0].goal
@@ -351,10 +349,7 @@ def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerP
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=True, stop_on_stall=verified)
         if not candidates and verified:
-            # as a graph's: the ordinary draws then get planner.round_stall tries before the
-            # next such round, so the draw budget lasts for many of them
-            candidates = draws.inside_round(
-                graph, max(planner.stall_samples - planner.round_stall, 0), _blocked(graph))
+            candidates = draws.inside_round(graph, stall_after=0)
         if not candidates:
             break
         for node, holders, r in draws.synthesize(graph, candidates, synth):
