@@ -38,7 +38,12 @@ def test_bench_runs_every_setup(tmp_path, capsys, tiny_dict):
     for r in rows.values():
         assert r["wall"] > 0 and r["ppo"] > 0 and 0 <= r["audit_pass"] <= 1
     st = {r["update"]: r for r in res["stack"]}
-    assert set(st) == {"fused", "batched"} and all(r["nodes"] == 2 for r in st.values())
+    assert set(st) == {"fused", "batched", "warm"} and all(r["nodes"] == 2 for r in st.values())
+    # the warm row starts each node from the other's batched node: fewer steps, and every
+    # node its cold twin had accepted (a rejected warm node falls back to that twin)
+    assert st["warm"]["timesteps_mean"] < st["batched"]["timesteps_mean"]
+    assert st["warm"]["accepted"] >= st["batched"]["accepted"]
+    assert "batched, warm start" in (out / "bench.md").read_text()
     assert all(not r["audit_pass_min"] < 0 and not r["audit_pass_min"] > 1   # or NaN: no ball
                and r["wall_per_node"] > 0 for r in st.values())
     md = (out / "bench.md").read_text()

@@ -380,13 +380,13 @@ def _result_macros(put: Callable[[str, Any], None], s: str, r: Mapping[str, Any]
             put(_macro(s, "GoalRestMax"), f"{max(rest):.4f}")
     if b.get("synthesis_seconds") is not None:
         put(_macro(s, "SynthesisSeconds"), f"{b['synthesis_seconds']:.0f}")
-    if b.get("warm_nodes") is not None:      # builds from before the warm start hold none
-        put(_macro(s, "WarmNodes"), b["warm_nodes"])
-        put(_macro(s, "ColdNodes"), b["cold_nodes"])
-        put(_macro(s, "WarmFallbacks"), b["warm_fallbacks"])
-        for k, name in (("ppo_timesteps_mean_warm", "StepsWarm"),
-                        ("ppo_timesteps_mean_cold", "StepsCold")):
-            put(_macro(s, name), "--" if b.get(k) is None else f"{b[k]:,.0f}".replace(",", "{,}"))
+    # builds from before the warm start hold no counts: every node of them was cold
+    put(_macro(s, "WarmNodes"), b.get("warm_nodes") or 0)
+    put(_macro(s, "ColdNodes"), b.get("cold_nodes", b["nodes"]))
+    put(_macro(s, "WarmFallbacks"), b.get("warm_fallbacks") or 0)
+    for k, name in (("ppo_timesteps_mean_warm", "StepsWarm"),
+                    ("ppo_timesteps_mean_cold", "StepsCold")):
+        put(_macro(s, name), "--" if b.get(k) is None else f"{b[k]:,.0f}".replace(",", "{,}"))
     if a:
         put(_macro(s, "AuditBall"), f"{100 * a['ball_pass']:.1f}\\%")
         put(_macro(s, "AuditSublevel"), f"{100 * a['sublevel_pass']:.1f}\\%")
