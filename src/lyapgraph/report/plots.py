@@ -106,8 +106,9 @@ def plot_rewards(ax: Axes, grid: np.ndarray, rewards: np.ndarray, title: str = "
     warm = np.zeros(len(rewards), bool) if warm is None else np.asarray(warm, bool)
     arts: list[Any] = []
     if (~warm).any():
+        k = int((~warm).sum())
         arts += _band(ax, grid, rewards[~warm],
-                      f"mean over the nodes training ({int((~warm).sum())} nodes"
+                      f"mean over the nodes training ({k} node{'s' * (k != 1)}"
                       + (" from scratch)" if warm.any() else ")"))
     if warm.any():
         arts += _band(ax, grid, rewards[warm],
