@@ -43,6 +43,6 @@ losses = np.array([n.lyapunov_loss for n in graph.nodes])
 fig, (a, b) = plt.subplots(2, 1, figsize=(6.4, 7.2), layout="constrained")
 plots.plot_rewards(a, grid, rewards, f"(a) PPO episode reward, {name}",
                    budget=p.node.ppo.total_timesteps,
-                   warm=[n.warm is not None and not n.warm.fallback for n in graph.nodes])
+                   warm=[n.warm_started for n in graph.nodes])
 plots.plot_losses(b, losses, f"(b) Lyapunov risk, {name}")
 fig.savefig(paths.figures(figure), dpi=120)

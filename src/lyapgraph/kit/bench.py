@@ -204,7 +204,7 @@ def stack_compare(centers: Sequence[Sequence[float]], system: System, cfg: NodeP
                      "audit_pass_mean": _nan_stat(np.nanmean, [x["audit_pass"] for x in q]),
                      "audit_pass_min": _nan_stat(np.nanmin, [x["audit_pass"] for x in q]),
                      "accepted": int(sum(n.accepted for n in nodes)),
-                     "fallbacks": int(sum(bool(n.warm and n.warm.fallback) for n in nodes))})
+                     "fallbacks": int(sum(n.fell_back for n in nodes))})
     return rows
 
 

@@ -101,8 +101,8 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
     node_seconds = [n.synthesis_seconds for n in graph.nodes]
     base = [i for i in range(len(graph.nodes)) if i not in graph.goals.values()] \
         if graph.kind == "graph" else list(range(len(graph.nodes)))
-    warm = [n for n in graph.nodes if n.warm is not None and not n.warm.fallback]
-    cold = [n for n in graph.nodes if n.warm is None or n.warm.fallback]
+    warm = [n for n in graph.nodes if n.warm_started]
+    cold = [n for n in graph.nodes if not n.warm_started]
     return {
         "kind": graph.kind, "nodes": len(graph.nodes),
         "nodes_before_goals": len(base), "rejected": len(graph.rejected),
@@ -135,7 +135,7 @@ def metrics_of(graph: ControllerGraph, runs: Sequence[QueryResult]) -> dict[str,
         "ppo_timesteps_mean": float(np.mean([n.ppo_timesteps for n in graph.nodes])),
         "ppo_timesteps_total": int(sum(n.ppo_timesteps for n in graph.nodes)),
         "cold_nodes": len(cold), "warm_nodes": len(warm),
-        "warm_fallbacks": sum(1 for n in graph.nodes if n.warm and n.warm.fallback),
+        "warm_fallbacks": sum(n.fell_back for n in graph.nodes),
         # warm nodes of a verified build whose proof failed, replaced by their cold twins
         "proof_fallbacks": graph.info.get("proof_fallbacks", 0),
         "ppo_timesteps_mean_cold": _mean_steps(cold), "ppo_timesteps_mean_warm": _mean_steps(warm),

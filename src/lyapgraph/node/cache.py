@@ -304,6 +304,7 @@ class Synthesizer:
         self.bar = bar
         self.proof_fallbacks = 0   # warm nodes replaced by cold ones for failing ``bar``
         self._starts: list[tuple[str, Node]] = []     # accepted nodes a later round may start from
+        self._start_keys: set[str] = set()
         for key, node in known:
             self._offer(key, node)
         clean_stale(self.cache_dir)
@@ -332,8 +333,9 @@ class Synthesizer:
         return self._starts[k] if d[k] <= self.cfg.warm.max_distance else None
 
     def _offer(self, key: str, node: Node) -> None:
-        if node.accepted and all(k != key for k, _ in self._starts):
+        if node.accepted and key not in self._start_keys:
             self._starts.append((key, node))
+            self._start_keys.add(key)
 
     def __call__(self, centers: Sequence[Sequence[float]]) -> list[Node]:
         cs = [tuple(float(v) for v in c) for c in centers]
@@ -347,8 +349,11 @@ class Synthesizer:
                                          None if start is None else start[0])
         todo = list(dict.fromkeys(c for c in cs if not (self.folder(c) / "node.json").exists()))
         if todo:
-            self._run(todo, [None if starts.get(c) is None else
-                             read_start(self.cache_dir / starts[c][0], starts[c][1])
+            read: dict[str, Start] = {}       # a start several centers share is read once
+            for c in todo:
+                if starts.get(c) is not None and starts[c][0] not in read:
+                    read[starts[c][0]] = read_start(self.cache_dir / starts[c][0], starts[c][1])
+            self._run(todo, [None if starts.get(c) is None else read[starts[c][0]]
                              for c in todo])
             self.computed += len(todo)
         nodes = [load_node(self.folder(c), self.system, self.cfg) for c in cs]
@@ -365,7 +370,7 @@ class Synthesizer:
         """The warm nodes that fail ``bar`` replaced by the cold nodes at their centers
         (synthesized, or loaded from the cache), their keys with them."""
         warm = [i for i, n in enumerate(nodes)
-                if n.warm is not None and not n.warm.fallback and n.accepted]
+                if n.warm_started and n.accepted]
         if not warm:
             return nodes
         assert self.bar is not None

@@ -79,11 +79,21 @@ class Node:
         return float(sum(self.seconds.values()))
 
     @property
+    def warm_started(self) -> bool:
+        """Whether the node's policy is a warm start's (not a fallback to a cold one)."""
+        return self.warm is not None and not self.warm.fallback
+
+    @property
+    def fell_back(self) -> bool:
+        """Whether a warm attempt was rejected and the node trained from scratch."""
+        return self.warm is not None and self.warm.fallback
+
+    @property
     def ppo_timesteps(self) -> int:
         """PPO steps the node cost: its training's, and a rejected warm attempt's before a
         fallback."""
         steps = int(self.curve.timesteps[-1]) if len(self.curve.timesteps) else 0
-        return steps + (self.warm.timesteps if self.warm and self.warm.fallback else 0)
+        return steps + (self.warm.timesteps if self.fell_back else 0)
 
     @property
     def offset(self) -> float:
