@@ -78,6 +78,7 @@ node:
     tol: 0.001
     aim_tol: 0.002      # ours: a node rests within this of its center (below switch_tol)
     aim_iterations: 6   # ours: re-aims of the trained policy (0 = paper: rest where PPO left it)
+    aim: shift          # ours: s += offset, exact where the drift is flat (the field's max |f| is 0.11)
 
 planner:
   rho: 1.3              # ours, inside the paper's eta_ub/2 < rho < eta_lb (the density sweep)

@@ -121,6 +121,10 @@ class EquilibriumParams:
                         open_lo=True)
     aim_iterations: int = _f("most re-aims of one policy (0: rest where PPO left it, as the "
                              "paper)", 0, 100)
+    aim: str = _f("how a re-aim moves the input shift: 'shift' by the rest point's offset "
+                  "(exact where the drift is flat), 'secant' by Broyden's quasi-Newton step on "
+                  "the map from shift to rest point (where the drift is steep, as gravity is)",
+                  choices=("shift", "secant"))
 
 
 @dataclass(frozen=True)

@@ -50,7 +50,9 @@ def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int
     nodes, with their revisions (``ppo.FUSED_REVISION``, ``batchppo.BATCHED_REVISION``). The
     stack size is not in the key: a batched node does not depend on its stack. ``start``: the
     key of the node a warm node starts from; then the warm params are in the key too. A node
-    trained from scratch has the same key whatever ``init`` says (it is the same node)."""
+    trained from scratch has the same key whatever ``init`` says (it is the same node), and
+    ``equilibrium.aim: shift`` (the re-aim every node had before there was a choice) is left
+    out of the key as well."""
     ppo = {k: v for k, v in dataclasses.asdict(cfg.ppo).items()
            if (k != "update" or v != "sb3") and k != "stack"}
     if cfg.ppo.update == "fused":
@@ -58,6 +60,8 @@ def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int
     elif cfg.ppo.update == "batched":
         ppo["update"] = f"batched/{BATCHED_REVISION}"
     node = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("init", "warm")}
+    if cfg.equilibrium.aim == "shift":      # the re-aim every stored node was made with
+        del node["equilibrium"]["aim"]
     parts: list[Any] = [[float(c) for c in center], system, {**node, "ppo": ppo}, seed, FORMAT,
                         REVISION]
     if start is not None:

@@ -126,24 +126,47 @@ def find_equilibrium(policy: Callable[[np.ndarray], np.ndarray], start: np.ndarr
 def aim_policy(policy: PolicyController, target: np.ndarray, system: System,
                cfg: EquilibriumParams) -> tuple[PolicyController, np.ndarray, float, np.ndarray]:
     """Re-aim a trained policy so that it rests at ``target``: the controller pi(x + s), with
-    s moved by the rest point's offset until |x_eq - target| <= ``cfg.aim_tol``.
+    s moved until |x_eq(s) - target| <= ``cfg.aim_tol``.
 
     A PPO policy rests a few hundredths from the point it was trained for (its reward only
-    pays for being close). Shifting its input by s moves the rest point by about -s, because
-    the drift changes little over such a distance, so a few fixed-point steps
-    s <- s + (x_eq - target) bring it onto the target; no training is repeated. The step
-    stops early when the policy does not come to rest, and the closest aim is kept.
-    -> the controller, its rest point and speed, and s."""
-    shift = np.zeros(len(target))
+    pays for being close). Shifting its input by s moves the rest point; no training is
+    repeated. ``cfg.aim`` says how s moves:
+
+    - 'shift': s <- s + (x_eq - target). The rest point moves by about -s when the drift
+      changes little over such a distance (the paper's field), and this fixed point converges;
+    - 'secant': Broyden's quasi-Newton step on g(s) = x_eq(s) - target, s <- s - J^-1 g(s),
+      with J = -I at first (so the first step is the 'shift' one) and its rank-one update
+      from each step after. Where the drift is steep (gravity's pull on a pendulum), the rest
+      point moves by a multiple of the shift and the fixed point overshoots; the secant
+      follows the measured slope.
+
+    The search stops early when the policy does not come to rest, and the closest aim is
+    kept. -> the controller, its rest point and speed, and s."""
+    n = len(target)
+    shift = np.zeros(n)
     eq, speed = find_equilibrium(policy, target, system, cfg.settle_steps)
-    best = (float(np.linalg.norm(eq - target)), policy, eq, speed, shift)
+    g = eq - target
+    best = (float(np.linalg.norm(g)), policy, eq, speed, shift)
+    J = -np.eye(n)
     for _ in range(cfg.aim_iterations):
         if best[0] <= cfg.aim_tol or speed > cfg.tol:
             break
-        shift = shift + (eq - target)
+        if cfg.aim == "shift":
+            step = g
+        else:
+            try:
+                step = -np.linalg.solve(J, g)
+            except np.linalg.LinAlgError:
+                step = g
+        shift = shift + step
         aimed = policy.shifted(shift)
         eq, speed = find_equilibrium(aimed, target, system, cfg.settle_steps)
-        err = float(np.linalg.norm(eq - target))
+        g_new = eq - target
+        dg = g_new - g
+        if cfg.aim == "secant" and float(step @ step) > 0:
+            J = J + np.outer(dg - J @ step, step) / float(step @ step)
+        g = g_new
+        err = float(np.linalg.norm(g))
         if speed <= cfg.tol and err < best[0]:
             best = (err, aimed, eq, speed, shift)
     return best[1], best[2], best[3], best[4]

@@ -20,6 +20,7 @@ from typing import Any, Mapping
 from ..core.fields import ParamsError, build, show
 from .base import System, ball_volume, grid, obstacle_distance, sample_shell, sphere_directions
 from .paper import GaussianField
+from .pendulum import Pendulum
 
 REGISTRY: dict[str, type[System]] = {}
 
@@ -33,6 +34,7 @@ def register(cls: type[System]) -> type[System]:
 
 
 register(GaussianField)
+register(Pendulum)
 
 
 def load_plugins() -> None:

@@ -1,0 +1,188 @@
+"""The torque-limited inverted pendulum, the field's standard benchmark for verified neural
+control (the system and box of Yang, Dai et al., ICML 2024, and of Wu et al., 2023):
+
+    theta' = omega,   omega' = -(beta / (m l^2)) omega + (g / l) sin(theta) + sat(u) / (m l^2)
+
+with theta = 0 upright and no angle wrapping (theta runs over the box as a real number, as
+the benchmark's). One input, |u| <= u_max. Holding the arm still at theta* takes the torque
+u* = -m g l sin(theta*), so the rest points are (theta*, 0) with |m g l sin(theta*)| within
+the bound; with ``rest_margin`` a node's rest point keeps at least that share of the bound
+free for control: |m g l sin(theta*)| <= (1 - rest_margin) u_max. At u_max = 0.75 (the hard
+case, m g l = 0.736) a margin above 1.9% opens gaps in the rest line about theta = +-pi/2
+(mod 2 pi), which only funnels, not rest points, can bridge.
+
+The enclosure bounds sin over an interval exactly (its ends and the extrema pi/2 + k pi it
+contains), and every other term is monotone in one variable.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..core.fields import option
+from .base import Array, System, ns
+
+_TWO_PI = 2.0 * math.pi
+
+
+def sin_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of sin over each interval [lo, hi] (arrays of one shape).
+
+    sin is monotone between its extrema pi/2 + k pi, so its range over [lo, hi] is spanned by
+    its values at the ends and +-1 where the interval holds a maximum pi/2 + 2 k pi or a
+    minimum -pi/2 + 2 k pi. The ends' values are widened by 4e-16 (numpy's sin is within one
+    ulp of the true value, and |sin| <= 1) and clipped to [-1, 1]. An interval of width 2 pi
+    or more gets [-1, 1]."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    s_lo, s_hi = np.sin(lo), np.sin(hi)
+    f_lo = np.minimum(s_lo, s_hi) - 4e-16
+    f_hi = np.maximum(s_lo, s_hi) + 4e-16
+
+    def holds(phase: float) -> np.ndarray:
+        # some phase + 2 k pi in [lo, hi]: the first one at or above lo is <= hi. The
+        # comparison is widened by 1e-12 rad, so a rounding of the ceil can only add an
+        # extremum (a looser bound), never drop one
+        k = np.ceil((lo - phase) / _TWO_PI - 1e-12)
+        return phase + k * _TWO_PI <= hi + 1e-12
+
+    f_hi = np.where(holds(math.pi / 2), 1.0, np.minimum(f_hi, 1.0))
+    f_lo = np.where(holds(-math.pi / 2), -1.0, np.maximum(f_lo, -1.0))
+    return f_lo, f_hi
+
+
+@dataclass(frozen=True)
+class Pendulum(System):
+    """theta'' = -(beta / (m l^2)) theta' + (g / l) sin(theta) + sat(u) / (m l^2), theta = 0
+    upright, on the box [-theta_bound, theta_bound] x [-omega_bound, omega_bound]."""
+
+    name = "pendulum"
+    summary = ("the torque-limited inverted pendulum (theta, omega), theta = 0 upright, "
+               "unwrapped; one saturated torque")
+    state_names = ("theta", "omega")
+    control_names = ("u",)
+
+    mass: float = option("bob mass m [kg]", 0.0, 1e3, open_lo=True)
+    length: float = option("arm length l [m]", 0.0, 1e3, open_lo=True)
+    damping: float = option("viscous friction beta [N m s / rad]", 0.0, 1e3)
+    gravity: float = option("gravitational acceleration g [m / s^2]", 0.0, 1e3)
+    u_max: float = option("torque bound |u| <= u_max [N m]", 0.0, 1e3, open_lo=True)
+    theta_bound: float = option("the box's half-width in theta [rad]", 0.0, 1e3, open_lo=True)
+    omega_bound: float = option("the box's half-width in omega [rad / s]", 0.0, 1e3,
+                                open_lo=True)
+    dt: float = option("explicit Euler step [s] (the benchmark's: 0.05)", 0.0, 1.0,
+                       open_lo=True)
+    rest_margin: float = option("a rest point is held with at most (1 - margin) u_max",
+                                0.0, 0.9)
+
+    # ---- the protocol's sizes and bounds
+    @property
+    def lo(self) -> np.ndarray:
+        return -self.hi
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.array([self.theta_bound, self.omega_bound])
+
+    @property
+    def u_bound(self) -> np.ndarray:
+        return np.array([self.u_max])
+
+    # ---- the physics
+    @property
+    def inertia(self) -> float:
+        """m l^2 [kg m^2]."""
+        return self.mass * self.length ** 2
+
+    @property
+    def holding_torque(self) -> float:
+        """m g l: the torque that holds the arm horizontal, the largest a rest point takes."""
+        return self.mass * self.gravity * self.length
+
+    def _coefficients(self) -> tuple[float, float, float]:
+        """(beta / (m l^2), g / l, 1 / (m l^2)): omega' = -c omega + k sin(theta) + b u."""
+        return self.damping / self.inertia, self.gravity / self.length, 1.0 / self.inertia
+
+    def dynamics(self, x: Array, u: Array) -> Array:
+        """(theta, omega)' for x: (batch, 2), u: (batch, 1), the torque saturated."""
+        xp = ns(x)
+        c, k, b = self._coefficients()
+        th, om = x[:, 0], x[:, 1]
+        acc = -c * om + k * xp.sin(th) + b * self.saturate(u)[:, 0]
+        return xp.stack([om, acc], -1)
+
+    def energy(self, x: Array) -> Array:
+        """E = m l^2 omega^2 / 2 + m g l cos(theta): conserved without damping and torque
+        (largest, m g l, at rest upright). x: (batch, 2) -> (batch,)."""
+        xp = ns(x)
+        return 0.5 * self.inertia * x[:, 1] ** 2 + self.holding_torque * xp.cos(x[:, 0])
+
+    scalar_field = energy     # what the system figure shades
+
+    def enclosure(self, x_lo: np.ndarray, x_hi: np.ndarray, u_lo: np.ndarray,
+                  u_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """theta' = omega is the omega interval itself; omega' is the sum of -c omega
+        (decreasing in omega), k sin(theta) (:func:`sin_bounds`) and b sat(u) (increasing).
+        The magnitude is the terms' largest absolute values."""
+        x_lo, x_hi = np.asarray(x_lo, dtype=np.float64), np.asarray(x_hi, dtype=np.float64)
+        u_lo = np.clip(np.asarray(u_lo, dtype=np.float64)[:, 0], -self.u_max, self.u_max)
+        u_hi = np.clip(np.asarray(u_hi, dtype=np.float64)[:, 0], -self.u_max, self.u_max)
+        c, k, b = self._coefficients()
+        s_lo, s_hi = sin_bounds(x_lo[:, 0], x_hi[:, 0])
+        om_lo, om_hi = x_lo[:, 1], x_hi[:, 1]
+        acc_lo = -c * om_hi + k * s_lo + b * u_lo
+        acc_hi = -c * om_lo + k * s_hi + b * u_hi
+        om_mag = np.maximum(np.abs(om_lo), np.abs(om_hi))
+        acc_mag = c * om_mag + k * np.maximum(np.abs(s_lo), np.abs(s_hi)) \
+            + b * np.maximum(np.abs(u_lo), np.abs(u_hi))
+        return (np.stack([om_lo, acc_lo], -1), np.stack([om_hi, acc_hi], -1),
+                np.stack([om_mag, acc_mag], -1))
+
+    # ---- rest points: (theta*, 0) with the holding torque inside the margin
+    @property
+    def rest_sine(self) -> float:
+        """The largest |sin(theta*)| of a rest point: (1 - rest_margin) u_max / (m g l),
+        capped at 1 (every angle is a rest point)."""
+        if self.holding_torque == 0:
+            return 1.0
+        return min(1.0, (1 - self.rest_margin) * self.u_max / self.holding_torque)
+
+    def rest_control(self, x: np.ndarray) -> np.ndarray:
+        """u* = -m g l sin(theta) at omega = 0; NaN off the line omega = 0 or past u_max."""
+        x = np.asarray(x, dtype=np.float64)
+        u = -self.holding_torque * np.sin(x[:, :1])
+        off = np.abs(x[:, 1:2]) > 1e-9
+        return np.where(off | (np.abs(u) > self.u_max), np.nan, u)
+
+    def is_rest(self, x: np.ndarray, margin: float | None = None) -> np.ndarray:
+        """Whether each state is a rest point held within (1 - margin) u_max (by default the
+        system's own ``rest_margin``)."""
+        return super().is_rest(x, self.rest_margin if margin is None else margin)
+
+    def _rest_angles(self, theta: np.ndarray) -> np.ndarray:
+        """Which angles are rest points (a relative 1e-12 of slack for the grid's ends)."""
+        return np.abs(np.sin(theta)) <= self.rest_sine * (1 + 1e-12)
+
+    def sample_centre(self, rng: np.random.Generator) -> np.ndarray:
+        """theta* uniform over the rest angles in the box (a uniform draw, redrawn until it
+        is one), omega* = 0."""
+        while True:
+            th = rng.uniform(-self.theta_bound, self.theta_bound)
+            if self._rest_angles(np.array([th]))[0]:
+                return np.array([th, 0.0])
+
+    def coverage_grid(self, k: int) -> np.ndarray:
+        """The rest angles among k evenly spaced angles over the box, at omega = 0."""
+        th = np.linspace(-self.theta_bound, self.theta_bound, k)
+        th = th[self._rest_angles(th)]
+        return np.stack([th, np.zeros_like(th)], -1)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "holding_torque": self.holding_torque}
+
+    def key_fields(self) -> dict[str, Any]:
+        """Its name and parameters (not the derived holding torque)."""
+        return {"system": self.name, **System.describe(self)}
