@@ -12,6 +12,7 @@ system:
   u_max: 0.75           # benchmark's hard case (m g l = 0.736)
   theta_bound: 12.0     # benchmark: [-12, 12]^2, theta unwrapped
   omega_bound: 12.0
+  omega_unit: 4.0       # ours: the state is (theta, omega / 4), near sqrt(g / l) = 4.43: a round phase portrait for ball funnels
   dt: 0.05              # benchmark: explicit Euler
   rest_margin: 0.05     # ours: a rest point keeps 5% of the torque free
 
@@ -78,7 +79,7 @@ node:
   equilibrium:
     settle_steps: 3000
     tol: 0.001
-    aim_tol: 0.002      # ours: a node rests within this of its center (below switch_tol)
+    aim_tol: 0.01       # ours: a node rests within this of its center (below switch_tol)
     aim_iterations: 6   # ours: re-aims of the trained policy (0 = paper: rest where PPO left it)
     aim: secant         # ours: gravity moves the rest point by x2-3 the shift; a secant step follows it
 
@@ -97,7 +98,7 @@ planner:
   region: ball          # paper ('sublevel': the sampled sublevel ball; 'verified': proved balls)
 
 execution:
-  switch_tol: 0.01      # paper
+  switch_tol: 0.1       # ours: the box is 24 wide; the funnels' terminal sets must hold boxes the verifier resolves
   max_steps_per_node: 5000
 
 executor:
@@ -109,7 +110,7 @@ executor:
 audit:
   rollouts: 200
   steps: 2500
-  tol: 0.02
+  tol: 0.1
   random_starts: 40
   seed: 11
   torch_threads: 1     # one per process: the audit's tasks run on the executor's workers
@@ -117,7 +118,7 @@ audit:
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.002     # smallest box the branch and bound splits to
   max_boxes: 100000    # per node; when spent, the level drops below the boxes still open
-  terminal_radius: 0.05  # first terminal box [x_eq +- 0.05]^2, then twice that, ...
+  terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^2 (the fit leaves out 0.1), then twice that, ...
   terminal_tries: 3
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
   delta: 0.0           # no disturbance

@@ -16,7 +16,7 @@ from lyapgraph.systems import REGISTRY, build_system
 from lyapgraph.systems.pendulum import Pendulum, sin_bounds
 
 BENCH = {"name": "pendulum", "mass": 0.15, "length": 0.5, "damping": 0.1, "gravity": 9.81,
-         "u_max": 0.75, "theta_bound": 12.0, "omega_bound": 12.0, "dt": 0.05,
+         "u_max": 0.75, "theta_bound": 12.0, "omega_bound": 12.0, "omega_unit": 1.0, "dt": 0.05,
          "rest_margin": 0.05}
 
 
@@ -127,27 +127,56 @@ def test_sin_bounds_hold_and_are_tight():
         assert sin_bounds(np.array([-a]), np.array([-a + 0.1]))[0][0] == -1.0
 
 
-def test_the_enclosure_holds_on_random_boxes():
+def test_the_omega_unit_changes_the_coordinates_only():
+    """With omega_unit w the state is (theta, omega / w): its Euler steps are the benchmark's
+    mapped (to rounding), its box is the benchmark's box mapped, its rest points and energy
+    the same."""
+    plain, scaled = pendulum(), pendulum(omega_unit=4.0)
+    np.testing.assert_array_equal(scaled.hi, [12.0, 3.0])
+    rng = np.random.default_rng(4)
+    x = rng.uniform(-12, 12, (100, 2))
+    u = rng.uniform(-1, 1, (100, 1))
+    y = scaled.from_physical(x)
+    for _ in range(50):
+        x, y = plain.step(x, u), scaled.step(y, u)
+    np.testing.assert_allclose(scaled.to_physical(y), x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(scaled.energy(y), plain.energy(x), rtol=1e-9)
+    np.testing.assert_array_equal(scaled.coverage_grid(41), plain.coverage_grid(41))
+    t = torch.as_tensor(y)
+    np.testing.assert_allclose(scaled.to_physical(t).numpy(), scaled.to_physical(y))
+
+
+@pytest.mark.parametrize("unit", [1.0, 4.0])
+def test_the_enclosure_holds_on_random_boxes(unit):
     """F over boxes of states and inputs (inputs past the bound included: the plant clips
     them) against sampled states and inputs in each box, numpy's F."""
     rng = np.random.default_rng(2)
     for u_max in (0.75, 6.0):
-        s = pendulum(u_max=u_max)
+        s = pendulum(u_max=u_max, omega_unit=unit)
         lo = rng.uniform(-12, 11, (500, 2))
         hi = lo + rng.uniform(0, 1, (500, 2)) * np.array([[7.0, 1.0]])
         ul = rng.uniform(-8, 7, (500, 1))
         uh = ul + rng.uniform(0, 2, (500, 1))
         fl, fh, mag = s.enclosure(lo, hi, ul, uh)
         assert np.all(mag >= np.maximum(np.abs(fl), np.abs(fh)) - 1e-12)
+        # the bounds are exact up to the last sums' rounding, which the verifier pads by a
+        # few ulps of the magnitude
+        tol = 1e-14 * mag
         for _ in range(40):
             x, u = rng.uniform(lo, hi), rng.uniform(ul, uh)
             f = s.dynamics(x, u)
-            assert np.all(f >= fl) and np.all(f <= fh)
+            assert np.all(f >= fl - tol) and np.all(f <= fh + tol)
         # the corners, where the bounds are attained
         for cx in (lo, hi):
             for cu in (ul, uh):
                 f = s.dynamics(cx, cu)
-                assert np.all(f >= fl) and np.all(f <= fh)
+                assert np.all(f >= fl - tol) and np.all(f <= fh + tol)
+        # and a planted error is caught: the bounds of a system with 10% more gravity
+        heavy = dataclasses.replace(s, gravity=1.1 * s.gravity)
+        x = np.stack([np.full(500, math.pi / 2), np.zeros(500)], -1)
+        box_lo, box_hi = x - 1e-3, x + 1e-3
+        fl, fh, _ = s.enclosure(box_lo, box_hi, np.zeros((500, 1)), np.zeros((500, 1)))
+        assert np.all(heavy.dynamics(x, np.zeros((500, 1)))[:, 1] > fh[:, 1])
 
 
 def _pendulum_policy(s: Pendulum, gain: float, rest_at: float):

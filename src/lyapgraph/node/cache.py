@@ -195,8 +195,10 @@ def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
                           eval_reward=_series(cv, "eval_reward", where, True),
                           stopped_early=cv["stopped_early"])
     loss = _series(meta, "lyapunov_loss", where, True)
-    shift = (_vector(meta, "aim_shift", where, cfg.roa.eta_ub, n) if "aim_shift" in meta
-             else np.zeros(n))     # folders from before the re-aim hold none
+    # the re-aim's shift stays within the box's width (a larger one aims at nothing the box
+    # holds); folders from before the re-aim hold none
+    shift = (_vector(meta, "aim_shift", where, max(cfg.roa.eta_ub, 2 * system.scale), n)
+             if "aim_shift" in meta else np.zeros(n))
     warm = _warm(meta, where) if "warm" in meta else None    # a cold node holds none
     actor = make_actor(n, cfg.ppo.pi_arch, cfg.ppo.activation, system.control_dim)
     V = LyapunovNet(cfg.lyapunov.hidden, eq)

@@ -123,6 +123,9 @@ def find_equilibrium(policy: Callable[[np.ndarray], np.ndarray], start: np.ndarr
     return x[0], speed
 
 
+SECANT_REACH = 4.0    # a secant re-aim moves the shift by at most 4 times the offset a step
+
+
 def aim_policy(policy: PolicyController, target: np.ndarray, system: System,
                cfg: EquilibriumParams) -> tuple[PolicyController, np.ndarray, float, np.ndarray]:
     """Re-aim a trained policy so that it rests at ``target``: the controller pi(x + s), with
@@ -138,7 +141,7 @@ def aim_policy(policy: PolicyController, target: np.ndarray, system: System,
       with J = -I at first (so the first step is the 'shift' one) and its rank-one update
       from each step after. Where the drift is steep (gravity's pull on a pendulum), the rest
       point moves by a multiple of the shift and the fixed point overshoots; the secant
-      follows the measured slope.
+      follows the measured slope, at most :data:`SECANT_REACH` times the offset a step.
 
     The search stops early when the policy does not come to rest, and the closest aim is
     kept. -> the controller, its rest point and speed, and s."""
@@ -158,6 +161,13 @@ def aim_policy(policy: PolicyController, target: np.ndarray, system: System,
                 step = -np.linalg.solve(J, g)
             except np.linalg.LinAlgError:
                 step = g
+            # a rest point that hardly follows the shift makes J nearly singular: at most
+            # SECANT_REACH times the offset a step, and never past the box's width in all
+            limit = SECANT_REACH * float(np.linalg.norm(g))
+            if np.linalg.norm(step) > limit:
+                step = step * (limit / float(np.linalg.norm(step)))
+            if np.linalg.norm(shift + step) > 2 * system.scale:
+                break
         shift = shift + step
         aimed = policy.shifted(shift)
         eq, speed = find_equilibrium(aimed, target, system, cfg.settle_steps)

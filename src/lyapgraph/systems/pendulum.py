@@ -11,6 +11,12 @@ free for control: |m g l sin(theta*)| <= (1 - rest_margin) u_max. At u_max = 0.7
 case, m g l = 0.736) a margin above 1.9% opens gaps in the rest line about theta = +-pi/2
 (mod 2 pi), which only funnels, not rest points, can bridge.
 
+The state's second coordinate is omega / ``omega_unit``: with the unit 1 the state is the
+benchmark's (theta, omega); a unit near the natural frequency sqrt(g / l) makes the
+pendulum's phase portrait round, so that the kit's funnels, which are balls and sublevel
+sets inside balls, fit it. The unit changes the coordinates only: the Euler steps, the box
+(scaled with it) and every share of the box are the same.
+
 The enclosure bounds sin over an interval exactly (its ends and the extrema pi/2 + k pi it
 contains), and every other term is monotone in one variable.
 """
@@ -57,12 +63,13 @@ def sin_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True)
 class Pendulum(System):
     """theta'' = -(beta / (m l^2)) theta' + (g / l) sin(theta) + sat(u) / (m l^2), theta = 0
-    upright, on the box [-theta_bound, theta_bound] x [-omega_bound, omega_bound]."""
+    upright, on the box [-theta_bound, theta_bound] x [-omega_bound, omega_bound]; the state
+    is (theta, omega / omega_unit)."""
 
     name = "pendulum"
     summary = ("the torque-limited inverted pendulum (theta, omega), theta = 0 upright, "
                "unwrapped; one saturated torque")
-    state_names = ("theta", "omega")
+    state_names = ("theta", "omega_s")     # omega_s = omega / omega_unit
     control_names = ("u",)
 
     mass: float = option("bob mass m [kg]", 0.0, 1e3, open_lo=True)
@@ -73,6 +80,8 @@ class Pendulum(System):
     theta_bound: float = option("the box's half-width in theta [rad]", 0.0, 1e3, open_lo=True)
     omega_bound: float = option("the box's half-width in omega [rad / s]", 0.0, 1e3,
                                 open_lo=True)
+    omega_unit: float = option("the state's second coordinate is omega / omega_unit [rad/s]",
+                               0.0, 1e3, open_lo=True)
     dt: float = option("explicit Euler step [s] (the benchmark's: 0.05)", 0.0, 1.0,
                        open_lo=True)
     rest_margin: float = option("a rest point is held with at most (1 - margin) u_max",
@@ -85,7 +94,7 @@ class Pendulum(System):
 
     @property
     def hi(self) -> np.ndarray:
-        return np.array([self.theta_bound, self.omega_bound])
+        return np.array([self.theta_bound, self.omega_bound / self.omega_unit])
 
     @property
     def u_bound(self) -> np.ndarray:
@@ -106,31 +115,48 @@ class Pendulum(System):
         """(beta / (m l^2), g / l, 1 / (m l^2)): omega' = -c omega + k sin(theta) + b u."""
         return self.damping / self.inertia, self.gravity / self.length, 1.0 / self.inertia
 
+    def to_physical(self, x: Array) -> Array:
+        """(batch, 2) states -> (theta, omega) in rad and rad/s."""
+        return x * self._unit(x)
+
+    def from_physical(self, x: Array) -> Array:
+        """(batch, 2) (theta, omega) in rad and rad/s -> states."""
+        return x / self._unit(x)
+
+    def _unit(self, x: Any) -> Any:
+        unit = np.array([1.0, self.omega_unit])
+        return unit if ns(x) is np else x.new_tensor(unit)
+
     def dynamics(self, x: Array, u: Array) -> Array:
-        """(theta, omega)' for x: (batch, 2), u: (batch, 1), the torque saturated."""
+        """(theta, omega / unit)' for x: (batch, 2), u: (batch, 1), the torque saturated:
+        theta' = unit x2, x2' = -c x2 + (k / unit) sin(theta) + (b / unit) sat(u)."""
         xp = ns(x)
         c, k, b = self._coefficients()
+        w = self.omega_unit
         th, om = x[:, 0], x[:, 1]
-        acc = -c * om + k * xp.sin(th) + b * self.saturate(u)[:, 0]
-        return xp.stack([om, acc], -1)
+        acc = -c * om + (k / w) * xp.sin(th) + (b / w) * self.saturate(u)[:, 0]
+        return xp.stack([w * om, acc], -1)
 
     def energy(self, x: Array) -> Array:
         """E = m l^2 omega^2 / 2 + m g l cos(theta): conserved without damping and torque
         (largest, m g l, at rest upright). x: (batch, 2) -> (batch,)."""
         xp = ns(x)
-        return 0.5 * self.inertia * x[:, 1] ** 2 + self.holding_torque * xp.cos(x[:, 0])
+        om = self.omega_unit * x[:, 1]
+        return 0.5 * self.inertia * om ** 2 + self.holding_torque * xp.cos(x[:, 0])
 
     scalar_field = energy     # what the system figure shades
 
     def enclosure(self, x_lo: np.ndarray, x_hi: np.ndarray, u_lo: np.ndarray,
                   u_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """theta' = omega is the omega interval itself; omega' is the sum of -c omega
-        (decreasing in omega), k sin(theta) (:func:`sin_bounds`) and b sat(u) (increasing).
-        The magnitude is the terms' largest absolute values."""
+        """theta' = unit x2 is the x2 interval scaled; x2' is the sum of -c x2 (decreasing in
+        x2), k sin(theta) / unit (:func:`sin_bounds`) and b sat(u) / unit (increasing). The
+        magnitude is the terms' largest absolute values."""
         x_lo, x_hi = np.asarray(x_lo, dtype=np.float64), np.asarray(x_hi, dtype=np.float64)
         u_lo = np.clip(np.asarray(u_lo, dtype=np.float64)[:, 0], -self.u_max, self.u_max)
         u_hi = np.clip(np.asarray(u_hi, dtype=np.float64)[:, 0], -self.u_max, self.u_max)
         c, k, b = self._coefficients()
+        w = self.omega_unit
+        k, b = k / w, b / w
         s_lo, s_hi = sin_bounds(x_lo[:, 0], x_hi[:, 0])
         om_lo, om_hi = x_lo[:, 1], x_hi[:, 1]
         acc_lo = -c * om_hi + k * s_lo + b * u_lo
@@ -138,8 +164,8 @@ class Pendulum(System):
         om_mag = np.maximum(np.abs(om_lo), np.abs(om_hi))
         acc_mag = c * om_mag + k * np.maximum(np.abs(s_lo), np.abs(s_hi)) \
             + b * np.maximum(np.abs(u_lo), np.abs(u_hi))
-        return (np.stack([om_lo, acc_lo], -1), np.stack([om_hi, acc_hi], -1),
-                np.stack([om_mag, acc_mag], -1))
+        return (np.stack([w * om_lo, acc_lo], -1), np.stack([w * om_hi, acc_hi], -1),
+                np.stack([w * om_mag, acc_mag], -1))
 
     # ---- rest points: (theta*, 0) with the holding torque inside the margin
     @property
