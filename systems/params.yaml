@@ -117,7 +117,7 @@ audit:
 
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.002     # smallest box the branch and bound splits to
-  max_boxes: 100000    # per node; when spent, the level drops below the boxes still open
+  max_boxes: 20000     # per node; when spent, the level drops below the boxes still open
   terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^2 (the fit leaves out 0.1), then twice that, ...
   terminal_tries: 3
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
@@ -140,6 +140,12 @@ baseline:              # ours: one PPO policy for the whole box, beside TPC and 
   eta_ub: 12.8
   early_stop: false     # the tree's whole PPO budget is spent
   max_steps: 20000
+
+share:                 # ours: the box's share a graph brings to a goal (lyapgraph share)
+  proved_samples: 20000   # Hoeffding: +-0.0096 at 95%
+  simulated_samples: 2000 # +-0.030 at 95%
+  seed: 5
+  confidence: 0.95
 
 scenarios:
   swing_up:

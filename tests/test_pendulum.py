@@ -212,3 +212,48 @@ def test_the_secant_re_aim_follows_gravity_where_the_shift_overshoots(gain):
     slope = gain / (gain - s.holding_torque)
     if slope > 2:      # |1 - slope| > 1: the fixed point's error grows at every step
         assert np.linalg.norm(eq_f - target) > 1e-4
+
+
+def _stripe_funnel(s: Pendulum, depth: float):
+    """The funnel of u = -K theta - D omega (K = 3 > m g l, so upright is held) as a ReLU
+    policy, plus a planted tent of half-width h = 0.006 rad at theta = 0.3 that pushes the
+    arm the wrong way (``depth`` scales it; 0: no fault)."""
+    from lyapgraph.checks import verify as V
+    K, D = 3.0, 0.5
+    half_th, half_om = s.hi
+    p, h = 0.3 / half_th, 0.006 / half_th           # in the observation's units
+    W1 = torch.tensor([[1.0, 0], [-1, 0], [0, 1], [0, -1], [1, 0], [1, 0], [1, 0]])
+    b1 = torch.tensor([0.0, 0, 0, 0, -(p - h), -p, -(p + h)])
+    cK, cD = -K * half_th / s.u_max, -D * half_om * s.omega_unit / s.u_max
+    W2 = torch.tensor([[cK, -cK, cD, -cD, depth, -2 * depth, depth]])
+    first, second = torch.nn.Linear(2, 7), torch.nn.Linear(7, 1)
+    with torch.no_grad():
+        first.weight.copy_(W1), first.bias.copy_(b1)
+        second.weight.copy_(W2), second.bias.zero_()
+    policy = V.layers_of(torch.nn.Sequential(first, torch.nn.ReLU(), second))
+    z = [(np.eye(2), np.zeros(2), V.Leaky(0.0)), (np.ones((2, 1)), np.zeros(1), V.IDENTITY)]
+    return V.Funnel(z, policy, np.zeros(2), s)
+
+
+def test_a_fault_planted_in_a_pendulum_funnel_is_found():
+    """The quadratic certificate of the upright funnel is proved on the band through
+    theta = 0.35 without the fault, and refuted with a counterexample on the planted tent
+    (where the torque pushes the arm away from upright) with it."""
+    from lyapgraph.checks import verify as V
+    from lyapgraph.core.params import VerifyParams
+    s = pendulum(u_max=6.0, omega_unit=4.0)
+    cfg = VerifyParams(min_width=1e-3, max_boxes=400_000, terminal_radius=0.05,
+                       terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
+                       step_boxes=4000, workers=1)
+    clean = V.quadratic_of(_stripe_funnel(s, 0.0), np.zeros(2))
+    g0 = V.quadratic_terminal(clean, np.zeros(2), 0.2)
+    g = float(clean.P[0, 0]) * 0.35 ** 2
+    ok = V.prove_band(clean, g, g0, 1.0, (), cfg)
+    assert ok.proved, ok.reason
+    faulty = V.Quadratic(clean.P, clean.eq, _stripe_funnel(s, 400.0))
+    x = np.array([[0.3, 0.0]])
+    assert V.closed_loop(faulty.loop, x)[0, 1] > 0        # the tent pushes away at its peak
+    bad = V.prove_band(faulty, g, g0, 1.0, (), cfg)
+    assert not bad.proved and bad.reason == "counterexample"
+    cx = np.asarray(bad.counterexample["x"])
+    assert abs(cx[0] - 0.3) < 0.006 + 2e-3 and bad.counterexample["derivative"] >= 0

@@ -270,6 +270,19 @@ class BaselineParams:
 
 
 @dataclass(frozen=True)
+class ShareParams:
+    """The share of the box a graph brings to a goal (lyapgraph share): uniform states, the
+    proved ones counted through the verifier's balls and proved paths, the simulated ones by
+    running the switching controller."""
+
+    proved_samples: int = _f("uniform states tested against the proved region", 1, 10**8)
+    simulated_samples: int = _f("uniform states simulated (<= proved_samples: the first ones)",
+                                1, 10**8)
+    seed: int = _f("the states' draw", 0, MAX_SEED)
+    confidence: float = _f("two-sided confidence of the shares' Hoeffding bounds", 0.5, 0.9999)
+
+
+@dataclass(frozen=True)
 class Obstacle:
     """A disc in the system's drawn plane (a cylinder in its state space)."""
 
@@ -309,6 +322,7 @@ class Params:
     scenarios: Mapping[str, Scenario]
     sweep: SweepParams | None = None    # the density sweep (lyapgraph sweep)
     baseline: BaselineParams | None = None   # the single-policy baseline (lyapgraph baseline)
+    share: ShareParams | None = None    # the box's proved and simulated shares (lyapgraph share)
 
 
 def _state(key: str, value: Any, dim: int | None) -> tuple[float, ...]:
@@ -405,10 +419,10 @@ def load_params(data: Any) -> Params:
         raise ParamsError("params: expected a mapping at the top level")
     top = {"seed", "system", "node", "planner", "execution", "executor", "audit", "verify",
            "sweep", "baseline", "scenarios"}
-    unknown = sorted(set(data) - top)
+    unknown = sorted(set(data) - top - {"share"})
     if unknown:
         raise ParamsError(f"{key_name(unknown[0])}: unknown top-level key (allowed: "
-                          f"{', '.join(sorted(top))})")
+                          f"{', '.join(sorted(top | {'share'}))})")
     for k in sorted(top):
         if k not in data:
             raise ParamsError(f"{k}: missing")
@@ -432,8 +446,12 @@ def load_params(data: Any) -> Params:
             raise ParamsError(f"scenarios: a scenario name is 1-64 letters, digits, _ or -; "
                               f"got {show(name)}")
     scenarios = {name: _scenario(name, s, system) for name, s in data["scenarios"].items()}
+    share = build(ShareParams, data["share"], "share") if "share" in data else None
+    if share is not None and share.simulated_samples > share.proved_samples:
+        raise ParamsError(f"share.simulated_samples: must be <= share.proved_samples "
+                          f"({share.proved_samples}), got {share.simulated_samples}")
     params = Params(seed, system, node, planner, execution, executor, audit, verify, scenarios,
-                    sweep, baseline)
+                    sweep, baseline, share)
     _check_paper_constraints(params)
     return params
 

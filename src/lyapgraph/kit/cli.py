@@ -6,6 +6,7 @@
     lyapgraph query DIR --start X.. --goal X..       plan, simulate, print (graph: new goals ok)
     lyapgraph audit DIR                              the soundness audit by simulation
     lyapgraph verify DIR                             the formal verification (branch and bound)
+    lyapgraph share DIR                              the box's share brought to a goal: proved, simulated
     lyapgraph sweep --out FILE                       node counts against rho, eta_ub, the rim
     lyapgraph spread --scenarios S.. --replicates K --out FILE   a scenario's seed spread
     lyapgraph baseline --budget-from METRICS --out DIR           one policy for the whole box
@@ -257,6 +258,43 @@ def cmd_audit(a: argparse.Namespace) -> int:
           f"{sm['queries']}, random {sm['random_reached']}/{sm['random_starts']}, collisions "
           f"{sm['collisions']} -> {out}")
     return 0
+
+
+def cmd_share(a: argparse.Namespace) -> int:
+    from ..core.params import check_point_free
+    from ..core.store import read_json_object, recover
+    from .results import check_share_file, load_verify, save_shares
+    from .workflows import box_shares
+    p, out, graph, name = _checked_controller(a, "share.json", check_share_file)
+    if p.share is None:
+        raise UsageError(f"{a.params}: share: missing (lyapgraph share reads share.*)")
+    vpath = Path(a.verify) if a.verify else Path(a.dir) / "verify.json"
+    load_verify(vpath)                       # validated before its rows are read
+    verify = read_json_object(vpath)
+    goals = [tuple(q.goal) for q in graph_queries(p, name)] if not a.goal else [tuple(a.goal)]
+    goals = list(dict.fromkeys(goals))
+    for g in goals:
+        check_point_free(g, p.system, graph.obstacles, "--goal")
+    recover(out)
+    rows = []
+    for g in goals:
+        with _task_bar(f"share {name} -> {list(g)}", "state") as progress:
+            rows.append(box_shares(graph, verify, g, p, p.share.proved_samples,
+                                   p.share.simulated_samples, p.share.seed,
+                                   p.share.confidence, progress))
+    save_shares({"scenario": name, "goals": rows}, out)
+    for r in rows:
+        print(f"{name} -> {r['goal']}: proved {100 * r['proved']['share']:.1f}% "
+              f"(>= {100 * r['proved']['lower']:.1f}%), simulated "
+              f"{100 * r['simulated']['share']:.1f}%, covered {100 * r['covered']['share']:.1f}%"
+              f" of the box -> {out}")
+    return 0
+
+
+def graph_queries(p: Any, name: str) -> Any:
+    """The scenario's queries (``lyapgraph share`` takes its goals from them)."""
+    from .workflows import scenario_of
+    return scenario_of(p, name).queries
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
@@ -526,6 +564,17 @@ def _check_commands(sub: Any, common: argparse.ArgumentParser) -> None:
     au.add_argument("--scenario", default=None, help="scenario (default: the one built)")
     au.add_argument("--out", default=None, help="audit JSON (default DIR/audit.json)")
     au.set_defaults(func=cmd_audit)
+
+    sh = sub.add_parser("share", parents=[common],
+                        help="the box's share a verified graph brings to a goal: proved and "
+                             "simulated")
+    sh.add_argument("dir", help="controller folder written by build (with verify.json)")
+    sh.add_argument("--scenario", default=None, help="scenario (default: the one built)")
+    sh.add_argument("--verify", default=None, help="verification JSON (default DIR/verify.json)")
+    sh.add_argument("--goal", nargs="+", type=_point, default=None, metavar="X",
+                    help="one goal (default: every goal of the scenario's queries)")
+    sh.add_argument("--out", default=None, help="shares JSON (default DIR/share.json)")
+    sh.set_defaults(func=cmd_share)
 
     bl = sub.add_parser("baseline", parents=[common],
                         help="one PPO policy over the whole box, certified like a node")

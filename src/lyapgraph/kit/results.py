@@ -387,6 +387,14 @@ def save_verify(result: VerifyResult, path: Path) -> None:
     write_json(Path(path), marked(asdict(result), "verify"))
 
 
+def check_share_file(path: Path) -> None:
+    check_output(path, "box shares", False, json_of_kind("share"))
+
+
+def save_shares(rows: Mapping[str, Any], path: Path) -> None:
+    write_json(Path(path), marked(dict(rows), "share"))
+
+
 # ------------------------------------------------------------ audit and verify, typed
 
 def _num(where: str, d: Mapping[str, Any], key: str, kind: type = float, optional: bool = False,

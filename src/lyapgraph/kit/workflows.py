@@ -399,13 +399,108 @@ def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[d
                 rows.append({"start": list(s), "goal": list(q.goal), "path": [],
                              "proved": False, "error": str(err)})
                 continue
-            first, end = nodes[path[0]], last_hop(path[-1], tuple(map(float, q.goal)))
-            ok = bool(first["proved"] and end["proved"]
-                      and np.linalg.norm(np.asarray(s) - eq[path[0]]) < first["r_in"]
-                      and all((a, b) in proved_edges for a, b in zip(path, path[1:])))
+            end = last_hop(path[-1], tuple(map(float, q.goal)))
+            ok = path_proved(path, s, nodes, eq, proved_edges) and bool(end["proved"])
             rows.append({"start": list(s), "goal": list(q.goal), "path": path,
                          "proved": ok, "last_hop": end})
     return rows
+
+
+def path_proved(path: Sequence[int], start: Sequence[float], nodes: Sequence[dict[str, Any]],
+                equilibria: np.ndarray, proved_edges: set[tuple[int, int]]) -> bool:
+    """Whether a planned path is proved up to its last hop: its first node is proved with
+    the start inside its inscribed ball, and every hop is a proved edge."""
+    first = nodes[path[0]]
+    return bool(first["proved"]
+                and np.linalg.norm(np.asarray(start) - equilibria[path[0]]) < first["r_in"]
+                and all((a, b) in proved_edges for a, b in zip(path, path[1:])))
+
+
+@dataclass(frozen=True)
+class Share:
+    """A share of the box estimated from ``samples`` uniform states, ``hits`` of them
+    counted, with Hoeffding's two-sided bound at ``confidence``: the true share lies in
+    [lower, upper] with at least that probability over the draw."""
+
+    samples: int
+    hits: int
+    confidence: float
+
+    @property
+    def share(self) -> float:
+        return self.hits / self.samples
+
+    @property
+    def half_width(self) -> float:
+        return math.sqrt(math.log(2 / (1 - self.confidence)) / (2 * self.samples))
+
+    @property
+    def lower(self) -> float:
+        return max(0.0, self.share - self.half_width)
+
+    @property
+    def upper(self) -> float:
+        return min(1.0, self.share + self.half_width)
+
+    def row(self) -> dict[str, Any]:
+        return {"samples": self.samples, "hits": self.hits, "share": self.share,
+                "lower": self.lower, "upper": self.upper, "confidence": self.confidence}
+
+
+def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[float],
+               p: Params, proved_samples: int, simulated_samples: int, seed: int,
+               confidence: float = 0.95,
+               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """The share of the box from which the graph brings the state to ``goal``:
+
+    - proved: uniform states whose planned path (:func:`plan`) is proved as a query is
+      (:func:`path_proved`, and the goal node's last hop as verify.json proved it for this
+      goal), so the union of the proved balls from which a proved path leads to the goal;
+    - simulated: uniform states from which the switching controller, run along its planned
+      path, reaches the goal within the executor's budget, off the obstacles and inside the
+      box (:func:`lyapgraph.planning.execute.reached_many`);
+    - covered: uniform states inside some node's trusted ball (the region R_k).
+
+    ``verify``: verify.json's object for this build (its nodes, edges and queries rows).
+    Each share comes with Hoeffding's bound at ``confidence`` (:class:`Share`)."""
+    from ..planning.execute import reached_many
+    s = p.system
+    g = tuple(float(v) for v in goal)
+    ends = [q["last_hop"] for q in verify["queries"]
+            if tuple(map(float, q["goal"])) == g and q.get("last_hop") is not None]
+    end_proved = bool(ends) and all(bool(e["proved"]) for e in ends)
+    nodes = verify["nodes"]
+    proved_edges = {(e["from"], e["to"]) for e in verify["edges"] if e["proved"]}
+    eq = graph.equilibria
+    rng = np.random.default_rng(seed)
+    xs = s.sample_state(rng, max(proved_samples, simulated_samples))
+    paths: list[tuple[int, ...] | None] = []
+    for k, x in enumerate(xs):
+        if len(graph.containing(x)) == 0:
+            paths.append(None)
+        else:
+            try:
+                paths.append(tuple(plan(graph, x, g, p.planner.edge_weight)))
+            except PlanError:
+                paths.append(None)
+        if progress is not None and (k + 1) % 1000 == 0:
+            progress(k + 1, len(xs))
+    proved = sum(end_proved and pt is not None and path_proved(pt, x, nodes, eq, proved_edges)
+                 for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
+    covered = sum(pt is not None or len(graph.containing(x)) > 0
+                  for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
+    reached = np.zeros(simulated_samples, dtype=bool)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for k, pt in enumerate(paths[:simulated_samples]):
+        if pt is not None:
+            groups.setdefault(pt, []).append(k)
+    for pt, idx in groups.items():
+        reached[idx] = reached_many(pt, graph.nodes, xs[idx], g, s, p.execution,
+                                    graph.obstacles)
+    return {"goal": list(g), "seed": seed, "goal_hop_proved": end_proved,
+            "proved": Share(proved_samples, int(proved), confidence).row(),
+            "covered": Share(proved_samples, int(covered), confidence).row(),
+            "simulated": Share(simulated_samples, int(reached.sum()), confidence).row()}
 
 
 def hop_fits(row: dict[str, Any], budget: int) -> bool:

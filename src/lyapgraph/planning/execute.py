@@ -72,3 +72,53 @@ def simulate(path: Sequence[int], nodes: Sequence[Node], start: Sequence[float],
     return Trajectory(t=np.arange(len(X)) * system.dt, x=X, u=U, active=A,
                       path=tuple(int(p) for p in path), reached=reached, collided=collided,
                       goal_error=float(np.linalg.norm(X[-1] - g)))
+
+
+def reached_many(path: Sequence[int], nodes: Sequence[Node], starts: np.ndarray,
+                 goal: Sequence[float], system: System, cfg: ExecutionParams,
+                 obstacles: Sequence[Obstacle] = ()) -> np.ndarray:
+    """:func:`simulate` for many starts along one ``path`` at once, as a mask (N,): which
+    runs reach the goal by the same switching rule and per-hop step budget, without
+    entering an obstacle or leaving the box (the share of the box a controller brings home,
+    as the published basins of attraction count it).
+
+    Every run steps in lockstep; a run's hop advances as soon as it is within switch_tol of
+    its hop's target (several hops at once if it already lies in the next ones' balls), and
+    a run fails once its hop has taken ``max_steps_per_node`` steps."""
+    x = np.array(starts, dtype=np.float64, copy=True)
+    n_runs = len(x)
+    g = np.asarray(goal, dtype=np.float64)
+    targets = [nodes[k].equilibrium for k in path]
+    if path and np.linalg.norm(nodes[path[-1]].equilibrium - g) < cfg.switch_tol:
+        targets[-1] = g
+    hop = np.zeros(n_runs, dtype=int)
+    steps = np.zeros(n_runs, dtype=int)
+    done = np.zeros(n_runs, dtype=bool)
+    alive = system.in_box(x) & (obstacle_distance(system.project(x), obstacles) >= 0)
+    if not path:
+        return np.zeros(n_runs, dtype=bool)
+    T = np.asarray(targets)
+    while True:
+        live = alive & ~done
+        while live.any():       # switch every run already in its hop's ball
+            arrive = live & (np.linalg.norm(x - T[np.minimum(hop, len(T) - 1)], axis=1)
+                             < cfg.switch_tol)
+            if not arrive.any():
+                break
+            last = arrive & (hop == len(T) - 1)
+            done |= last
+            hop[arrive & ~last] += 1
+            steps[arrive & ~last] = 0
+            live = alive & ~done
+        if not live.any():
+            break
+        over = live & (steps >= cfg.max_steps_per_node)
+        alive &= ~over
+        live &= ~over
+        for h in np.unique(hop[live]):
+            idx = np.flatnonzero(live & (hop == h))
+            x[idx] = system.step(x[idx], nodes[path[h]].controller(x[idx]))
+        steps[live] += 1
+        alive &= ~live | (system.in_box(x) & (obstacle_distance(system.project(x), obstacles)
+                                             >= 0))
+    return done & alive

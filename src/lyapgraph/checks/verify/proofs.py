@@ -68,20 +68,38 @@ def ellipsoid_volume(P: np.ndarray, level: float) -> float:
     return float(ball_volume(1.0, n) * level ** (n / 2) / math.sqrt(np.linalg.det(P)))
 
 
+QUADRATIC_REACH = 4.0   # the quadratic's first region: D = [x* +- 4 switch_tol]
+
+
 def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radius: float,
                     obstacles: Sequence, cfg: VerifyParams) -> Proof:
     """The quadratic certificate's largest band g0 <= W < g with {W < g0} in the switching
     ball (:func:`quadratic_terminal`) and {W < g} in D (region_factor * radius) and off the
-    obstacles. The ellipsoid {W < g} is convex, hence the component: its inscribed ball about
+    obstacles. The search starts in D = [x* +- QUADRATIC_REACH switch_tol] and doubles D
+    while the border of D is what stops the level, then tries D whole, and keeps the
+    highest level proved: over the whole D at once the box budget is spent long before the
+    boxes reach down to a terminal set much smaller than D (a band in a smaller D is a band
+    in D: it stays off the border). The ellipsoid {W < g} is convex, hence the component: its inscribed ball about
     x* has radius sqrt(g / lambda_max) and its volume is :func:`ellipsoid_volume`, both
     exact."""
     g0 = quadratic_terminal(q, switch_at, switch_tol)
     if g0 <= 0:
         return refused(0.0, 0.0, 0, "the equilibrium lies outside the switching ball")
-    pr = prove_top(q, g0, cfg.region_factor * radius, obstacles, cfg,
-                   measure=False)                     # radii and volume: exact, below
-    if not pr.proved:
+    full = cfg.region_factor * radius
+    reach = min(QUADRATIC_REACH * switch_tol, full)
+    best: Proof | None = None
+    while True:
+        pr = prove_top(q, g0, reach, obstacles, cfg,
+                       measure=False)                 # radii and volume: exact, below
+        if pr.proved and (best is None or pr.zc > best.zc):
+            best = pr
+        if reach >= full:
+            break
+        # a larger D can only raise a level the border of D stopped; else go to D whole
+        reach = min(2 * reach, full) if pr.proved and "border" in pr.reason else full
+    if best is None:
         return pr
+    pr = best
     lmin, lmax = q.lam
     return replace(pr, zc0=g0, r_in=math.sqrt(pr.zc / lmax) * (1 - 1e-9),
                    r_out0=math.sqrt(g0 / lmin), area=ellipsoid_volume(q.P, pr.zc))
@@ -199,7 +217,7 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
 
 # ------------------------------------------------------------------------ nodes of a build
 
-REVISION = 4   # part of every stored proof's key: bump when a proof's arithmetic or its
+REVISION = 5   # part of every stored proof's key: bump when a proof's arithmetic or its
                # row changes (CHANGELOG.md lists the revisions)
 
 
