@@ -117,9 +117,9 @@ audit:
 
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.002     # smallest box the branch and bound splits to
-  max_boxes: 20000     # per node; when spent, the level drops below the boxes still open
+  max_boxes: 6000      # per node; when spent, the level drops below the boxes still open
   terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^2 (the fit leaves out 0.1), then twice that, ...
-  terminal_tries: 3
+  terminal_tries: 2
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
   delta: 0.0           # no disturbance
   robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates

@@ -264,9 +264,11 @@ def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
 def _prove_task(args: tuple) -> dict[str, Any]:
     import time
     f, radius, switch_at, tol, obstacles, cfg, claim_r0 = args
+    from threadpoolctl import threadpool_limits
     torch.set_num_threads(1)
     t0 = time.process_time()
-    pr = prove_node(f, radius, switch_at, tol, obstacles, cfg, claim_r0)
+    with threadpool_limits(limits=1, user_api="blas"):   # one core a proof: no oversubscription
+        pr = prove_node(f, radius, switch_at, tol, obstacles, cfg, claim_r0)
     return proof_row(pr, time.process_time() - t0)
 
 
