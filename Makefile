@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export PATH := $(abspath $(VENV))/bin:$(PATH)
 export MPLBACKEND := Agg
 
-.PHONY: setup test unit smoke repro studies paper-strict bench gallery readme tex lab browser lock clean-smoke
+.PHONY: setup test unit smoke repro studies systems paper-strict bench gallery readme tex lab browser lock clean-smoke
 
 setup: $(VENV)/.installed
 
@@ -37,6 +37,10 @@ studies: setup              ## the seed spread (every paper scenario over 3 seed
 	dvc repro studies/dvc.yaml
 	dvc repro --force --single-item density comparison   # the notebooks that draw the studies' results
 	dvc repro
+
+systems: setup              ## the systems beyond the paper's (the torque-limited pendulum), planned and proved
+	dvc repro systems/dvc.yaml
+	dvc repro                  # the report, with the systems' figures and tables
 
 paper-strict: setup         ## the paper's cold start and exact budget: every node from scratch, 1e6 PPO steps, no early stop
 	dvc exp run -S node.init=scratch -S node.ppo.early_stop=false -S node.lyapunov.restarts=0

@@ -75,6 +75,20 @@ echo "$second" | grep -q "Data and pipelines are up to date" ||
   { echo "smoke: a second dvc repro was not a no-op:"; echo "$second"; missing=1; }
 [ $missing -eq 0 ] && echo "smoke: all figures and tables produced; second repro is a no-op"
 
+# the pendulum (systems/): a tiny node trained, certified and proved on its tiny params
+lyapgraph build swing_up --params tests/tiny_pendulum.yaml --out pendulum_smoke
+lyapgraph verify pendulum_smoke --params tests/tiny_pendulum.yaml
+python - <<'PY' || missing=1
+import json, sys
+v = json.load(open("pendulum_smoke/verify.json"))
+m = json.load(open("pendulum_smoke/metrics.json"))
+s = v["summary"]
+if not (m["nodes"] >= 1 and s["nodes_proved"] >= 1 and m["queries"][0]["reached"]):
+    sys.exit(f"smoke: the tiny pendulum node was not trained, certified and proved: {s}")
+print(f"smoke: the tiny pendulum node is proved ({s['nodes_proved']}/{s['nodes']}, "
+      f"r_in {s['r_in_median']:.3f})")
+PY
+
 # JupyterLab in a real (headless) browser: explore.py opens as a notebook and renders
 browser=$(command -v chromium || command -v chromium-browser || true)
 if [ -n "$browser" ] && command -v jupyter > /dev/null; then

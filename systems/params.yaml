@@ -1,6 +1,8 @@
-# lyapgraph parameters: every number the pipeline uses. Validated on load (src/lyapgraph/core/params.py
-# documents each field and its range). "paper" marks the paper's value; the rest are ours
-# (the paper leaves them open) and README.md/DESIGN notes give the reasoning.
+# lyapgraph parameters for the torque-limited pendulum at u_max = 0.75 (systems/dvc.yaml, `make
+# systems`). Same structure as params.yaml, validated the same way. "benchmark" marks the
+# benchmark's value (Yang, Dai et al. 2024: system, box, Euler step); "paper" the paper's
+# algorithmic settings kept; the rest are ours, scaled to the box [-12, 12]^2 (24 wide, against
+# the paper's 10) and explained in README.md, "The pendulum".
 seed: 0
 
 system:
@@ -26,7 +28,7 @@ node:
     min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
   env:
     episode_steps: 200  # ours (10 s of system time at dt 0.05)
-    init_radius: 2.0    # ours: >= eta_ub, so the policy is trained where it will be certified
+    init_radius: 3.0    # ours: the policy is trained where most of its certificate lies
     state_weight: 0.01  # paper
     control_weight: 0.01  # paper
   ppo:
@@ -64,15 +66,15 @@ node:
     n_samples: 3000     # ours: 1000 leave the first annulus about the equilibrium thin
     sampling: radius    # ours: uniform in distance; by area leaves the equilibrium's
                         # neighbourhood almost empty and V < 0 there (README, "Lyapunov fit")
-    sample_radius: 2.2  # ours: covers the whole radius search (eta_ub) and a margin
+    sample_radius: 3.9  # ours: covers the whole radius search (eta_ub) and a margin
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
     exclude_radius: 0.1   # ours: V and dV vanish at the equilibrium (0.05 leaves float32 V at its noise)
     restarts: 5         # ours: a fit takes ~2 s against PPO's ~15 s
     derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
     fd_step: 0.001      # paper
   roa:
-    eta_ub: 2.0         # ours
-    eta_lb: 1.2         # ours: between rho and eta_ub
+    eta_ub: 3.6         # ours: a hanging node's ball then holds the box's corners
+    eta_lb: 2.0         # ours: between rho and eta_ub
     d_eta: 0.05         # ours
     n_check: 1000       # paper
     n_level: 64
@@ -84,7 +86,7 @@ node:
     aim: secant         # ours: gravity moves the rest point by x2-3 the shift; a secant step follows it
 
 planner:
-  rho: 1.1              # ours, inside the paper's eta_ub/2 < rho < eta_lb
+  rho: 1.9              # ours, inside the paper's eta_ub/2 < rho < eta_lb
   max_samples: 20000    # K
   max_nodes: 80
   tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
@@ -133,12 +135,12 @@ sweep:                 # ours: node counts against rho, eta_ub and the coverage 
   seeds: 6
   workers: 2
 
-baseline:              # ours: one PPO policy for the whole box, beside TPC and GPC (lyapgraph baseline)
+baseline:              # ours: one PPO policy for upright over the whole box, beside the graph
   goal: [0, 0]
-  init_radius: 12.8     # the far corner [-5, -5] is 12.73 from the goal
-  episode_steps: 2500   # 25 s: crossing the box at |u| <= 0.5 takes ~23 s
-  eta_ub: 12.8
-  early_stop: false     # the tree's whole PPO budget is spent
+  init_radius: 12.4     # the box's corners [+-12, +-3] are 12.37 from upright
+  episode_steps: 400    # 20 s
+  eta_ub: 12.4
+  early_stop: false     # the graph's whole PPO budget is spent
   max_steps: 20000
 
 share:                 # ours: the box's share a graph brings to a goal (lyapgraph share)
@@ -148,8 +150,47 @@ share:                 # ours: the box's share a graph brings to a goal (lyapgra
   confidence: 0.95
 
 scenarios:
-  swing_up:
+  # States are (theta, omega / 4): [0, 2.0] is upright at 8 rad/s, [3.141593, -2.25] hanging at
+  # -9 rad/s; [12, -3] and [-12, 3] are the box's corners that move into it (the other two
+  # leave it at once whatever the torque).
+  swing_up:             # the tree: hanging to upright
     kind: tree
     seed: 1
     obstacles: []
     queries: [{goal: [0, 0], starts: [[3.141593, 0]]}]
+  swing_up_verified:
+    kind: tree
+    seed: 1
+    region: verified
+    obstacles: []
+    queries: [{goal: [0, 0], starts: [[3.141593, 0]]}]
+  rest_graph:           # the graph over the rest line: upright and a held tilt from six starts
+    kind: graph
+    seed: 3
+    obstacles: []
+    queries:
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+  rest_graph_verified:
+    kind: graph
+    seed: 3
+    region: verified
+    obstacles: []
+    queries:
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+  rest_graph_obstacle:  # a forbidden disc: no swinging past theta = 1.2 at 8 to 11 rad/s
+    kind: graph
+    seed: 4
+    obstacles: [{center: [1.2, 2.4], radius: 0.4, clearance: 2.25}]
+    queries:
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+  rest_graph_obstacle_verified:
+    kind: graph
+    seed: 4
+    region: verified
+    obstacles: [{center: [1.2, 2.4], radius: 0.4, clearance: 2.25}]
+    queries:
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}

@@ -23,7 +23,7 @@ import yaml
 from conftest import ROOT
 
 SRC = ROOT / "src"
-PIPELINES = (ROOT / "dvc.yaml",)
+PIPELINES = (ROOT / "dvc.yaml", ROOT / "systems" / "dvc.yaml")
 
 
 def file_of(module: str) -> Path | None:

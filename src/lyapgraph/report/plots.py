@@ -497,3 +497,45 @@ def _shades(n: int) -> list[Any]:
     from matplotlib import colormaps
     cm = colormaps["viridis"]
     return [cm(0.1 + 0.75 * k / max(n - 1, 1)) for k in range(n)]
+
+
+def plot_active(ax: Axes, system: System, tr: Trajectory, cmap: str = "viridis"
+                ) -> list[Any]:
+    """The closed-loop trajectory in the drawn plane, each stretch coloured by the node in
+    control (its place along the path: first to last through ``cmap``), dark-edged."""
+    import matplotlib as mpl
+    from matplotlib.collections import LineCollection
+    xy = system.project(tr.x)
+    order = {k: i for i, k in enumerate(tr.path)}
+    step = np.array([order.get(int(k), 0) for k in tr.active[:-1]])
+    colors = mpl.colormaps[cmap](step / max(len(tr.path) - 1, 1))
+    segs = np.stack([xy[:-1], xy[1:]], 1)
+    under = LineCollection(segs, colors="0.15", linewidths=3.0, zorder=5)
+    over = LineCollection(segs, colors=colors, linewidths=1.8, zorder=6)
+    return [ax.add_collection(under), ax.add_collection(over)]
+
+
+def plot_time_series(axes: Sequence[Axes], system: System, tr: Trajectory,
+                     cmap: str = "viridis") -> list[Any]:
+    """One panel per state coordinate and per input against time, the input's bound
+    dashed (+-u_bound) and the samples coloured by the node in control as in
+    :func:`plot_active`. ``axes``: state_dim + control_dim axes."""
+    import matplotlib as mpl
+    order = {k: i for i, k in enumerate(tr.path)}
+    c = mpl.colormaps[cmap](np.array([order.get(int(k), 0) for k in tr.active])
+                            / max(len(tr.path) - 1, 1))
+    arts: list[Any] = []
+    names = [f"${_tex(n)}$" for n in system.state_names] + \
+        [f"${_tex(n)}$" for n in system.control_names]
+    series = [tr.x[:, i] for i in range(system.state_dim)] + \
+        [tr.u[:, j] for j in range(system.control_dim)]
+    for k, (ax, y, name) in enumerate(zip(axes, series, names)):
+        arts.append(ax.plot(tr.t, y, color="0.6", lw=0.8)[0])
+        arts.append(ax.scatter(tr.t, y, c=c, s=3, zorder=3))
+        if k >= system.state_dim:
+            b = float(system.u_bound[k - system.state_dim])
+            arts += [ax.axhline(b, color="tab:red", ls="--", lw=1.0),
+                     ax.axhline(-b, color="tab:red", ls="--", lw=1.0)]
+        ax.set_ylabel(name)
+    axes[-1].set_xlabel("t [s]")
+    return arts

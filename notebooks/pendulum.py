@@ -1,0 +1,113 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # The torque-limited pendulum (fig:pendulum, fig:pendulum_time, fig:pendulum_graph, tab:pendulum)
+# The swing-up tree from hanging to upright over the phase plane, its funnels (the sampled
+# ball dashed, the proved sets solid and dotted, the ball the planner may trust shaded), the
+# trajectory coloured by the node in control; theta, omega / 4 and the torque against time,
+# the torque limit dashed; the graph over the rest line with its queries; and the shares of
+# the box each graph brings to upright, proved and simulated, beside the best published
+# single certificate and our own single policy.
+
+# %% tags=["parameters"]
+system_dir = "systems/pendulum"
+system_u6_dir = "systems/pendulum_u6"
+params_file = "systems/params.yaml"
+params_u6_file = "systems/params_u6.yaml"
+tree = "swing_up_verified"
+graph = "rest_graph_verified"
+shares = ["swing_up", "swing_up_verified", "rest_graph", "rest_graph_verified",
+          "rest_graph_obstacle", "rest_graph_obstacle_verified"]
+shares_u6 = ["rest_graph", "rest_graph_verified"]
+anchors_file = "systems/anchors.yaml"
+
+# %%
+import json
+
+import matplotlib.pyplot as plt
+import yaml
+
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import load_build, load_verify, read_params
+
+p = read_params(paths.root() / params_file)
+p6 = read_params(paths.root() / params_u6_file)
+t_build = load_build(paths.data(system_dir, tree), p)
+t_verify = load_verify(paths.data(system_dir, tree, "verify.json"))
+g_build = load_build(paths.data(system_dir, graph), p)
+anchors = yaml.safe_load((paths.root() / anchors_file).read_text())["pendulum"]
+
+
+def share_row(folder, name, params, label):
+    d = json.loads(paths.data(folder, name, "share.json").read_text())
+    up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
+    m = json.loads(paths.data(folder, name, "metrics.json").read_text())
+    return {"name": label, "u_max": params.system.u_max, "nodes": m["nodes"], **up}
+
+
+# %%
+tg = t_build.graph
+tr = t_build.runs[0].trajectory
+fig, ax = plt.subplots(figsize=(12, 4.6), layout="constrained")
+plots.plot_bound(ax, tg.system)
+for i in tr.path:
+    plots.plot_proof(ax, tg.system, tg.nodes[i], t_verify.nodes[i])
+plots.plot_active(ax, tg.system, tr)
+q = p.scenarios[tree].queries[0]
+plots.plot_points(ax, tg.system, q.goal, q.starts)
+sm = t_verify.summary
+ax.set_title(f"{tree}: hanging to upright over {len(tr.path)} funnels "
+             f"({sm.nodes_proved}/{sm.nodes} nodes, {sm.edges_proved}/{sm.edges} edges, "
+             f"{sm.queries_proved}/{sm.queries} queries proved); |u| <= {p.system.u_max:g}")
+ax.set_aspect("equal")
+fig.savefig(paths.figures("fig_pendulum.png"), dpi=110)
+
+# %%
+fig, axs = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True, layout="constrained")
+plots.plot_time_series(axs, tg.system, tr)
+axs[0].set_title(f"the swing-up in time: the largest torque {abs(tr.u).max():.3f} "
+                 f"against the limit {p.system.u_max:g} (dashed)")
+fig.savefig(paths.figures("fig_pendulum_time.png"), dpi=110)
+
+# %%
+gg = g_build.graph
+fig, ax = plt.subplots(figsize=(12, 4.6), layout="constrained")
+plots.plot_controller(ax, gg, arrows=False, muted=True)
+for k, r in enumerate(g_build.runs[:6]):
+    if r.trajectory.path:
+        plots.plot_trajectory(ax, gg.system, r.trajectory,
+                              plots.START_COLORS[k % len(plots.START_COLORS)])
+q = p.scenarios[graph].queries[0]
+plots.plot_points(ax, gg.system, q.goal, q.starts)
+reached = sum(r.trajectory.reached for r in g_build.runs)
+ax.set_title(f"{graph}: {len(gg.nodes)} nodes over the rest line; {reached}/"
+             f"{len(g_build.runs)} queries reached")
+ax.set_aspect("equal")
+fig.savefig(paths.figures("fig_pendulum_graph.png"), dpi=110)
+
+# %%
+rows = [share_row(system_dir, s, p, s.replace("_", " ")) for s in shares]
+rows += [share_row(system_u6_dir, s, p6, s.replace("_", " ")) for s in shares_u6]
+single = []
+for folder, params in ((system_dir, p), (system_u6_dir, p6)):
+    b = json.loads(paths.data(folder, "baseline", "metrics.json").read_text())
+    single.append({"name": "one policy (ours)", "u_max": params.system.u_max,
+                   "proved": b.get("proved_share"), "simulated": b["converged_share"]})
+single += [{"name": "Yang, Dai et al.", **r} for r in anchors["rows"]]
+text = tables.share_table(rows, single, "The pendulum: the share of the box brought to "
+                          "upright, proved (with its 95\\% lower bound) and simulated",
+                          "tab:pendulum")
+paths.tables("pendulum.tex").write_text(text)
+print(text)

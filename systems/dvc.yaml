@@ -1,0 +1,320 @@
+# The systems beyond the paper's, each proved by the verifier (`make systems`, i.e.
+# `dvc repro systems/dvc.yaml`; paths are the repository's, wdir: ..). The default `dvc repro`
+# stays the paper's. Each system has its own params file beside this one:
+# - the torque-limited pendulum (systems/params.yaml at u_max = 0.75, the benchmark's hard
+#   case, and systems/params_u6.yaml at u_max = 6): the swing-up tree from hanging to upright,
+#   the graph over the rest line with six starts (both hanging states, two fast ones, two box
+#   corners) to upright and to a held tilt, the graph with a forbidden disc in the phase plane,
+#   each also with planner.region: verified; their audits, proofs and the shares of the box
+#   the graphs bring home (proved and simulated), and one policy for the whole box beside
+#   them (the single certificate).
+# Outputs land in data/systems/<system>/<scenario>; the small results (metrics, audits,
+# proofs' summaries, shares, figures, tables) are kept in git (cache: false), so the report
+# draws them without pulling this pipeline into the default `dvc repro`.
+stages:
+  build:
+    foreach:
+      pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph build ${item.name} --params ${item.params}
+        --out ${item.out}/${item.name}
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+      params:
+        - ${item.params}:
+            - seed
+            - system
+            - node
+            - planner
+            - execution
+            - verify
+            - scenarios.${item.name}
+      outs:
+        - ${item.out}/${item.name}/nodes:
+            persist: true
+        - ${item.out}/${item.name}/controller.json:
+            cache: false
+        - ${item.out}/${item.name}/trajectories.json:
+            cache: false
+      metrics:
+        - ${item.out}/${item.name}/metrics.json:
+            cache: false
+
+  # ---- the same scenarios trusting only proved balls: every node is proved as it comes
+  build_verified:
+    foreach:
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph build ${item.name} --params ${item.params}
+        --out ${item.out}/${item.name}
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+      params:
+        - ${item.params}:
+            - seed
+            - system
+            - node
+            - planner
+            - execution
+            - verify
+            - scenarios.${item.name}
+      outs:
+        - ${item.out}/${item.name}/nodes:
+            persist: true
+        - ${item.out}/${item.name}/build_proofs:
+            persist: true
+        - ${item.out}/${item.name}/controller.json:
+            cache: false
+        - ${item.out}/${item.name}/trajectories.json:
+            cache: false
+      metrics:
+        - ${item.out}/${item.name}/metrics.json:
+            cache: false
+
+  audit:
+    foreach:
+      pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph audit ${item.out}/${item.name} --params ${item.params}
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - ${item.out}/${item.name}/controller.json
+        - ${item.out}/${item.name}/nodes
+      params:
+        - ${item.params}:
+            - audit
+            - execution
+            - planner.edge_weight
+      metrics:
+        - ${item.out}/${item.name}/audit.json:
+            cache: false
+
+  verify:
+    foreach:
+      pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph verify ${item.out}/${item.name} --params ${item.params}
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - ${item.out}/${item.name}/controller.json
+        - ${item.out}/${item.name}/nodes
+      params:
+        - ${item.params}:
+            - verify
+            - system
+            - node.lyapunov.exclude_radius
+            - execution.switch_tol
+            - execution.max_steps_per_node
+            - planner.edge_weight
+      outs:
+        - ${item.out}/${item.name}/proofs:
+            persist: true
+        - ${item.out}/${item.name}/verify_leaves.npz:
+            cache: false
+      metrics:
+        - ${item.out}/${item.name}/verify.json:
+            cache: false
+
+  share:
+    foreach:
+      pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph share ${item.out}/${item.name} --params ${item.params}
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - ${item.out}/${item.name}/controller.json
+        - ${item.out}/${item.name}/nodes
+        - ${item.out}/${item.name}/verify.json
+      params:
+        - ${item.params}:
+            - share
+            - execution
+            - planner.edge_weight
+      metrics:
+        - ${item.out}/${item.name}/share.json:
+            cache: false
+
+  baseline:
+    foreach:
+      pendulum: {params: systems/params.yaml, out: data/systems/pendulum}
+      pendulum_u6: {params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph baseline --params ${item.params}
+        --budget-from ${item.out}/rest_graph/metrics.json --out ${item.out}/baseline
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+        - ${item.out}/rest_graph/metrics.json
+      params:
+        - ${item.params}:
+            - seed
+            - system
+            - node
+            - execution
+            - audit.seed
+            - verify
+            - baseline
+            - scenarios
+      outs:
+        - ${item.out}/baseline/nodes:
+            persist: true
+      metrics:
+        - ${item.out}/baseline/metrics.json:
+            cache: false
+
+  # ---- the figures and the table of the report's pendulum section: the notebook only loads
+  # the outputs above; they are kept in git, so the default `dvc repro` renders them into the
+  # report (its deps hold paper/figures and paper/tables) without running this pipeline
+  pendulum:
+    wdir: ..
+    cmd: lyapgraph notebook notebooks/pendulum.py --out data/notebooks/pendulum.ipynb
+    deps:
+      - notebooks/pendulum.py
+      - systems/anchors.yaml
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
+      - data/systems/pendulum/swing_up_verified/nodes
+      - data/systems/pendulum/swing_up_verified/verify.json
+      - data/systems/pendulum/rest_graph_verified/nodes
+      - data/systems/pendulum/swing_up/share.json
+      - data/systems/pendulum/swing_up_verified/share.json
+      - data/systems/pendulum/rest_graph/share.json
+      - data/systems/pendulum/rest_graph_verified/share.json
+      - data/systems/pendulum/rest_graph_obstacle/share.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/share.json
+      - data/systems/pendulum_u6/rest_graph/share.json
+      - data/systems/pendulum_u6/rest_graph_verified/share.json
+      - data/systems/pendulum/baseline/metrics.json
+      - data/systems/pendulum_u6/baseline/metrics.json
+    params:
+      - systems/params.yaml:
+          - system
+          - scenarios
+    outs:
+      - paper/figures/fig_pendulum.png:
+          cache: false
+      - paper/figures/fig_pendulum_time.png:
+          cache: false
+      - paper/figures/fig_pendulum_graph.png:
+          cache: false
+      - paper/tables/pendulum.tex:
+          cache: false
+      - data/notebooks/pendulum.ipynb:
+          cache: false
