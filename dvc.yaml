@@ -510,6 +510,7 @@ stages:
     cmd: lyapgraph report paper/report.tex --out paper/build
     deps:
       - paper/report.tex
+      - paper/pendulum.tex
       - paper/references.bib
       - paper/layout.tex
       - src/lyapgraph/__init__.py

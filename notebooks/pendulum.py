@@ -48,6 +48,7 @@ t_build = load_build(paths.data(system_dir, tree), p)
 t_verify = load_verify(paths.data(system_dir, tree, "verify.json"))
 g_build = load_build(paths.data(system_dir, graph), p)
 anchors = yaml.safe_load((paths.root() / anchors_file).read_text())["pendulum"]
+paths.systems("").mkdir(parents=True, exist_ok=True)
 
 
 def share_row(folder, name, params, label):
@@ -72,14 +73,14 @@ ax.set_title(f"{tree}: hanging to upright over {len(tr.path)} funnels "
              f"({sm.nodes_proved}/{sm.nodes} nodes, {sm.edges_proved}/{sm.edges} edges, "
              f"{sm.queries_proved}/{sm.queries} queries proved); |u| <= {p.system.u_max:g}")
 ax.set_aspect("equal")
-fig.savefig(paths.figures("fig_pendulum.png"), dpi=110)
+fig.savefig(paths.systems("fig_pendulum.png"), dpi=110)
 
 # %%
 fig, axs = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True, layout="constrained")
 plots.plot_time_series(axs, tg.system, tr)
 axs[0].set_title(f"the swing-up in time: the largest torque {abs(tr.u).max():.3f} "
                  f"against the limit {p.system.u_max:g} (dashed)")
-fig.savefig(paths.figures("fig_pendulum_time.png"), dpi=110)
+fig.savefig(paths.systems("fig_pendulum_time.png"), dpi=110)
 
 # %%
 gg = g_build.graph
@@ -95,7 +96,7 @@ reached = sum(r.trajectory.reached for r in g_build.runs)
 ax.set_title(f"{graph}: {len(gg.nodes)} nodes over the rest line; {reached}/"
              f"{len(g_build.runs)} queries reached")
 ax.set_aspect("equal")
-fig.savefig(paths.figures("fig_pendulum_graph.png"), dpi=110)
+fig.savefig(paths.systems("fig_pendulum_graph.png"), dpi=110)
 
 # %%
 rows = [share_row(system_dir, s, p, s.replace("_", " ")) for s in shares]
@@ -109,5 +110,46 @@ single += [{"name": "Yang, Dai et al.", **r} for r in anchors["rows"]]
 text = tables.share_table(rows, single, "The pendulum: the share of the box brought to "
                           "upright, proved (with its 95\\% lower bound) and simulated",
                           "tab:pendulum")
-paths.tables("pendulum.tex").write_text(text)
+paths.systems("pendulum.tex").write_text(text)
 print(text)
+
+# %%
+# the numbers the report's pendulum section quotes
+vg = load_verify(paths.data(system_dir, graph, "verify.json")).summary
+ver = {r["name"]: r for r in rows if r["u_max"] == p.system.u_max}
+six = next(r for r in rows if r["u_max"] == p6.system.u_max and "verified" in r["name"])
+best = ver[graph.replace("_", " ")]
+anchor = next(r for r in anchors["rows"] if r["u_max"] == p.system.u_max)
+anchor6 = next(r for r in anchors["rows"] if r["u_max"] == p6.system.u_max)
+runs = g_build.runs
+macros = {
+    "PendUmax": f"{p.system.u_max:g}",
+    "PendHold": f"{p.system.holding_torque:.3f}",
+    "PendHeld": f"{100 * (1 - p.system.rest_margin):g}\\%",
+    "PendUnit": f"{p.system.omega_unit:g}",
+    "PendSwitchTol": f"{p.execution.switch_tol:g}",
+    "PendUmaxSix": f"{p6.system.u_max:g}",
+    "PendTreeNodes": str(len(tg.nodes)),
+    "PendTreePath": str(len(tr.path)),
+    "PendTreeTorque": f"{abs(tr.u).max():.3f}",
+    "PendTreeSeconds": f"{tr.t[-1]:.1f}",
+    "PendGraphNodes": str(len(gg.nodes)),
+    "PendGraphReached": f"{sum(r.trajectory.reached for r in runs)}/{len(runs)}",
+    "PendNodesProved": f"{vg.nodes_proved}/{vg.nodes}",
+    "PendQueriesProved": f"{vg.queries_proved}/{vg.queries}",
+    "PendProofSeconds": f"{vg.node_seconds_median:.1f}",
+    "PendRin": f"{vg.r_in_median:.2f}",
+    "PendProved": f"{100 * best['proved']['share']:.1f}\\%",
+    "PendProvedLower": f"{100 * best['proved']['lower']:.1f}\\%",
+    "PendSimulated": f"{100 * best['simulated']['share']:.1f}\\%",
+    "PendCovered": f"{100 * best['covered']['share']:.1f}\\%",
+    "PendProvedSix": f"{100 * six['proved']['share']:.1f}\\%",
+    "PendSimulatedSix": f"{100 * six['simulated']['share']:.1f}\\%",
+    "PendAnchorProved": f"{100 * anchor['proved']:.1f}\\%",
+    "PendAnchorSimulated": f"{100 * anchor['simulated']:.1f}\\%",
+    "PendAnchorProvedSix": f"{100 * anchor6['proved']:.1f}\\%",
+    "PendAnchorSimulatedSix": f"{100 * anchor6['simulated']:.1f}\\%",
+}
+numbers = "".join(f"\\newcommand{{\\{k}}}{{{v}}}\n" for k, v in macros.items())
+paths.systems("pendulum_numbers.tex").write_text(numbers)
+print(numbers)

@@ -266,9 +266,10 @@ stages:
         - ${item.out}/baseline/metrics.json:
             cache: false
 
-  # ---- the figures and the table of the report's pendulum section: the notebook only loads
-  # the outputs above; they are kept in git, so the default `dvc repro` renders them into the
-  # report (its deps hold paper/figures and paper/tables) without running this pipeline
+  # ---- the figures and the tables of the report's pendulum section: the notebook only loads
+  # the outputs above and writes paper/systems, kept in git; the report includes them, and
+  # `make systems` rebuilds it (paper/systems is not among the report stage's deps, so the
+  # default `dvc repro` never pulls this pipeline in)
   pendulum:
     wdir: ..
     cmd: lyapgraph notebook notebooks/pendulum.py --out data/notebooks/pendulum.ipynb
@@ -293,6 +294,7 @@ stages:
       - data/systems/pendulum/swing_up_verified/nodes
       - data/systems/pendulum/swing_up_verified/verify.json
       - data/systems/pendulum/rest_graph_verified/nodes
+      - data/systems/pendulum/rest_graph_verified/verify.json
       - data/systems/pendulum/swing_up/share.json
       - data/systems/pendulum/swing_up_verified/share.json
       - data/systems/pendulum/rest_graph/share.json
@@ -303,18 +305,32 @@ stages:
       - data/systems/pendulum_u6/rest_graph_verified/share.json
       - data/systems/pendulum/baseline/metrics.json
       - data/systems/pendulum_u6/baseline/metrics.json
+      - data/systems/pendulum/swing_up/metrics.json
+      - data/systems/pendulum/swing_up_verified/metrics.json
+      - data/systems/pendulum/rest_graph/metrics.json
+      - data/systems/pendulum/rest_graph_verified/metrics.json
+      - data/systems/pendulum/rest_graph_obstacle/metrics.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/metrics.json
+      - data/systems/pendulum_u6/rest_graph/metrics.json
+      - data/systems/pendulum_u6/rest_graph_verified/metrics.json
+      - data/systems/pendulum/swing_up_verified/controller.json
+      - data/systems/pendulum/swing_up_verified/trajectories.json
+      - data/systems/pendulum/rest_graph_verified/controller.json
+      - data/systems/pendulum/rest_graph_verified/trajectories.json
     params:
       - systems/params.yaml:
           - system
           - scenarios
     outs:
-      - paper/figures/fig_pendulum.png:
+      - paper/systems/fig_pendulum.png:
           cache: false
-      - paper/figures/fig_pendulum_time.png:
+      - paper/systems/fig_pendulum_time.png:
           cache: false
-      - paper/figures/fig_pendulum_graph.png:
+      - paper/systems/fig_pendulum_graph.png:
           cache: false
-      - paper/tables/pendulum.tex:
+      - paper/systems/pendulum.tex:
+          cache: false
+      - paper/systems/pendulum_numbers.tex:
           cache: false
       - data/notebooks/pendulum.ipynb:
           cache: false

@@ -14,21 +14,19 @@ system:
   u_max: 0.75           # benchmark's hard case (m g l = 0.736)
   theta_bound: 12.0     # benchmark: [-12, 12]^2, theta unwrapped
   omega_bound: 12.0
-  omega_unit: 4.0       # ours: the state is (theta, omega / 4), near sqrt(g / l) = 4.43: a round phase portrait for ball funnels
+  omega_unit: 5.0       # ours: the state is (theta, omega / 5), near sqrt(g / l) = 4.43: a round phase portrait for ball funnels
   dt: 0.05              # benchmark: explicit Euler
   rest_margin: 0.05     # ours: a rest point keeps 5% of the torque free
 
 node:
-  init: scratch         # paper: every node from SB3's initial weights ('nearest': from the nearest
-                        # accepted node of earlier rounds, x8 fewer PPO steps; not the default:
-                        # README, "Warm start")
+  init: nearest         # ours: from the nearest accepted node of earlier rounds (README, "Warm start")
   warm:                 # read with init: nearest
-    max_distance: 4.6   # 2 eta_ub: a farther neighbour is no start (scratch)
+    max_distance: 6.0   # 2 eta_ub: a farther neighbour is no start (scratch)
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
     min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
   env:
     episode_steps: 200  # ours (10 s of system time at dt 0.05)
-    init_radius: 3.0    # ours: the policy is trained where most of its certificate lies
+    init_radius: 2.5    # ours: the policy is trained where most of its certificate lies
     state_weight: 0.01  # paper
     control_weight: 0.01  # paper
   ppo:
@@ -66,15 +64,15 @@ node:
     n_samples: 3000     # ours: 1000 leave the first annulus about the equilibrium thin
     sampling: radius    # ours: uniform in distance; by area leaves the equilibrium's
                         # neighbourhood almost empty and V < 0 there (README, "Lyapunov fit")
-    sample_radius: 3.9  # ours: covers the whole radius search (eta_ub) and a margin
+    sample_radius: 3.3  # ours: covers the whole radius search (eta_ub) and a margin
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
-    exclude_radius: 0.1   # ours: V and dV vanish at the equilibrium (0.05 leaves float32 V at its noise)
+    exclude_radius: 0.3   # ours: V and dV vanish at the equilibrium; below 0.3 the fit's first annuli fail
     restarts: 5         # ours: a fit takes ~2 s against PPO's ~15 s
     derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
     fd_step: 0.001      # paper
   roa:
-    eta_ub: 3.6         # ours: a hanging node's ball then holds the box's corners
-    eta_lb: 2.0         # ours: between rho and eta_ub
+    eta_ub: 3.0         # ours: a node's ball may hold a box corner [+-12, -+2.4]
+    eta_lb: 1.6         # ours: between rho and eta_ub
     d_eta: 0.05         # ours
     n_check: 1000       # paper
     n_level: 64
@@ -86,7 +84,7 @@ node:
     aim: secant         # ours: gravity moves the rest point by x2-3 the shift; a secant step follows it
 
 planner:
-  rho: 1.9              # ours, inside the paper's eta_ub/2 < rho < eta_lb
+  rho: 1.55              # ours, inside the paper's eta_ub/2 < rho < eta_lb
   max_samples: 20000    # K
   max_nodes: 80
   tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
@@ -120,7 +118,7 @@ audit:
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.002     # smallest box the branch and bound splits to
   max_boxes: 6000      # per node; when spent, the level drops below the boxes still open
-  terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^2 (the fit leaves out 0.1), then twice that, ...
+  terminal_radius: 0.15  # first terminal box [x_eq +- 0.15]^2, then twice that (the fit leaves out 0.3)
   terminal_tries: 2
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
   delta: 0.0           # no disturbance
@@ -137,9 +135,9 @@ sweep:                 # ours: node counts against rho, eta_ub and the coverage 
 
 baseline:              # ours: one PPO policy for upright over the whole box, beside the graph
   goal: [0, 0]
-  init_radius: 12.4     # the box's corners [+-12, +-3] are 12.37 from upright
+  init_radius: 12.3     # the box's corners [+-12, +-2.4] are 12.24 from upright
   episode_steps: 400    # 20 s
-  eta_ub: 12.4
+  eta_ub: 12.3
   early_stop: false     # the graph's whole PPO budget is spent
   max_steps: 20000
 
@@ -150,8 +148,8 @@ share:                 # ours: the box's share a graph brings to a goal (lyapgra
   confidence: 0.95
 
 scenarios:
-  # States are (theta, omega / 4): [0, 2.0] is upright at 8 rad/s, [3.141593, -2.25] hanging at
-  # -9 rad/s; [12, -3] and [-12, 3] are the box's corners that move into it (the other two
+  # States are (theta, omega / 5): [0, 1.6] is upright at 8 rad/s, [3.141593, -1.8] hanging at
+  # -9 rad/s; [12, -2.4] and [-12, 2.4] are the box's corners that move into it (the other two
   # leave it at once whatever the torque).
   swing_up:             # the tree: hanging to upright
     kind: tree
@@ -169,28 +167,28 @@ scenarios:
     seed: 3
     obstacles: []
     queries:
-      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
-      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
   rest_graph_verified:
     kind: graph
     seed: 3
     region: verified
     obstacles: []
     queries:
-      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
-      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
   rest_graph_obstacle:  # a forbidden disc: no swinging past theta = 1.2 at 8 to 11 rad/s
     kind: graph
     seed: 4
-    obstacles: [{center: [1.2, 2.4], radius: 0.4, clearance: 2.25}]
+    obstacles: [{center: [1.2, 1.9], radius: 0.35, clearance: 1.9}]
     queries:
-      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
-      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
   rest_graph_obstacle_verified:
     kind: graph
     seed: 4
     region: verified
-    obstacles: [{center: [1.2, 2.4], radius: 0.4, clearance: 2.25}]
+    obstacles: [{center: [1.2, 1.9], radius: 0.35, clearance: 1.9}]
     queries:
-      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
-      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 2.0], [3.141593, -2.25], [12, -3], [-12, 3]]}
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}

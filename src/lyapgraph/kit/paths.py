@@ -31,3 +31,10 @@ def figures(name: str) -> Path:
 
 def tables(name: str) -> Path:
     return root() / "paper" / "tables" / name
+
+
+def systems(name: str) -> Path:
+    """A figure or table of the systems pipeline (systems/dvc.yaml) for the report: kept
+    apart from paper/figures and paper/tables, which the default pipeline's report stage
+    depends on, so that its `dvc repro` never pulls the systems pipeline in."""
+    return root() / "paper" / "systems" / name
