@@ -24,11 +24,10 @@ system_dir = "systems/pendulum"
 system_u6_dir = "systems/pendulum_u6"
 params_file = "systems/params.yaml"
 params_u6_file = "systems/params_u6.yaml"
-tree = "swing_up_verified"
-graph = "rest_graph_verified"
-shares = ["swing_up", "swing_up_verified", "rest_graph", "rest_graph_verified",
-          "rest_graph_obstacle", "rest_graph_obstacle_verified"]
-shares_u6 = ["rest_graph", "rest_graph_verified"]
+tree = "swing_up"
+graph = "rest_graph"
+shares = ["swing_up", "rest_graph", "rest_graph_obstacle"]
+shares_u6 = ["rest_graph"]
 anchors_file = "systems/anchors.yaml"
 
 # %%
@@ -117,7 +116,7 @@ print(text)
 # the numbers the report's pendulum section quotes
 vg = load_verify(paths.data(system_dir, graph, "verify.json")).summary
 ver = {r["name"]: r for r in rows if r["u_max"] == p.system.u_max}
-six = next(r for r in rows if r["u_max"] == p6.system.u_max and "verified" in r["name"])
+six = next(r for r in rows if r["u_max"] == p6.system.u_max)
 best = ver[graph.replace("_", " ")]
 anchor = next(r for r in anchors["rows"] if r["u_max"] == p.system.u_max)
 anchor6 = next(r for r in anchors["rows"] if r["u_max"] == p6.system.u_max)
@@ -129,6 +128,8 @@ macros = {
     "PendUnit": f"{p.system.omega_unit:g}",
     "PendSwitchTol": f"{p.execution.switch_tol:g}",
     "PendUmaxSix": f"{p6.system.u_max:g}",
+    "PendEtaLb": f"{p.node.roa.eta_lb:g}",
+    "PendEtaUb": f"{p.node.roa.eta_ub:g}",
     "PendTreeNodes": str(len(tg.nodes)),
     "PendTreePath": str(len(tr.path)),
     "PendTreeTorque": f"{abs(tr.u).max():.3f}",

@@ -4,8 +4,8 @@
 # - the torque-limited pendulum (systems/params.yaml at u_max = 0.75, the benchmark's hard
 #   case, and systems/params_u6.yaml at u_max = 6): the swing-up tree from hanging to upright,
 #   the graph over the rest line with six starts (both hanging states, two fast ones, two box
-#   corners) to upright and to a held tilt, the graph with a forbidden disc in the phase plane,
-#   each also with planner.region: verified; their audits, proofs and the shares of the box
+#   corners) to upright and to a held tilt, the graph with a forbidden disc in the phase plane;
+#   their audits, proofs and the shares of the box
 #   the graphs bring home (proved and simulated), and one policy for the whole box beside
 #   them (the single certificate).
 # Outputs land in data/systems/<system>/<scenario>; the small results (metrics, audits,
@@ -56,63 +56,12 @@ stages:
         - ${item.out}/${item.name}/metrics.json:
             cache: false
 
-  # ---- the same scenarios trusting only proved balls: every node is proved as it comes
-  build_verified:
-    foreach:
-      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
-    do:
-      wdir: ..
-      cmd: >-
-        lyapgraph build ${item.name} --params ${item.params}
-        --out ${item.out}/${item.name}
-      deps:
-        - src/lyapgraph/__init__.py
-        - src/lyapgraph/core
-        - src/lyapgraph/systems
-        - src/lyapgraph/node
-        - src/lyapgraph/planning/__init__.py
-        - src/lyapgraph/planning/planner.py
-        - src/lyapgraph/planning/execute.py
-        - src/lyapgraph/checks
-        - src/lyapgraph/kit/__init__.py
-        - src/lyapgraph/kit/workflows.py
-        - src/lyapgraph/kit/results.py
-        - src/lyapgraph/kit/cli.py
-      params:
-        - ${item.params}:
-            - seed
-            - system
-            - node
-            - planner
-            - execution
-            - verify
-            - scenarios.${item.name}
-      outs:
-        - ${item.out}/${item.name}/nodes:
-            persist: true
-        - ${item.out}/${item.name}/build_proofs:
-            persist: true
-        - ${item.out}/${item.name}/controller.json:
-            cache: false
-        - ${item.out}/${item.name}/trajectories.json:
-            cache: false
-      metrics:
-        - ${item.out}/${item.name}/metrics.json:
-            cache: false
-
   audit:
     foreach:
       pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
-      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
     do:
       wdir: ..
       cmd: >-
@@ -144,13 +93,9 @@ stages:
   verify:
     foreach:
       pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
-      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
     do:
       wdir: ..
       cmd: >-
@@ -190,13 +135,9 @@ stages:
   share:
     foreach:
       pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
-      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
     do:
       wdir: ..
       cmd: >-
@@ -291,32 +232,24 @@ stages:
       - src/lyapgraph/kit/paths.py
       - src/lyapgraph/kit/render.py
       - src/lyapgraph/report
-      - data/systems/pendulum/swing_up_verified/nodes
-      - data/systems/pendulum/swing_up_verified/verify.json
-      - data/systems/pendulum/rest_graph_verified/nodes
-      - data/systems/pendulum/rest_graph_verified/verify.json
+      - data/systems/pendulum/swing_up/nodes
+      - data/systems/pendulum/swing_up/verify.json
+      - data/systems/pendulum/swing_up/controller.json
+      - data/systems/pendulum/swing_up/trajectories.json
       - data/systems/pendulum/swing_up/share.json
-      - data/systems/pendulum/swing_up_verified/share.json
+      - data/systems/pendulum/rest_graph/nodes
+      - data/systems/pendulum/rest_graph/verify.json
+      - data/systems/pendulum/rest_graph/controller.json
+      - data/systems/pendulum/rest_graph/trajectories.json
       - data/systems/pendulum/rest_graph/share.json
-      - data/systems/pendulum/rest_graph_verified/share.json
       - data/systems/pendulum/rest_graph_obstacle/share.json
-      - data/systems/pendulum/rest_graph_obstacle_verified/share.json
       - data/systems/pendulum_u6/rest_graph/share.json
-      - data/systems/pendulum_u6/rest_graph_verified/share.json
       - data/systems/pendulum/baseline/metrics.json
       - data/systems/pendulum_u6/baseline/metrics.json
       - data/systems/pendulum/swing_up/metrics.json
-      - data/systems/pendulum/swing_up_verified/metrics.json
       - data/systems/pendulum/rest_graph/metrics.json
-      - data/systems/pendulum/rest_graph_verified/metrics.json
       - data/systems/pendulum/rest_graph_obstacle/metrics.json
-      - data/systems/pendulum/rest_graph_obstacle_verified/metrics.json
       - data/systems/pendulum_u6/rest_graph/metrics.json
-      - data/systems/pendulum_u6/rest_graph_verified/metrics.json
-      - data/systems/pendulum/swing_up_verified/controller.json
-      - data/systems/pendulum/swing_up_verified/trajectories.json
-      - data/systems/pendulum/rest_graph_verified/controller.json
-      - data/systems/pendulum/rest_graph_verified/trajectories.json
     params:
       - systems/params.yaml:
           - system

@@ -156,12 +156,6 @@ scenarios:
     seed: 1
     obstacles: []
     queries: [{goal: [0, 0], starts: [[3.141593, 0]]}]
-  swing_up_verified:
-    kind: tree
-    seed: 1
-    region: verified
-    obstacles: []
-    queries: [{goal: [0, 0], starts: [[3.141593, 0]]}]
   rest_graph:           # the graph over the rest line: upright and a held tilt from six starts
     kind: graph
     seed: 3
@@ -169,25 +163,9 @@ scenarios:
     queries:
       - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
       - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
-  rest_graph_verified:
-    kind: graph
-    seed: 3
-    region: verified
-    obstacles: []
-    queries:
-      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
-      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
   rest_graph_obstacle:  # a forbidden disc: no swinging past theta = 1.2 at 8 to 11 rad/s
     kind: graph
     seed: 4
-    obstacles: [{center: [1.2, 1.9], radius: 0.35, clearance: 1.9}]
-    queries:
-      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
-      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
-  rest_graph_obstacle_verified:
-    kind: graph
-    seed: 4
-    region: verified
     obstacles: [{center: [1.2, 1.9], radius: 0.35, clearance: 1.9}]
     queries:
       - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
