@@ -78,12 +78,15 @@ echo "$second" | grep -q "Data and pipelines are up to date" ||
 # the pendulum (systems/): a tiny node trained, certified and proved on its tiny params
 lyapgraph build swing_up --params tests/tiny_pendulum.yaml --out pendulum_smoke
 lyapgraph verify pendulum_smoke --params tests/tiny_pendulum.yaml
+lyapgraph share pendulum_smoke --params tests/tiny_pendulum.yaml
 python - <<'PY' || missing=1
 import json, sys
 v = json.load(open("pendulum_smoke/verify.json"))
 m = json.load(open("pendulum_smoke/metrics.json"))
 s = v["summary"]
-if not (m["nodes"] >= 1 and s["nodes_proved"] >= 1 and m["queries"][0]["reached"]):
+share = json.load(open("pendulum_smoke/share.json"))["goals"][0]
+if not (m["nodes"] >= 1 and s["nodes_proved"] >= 1 and m["queries"][0]["reached"]
+        and share["proved"]["share"] <= share["covered"]["share"]):
     sys.exit(f"smoke: the tiny pendulum node was not trained, certified and proved: {s}")
 print(f"smoke: the tiny pendulum node is proved ({s['nodes_proved']}/{s['nodes']}, "
       f"r_in {s['r_in_median']:.3f})")

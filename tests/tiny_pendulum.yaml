@@ -69,6 +69,7 @@ baseline:
   eta_ub: 2.0
   early_stop: false
   max_steps: 3000
+share: {proved_samples: 20000, simulated_samples: 200, seed: 5, confidence: 0.95}
 scenarios:
   swing_up:
     kind: tree
