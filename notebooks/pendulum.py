@@ -31,29 +31,27 @@ shares_u6 = ["rest_graph"]
 anchors_file = "systems/anchors.yaml"
 
 # %%
-import json
-
 import matplotlib.pyplot as plt
-import yaml
 
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import load_build, load_verify, read_params
+from lyapgraph.kit.results import (load_anchors, load_baseline_metrics, load_build,
+                                   load_build_metrics, load_share, load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
 t_build = load_build(paths.data(system_dir, tree), p)
 t_verify = load_verify(paths.data(system_dir, tree, "verify.json"))
 g_build = load_build(paths.data(system_dir, graph), p)
-anchors = yaml.safe_load((paths.root() / anchors_file).read_text())["pendulum"]
+anchors = load_anchors(paths.root() / anchors_file, "pendulum")
 paths.systems("").mkdir(parents=True, exist_ok=True)
 
 
 def share_row(folder, name, params, label):
-    d = json.loads(paths.data(folder, name, "share.json").read_text())
+    d = load_share(paths.data(folder, name, "share.json"))
     up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
-    m = json.loads(paths.data(folder, name, "metrics.json").read_text())
+    m = load_build_metrics(paths.data(folder, name, "metrics.json"))
     return {"name": label, "u_max": params.system.u_max, "nodes": m["nodes"], **up}
 
 
@@ -102,7 +100,7 @@ rows = [share_row(system_dir, s, p, s.replace("_", " ")) for s in shares]
 rows += [share_row(system_u6_dir, s, p6, s.replace("_", " ")) for s in shares_u6]
 single = []
 for folder, params in ((system_dir, p), (system_u6_dir, p6)):
-    b = json.loads(paths.data(folder, "baseline", "metrics.json").read_text())
+    b = load_baseline_metrics(paths.data(folder, "baseline", "metrics.json"))
     single.append({"name": "one policy (ours)", "u_max": params.system.u_max,
                    "proved": b.get("proved_share"), "simulated": b["converged_share"]})
 single += [{"name": "Yang, Dai et al.", **r} for r in anchors["rows"]]

@@ -62,6 +62,11 @@ def test_lower_bound_is_clopper_pearson():
         p = lower_bound(k, n)
         tail = sum(comb(n, j) * p ** j * (1 - p) ** (n - j) for j in range(k, n + 1))
         assert tail == pytest.approx(0.05, abs=1e-6) and p < k / n
+    # a pooled audit (thousands of rollouts), where the plain binomial terms overflow a
+    # float: its bound lies just below the share, by about 1.645 of its standard errors
+    p = lower_bound(2140, 2400)
+    se = (2140 / 2400 * 260 / 2400 / 2400) ** 0.5
+    assert 2140 / 2400 - 2.2 * se < p < 2140 / 2400 - 1.2 * se
 
 
 def test_convergence_times_are_the_linear_decay(params):

@@ -70,8 +70,15 @@ def lower_bound(passed: int, n: int, confidence: float = 0.95) -> float:
         return float((1 - confidence) ** (1 / n))
 
     def tail(p: float) -> float:      # P(X >= passed), increasing in p
-        return float(sum(math.comb(n, k) * p ** k * (1 - p) ** (n - k)
-                         for k in range(passed, n + 1)))
+        if p <= 0.0:
+            return 0.0
+        if p >= 1.0:
+            return 1.0
+        lp, lq, ln = math.log(p), math.log1p(-p), math.lgamma(n + 1)
+        # in logs: the binomial coefficients of a pooled audit (thousands of rollouts)
+        # overflow a float
+        return float(sum(math.exp(ln - math.lgamma(k + 1) - math.lgamma(n - k + 1)
+                                  + k * lp + (n - k) * lq) for k in range(passed, n + 1)))
     lo, hi = 0.0, passed / n
     for _ in range(60):
         mid = (lo + hi) / 2

@@ -549,6 +549,53 @@ def load_baseline_metrics(path: Path) -> dict[str, Any] | None:
     return m
 
 
+def load_share(path: Path) -> dict[str, Any]:
+    """A share.json (``lyapgraph share``): the scenario and, per goal, the proved, simulated
+    and covered shares, each with its samples, hits and bounds, checked."""
+    path = Path(path)
+    d = read_json_object(path)
+    goals = d.get("goals")
+    if not isinstance(goals, list) or not goals:
+        raise StoreError(f"{path}: a share file holds a list of goals")
+    for i, g in enumerate(goals):
+        w = f"{path}: goals[{i}]"
+        if not isinstance(g, dict) or not isinstance(g.get("goal"), list):
+            raise StoreError(f"{w}: expected an object with its goal")
+        for k in ("proved", "simulated", "covered"):
+            r = _obj(f"{w}.{k}", g.get(k))
+            for f in ("share", "lower", "upper"):
+                v = _num(f"{w}.{k}", r, f)
+                if not 0.0 <= v <= 1.0:
+                    raise StoreError(f"{w}.{k}.{f}: a share lies in [0, 1], got {show(v)}")
+            _num(f"{w}.{k}", r, "samples", int)
+            _num(f"{w}.{k}", r, "hits", int)
+    return d
+
+
+def load_anchors(path: Path, system: str) -> dict[str, Any]:
+    """The published single certificates of ``system`` in an anchors file
+    (``systems/anchors.yaml``): its source and rows of torque limit, proved and simulated
+    share, checked."""
+    path = Path(path)
+    import yaml
+    try:
+        data = yaml.load(path.read_text(), Loader=_yaml_loader())
+    except (OSError, yaml.YAMLError) as err:
+        raise StoreError(f"{path}: cannot read the anchors ({str(err).splitlines()[0][:200]})") from None
+    entry = data.get(system) if isinstance(data, dict) else None
+    if not isinstance(entry, dict) or not isinstance(entry.get("rows"), list):
+        raise StoreError(f"{path}: {system}: expected a source and rows")
+    for i, r in enumerate(entry["rows"]):
+        w = f"{path}: {system}.rows[{i}]"
+        if not isinstance(r, dict):
+            raise StoreError(f"{w}: expected u_max, proved and simulated")
+        for k in ("proved", "simulated"):
+            if not 0.0 <= _num(w, r, k) <= 1.0:
+                raise StoreError(f"{w}.{k}: a share lies in [0, 1]")
+        _num(w, r, "u_max")
+    return entry
+
+
 def load_spread(path: Path) -> dict[str, Any] | None:
     """The seed spread's summary.json (``lyapgraph spread``), or None where there is none."""
     path = Path(path)
