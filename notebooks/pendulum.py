@@ -36,8 +36,8 @@ import matplotlib.pyplot as plt
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import (load_anchors, load_baseline_metrics, load_build,
-                                   load_build_metrics, load_share, load_verify, read_params)
+from lyapgraph.kit.results import (load_anchors, load_baseline_metrics, load_build, load_share,
+                                   load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
@@ -51,14 +51,14 @@ paths.systems("").mkdir(parents=True, exist_ok=True)
 def share_row(folder, name, params, label):
     d = load_share(paths.data(folder, name, "share.json"))
     up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
-    m = load_build_metrics(paths.data(folder, name, "metrics.json"))
-    return {"name": label, "u_max": params.system.u_max, "nodes": m["nodes"], **up}
+    nodes = len(load_build(paths.data(folder, name), params).graph.nodes)
+    return {"name": label, "u_max": params.system.u_max, "nodes": nodes, **up}
 
 
 # %%
 tg = t_build.graph
 tr = t_build.runs[0].trajectory
-fig, ax = plt.subplots(figsize=(12, 4.6), layout="constrained")
+fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
 plots.plot_bound(ax, tg.system)
 for i in tr.path:
     plots.plot_proof(ax, tg.system, tg.nodes[i], t_verify.nodes[i])
@@ -81,7 +81,7 @@ fig.savefig(paths.systems("fig_pendulum_time.png"), dpi=110)
 
 # %%
 gg = g_build.graph
-fig, ax = plt.subplots(figsize=(12, 4.6), layout="constrained")
+fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
 plots.plot_controller(ax, gg, arrows=False, muted=True)
 for k, r in enumerate(g_build.runs[:6]):
     if r.trajectory.path:

@@ -257,3 +257,14 @@ def test_a_fault_planted_in_a_pendulum_funnel_is_found():
     assert not bad.proved and bad.reason == "counterexample"
     cx = np.asarray(bad.counterexample["x"])
     assert abs(cx[0] - 0.3) < 0.006 + 2e-3 and bad.counterexample["derivative"] >= 0
+
+
+def test_the_draw_inside_a_ball_stays_on_the_rest_line():
+    """The planner's candidates inside a trusted ball are rest points of the pendulum (a
+    uniform point in the ball is almost never one), inside the ball."""
+    s = pendulum(omega_unit=5.0)
+    rng = np.random.default_rng(7)
+    c, r = np.array([1.0, 0.8]), 2.0
+    x = np.array([s.sample_centre_in(rng, c, r) for _ in range(400)])
+    assert s.is_rest(x).all() and np.all(np.linalg.norm(x - c, axis=1) <= r)
+    assert x[:, 0].min() < c[0] - 1.2 and x[:, 0].max() > c[0] + 1.2

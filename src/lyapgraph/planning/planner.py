@@ -24,7 +24,7 @@ import networkx as nx
 import numpy as np
 
 from ..core.params import Obstacle, PlannerParams, Scenario, show
-from ..systems import System, sample_shell
+from ..systems import System
 
 
 class Funnel(Protocol):
@@ -460,21 +460,13 @@ def _blocked(graph: ControllerGraph) -> np.ndarray:
     return np.array([r["center"] for r in graph.rejected]).reshape(-1, graph.dim)
 
 
-def _ball_point(rng: np.random.Generator, center: np.ndarray, r: float) -> np.ndarray:
-    """One point uniform in the ball of radius r about ``center`` (in the plane: an angle,
-    then a distance, the draw every stored build was made with)."""
-    if len(center) == 2:
-        a, d = rng.uniform(0, 2 * np.pi), r * np.sqrt(rng.uniform(0, 1))
-        return center + d * np.array([np.cos(a), np.sin(a)])
-    return sample_shell(rng, center, 0.0, r, 1, "area", len(center))[0]
-
-
 def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerParams,
                   rng: np.random.Generator, count: int, spacing: float | None = None,
                   blocked: np.ndarray | None = None) -> list[np.ndarray]:
-    """Up to ``count`` candidates, each drawn uniformly in the trusted ball of a node drawn
-    from ``pool`` and at least ``spacing`` (default rho / 2) from every center, every other
-    candidate and every ``blocked`` point (at most ``planner.stall_samples`` draws)."""
+    """Up to ``count`` candidates, each drawn from the rest set inside the trusted ball of a
+    node drawn from ``pool`` (:meth:`System.sample_centre_in`) and at least ``spacing``
+    (default rho / 2) from every center, every other candidate and every ``blocked`` point (at
+    most ``planner.stall_samples`` draws)."""
     pool = list(pool)
     if not pool:
         return []
@@ -486,7 +478,7 @@ def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerP
         if len(batch) >= count:
             break
         k = pool[int(rng.integers(len(pool)))]
-        x = _ball_point(rng, eq[k], r[k])
+        x = graph.system.sample_centre_in(rng, eq[k], r[k])
         pts = np.vstack([graph.centers] + batch)
         if candidate_ok(x, pts, blocked, spacing, graph.system, graph.obstacles):
             batch.append(x[None])

@@ -43,10 +43,15 @@ def _plane_grid(system: System, n: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     return X, Y, S
 
 
+def _label(system: System, i: int) -> str:
+    """Coordinate i's axis label: the system's own where it has one, else its name in TeX."""
+    labels = system.state_labels
+    return labels[i] if labels is not None else f"${_tex(system.state_names[i])}$"
+
+
 def _plane_labels(system: System) -> dict[str, str]:
     i, j = system.plane
-    return {"xlabel": f"${_tex(system.state_names[i])}$",
-            "ylabel": f"${_tex(system.state_names[j])}$"}
+    return {"xlabel": _label(system, i), "ylabel": _label(system, j)}
 
 
 def _tex(name: str) -> str:
@@ -525,7 +530,7 @@ def plot_time_series(axes: Sequence[Axes], system: System, tr: Trajectory,
     c = mpl.colormaps[cmap](np.array([order.get(int(k), 0) for k in tr.active])
                             / max(len(tr.path) - 1, 1))
     arts: list[Any] = []
-    names = [f"${_tex(n)}$" for n in system.state_names] + \
+    names = [_label(system, i) for i in range(system.state_dim)] + \
         [f"${_tex(n)}$" for n in system.control_names]
     series = [tr.x[:, i] for i in range(system.state_dim)] + \
         [tr.u[:, j] for j in range(system.control_dim)]

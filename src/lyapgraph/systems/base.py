@@ -79,6 +79,12 @@ class System(ABC):
 
     dt: float        # every system has this field: the simulator's explicit Euler step [s]
 
+    @property
+    def state_labels(self) -> tuple[str, ...] | None:
+        """The coordinates' axis labels (TeX) where their names do not say them (a scaled
+        coordinate); None: the figures name each by ``state_names``."""
+        return None
+
     max_speed: ClassVar[float | None] = None   # a bound on |x'| over all states, if any
 
     @property
@@ -158,6 +164,19 @@ class System(ABC):
     @abstractmethod
     def sample_centre(self, rng: np.random.Generator) -> np.ndarray:
         """(n,): one candidate centre drawn from the rest set (the planner's draw)."""
+
+    def sample_centre_in(self, rng: np.random.Generator, center: np.ndarray, r: float
+                         ) -> np.ndarray:
+        """(n,): a candidate centre drawn from the rest set inside the ball of radius r about
+        ``center`` (the planner's draw inside a trusted ball). This default is for a system
+        whose every state is a rest point: uniform in the ball (in the plane an angle, then
+        a distance, the draw every stored build was made with); a system with a smaller
+        rest set draws from it."""
+        center = np.asarray(center, dtype=np.float64)
+        if len(center) == 2:
+            a, d = rng.uniform(0, 2 * np.pi), r * np.sqrt(rng.uniform(0, 1))
+            return center + d * np.array([np.cos(a), np.sin(a)])
+        return sample_shell(rng, center, 0.0, r, 1, "area", len(center))[0]
 
     @abstractmethod
     def coverage_grid(self, k: int) -> np.ndarray:

@@ -100,6 +100,11 @@ class Pendulum(System):
     def u_bound(self) -> np.ndarray:
         return np.array([self.u_max])
 
+    @property
+    def state_labels(self) -> tuple[str, ...]:
+        unit = f"{self.omega_unit:g}"
+        return ("$\\theta$ [rad]", "$\\omega$ [rad/s]" if unit == "1" else f"$\\omega / {unit}$ [rad/s]")
+
     # ---- the physics
     @property
     def inertia(self) -> float:
@@ -199,6 +204,21 @@ class Pendulum(System):
             th = rng.uniform(-self.theta_bound, self.theta_bound)
             if self._rest_angles(np.array([th]))[0]:
                 return np.array([th, 0.0])
+
+    def sample_centre_in(self, rng: np.random.Generator, center: np.ndarray, r: float
+                         ) -> np.ndarray:
+        """A rest point inside the ball: theta* uniform over the chord omega = 0 cuts from
+        it, (theta*, 0); the ball's centre itself where the chord holds no rest angle after
+        64 draws (the planner's spacing rule then refuses it)."""
+        c = np.asarray(center, dtype=np.float64)
+        half = float(np.sqrt(max(r * r - c[1] * c[1], 0.0)))
+        lo = max(c[0] - half, -self.theta_bound)
+        hi = min(c[0] + half, self.theta_bound)
+        for _ in range(64):
+            th = rng.uniform(lo, hi) if hi > lo else lo
+            if self._rest_angles(np.array([th]))[0]:
+                return np.array([th, 0.0])
+        return c.copy()
 
     def coverage_grid(self, k: int) -> np.ndarray:
         """The rest angles among k evenly spaced angles over the box, at omega = 0."""
