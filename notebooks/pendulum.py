@@ -36,8 +36,8 @@ import matplotlib.pyplot as plt
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import (load_anchors, load_baseline_metrics, load_build, load_share,
-                                   load_verify, read_params)
+from lyapgraph.kit.results import (load_anchors, load_audit, load_baseline_metrics, load_build,
+                                   load_share, load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
@@ -119,6 +119,8 @@ best = ver[graph.replace("_", " ")]
 anchor = next(r for r in anchors["rows"] if r["u_max"] == p.system.u_max)
 anchor6 = next(r for r in anchors["rows"] if r["u_max"] == p6.system.u_max)
 runs = g_build.runs
+g_audit = load_audit(paths.data(system_dir, graph, "audit.json")).summary
+one = load_baseline_metrics(paths.data(system_dir, "baseline", "metrics.json"))
 macros = {
     "PendUmax": f"{p.system.u_max:g}",
     "PendHold": f"{p.system.holding_torque:.3f}",
@@ -144,6 +146,11 @@ macros = {
     "PendCovered": f"{100 * best['covered']['share']:.1f}\\%",
     "PendProvedSix": f"{100 * six['proved']['share']:.1f}\\%",
     "PendSimulatedSix": f"{100 * six['simulated']['share']:.1f}\\%",
+    "PendBallPass": f"{100 * g_audit.ball_pass:.0f}\\%",
+    "PendSublevelPass": f"{100 * g_audit.sublevel_pass:.0f}\\%",
+    "PendOneConverged": f"{100 * one['converged_share']:.0f}\\%",
+    "PendOneStarts": str(one["box_starts"]),
+    "PendOneEta": f"{one['eta']:.2f}",
     "PendAnchorProved": f"{100 * anchor['proved']:.1f}\\%",
     "PendAnchorSimulated": f"{100 * anchor['simulated']:.1f}\\%",
     "PendAnchorProvedSix": f"{100 * anchor6['proved']:.1f}\\%",
