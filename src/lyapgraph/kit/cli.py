@@ -264,17 +264,24 @@ def cmd_share(a: argparse.Namespace) -> int:
     from ..core.params import check_point_free
     from ..core.store import read_json_object, recover
     from .results import check_share_file, load_verify, save_shares
-    from .workflows import box_shares
+    from .workflows import box_shares, scenario_of
     p, out, graph, name = _checked_controller(a, "share.json", check_share_file)
     if p.share is None:
         raise UsageError(f"{a.params}: share: missing (lyapgraph share reads share.*)")
     vpath = Path(a.verify) if a.verify else Path(a.dir) / "verify.json"
     load_verify(vpath)                       # validated before its rows are read
     verify = read_json_object(vpath)
-    goals = [tuple(q.goal) for q in graph_queries(p, name)] if not a.goal else [tuple(a.goal)]
-    goals = list(dict.fromkeys(goals))
+    if len(verify["nodes"]) != len(graph.nodes):
+        raise UsageError(f"{vpath}: proves {len(verify['nodes'])} nodes, the controller in "
+                         f"{a.dir} has {len(graph.nodes)}: not its verification")
+    goals = ([tuple(q.goal) for q in scenario_of(p, name).queries] if not a.goal
+             else [tuple(a.goal)])
+    goals = list(dict.fromkeys(tuple(float(v) for v in g) for g in goals))
     for g in goals:
         check_point_free(g, p.system, graph.obstacles, "--goal")
+        if g not in graph.goals:
+            raise UsageError(f"--goal {list(g)}: the controller has no node for this goal "
+                             f"(its goals: {[list(k) for k in graph.goals]})")
     recover(out)
     rows = []
     for g in goals:
@@ -289,12 +296,6 @@ def cmd_share(a: argparse.Namespace) -> int:
               f"{100 * r['simulated']['share']:.1f}%, covered {100 * r['covered']['share']:.1f}%"
               f" of the box -> {out}")
     return 0
-
-
-def graph_queries(p: Any, name: str) -> Any:
-    """The scenario's queries (``lyapgraph share`` takes its goals from them)."""
-    from .workflows import scenario_of
-    return scenario_of(p, name).queries
 
 
 def cmd_sweep(a: argparse.Namespace) -> int:
