@@ -40,6 +40,7 @@ studies: setup              ## the seed spread (every paper scenario over 3 seed
 
 systems: setup              ## the systems beyond the paper's (the torque-limited pendulum), planned and proved
 	dvc repro systems/dvc.yaml
+	dvc repro                  # the paper's pipeline the report needs (a no-op once it has run)
 	dvc repro --force --single-item report   # the report, with the systems' figures and tables
 
 paper-strict: setup         ## the paper's cold start and exact budget: every node from scratch, 1e6 PPO steps, no early stop
