@@ -6,7 +6,7 @@
     lyapgraph query DIR --start X.. --goal X..       plan, simulate, print (graph: new goals ok)
     lyapgraph audit DIR                              the soundness audit by simulation
     lyapgraph verify DIR                             the formal verification (branch and bound)
-    lyapgraph share DIR                              the box's share brought to a goal: proved, simulated
+    lyapgraph share DIR                              the box share a build brings to a goal
     lyapgraph sweep --out FILE                       node counts against rho, eta_ub, the rim
     lyapgraph spread --scenarios S.. --replicates K --out FILE   a scenario's seed spread
     lyapgraph baseline --budget-from METRICS --out DIR           one policy for the whole box
@@ -263,14 +263,14 @@ def cmd_audit(a: argparse.Namespace) -> int:
 def cmd_share(a: argparse.Namespace) -> int:
     from ..core.params import check_point_free
     from ..core.store import read_json_object, recover
-    from .results import check_share_file, load_verify, save_shares
+    from .results import check_share_file, save_shares, verify_report
     from .workflows import box_shares, scenario_of
     p, out, graph, name = _checked_controller(a, "share.json", check_share_file)
     if p.share is None:
         raise UsageError(f"{a.params}: share: missing (lyapgraph share reads share.*)")
     vpath = Path(a.verify) if a.verify else Path(a.dir) / "verify.json"
-    load_verify(vpath)                       # validated before its rows are read
     verify = read_json_object(vpath)
+    verify_report(verify, str(vpath))        # validated before its rows are read
     if len(verify["nodes"]) != len(graph.nodes):
         raise UsageError(f"{vpath}: proves {len(verify['nodes'])} nodes, the controller in "
                          f"{a.dir} has {len(graph.nodes)}: not its verification")

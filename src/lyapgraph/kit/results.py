@@ -576,12 +576,13 @@ def load_anchors(path: Path, system: str) -> dict[str, Any]:
     """The published single certificates of ``system`` in an anchors file
     (``systems/anchors.yaml``): its source and rows of torque limit, proved and simulated
     share, checked."""
-    path = Path(path)
     import yaml
+    path = Path(path)
     try:
         data = yaml.load(path.read_text(), Loader=_yaml_loader())
     except (OSError, yaml.YAMLError) as err:
-        raise StoreError(f"{path}: cannot read the anchors ({str(err).splitlines()[0][:200]})") from None
+        first = (str(err).splitlines() or ["?"])[0]
+        raise StoreError(f"{path}: cannot read the anchors ({first[:200]})") from None
     entry = data.get(system) if isinstance(data, dict) else None
     if not isinstance(entry, dict) or not isinstance(entry.get("rows"), list):
         raise StoreError(f"{path}: {system}: expected a source and rows")

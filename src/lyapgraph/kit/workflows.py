@@ -475,20 +475,19 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     rng = np.random.default_rng(seed)
     xs = s.sample_state(rng, max(proved_samples, simulated_samples))
     paths: list[tuple[int, ...] | None] = []
+    covered = 0                 # states in some trusted ball, among the first proved_samples
     for k, x in enumerate(xs):
-        if len(graph.containing(x)) == 0:
+        held = len(graph.containing(x)) > 0
+        covered += held and k < proved_samples
+        try:
+            paths.append(tuple(plan(graph, x, g, p.planner.edge_weight)) if held else None)
+        except PlanError:
             paths.append(None)
-        else:
-            try:
-                paths.append(tuple(plan(graph, x, g, p.planner.edge_weight)))
-            except PlanError:
-                paths.append(None)
         if progress is not None and (k + 1) % 1000 == 0:
             progress(k + 1, len(xs))
-    proved = sum(end_proved and pt is not None and path_proved(pt, x, nodes, eq, proved_edges)
-                 for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
-    covered = sum(pt is not None or len(graph.containing(x)) > 0
-                  for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
+    proved = 0 if not end_proved else sum(
+        pt is not None and path_proved(pt, x, nodes, eq, proved_edges)
+        for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
     reached = np.zeros(simulated_samples, dtype=bool)
     groups: dict[tuple[int, ...], list[int]] = {}
     for k, pt in enumerate(paths[:simulated_samples]):

@@ -87,16 +87,16 @@ def reached_many(path: Sequence[int], nodes: Sequence[Node], starts: np.ndarray,
     a run fails once its hop has taken ``max_steps_per_node`` steps."""
     x = np.array(starts, dtype=np.float64, copy=True)
     n_runs = len(x)
+    if not path:
+        return np.zeros(n_runs, dtype=bool)
     g = np.asarray(goal, dtype=np.float64)
     targets = [nodes[k].equilibrium for k in path]
-    if path and np.linalg.norm(nodes[path[-1]].equilibrium - g) < cfg.switch_tol:
+    if np.linalg.norm(nodes[path[-1]].equilibrium - g) < cfg.switch_tol:
         targets[-1] = g
     hop = np.zeros(n_runs, dtype=int)
     steps = np.zeros(n_runs, dtype=int)
     done = np.zeros(n_runs, dtype=bool)
     alive = system.in_box(x) & (obstacle_distance(system.project(x), obstacles) >= 0)
-    if not path:
-        return np.zeros(n_runs, dtype=bool)
     T = np.asarray(targets)
     while True:
         live = alive & ~done

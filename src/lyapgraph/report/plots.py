@@ -504,16 +504,22 @@ def _shades(n: int) -> list[Any]:
     return [cm(0.1 + 0.75 * k / max(n - 1, 1)) for k in range(n)]
 
 
+def _active_colors(tr: Trajectory, cmap: str) -> np.ndarray:
+    """(T, 4): each sample's colour, the node in control's place along the path (first to
+    last) through ``cmap``."""
+    import matplotlib as mpl
+    order = {k: i for i, k in enumerate(tr.path)}
+    place = np.array([order.get(int(k), 0) for k in tr.active])
+    return mpl.colormaps[cmap](place / max(len(tr.path) - 1, 1))
+
+
 def plot_active(ax: Axes, system: System, tr: Trajectory, cmap: str = "viridis"
                 ) -> list[Any]:
     """The closed-loop trajectory in the drawn plane, each stretch coloured by the node in
     control (its place along the path: first to last through ``cmap``), dark-edged."""
-    import matplotlib as mpl
     from matplotlib.collections import LineCollection
     xy = system.project(tr.x)
-    order = {k: i for i, k in enumerate(tr.path)}
-    step = np.array([order.get(int(k), 0) for k in tr.active[:-1]])
-    colors = mpl.colormaps[cmap](step / max(len(tr.path) - 1, 1))
+    colors = _active_colors(tr, cmap)[:-1]
     segs = np.stack([xy[:-1], xy[1:]], 1)
     under = LineCollection(segs, colors="0.15", linewidths=3.0, zorder=5)
     over = LineCollection(segs, colors=colors, linewidths=1.8, zorder=6)
@@ -525,10 +531,7 @@ def plot_time_series(axes: Sequence[Axes], system: System, tr: Trajectory,
     """One panel per state coordinate and per input against time, the input's bound
     dashed (+-u_bound) and the samples coloured by the node in control as in
     :func:`plot_active`. ``axes``: state_dim + control_dim axes."""
-    import matplotlib as mpl
-    order = {k: i for i, k in enumerate(tr.path)}
-    c = mpl.colormaps[cmap](np.array([order.get(int(k), 0) for k in tr.active])
-                            / max(len(tr.path) - 1, 1))
+    c = _active_colors(tr, cmap)
     arts: list[Any] = []
     names = [_label(system, i) for i in range(system.state_dim)] + \
         [f"${_tex(n)}$" for n in system.control_names]

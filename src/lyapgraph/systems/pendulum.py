@@ -103,7 +103,8 @@ class Pendulum(System):
     @property
     def state_labels(self) -> tuple[str, ...]:
         unit = f"{self.omega_unit:g}"
-        return ("$\\theta$ [rad]", "$\\omega$ [rad/s]" if unit == "1" else f"$\\omega / {unit}$ [rad/s]")
+        omega = "$\\omega$" if unit == "1" else f"$\\omega / {unit}$"
+        return ("$\\theta$ [rad]", f"{omega} [rad/s]")
 
     # ---- the physics
     @property

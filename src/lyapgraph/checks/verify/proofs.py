@@ -79,9 +79,9 @@ def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radi
     while the border of D is what stops the level, then tries D whole, and keeps the
     highest level proved: over the whole D at once the box budget is spent long before the
     boxes reach down to a terminal set much smaller than D (a band in a smaller D is a band
-    in D: it stays off the border). The ellipsoid {W < g} is convex, hence the component: its inscribed ball about
-    x* has radius sqrt(g / lambda_max) and its volume is :func:`ellipsoid_volume`, both
-    exact."""
+    in D: it stays off the border). The ellipsoid {W < g} is convex, hence the component:
+    its inscribed ball about x* has radius sqrt(g / lambda_max) and its volume is
+    :func:`ellipsoid_volume`, both exact."""
     g0 = quadratic_terminal(q, switch_at, switch_tol)
     if g0 <= 0:
         return refused(0.0, 0.0, 0, "the equilibrium lies outside the switching ball")
