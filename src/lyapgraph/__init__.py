@@ -22,7 +22,7 @@ PACKAGES: tuple[tuple[str, str], ...] = (
 
 LAYERS: tuple[str, ...] = (
     "core.store", "core.pool", "core.fields",
-    "systems.base", "systems.paper", "systems.pendulum", "systems",
+    "systems.base", "systems.paper", "systems.pendulum", "systems.robot", "systems",
     "core.params",
     "node.nets", "node.envs", "node.fastppo", "node.ppo", "node.batchppo", "node.lyapunov",
     "node.synthesis", "node.cache",

@@ -21,6 +21,7 @@ from ..core.fields import ParamsError, build, show
 from .base import System, ball_volume, grid, obstacle_distance, sample_shell, sphere_directions
 from .paper import GaussianField
 from .pendulum import Pendulum
+from .robot import InertialRobot
 
 REGISTRY: dict[str, type[System]] = {}
 
@@ -35,6 +36,7 @@ def register(cls: type[System]) -> type[System]:
 
 register(GaussianField)
 register(Pendulum)
+register(InertialRobot)
 
 
 def load_plugins() -> None:

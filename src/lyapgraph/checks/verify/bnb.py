@@ -63,6 +63,7 @@ GRID = 8            # the initial grid's boxes per axis in the plane (GRID^2 box
 SLABS = 48          # level slabs of the step count (:func:`band_steps`)
 BORDER_POINTS = 400  # points per edge of D (in the plane) that cap the top level
 INSCRIBED_ROUNDS = 60
+INSCRIBED_BATCH = 1024  # in n > 2 dimensions, the nearest boxes split per round (below)
 CLAIM_GRID = 9      # points per axis of the claim's last search inside a box (in the plane)
 
 
@@ -396,7 +397,12 @@ def inscribed_radius(f: Certificate, zc: float, lo: np.ndarray, hi: np.ndarray,
                      min_width: float, scale: np.ndarray) -> float:
     """A lower bound of the distance from eq to any point where z may be >= zc, given boxes
     that hold all such points of D: the boxes nearest to eq are split (:func:`split`,
-    children with zu < zc dropped) until the nearest is narrower than ``min_width``."""
+    children with zu < zc dropped) until the nearest is narrower than ``min_width``.
+
+    Each round splits the boxes within one width of the nearest: in the plane all of them
+    (the level curve is short); in n > 2 dimensions, where a round level set puts a whole
+    sphere of boxes within that width, the ``INSCRIBED_BATCH`` nearest. Either way the result
+    is the distance of the nearest box left, a lower bound whatever was split."""
     eq = f.eq
     for _ in range(INSCRIBED_ROUNDS):
         if not len(lo):
@@ -408,6 +414,11 @@ def inscribed_radius(f: Certificate, zc: float, lo: np.ndarray, hi: np.ndarray,
         pick &= width > min_width
         if not pick.any():
             return float(first)
+        if lo.shape[1] > 2 and pick.sum() > INSCRIBED_BATCH:
+            idx = np.flatnonzero(pick)
+            keep = idx[np.argsort(near[idx], kind="stable")[:INSCRIBED_BATCH]]
+            pick = np.zeros_like(pick)
+            pick[keep] = True
         keep_lo, keep_hi = lo[~pick], hi[~pick]
         cl, ch = split(lo[pick], hi[pick], scale)
         _, zu = f.bounds(cl, ch)
