@@ -116,7 +116,27 @@ def directional_bounds(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: 
     zonotope (a centre and generators), so its correlations survive the linear layers; a
     neuron whose activation's derivative ranges over [s_lo, s_hi] scales the tangent by some s
     there, taken as the middle factor plus one new generator for the rest. Tighter than
-    :func:`gradient_bounds` dotted with v, at more cost. -> (N,) twice."""
+    :func:`gradient_bounds` dotted with v, at more cost. -> (N,) twice.
+
+    The generators take (n_in + the widths so far) numbers per neuron and box, so the boxes
+    go through in chunks of :data:`DIRECTIONAL_CHUNK` (each box's bounds are its own: the
+    chunks change no number)."""
+    N = len(vlo)
+    if N > DIRECTIONAL_CHUNK:
+        parts = [_directional(layers, [(l[i:i + DIRECTIONAL_CHUNK], u[i:i + DIRECTIONAL_CHUNK])
+                                       for l, u in pre],
+                              vlo[i:i + DIRECTIONAL_CHUNK], vhi[i:i + DIRECTIONAL_CHUNK])
+                 for i in range(0, N, DIRECTIONAL_CHUNK)]
+        return np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+    return _directional(layers, pre, vlo, vhi)
+
+
+DIRECTIONAL_CHUNK = 1024   # boxes a zonotope pass holds at once (~1 GB at two 100-wide layers)
+
+
+def _directional(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`directional_bounds` on one chunk of boxes."""
     N, n_in = vlo.shape
     c = (vlo + vhi) / 2
     G = np.zeros((N, n_in, n_in))
