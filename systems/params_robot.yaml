@@ -117,12 +117,12 @@ audit:
 
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.005     # smallest box the branch and bound splits to
-  max_boxes: 200000    # per node; when spent, the level drops below the boxes still open
+  max_boxes: 60000     # per node; when spent, the level drops below the boxes still open
   terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^4, then twice that
   terminal_tries: 2
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^4 within the box
   delta: 0.0           # no disturbance
-  robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
+  robustness_steps: 2  # bisection of the disturbance each quadratic funnel tolerates (each step is a 4-D band proof)
   step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
 

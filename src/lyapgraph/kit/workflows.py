@@ -569,13 +569,18 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
                     verify.save_proof(Path(proof_dir), k, rows[i])
                 break
     todo = [i for i, r in enumerate(rows) if r is None]
-    fresh = verify.prove_nodes([funnels[i] for i in todo], [nodes[i].radius for i in todo],
-                               [nodes[i].equilibrium for i in todo],
-                               p.execution.switch_tol, obstacles, p.verify, progress,
-                               p.node.lyapunov.exclude_radius)
-    for i, r in zip(todo, fresh):
+
+    def keep(j: int, r: dict[str, Any]) -> None:      # stored as it comes: a rerun resumes
+        i = todo[j]
         rows[i] = {"key": keys[i], **r}
         verify.save_proof(Path(proof_dir), keys[i], rows[i])
+        if marker_kind(Path(proof_dir)) is None:
+            write_marker(Path(proof_dir), "proofs")
+
+    verify.prove_nodes([funnels[i] for i in todo], [nodes[i].radius for i in todo],
+                               [nodes[i].equilibrium for i in todo],
+                               p.execution.switch_tol, obstacles, p.verify, progress,
+                               p.node.lyapunov.exclude_radius, each=keep)
     if Path(proof_dir).is_dir() and marker_kind(Path(proof_dir)) is None:
         write_marker(Path(proof_dir), "proofs")          # travels with the proofs (dvc pull)
     return rows, len(todo)  # type: ignore[return-value]

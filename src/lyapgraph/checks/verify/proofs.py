@@ -274,13 +274,14 @@ def _prove_task(args: tuple) -> dict[str, Any]:
 
 def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
                 switch_at: Sequence[np.ndarray], switch_tol: float, obstacles: Sequence,
-                cfg: VerifyParams, progress: Any = None, claim_r0: float | None = None
-                ) -> list[dict[str, Any]]:
+                cfg: VerifyParams, progress: Any = None, claim_r0: float | None = None,
+                each: Any = None) -> list[dict[str, Any]]:
     """:func:`prove_node` for every funnel, on ``cfg.workers`` processes; one row each, in
-    order. ``seconds`` is each proof's own CPU time (one core)."""
+    order, and ``each(k, row)`` as each comes. ``seconds`` is each proof's own CPU time (one
+    core)."""
     tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), cfg,
               claim_r0) for f, r, s in zip(funnels, radii, switch_at)]
-    return run_ordered(_prove_task, tasks, cfg.workers, progress)
+    return run_ordered(_prove_task, tasks, cfg.workers, progress, each=each)
 
 
 def funnel_digest(f: Funnel, radius: float, switch_at: np.ndarray) -> str:
