@@ -18,6 +18,10 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -62,6 +66,10 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -96,6 +104,10 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -138,6 +150,8 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -169,13 +183,14 @@ stages:
 
   baseline:
     foreach:
-      pendulum: {params: systems/params.yaml, out: data/systems/pendulum}
-      pendulum_u6: {params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum: {params: systems/params.yaml, out: data/systems/pendulum, budget: rest_graph}
+      pendulum_u6: {params: systems/params_u6.yaml, out: data/systems/pendulum_u6, budget: rest_graph}
+      robot: {params: systems/params_robot.yaml, out: data/systems/robot, budget: gpc}
     do:
       wdir: ..
       cmd: >-
         lyapgraph baseline --params ${item.params}
-        --budget-from ${item.out}/rest_graph/metrics.json --out ${item.out}/baseline
+        --budget-from ${item.out}/${item.budget}/metrics.json --out ${item.out}/baseline
       deps:
         - src/lyapgraph/__init__.py
         - src/lyapgraph/core
@@ -189,7 +204,7 @@ stages:
         - src/lyapgraph/kit/workflows.py
         - src/lyapgraph/kit/results.py
         - src/lyapgraph/kit/cli.py
-        - ${item.out}/rest_graph/metrics.json
+        - ${item.out}/${item.budget}/metrics.json
       params:
         - ${item.params}:
             - seed
@@ -206,6 +221,55 @@ stages:
       metrics:
         - ${item.out}/baseline/metrics.json:
             cache: false
+
+  # ---- the 3-D test system (tests/linear_system.py, registered from outside the package),
+  # built and proved only for the verifier's scaling study beside the 2-D and 4-D systems
+  linear3:
+    wdir: ..
+    cmd: >-
+      env PYTHONPATH=tests LYAPGRAPH_SYSTEMS=linear_system
+      lyapgraph build line --params systems/params_linear3.yaml --out data/systems/linear3/line &&
+      env PYTHONPATH=tests LYAPGRAPH_SYSTEMS=linear_system
+      lyapgraph verify data/systems/linear3/line --params systems/params_linear3.yaml
+    deps:
+      - tests/linear_system.py
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+    params:
+      - systems/params_linear3.yaml:
+          - seed
+          - system
+          - node
+          - planner
+          - execution
+          - verify
+          - scenarios.line
+    outs:
+      - data/systems/linear3/line/nodes:
+          persist: true
+      - data/systems/linear3/line/proofs:
+          persist: true
+      - data/systems/linear3/line/controller.json:
+          cache: false
+      - data/systems/linear3/line/trajectories.json:
+          cache: false
+      - data/systems/linear3/line/verify_leaves.npz:
+          cache: false
+    metrics:
+      - data/systems/linear3/line/metrics.json:
+          cache: false
+      - data/systems/linear3/line/verify.json:
+          cache: false
 
   # ---- the figures and the tables of the report's pendulum section: the notebook only loads
   # the outputs above and writes paper/systems, kept in git; the report includes them, and

@@ -117,7 +117,7 @@ audit:
 
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.005     # smallest box the branch and bound splits to
-  max_boxes: 60000     # per node; when spent, the level drops below the boxes still open
+  max_boxes: 20000     # per node; when spent, the level drops below the boxes still open (benchmarks/README.md, "Proofs in n dimensions")
   terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^4, then twice that
   terminal_tries: 2
   region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^4 within the box
