@@ -92,6 +92,22 @@ print(f"smoke: the tiny pendulum node is proved ({s['nodes_proved']}/{s['nodes']
       f"r_in {s['r_in_median']:.3f})")
 PY
 
+# the inertial robot (4-D): a tiny node trained and certified, its query reached and its
+# proof attempted in 4-D (the verifier's 4-D reach is measured in benchmarks/README.md)
+lyapgraph build line --params tests/tiny_robot.yaml --out robot_smoke
+lyapgraph verify robot_smoke --params tests/tiny_robot.yaml
+python - <<'PY' || missing=1
+import json, sys
+v = json.load(open("robot_smoke/verify.json"))
+m = json.load(open("robot_smoke/metrics.json"))
+row = v["nodes"][0]
+if not (m["nodes"] >= 1 and m["queries"][0]["reached"] and len(m["queries"][0]["start"]) == 4
+        and row["boxes"] > 0 and row["quadratic"]["stopped_by"]):
+    sys.exit(f"smoke: the tiny robot node was not trained, certified and tried: {row}")
+print(f"smoke: the tiny 4-D robot node reaches its goal; its proof: "
+      f"{'proved' if row['proved'] else row['quadratic']['stopped_by']} ({row['boxes']} boxes)")
+PY
+
 # JupyterLab in a real (headless) browser: explore.py opens as a notebook and renders
 browser=$(command -v chromium || command -v chromium-browser || true)
 if [ -n "$browser" ] && command -v jupyter > /dev/null; then

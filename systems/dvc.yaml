@@ -271,6 +271,32 @@ stages:
       - data/systems/linear3/line/verify.json:
           cache: false
 
+  # ---- the verifier against the state's dimension (benchmarks/scaling.py): one octave of a
+  # linear funnel's proof in 2, 3 and 4 dimensions, and the trained nodes of each pipeline
+  # (the paper's from its committed results snapshot, docs/results.json)
+  scaling:
+    wdir: ..
+    cmd: >-
+      python benchmarks/scaling.py --out data/systems/scaling/scaling.json
+      --node paper:2:docs/results.json:tpc
+      --node pendulum:2:data/systems/pendulum/rest_graph/verify.json
+      --node linear3:3:data/systems/linear3/line/verify.json
+      --node robot:4:data/systems/robot/tpc/verify.json
+    deps:
+      - benchmarks/scaling.py
+      - tests/linear_system.py
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/checks
+      - docs/results.json
+      - data/systems/pendulum/rest_graph/verify.json
+      - data/systems/linear3/line/verify.json
+      - data/systems/robot/tpc/verify.json
+    outs:
+      - data/systems/scaling/scaling.json:
+          cache: false
+
   # ---- the figures and the tables of the report's pendulum section: the notebook only loads
   # the outputs above and writes paper/systems, kept in git; the report includes them, and
   # `make systems` rebuilds it (paper/systems is not among the report stage's deps, so the
@@ -330,4 +356,73 @@ stages:
       - paper/systems/pendulum_numbers.tex:
           cache: false
       - data/notebooks/pendulum.ipynb:
+          cache: false
+
+  # the figures and the tables of the report's robot section (as the pendulum's)
+  robot:
+    wdir: ..
+    cmd: lyapgraph notebook notebooks/robot.py --out data/notebooks/robot.ipynb
+    deps:
+      - notebooks/robot.py
+      - docs/results.json
+      - src/lyapgraph/__init__.py
+      - src/lyapgraph/core
+      - src/lyapgraph/systems
+      - src/lyapgraph/node
+      - src/lyapgraph/planning/__init__.py
+      - src/lyapgraph/planning/planner.py
+      - src/lyapgraph/planning/execute.py
+      - src/lyapgraph/checks
+      - src/lyapgraph/kit/__init__.py
+      - src/lyapgraph/kit/workflows.py
+      - src/lyapgraph/kit/results.py
+      - src/lyapgraph/kit/cli.py
+      - src/lyapgraph/kit/paths.py
+      - src/lyapgraph/kit/render.py
+      - src/lyapgraph/report
+      - data/systems/scaling/scaling.json
+      - data/systems/robot/baseline/metrics.json
+      - data/systems/robot/gpc/share.json
+      - data/systems/robot/tpc/nodes
+      - data/systems/robot/tpc/controller.json
+      - data/systems/robot/tpc/trajectories.json
+      - data/systems/robot/tpc/metrics.json
+      - data/systems/robot/tpc/verify.json
+      - data/systems/robot/tpc/audit.json
+      - data/systems/robot/tpc_obstacle/nodes
+      - data/systems/robot/tpc_obstacle/controller.json
+      - data/systems/robot/tpc_obstacle/trajectories.json
+      - data/systems/robot/tpc_obstacle/metrics.json
+      - data/systems/robot/tpc_obstacle/verify.json
+      - data/systems/robot/tpc_obstacle/audit.json
+      - data/systems/robot/gpc/nodes
+      - data/systems/robot/gpc/controller.json
+      - data/systems/robot/gpc/trajectories.json
+      - data/systems/robot/gpc/metrics.json
+      - data/systems/robot/gpc/verify.json
+      - data/systems/robot/gpc/audit.json
+      - data/systems/robot/gpc_obstacle/nodes
+      - data/systems/robot/gpc_obstacle/controller.json
+      - data/systems/robot/gpc_obstacle/trajectories.json
+      - data/systems/robot/gpc_obstacle/metrics.json
+      - data/systems/robot/gpc_obstacle/verify.json
+      - data/systems/robot/gpc_obstacle/audit.json
+    params:
+      - systems/params_robot.yaml:
+          - system
+          - scenarios
+    outs:
+      - paper/systems/fig_robot.png:
+          cache: false
+      - paper/systems/fig_robot_time.png:
+          cache: false
+      - paper/systems/fig_robot_scaling.png:
+          cache: false
+      - paper/systems/robot.tex:
+          cache: false
+      - paper/systems/robot_scaling.tex:
+          cache: false
+      - paper/systems/robot_numbers.tex:
+          cache: false
+      - data/notebooks/robot.ipynb:
           cache: false

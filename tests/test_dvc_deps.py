@@ -97,15 +97,34 @@ def command_closure(cmd: str) -> set[str]:
     return closure(used, {"lyapgraph.kit.cli"}) | {"lyapgraph.kit.cli"}
 
 
+def commands(cmd: str) -> list[list[str]]:
+    """A stage's command line as its commands (split at ``&&``), each without a leading
+    ``env NAME=VALUE ...``."""
+    out = []
+    for part in cmd.split("&&"):
+        words = part.split()
+        if words and words[0] == "env":
+            words = words[1:]
+            while words and "=" in words[0]:
+                words = words[1:]
+        out.append(words)
+    return out
+
+
 def stage_closure(cmd: str) -> set[Path]:
     """The source files a stage's command runs: ``lyapgraph SUB ...`` and, for ``lyapgraph
-    notebook NB``, the notebook's imports (the kernel runs them)."""
-    words = cmd.split()
-    assert words[0] == "lyapgraph", cmd
-    mods = command_closure(words[1])
-    if words[1] == "notebook":
-        mods |= closure(imports(ROOT / words[2]))
-    return {file_of(m) for m in mods}
+    notebook NB``, the notebook's imports (the kernel runs them); ``python SCRIPT``: the
+    script's imports."""
+    mods: set[str] = set()
+    for words in commands(cmd):
+        if words[0] == "python":
+            mods |= closure(imports(ROOT / words[1]))
+            continue
+        assert words[0] == "lyapgraph", cmd
+        mods |= command_closure(words[1])
+        if words[1] == "notebook":
+            mods |= closure(imports(ROOT / words[2]))
+    return {file_of(m) for m in mods if file_of(m) is not None}
 
 
 def stages(pipeline: Path) -> dict[str, tuple[str, list[str]]]:
@@ -133,7 +152,7 @@ def covered(path: Path, deps: list[str]) -> bool:
 @pytest.mark.parametrize("pipeline", PIPELINES, ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_stage_depends_on_every_module_its_command_imports(pipeline):
     for name, (cmd, deps) in stages(pipeline).items():
-        if not cmd.startswith("lyapgraph "):
+        if not all(w[0] in ("lyapgraph", "python") for w in commands(cmd)):
             continue
         missing = sorted(f.relative_to(ROOT).as_posix() for f in stage_closure(cmd)
                          if not covered(f, deps))

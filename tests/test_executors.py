@@ -63,3 +63,17 @@ def test_batched_pool_equals_serial(tiny, tmp_path):
                      for c in centers]
                     + [(s.folder(c) / "actor.pt").read_bytes() for c in centers])
     assert runs[0] == runs[1]
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_run_ordered_hands_over_each_result_as_it_comes(workers):
+    """``each(k, r)`` sees every result once, in task order, before the list is returned (a
+    verification stores each proof there, so an interrupted run keeps what it finished)."""
+    from lyapgraph.core.pool import run_ordered
+    seen = []
+    out = run_ordered(_square, list(range(7)), workers, each=lambda k, r: seen.append((k, r)))
+    assert out == [k * k for k in range(7)] and seen == list(enumerate(out))

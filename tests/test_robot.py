@@ -248,3 +248,35 @@ def test_a_fault_planted_in_a_4d_funnel_is_found():
     assert not bad.proved and bad.reason == "counterexample", bad.reason
     cx = np.asarray(bad.counterexample["x"])
     assert abs(cx[0] - 0.3) < 0.05 + 0.05 and bad.counterexample["derivative"] >= 0
+
+
+def test_the_tables_and_the_time_series_draw_what_they_are_given():
+    """The counts beside the paper's 2-D ones and the scaling table hold their rows' numbers;
+    the time series draws the speed box's edges for the coordinates it is asked to."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from lyapgraph.planning.execute import Trajectory
+    from lyapgraph.report import plots, tables
+    row = {"name": "gpc_obstacle", "paper_nodes": 37, "nodes_2d": 34, "nodes": 51,
+           "path_nodes": [9, 4], "reached": 8, "queries": 8, "collisions": 0,
+           "ball_pass": 0.985, "nodes_proved": 0}
+    t = tables.dimension_table([row], "caption", "tab:x")
+    assert "& 37 & 34 & 51 & 9, 4 & 8/8 & 0 & 98.5\\% & 0/51" in t and "tab:x" in t
+    ctrl = [{"system": "robot (4-D)", "dim": 4, "boxes": 262751, "seconds": 0.6,
+             "P_condition": 4.0}] * 2
+    nodes = [{"name": "robot", "dim": 4, "boxes_median": 20450.0, "seconds_median": 12.3,
+              "nodes_proved": 0, "nodes": 38, "radius_share_median": 0.0,
+              "volume_share_median": 0.0}]
+    t = tables.scaling_table(ctrl, nodes, "caption", "tab:y")
+    assert t.count("262,751") == 1 and "20,450" in t and "0/38" in t
+    s = robot()
+    x = np.array([[0.0, 0.0, 1.5, 0.0], [0.1, 0.0, 1.0, 0.0]])
+    tr = Trajectory(t=np.array([0.0, 0.05]), x=x, u=np.zeros((2, 2)), active=np.zeros(2, int),
+                    path=(0,), reached=True, collided=False, goal_error=0.0)
+    fig, axs = plt.subplots(6, 1)
+    plots.plot_time_series(axs, s, tr, state_bounds=(2, 3))
+    dashed = [sorted(round(l.get_ydata()[0], 6) for l in ax.lines if l.get_linestyle() == "--")
+              for ax in axs]
+    assert dashed == [[], [], [-2.0, 2.0], [-2.0, 2.0], [-0.5, 0.5], [-0.5, 0.5]]
+    plt.close(fig)

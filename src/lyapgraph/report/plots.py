@@ -527,10 +527,11 @@ def plot_active(ax: Axes, system: System, tr: Trajectory, cmap: str = "viridis"
 
 
 def plot_time_series(axes: Sequence[Axes], system: System, tr: Trajectory,
-                     cmap: str = "viridis") -> list[Any]:
+                     cmap: str = "viridis", state_bounds: Sequence[int] = ()) -> list[Any]:
     """One panel per state coordinate and per input against time, the input's bound
     dashed (+-u_bound) and the samples coloured by the node in control as in
-    :func:`plot_active`. ``axes``: state_dim + control_dim axes."""
+    :func:`plot_active`. ``axes``: state_dim + control_dim axes. ``state_bounds``: the state
+    coordinates whose box edges are drawn dashed too (a speed against its bound)."""
     c = _active_colors(tr, cmap)
     arts: list[Any] = []
     names = [_label(system, i) for i in range(system.state_dim)] + \
@@ -544,6 +545,9 @@ def plot_time_series(axes: Sequence[Axes], system: System, tr: Trajectory,
             b = float(system.u_bound[k - system.state_dim])
             arts += [ax.axhline(b, color="tab:red", ls="--", lw=1.0),
                      ax.axhline(-b, color="tab:red", ls="--", lw=1.0)]
+        elif k in state_bounds:
+            arts += [ax.axhline(float(system.hi[k]), color="tab:red", ls="--", lw=1.0),
+                     ax.axhline(float(system.lo[k]), color="tab:red", ls="--", lw=1.0)]
         ax.set_ylabel(name)
     axes[-1].set_xlabel("t [s]")
     return arts

@@ -506,3 +506,47 @@ def share_table(rows: Sequence[Mapping[str, Any]], anchors: Sequence[Mapping[str
                      pct(a.get("proved")), pct(a.get("simulated")), "--"])
     return _tabular(caption, label, ["controller", "$u_{max}$", "nodes", "proved",
                                      "simulated", "covered"], body, "lrrrrr")
+
+
+def dimension_table(rows: Sequence[Mapping[str, Any]], caption: str, label: str) -> str:
+    """A system's scenarios beside the paper's 2-D ones: per scenario (``rows``: name, the
+    paper's 2-D count as the paper prints it and as our 2-D build has it, this system's
+    nodes and path nodes, queries reached, collisions, the audit's ball share, nodes
+    proved)."""
+    def opt(v: Any) -> str:
+        return "--" if v is None else str(v)
+    body = [[_scenario(r["name"]), opt(r.get("paper_nodes")), opt(r.get("nodes_2d")),
+             str(r["nodes"]), ", ".join(str(k) for k in r["path_nodes"]) or "--",
+             f"{r['reached']}/{r['queries']}", str(r["collisions"]),
+             f"{100 * r['ball_pass']:.1f}\\%", f"{r['nodes_proved']}/{r['nodes']}"]
+            for r in rows]
+    return _tabular(caption, label, ["scenario", "2-D (paper)", "2-D (ours)", "nodes",
+                                     "path nodes", "reached", "collisions", "audit (ball)",
+                                     "proved"], body, "lrrrXrrrr", size="\\small",
+                    width="\\linewidth")
+
+
+def scaling_table(controlled: Sequence[Mapping[str, Any]], nodes: Sequence[Mapping[str, Any]],
+                  caption: str, label: str) -> str:
+    """The verifier against the state's dimension: one octave of a linear funnel's quadratic
+    certificate (``controlled``: system, dim, boxes, seconds, P's condition number; one row
+    per system), then the pipelines' trained nodes (``nodes``: dim, nodes proved, boxes and
+    seconds per node, proved radius and volume shares, as medians)."""
+    body: list[list[Any]] = []
+    seen = set()
+    for r in controlled:
+        if r["system"] in seen:
+            continue
+        seen.add(r["system"])
+        body.append([f"{r['system']}: one octave", str(r["dim"]), f"{r['boxes']:,}",
+                     f"{r['seconds']:.2f}", f"{r['P_condition']:.1f}", "--", "--"])
+    body.append([])
+    for r in nodes:
+        body.append([f"{r['name']}: trained nodes", str(r["dim"]),
+                     f"{r['boxes_median']:,.0f}", f"{r['seconds_median']:.1f}",
+                     f"{r['nodes_proved']}/{r['nodes']}",
+                     f"{100 * r['radius_share_median']:.0f}\\%",
+                     f"{100 * r['volume_share_median']:.1f}\\%"])
+    return _tabular(caption, label, ["certificate", "$n$", "boxes", "CPU s",
+                                     "cond $P$ / proved", "radius", "volume"], body,
+                    "lrrrrrr", size="\\small")

@@ -1,0 +1,184 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # The inertial robot (fig:robot, fig:robot_time, fig:robot_scaling, tab:robot, tab:robot_scaling)
+# A point mass pushed by a bounded force through the paper's terrain (4 states, 2 forces).
+# The position plane with the funnels' projections (the sampled balls shaded, the proved
+# sets where there are any), the paths and trajectories of the tree and of the graph over
+# the obstacle; the speed and the force against their bounds along a query that starts
+# moving; the node counts beside the paper's 2-D ones; and the verifier's cost against the
+# state's dimension.
+
+# %% tags=["parameters"]
+system_dir = "systems/robot"
+params_file = "systems/params_robot.yaml"
+scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
+tree = "tpc"
+graph = "gpc_obstacle"
+moving_start = [3.0, -3.75, 0.0, 1.5]
+results_file = "docs/results.json"
+scaling_file = "systems/scaling/scaling.json"
+
+# %%
+import json
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import lyapgraph.kit.paths as paths
+import lyapgraph.report.plots as plots
+import lyapgraph.report.tables as tables
+from lyapgraph.kit.results import (load_audit, load_baseline_metrics, load_build, load_share,
+                                   load_verify, read_params)
+
+p = read_params(paths.root() / params_file)
+builds = {s: load_build(paths.data(system_dir, s), p) for s in scenarios}
+verifies = {s: load_verify(paths.data(system_dir, s, "verify.json")) for s in scenarios}
+audits = {s: load_audit(paths.data(system_dir, s, "audit.json")) for s in scenarios}
+paper = json.loads((paths.root() / results_file).read_text())["scenarios"]
+scaling = json.loads(paths.data(scaling_file).read_text())
+paths.systems("").mkdir(parents=True, exist_ok=True)
+s = p.system
+
+
+def funnels(ax, name, runs):
+    """The build's funnels projected on the position plane, the first ``runs`` queries'
+    paths and trajectories (coloured by the node in control for one run)."""
+    b, v = builds[name], verifies[name]
+    g = b.graph
+    plots.plot_controller(ax, g, muted=True)
+    for i, row in enumerate(v.nodes):
+        if row.proved:
+            plots.plot_proof(ax, s, g.nodes[i], row)
+    for k, r in enumerate(b.runs[:runs]):
+        tr = r.trajectory
+        if not tr.path:
+            continue
+        color = plots.START_COLORS[k % len(plots.START_COLORS)]
+        plots.plot_path(ax, g, tr.path, color)
+        if k == 0:
+            plots.plot_active(ax, s, tr)
+        else:
+            plots.plot_trajectory(ax, s, tr, color)
+    for q in p.scenarios[name].queries:
+        plots.plot_points(ax, s, q.goal, q.starts)
+    reached = sum(r.trajectory.reached for r in b.runs)
+    sm = v.summary
+    ax.set_title(f"{name}: {len(g.nodes)} nodes, {reached}/{len(b.runs)} reached, "
+                 f"{sm.nodes_proved}/{sm.nodes} proved", fontsize=10)
+
+
+# %%
+fig, axs = plt.subplots(1, 2, figsize=(12, 6), layout="constrained")
+funnels(axs[0], tree, 1)
+funnels(axs[1], graph, 4)
+fig.suptitle("the inertial robot: funnels projected on the position plane (4-D balls as "
+             "discs), paths and trajectories; the first one coloured by the node in control")
+fig.savefig(paths.systems("fig_robot.png"), dpi=110)
+
+# %%
+g_build = builds[graph]
+run = next(r for r in g_build.runs
+           if np.allclose(r.trajectory.x[0], moving_start) and r.trajectory.path)
+tr = run.trajectory
+fig, axs = plt.subplots(6, 1, figsize=(9, 9), sharex=True, layout="constrained")
+plots.plot_time_series(axs, s, tr, state_bounds=(2, 3))
+speed = np.linalg.norm(tr.x[:, 2:], axis=1)
+axs[0].set_title(f"{graph}, the start {moving_start} (moving at 1.5): top speed "
+                 f"{speed.max():.2f} against the box's {s.speed_bound:g} per axis, the "
+                 f"largest force {np.abs(tr.u).max():.3f} against {s.u_max:g} (dashed)",
+                 fontsize=9)
+fig.savefig(paths.systems("fig_robot_time.png"), dpi=110)
+
+# %%
+rows = []
+for name in scenarios:
+    b, a, v = builds[name], audits[name].summary, verifies[name].summary
+    rows.append({"name": name, "paper_nodes": tables.PAPER.get(name, {}).get("nodes"),
+                 "nodes_2d": paper.get(name, {}).get("build", {}).get("nodes"),
+                 "nodes": len(b.graph.nodes),
+                 "path_nodes": [len(r.trajectory.path) for r in b.runs],
+                 "reached": sum(r.trajectory.reached for r in b.runs), "queries": len(b.runs),
+                 "collisions": sum(r.trajectory.collided for r in b.runs),
+                 "ball_pass": a.ball_pass, "nodes_proved": v.nodes_proved})
+text = tables.dimension_table(rows, "The inertial robot (4-D) beside the paper's system "
+                              "(2-D): nodes, paths, queries, the audit and the proofs",
+                              "tab:robot")
+paths.systems("robot.tex").write_text(text)
+print(text)
+
+# %%
+ctrl = scaling["controlled"]
+fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+dims = sorted({r["dim"] for r in ctrl})
+octave = [max(r["boxes"] for r in ctrl if r["dim"] == n) for n in dims]
+fit = scaling["fit"]
+n_axis = np.linspace(2, 4, 50)
+axs[0].semilogy(dims, octave, "o", color="k", label="one octave of a linear funnel")
+axs[0].semilogy(n_axis, fit["at_2"] * fit["per_dimension"] ** (n_axis - 2), "--",
+                color="0.5", label=f"fit: x{fit['per_dimension']:.0f} per dimension")
+for r in scaling["nodes"]:
+    axs[0].semilogy(r["dim"], r["boxes_median"], "s", ms=7,
+                    label=f"{r['name']}: trained node (median, {r['nodes_proved']}/"
+                          f"{r['nodes']} proved)")
+axs[0].set(xlabel="state dimension n", ylabel="boxes", xticks=dims)
+axs[0].legend(fontsize=8)
+for r in scaling["nodes"]:
+    axs[1].plot(r["dim"], 100 * r["radius_share_median"], "s", ms=7, label=r["name"])
+axs[1].set(xlabel="state dimension n", ylabel="proved radius / eta [%] (median)",
+           xticks=dims, ylim=(-3, 100))
+axs[1].legend(fontsize=8)
+fig.suptitle("the verifier against the state's dimension")
+fig.savefig(paths.systems("fig_robot_scaling.png"), dpi=110)
+text = tables.scaling_table(ctrl, scaling["nodes"], "The verifier against the state's "
+                            "dimension: one octave of a linear funnel's quadratic certificate "
+                            "and the pipelines' trained nodes (medians)", "tab:robot_scaling")
+paths.systems("robot_scaling.tex").write_text(text)
+print(text)
+
+# %%
+# the numbers the report's robot section quotes
+vt, vg = verifies[tree].summary, verifies[graph].summary
+share = load_share(paths.data(system_dir, "gpc", "share.json"))["goals"][0]
+one = load_baseline_metrics(paths.data(system_dir, "baseline", "metrics.json"))
+all_runs = [r for b in builds.values() for r in b.runs]
+macros = {
+    "RobDamping": f"{s.damping:g}",
+    "RobSpeed": f"{s.speed_bound:g}",
+    "RobUmax": f"{s.u_max:g}",
+    "RobTopSpeed": f"{(s.u_max + 0.11) / s.damping:.1f}" if s.damping else "--",
+    "RobEtaUb": f"{p.node.roa.eta_ub:g}",
+    "RobRho": f"{p.planner.rho:g}",
+    "RobSwitchTol": f"{p.execution.switch_tol:g}",
+    "RobMaxBoxes": f"{p.verify.max_boxes:,}",
+    "RobTreeNodes": str(len(builds[tree].graph.nodes)),
+    "RobGraphNodes": str(len(builds[graph].graph.nodes)),
+    "RobReached": f"{sum(r.trajectory.reached for r in all_runs)}/{len(all_runs)}",
+    "RobCollisions": str(sum(r.trajectory.collided for r in all_runs)),
+    "RobNodesProved": str(sum(v.summary.nodes_proved for v in verifies.values())),
+    "RobNodes": str(sum(v.summary.nodes for v in verifies.values())),
+    "RobProofSeconds": f"{vt.node_seconds_median:.1f}",
+    "RobProofBoxes": f"{vt.boxes_median:,.0f}",
+    "RobSimulated": f"{100 * share['simulated']['share']:.1f}\\%",
+    "RobCovered": f"{100 * share['covered']['share']:.1f}\\%",
+    "RobOneConverged": f"{100 * one['converged_share']:.0f}\\%",
+    "RobTopSpeedRun": f"{speed.max():.2f}",
+    "RobForceRun": f"{np.abs(tr.u).max():.3f}",
+    "RobOctaveTwo": f"{octave[0]:,}",
+    "RobOctaveThree": f"{octave[1]:,}",
+    "RobOctaveFour": f"{octave[2]:,}",
+    "RobPerDim": f"{fit['per_dimension']:.0f}",
+}
+numbers = "".join(f"\\newcommand{{\\{k}}}{{{v}}}\n" for k, v in macros.items())
+paths.systems("robot_numbers.tex").write_text(numbers)
+print(numbers)
