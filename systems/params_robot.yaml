@@ -117,12 +117,12 @@ audit:
 
 verify:                # ours: the formal verifier (the paper checks samples only)
   min_width: 0.005     # smallest box the branch and bound splits to
-  max_boxes: 20000     # per node; when spent, the level drops below the boxes still open (benchmarks/README.md, "Proofs in n dimensions")
+  max_boxes: 450000    # per node; when spent, the level drops below the boxes still open (benchmarks/README.md, "Proofs in n dimensions")
   terminal_radius: 0.1  # first terminal box [x_eq +- 0.1]^4, then twice that
   terminal_tries: 2
-  region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^4 within the box
+  region_factor: 0.2   # the proof's region [x_eq +- 0.2 eta]^4 = [x_eq +- 4 switch_tol]^4: in 4-D the budget proves the quadratic funnel there, not farther
   delta: 0.0           # no disturbance
-  robustness_steps: 2  # bisection of the disturbance each quadratic funnel tolerates (each step is a 4-D band proof)
+  robustness_steps: 0  # not measured in 4-D (each step is a 4-D band proof)
   step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
 

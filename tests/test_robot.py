@@ -280,3 +280,71 @@ def test_the_tables_and_the_time_series_draw_what_they_are_given():
               for ax in axs]
     assert dashed == [[], [], [-2.0, 2.0], [-2.0, 2.0], [-0.5, 0.5], [-0.5, 0.5]]
     plt.close(fig)
+
+
+def test_the_drift_jacobian_bounds_hold_on_random_boxes():
+    """The terrain's Hessian bounds against central differences of the drift at sampled
+    points of random boxes (the differences' own error is ~1e-10), and they are exact on
+    point boxes."""
+    s = robot()
+    rng = np.random.default_rng(4)
+    lo = rng.uniform(s.lo, s.hi - 1, (300, 4))
+    hi = lo + rng.uniform(0, 1, (300, 4))
+    Jl, Jh, Ul, Uh = s.jacobian_bounds(lo, hi, np.zeros((300, 2)), np.zeros((300, 2)))
+    h = 1e-6
+    for _ in range(20):
+        x, u = rng.uniform(lo, hi), rng.uniform(-0.4, 0.4, (300, 2))
+        for k in range(4):
+            dx = np.zeros(4)
+            dx[k] = h
+            J = (s.dynamics(x + dx, u) - s.dynamics(x - dx, u)) / (2 * h)
+            assert np.all(J >= Jl[:, :, k] - 1e-8) and np.all(J <= Jh[:, :, k] + 1e-8)
+        for j in range(2):
+            du = np.zeros(2)
+            du[j] = h
+            J = (s.dynamics(x, u + du) - s.dynamics(x, u - du)) / (2 * h)
+            assert np.all(J >= Ul[:, :, j] - 1e-8) and np.all(J <= Uh[:, :, j] + 1e-8)
+    x = rng.uniform(s.lo, s.hi, (50, 4))
+    Jl, Jh, _, _ = s.jacobian_bounds(x, x, np.zeros((50, 2)), np.zeros((50, 2)))
+    np.testing.assert_allclose(Jl, Jh, atol=1e-12)
+
+
+def _tanh_funnel(s: InertialRobot):
+    """A nonlinear policy (a leaky-ReLU layer of 16) on the paper's terrain."""
+    from lyapgraph.checks import verify as V
+    torch.manual_seed(0)
+    first, second = torch.nn.Linear(4, 16), torch.nn.Linear(16, 2)
+    with torch.no_grad():
+        first.weight.mul_(0.5), first.bias.mul_(0.1), second.weight.mul_(0.5)
+    net = torch.nn.Sequential(first, torch.nn.LeakyReLU(0.01), second)
+    z = [(np.eye(4), np.zeros(4), V.Leaky(0.0)), (np.ones((4, 1)), np.zeros(1), V.IDENTITY)]
+    return V.Funnel(z, V.layers_of(net), np.zeros(4), s)
+
+
+def test_the_second_order_decrease_bound_holds_and_is_tighter():
+    """The quadratic certificate's decrease bound from the policy's linear bounds and the
+    Jacobians (certificates.linear_decrease_bound) is never below grad W . F at sampled
+    points of its boxes, on a nonlinear policy over the paper's terrain; on small boxes it
+    is below the interval product's bound, so it is the one that decides them."""
+    from lyapgraph.checks import verify as V
+    from lyapgraph.checks.verify import certificates as C
+    s = robot()
+    f = _tanh_funnel(s)
+    q = V.Quadratic(np.diag([1.5, 1.0, 0.8, 1.2]), np.array([0.5, -0.3, 0.0, 0.0]), f)
+    rng = np.random.default_rng(5)
+    c = q.eq + rng.normal(size=(400, 4)) * 0.4
+    for w in (0.01, 0.05, 0.2):
+        lo, hi = c - w / 2, c + w / 2
+        bound = C.linear_decrease_bound(q, lo, hi)
+        assert np.isfinite(bound).mean() > 0.5
+        for _ in range(30):
+            x = rng.uniform(lo, hi)
+            true = q.at(x)[1]
+            assert np.all(true <= bound + 1e-12)
+    lo, hi = c - 0.005, c + 0.005
+    Fl, Fh = C.closed_loop_bounds(f, lo, hi)
+    e, r = c - q.eq, np.full_like(c, 0.005)
+    gc, gr = 2 * e @ q.P, 2 * r @ np.abs(q.P)
+    interval = V.dot_up(gc - gr, gc + gr, Fl, Fh)
+    new = C.linear_decrease_bound(q, lo, hi)
+    assert np.mean(new < interval) > 0.9

@@ -11,7 +11,9 @@ less its ``name``) that also carries the behaviour the kit needs:
   simulator, the envs, execution, the audit and the verifier all take;
 - the rest points a node may be centred on (:meth:`System.rest_control`: the constant control
   that holds a state still), how to draw a centre from them and lay a coverage grid over them;
-- :meth:`System.enclosure`: F over a box of states and a box of inputs, for the verifier;
+- :meth:`System.enclosure`: F over a box of states and a box of inputs, for the verifier
+  (and, optionally, :meth:`System.jacobian_bounds`: F's Jacobians over such boxes, which
+  tighten the verifier's quadratic certificate);
 - the observation normalisation, the coordinates that wrap, and the two coordinates a
   figure draws (``plane``) with their names.
 
@@ -149,6 +151,15 @@ class System(ABC):
         (batch, n), (batch, n), (batch, m), (batch, m) -> F_lo, F_hi and the magnitude of
         their terms, three (batch, n) arrays. The bounds are exact interval arithmetic up to
         the rounding of their last sums; the verifier pads them by the magnitude."""
+
+    def jacobian_bounds(self, x_lo: np.ndarray, x_hi: np.ndarray, u_lo: np.ndarray,
+                        u_hi: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """Bounds of F's Jacobians over each box of states and inputs (inputs strictly within
+        the bound, where sat is the identity): for every x in [x_lo, x_hi] and u in
+        [u_lo, u_hi], Jx_lo <= dF/dx <= Jx_hi and Ju_lo <= dF/du <= Ju_hi entrywise.
+        -> (batch, n, n) twice and (batch, n, m) twice; None (the default): not given, and
+        the verifier's quadratic certificate uses the enclosure alone."""
+        return None
 
     # ---- rest points
     @abstractmethod

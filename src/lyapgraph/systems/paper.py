@@ -143,6 +143,44 @@ class GaussianField(System):
         pad = 1e-12 * (np.abs(q_lo) + np.abs(q_hi)).sum(1) + 1e-300
         return q_lo.sum(1) - pad, q_hi.sum(1) + pad
 
+    def drift_jacobian_bounds(self, lo: np.ndarray, hi: np.ndarray
+                              ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the drift's Jacobian df/dx (the Hessian of h) over each box: for every x
+        in [lo, hi], J_lo <= df/dx(x) <= J_hi entrywise.  lo, hi: (batch, 2) -> two
+        (batch, 2, 2) arrays.
+
+        Each bump contributes c_i e_i(x) (d_j d_k / s_i^2 - delta_jk), c_i = a_i / s_i^2: the
+        same enclosure of e_i as :meth:`drift_bounds`, exact squares on the diagonal and
+        interval products off it, widened by a few ulps of the terms."""
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        a, m, s, two_s2, s2 = _gaussians(self.gaussians)
+        d_lo = lo[:, None, :] - m[None]                          # (batch, G, 2)
+        d_hi = hi[:, None, :] - m[None]
+        sq_min = np.where((d_lo <= 0) & (d_hi >= 0), 0.0, np.minimum(d_lo ** 2, d_hi ** 2))
+        sq_max = np.maximum(d_lo ** 2, d_hi ** 2)
+        e_lo = np.exp(-sq_max.sum(-1) / two_s2)                  # (batch, G)
+        e_hi = np.exp(-sq_min.sum(-1) / two_s2)
+        c = a / s2
+        J_lo = np.zeros((len(lo), 2, 2))
+        J_hi = np.zeros((len(lo), 2, 2))
+        mag = np.zeros((len(lo), 2, 2))
+        for j in range(2):
+            for k in range(2):
+                if j == k:
+                    t_lo, t_hi = sq_min[..., j] / s2 - 1.0, sq_max[..., j] / s2 - 1.0
+                else:
+                    p = np.stack([d_lo[..., j] * d_lo[..., k], d_lo[..., j] * d_hi[..., k],
+                                  d_hi[..., j] * d_lo[..., k], d_hi[..., j] * d_hi[..., k]])
+                    t_lo, t_hi = p.min(0) / s2, p.max(0) / s2
+                q = np.stack([e_lo * t_lo, e_lo * t_hi, e_hi * t_lo, e_hi * t_hi])
+                q_lo, q_hi = q.min(0), q.max(0)                 # e t over the box
+                r_lo = np.where(c >= 0, c * q_lo, c * q_hi)
+                r_hi = np.where(c >= 0, c * q_hi, c * q_lo)
+                J_lo[:, j, k], J_hi[:, j, k] = r_lo.sum(-1), r_hi.sum(-1)
+                mag[:, j, k] = (np.abs(r_lo) + np.abs(r_hi)).sum(-1)
+        pad = 1e-12 * mag + 1e-300
+        return J_lo - pad, J_hi + pad
+
     # ---- the protocol's dynamics
     def saturate(self, u: Array) -> Array:
         """Clip each control component to [-u_max, u_max]."""

@@ -120,6 +120,23 @@ class InertialRobot(System):
         return (np.concatenate([v_lo, acc_lo], -1), np.concatenate([v_hi, acc_hi], -1),
                 np.concatenate([v_mag, acc_mag], -1))
 
+    def jacobian_bounds(self, x_lo: np.ndarray, x_hi: np.ndarray, u_lo: np.ndarray,
+                        u_hi: np.ndarray) -> tuple[np.ndarray, ...]:
+        """dF/dx = [[0, I], [df/dp, -c I]] with df/dp bounded by
+        :meth:`GaussianField.drift_jacobian_bounds`; dF/du = [[0], [I]] (sat is the identity
+        inside the bound)."""
+        x_lo = np.asarray(x_lo, dtype=np.float64)
+        N = len(x_lo)
+        H_lo, H_hi = self.field.drift_jacobian_bounds(x_lo[:, :2], np.asarray(x_hi)[:, :2])
+        Jx = np.zeros((N, 4, 4))
+        Jx[:, 0, 2] = Jx[:, 1, 3] = 1.0
+        Jx[:, 2, 2] = Jx[:, 3, 3] = -self.damping
+        Jx_lo, Jx_hi = Jx.copy(), Jx.copy()
+        Jx_lo[:, 2:, :2], Jx_hi[:, 2:, :2] = H_lo, H_hi
+        Ju = np.zeros((N, 4, 2))
+        Ju[:, 2, 0] = Ju[:, 3, 1] = 1.0
+        return Jx_lo, Jx_hi, Ju, Ju.copy()
+
     # ---- rest points: the plane v = 0
     def rest_control(self, x: np.ndarray) -> np.ndarray:
         """u* = -f(p) at v = 0; NaN off the rest plane or past u_max."""

@@ -6,7 +6,8 @@ rounding pad (:mod:`.rounding`).
 
 - :func:`ibp`: interval bounds through an MLP, layer by layer (and the pre-activation bounds
   that the other bounds reuse);
-- :func:`crown`: linear (CROWN) bounds on the outputs, from the same pre-activation bounds;
+- :func:`crown`: linear (CROWN) bounds on the outputs, from the same pre-activation bounds
+  (:func:`crown_linear`: the linear bounds themselves);
 - :func:`gradient_bounds`: an interval of the gradient of an MLP's scalar output, from each
   activation's derivative range (a ReLU whose pre-activation interval holds 0 contributes
   every slope in [0, 1], which covers every one-sided and generalized gradient at the kinks);
@@ -54,7 +55,19 @@ def crown(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray, pre: Pre
     """CROWN bounds of the outputs over the boxes, from ``pre`` (:func:`ibp`'s pre-activation
     bounds): each activation is relaxed by two lines, propagated back to the input, and the
     linear bounds are minimized and maximized over the box. -> (N, n_out) twice."""
-    N = len(lo)
+    A_lo, c_lo, A_up, c_up, mag = crown_linear(layers, pre, len(lo))
+    xc, xr = (lo + hi) / 2, (hi - lo) / 2
+    hi_ = np.einsum("noi,ni->no", A_up, xc) + np.einsum("noi,ni->no", np.abs(A_up), xr) + c_up
+    low = np.einsum("noi,ni->no", A_lo, xc) - np.einsum("noi,ni->no", np.abs(A_lo), xr) + c_lo
+    mag = mag + np.einsum("noi,ni->no", np.abs(A_up) + np.abs(A_lo), np.abs(xc) + xr)
+    return pad(low, hi_, mag)
+
+
+def crown_linear(layers: Sequence[Layer], pre: Pre, N: int) -> tuple[np.ndarray, ...]:
+    """CROWN's linear bounds of the outputs over N boxes, before they are concretised: for
+    every input y of box k, A_lo[k] y + c_lo[k] <= mlp(y) <= A_up[k] y + c_up[k] (up to the
+    rounding pad of ``mag``, the magnitude of what went into the offsets). -> A_lo, c_lo,
+    A_up, c_up ((N, n_out, n_in) and (N, n_out)) and mag (N, n_out)."""
     WtL, bL, _ = layers[-1]
     A_up = np.broadcast_to(WtL.T, (N,) + WtL.T.shape).copy()      # (N, n_out, width)
     A_lo = A_up.copy()
@@ -76,11 +89,7 @@ def crown(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray, pre: Pre
         c_up, c_lo = c_up + A_up @ b, c_lo + A_lo @ b
         mag = mag + np.abs(A_up) @ np.abs(b)
         A_up, A_lo = A_up @ Wt.T, A_lo @ Wt.T
-    xc, xr = (lo + hi) / 2, (hi - lo) / 2
-    hi_ = np.einsum("noi,ni->no", A_up, xc) + np.einsum("noi,ni->no", np.abs(A_up), xr) + c_up
-    low = np.einsum("noi,ni->no", A_lo, xc) - np.einsum("noi,ni->no", np.abs(A_lo), xr) + c_lo
-    mag = mag + np.einsum("noi,ni->no", np.abs(A_up) + np.abs(A_lo), np.abs(xc) + xr)
-    return pad(low, hi_, mag)
+    return A_lo, c_lo, A_up, c_up, mag
 
 
 def output_bounds(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray

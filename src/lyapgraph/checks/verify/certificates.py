@@ -24,8 +24,8 @@ import numpy as np
 
 from ...systems import System
 from .activations import Layer
-from .bounds import (Pre, directional_bounds, dot_up, forward, gradient_bounds, output_bounds,
-                     policy_rounding)
+from .bounds import (Pre, crown_linear, directional_bounds, dot_up, forward, gradient_bounds,
+                     output_bounds, policy_rounding)
 from .rounding import mul, pad, up
 
 
@@ -264,13 +264,17 @@ class Quadratic:
     def decrease_bounds(self, lo: np.ndarray, hi: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
         """Upper bounds over each box of grad W . F and of W(x + dt F) - W(x) = dt grad W . F
-        + dt^2 F^T P F (exact for a quadratic: no mean-value step needed). -> (N,) twice."""
+        + dt^2 F^T P F (exact for a quadratic: no mean-value step needed). grad W . F is the
+        interval product of the gradient's and F's boxes, or, where the system gives its
+        Jacobians and the policy does not saturate on the box, the tighter of that and
+        :func:`linear_decrease_bound`. -> (N,) twice."""
         P, dt = self.P, self.system.dt
         Fl, Fh = closed_loop_bounds(self.loop, lo, hi)
         c, r = (lo + hi) / 2 - self.eq, (hi - lo) / 2
         gc, gr = 2 * c @ P, 2 * r @ np.abs(P)
         gl, gh = pad(gc - gr, gc + gr, np.abs(gc) + gr)
         cont = dot_up(gl, gh, Fl, Fh)
+        cont = np.minimum(cont, linear_decrease_bound(self, lo, hi))
         fpf, fmag = _form_up(P, np.maximum(Fl * Fl, Fh * Fh), Fl, Fh)
         euler = up(dt * cont + dt * dt * fpf, dt * np.abs(cont) + dt * dt * fmag)
         return cont, euler
@@ -280,6 +284,85 @@ class Quadratic:
         e = x - self.eq
         return (np.einsum("ni,ij,nj->n", e, self.P, e),
                 2 * np.einsum("ni,ij,nj->n", e, self.P, closed_loop(self.loop, x)))
+
+
+def linear_decrease_bound(q: Quadratic, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """An upper bound of grad W . F = 2 e^T P F(x) over each box, second order in its width
+    (the interval product is first order: it loses w |e| where the decrease is |e|^2).
+
+    On a box with centre c and half-widths r, CROWN bounds the policy between two affine
+    maps; their mean is u = K x + k0 and their half-gap, with float32's rounding, bounds the
+    rest: u(x) = u_c + K d + eta, d = x - c, |eta| <= gamma. Where the policy's output stays
+    strictly inside the bound (no clip) the mean value theorem on F over the box and the
+    inputs' range gives F(x) = F_c + M d + J_u eta, F_c = F(c, u_c), M = J_x + J_u K with the
+    Jacobians in the system's bounds (:meth:`~lyapgraph.systems.System.jacobian_bounds`).
+    With e = e_c + d:
+
+        2 e^T P F = 2 e_c^T P F_c + 2 (P F_c + M^T P e_c) . d + 2 d^T P M d
+                    + 2 e^T P J_u eta,
+
+    the linear term bounded by its absolute values times r, the quadratic one by
+    r^T |P M| r, each interval (F_c, M, J_u) by its centre and radius. -> (N,): +inf on the
+    boxes where the policy may saturate or the system gives no Jacobians."""
+    f, system, P = q.loop, q.system, q.P
+    N, n = lo.shape
+    out = np.full(N, np.inf)
+    if type(system).jacobian_bounds is System.jacobian_bounds or not N:
+        return out                        # no Jacobians: the interval product alone
+    olo, ohi = system.normalize(lo), system.normalize(hi)
+    al, au, pre = output_bounds(f.policy, olo, ohi)
+    err = policy_rounding(f.policy, olo, ohi, pre)
+    A_lo, c_lo, A_up, c_up, cmag = crown_linear(f.policy, pre, N)
+    oc, orr = (olo + ohi) / 2, (ohi - olo) / 2
+    A_m, c_m = (A_lo + A_up) / 2, (c_lo + c_up) / 2
+    dA = A_up - A_lo
+    # the half-gap's largest value on the box, and mu's distance to the mean there
+    gap = np.einsum("noi,ni->no", dA, oc) + np.einsum("noi,ni->no", np.abs(dA), orr) \
+        + (c_up - c_lo)
+    gmag = np.einsum("noi,ni->no", np.abs(dA), np.abs(oc) + orr) + 2 * cmag
+    gamma_mu = np.maximum(gap, 0.0) / 2 + err + 1e-9 * (1 + gmag)
+    mu_c = np.einsum("noi,ni->no", A_m, oc) + c_m
+    a_lo = np.minimum(al - err, mu_c - gamma_mu)
+    a_hi = np.maximum(au + err, mu_c + gamma_mu)
+    ok = np.all((a_lo > -1) & (a_hi < 1), axis=1)
+    if not ok.any():
+        return out
+    ub = system.u_bound
+    u_lo, u_hi = ub * a_lo[ok], ub * a_hi[ok]
+    jac = system.jacobian_bounds(lo[ok], hi[ok], u_lo, u_hi)
+    if jac is None:
+        return out
+    Jx_lo, Jx_hi, Ju_lo, Ju_hi = jac
+    # the policy's mean affine map in state units: obs = S x + s0, u = ub (A_m obs + c_m)
+    half = (system.hi - system.lo) / 2
+    S = 1.0 / half
+    K = ub[None, :, None] * A_m[ok] * S[None, None, :]                  # (k, m, n)
+    gamma = ub * gamma_mu[ok]                                          # (k, m)
+    c = (lo[ok] + hi[ok]) / 2
+    r = (hi[ok] - lo[ok]) / 2
+    u_c = ub * mu_c[ok]
+    w = f.delta + 4e-16 * (_extent(system) + 1) / system.dt
+    Fl, Fh, fmag = system.enclosure(c, c, u_c, u_c)
+    Fl, Fh = pad(Fl - w, Fh + w, fmag)
+    F_m, F_r = (Fl + Fh) / 2, (Fh - Fl) / 2
+    Jx_m, Jx_r = (Jx_lo + Jx_hi) / 2, (Jx_hi - Jx_lo) / 2
+    Ju_m, Ju_r = (Ju_lo + Ju_hi) / 2, (Ju_hi - Ju_lo) / 2
+    M_m = Jx_m + Ju_m @ K
+    M_r = Jx_r + Ju_r @ np.abs(K)
+    e_c = c - q.eq
+    Pe = e_c @ P                                                        # (k, n)
+    aP = np.abs(P)
+    t_a = 2 * np.maximum(Pe * Fl, Pe * Fh).sum(1)
+    g = 2 * F_m @ P + 2 * np.einsum("kij,ki->kj", M_m, Pe)
+    t_b = ((np.abs(g) + 2 * F_r @ aP + 2 * np.einsum("kij,ki->kj", M_r, np.abs(Pe))) * r).sum(1)
+    PM = np.abs(np.einsum("ij,kjl->kil", P, M_m)) + np.einsum("ij,kjl->kil", aP, M_r)
+    t_d = 2 * np.einsum("ki,kij,kj->k", r, PM, r)
+    reach = np.abs(Pe) + r @ aP                                          # |P e| on the box
+    t_e = 2 * np.einsum("ki,kij,kj->k", reach, np.abs(Ju_m) + Ju_r, gamma)
+    total = t_a + t_b + t_d + t_e
+    mag = 2 * (np.abs(Pe) * np.maximum(np.abs(Fl), np.abs(Fh))).sum(1) + t_b + t_d + t_e
+    out[ok] = up(total, mag)
+    return out
 
 
 JACOBIAN_STEP = 1e-6    # central differences of the closed loop (never relied on by a proof)

@@ -29,6 +29,8 @@ CLAIM_REFINE = 4     # the claim's boxes split to min_width / CLAIM_REFINE: its 
                      # thin at its inner edge (V and dV ~ 1e-4 at r0)
 ROBUSTNESS_SAMPLES = 720   # directions (in the plane) of the sampled refutation of a delta
 ROBUSTNESS_LEVELS = 24     # levels of the band they are sampled on
+CLAIM_MAX_BOXES = 20_000  # the claim's own budget: a check of the paper's claim, not a proof the
+                          # planner uses (every stored 2-D claim took at most 5,189 boxes)
 
 
 def terminal_boxes(cfg: VerifyParams) -> tuple[float, ...]:
@@ -207,7 +209,8 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
             r_in = max(r_in, neural.r_in - float(np.linalg.norm(f.eq - s)))
     neural = replace(neural, leaves=None)
     claim = None if claim_r0 is None else prove_claim(
-        f, radius, claim_r0, replace(cfg, min_width=cfg.min_width / CLAIM_REFINE))
+        f, radius, claim_r0, replace(cfg, min_width=cfg.min_width / CLAIM_REFINE,
+                                     max_boxes=min(cfg.max_boxes, CLAIM_MAX_BOXES)))
     delta = None
     if cfg.robustness_steps and quad.proved and q is not None:
         delta = robustness(q, quad.zc, quad.zc0, cfg.region_factor * radius, obstacles, cfg)
