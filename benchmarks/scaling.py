@@ -11,9 +11,11 @@ written as a ReLU policy (exactly affine), and the quadratic certificate of its 
 the ellipsoid inside the switching ball of radius r to the one twice its size (levels g0 and
 4 g0). The closed loop is linear, so the count does not depend on r (two radii show it); it
 is what one octave of a proof costs in that dimension. A box of width w decides the decrease
-2 e' P F < 0 only when w is below a fixed share of its distance to the equilibrium (the
-interval bounds' error grows as w r, the decrease as r^2), so an octave takes about k^n boxes
-for some k: log(boxes) is fitted as a line in n.
+2 e' P F < 0 only when w is below a fixed share of its distance to the equilibrium, so an
+octave takes about k^n boxes for some k: log(boxes) is fitted as a line in n, once for the
+interval product of the gradient's and the field's boxes (its error grows as w |e|, the
+decrease as |e|^2) and once for the second-order bound that the systems' Jacobians allow
+(error w^2; :func:`lyapgraph.checks.verify.certificates.linear_decrease_bound`).
 
 Part two, the pipelines' nodes: for each ``--node NAME:DIM:FILE[:SCENARIO]`` (a build's
 verify.json, or the paper's docs/results.json and a scenario), the boxes and seconds per
@@ -25,6 +27,7 @@ Writes ``--out`` (JSON) and prints a table."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import time
@@ -36,13 +39,35 @@ import torch
 
 from lyapgraph.checks import verify as V
 from lyapgraph.core.params import VerifyParams
-from lyapgraph.systems import build_system
+from lyapgraph.systems import System, build_system
 
 FLAT = [[0.0, 0.0, 0.0, 1.0]]       # one bump of height 0: no terrain
 
 CFG = VerifyParams(min_width=1e-4, max_boxes=4_000_000, terminal_radius=0.05,
                    terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
                    step_boxes=0, workers=1)
+
+
+def interval_only(s):
+    """The system without its Jacobians' bounds: the verifier's quadratic certificate then
+    uses the interval product alone."""
+    cls = type(s)
+    sub = type(cls.__name__ + "Interval", (cls,), {"jacobian_bounds": System.jacobian_bounds})
+    return sub(**{f.name: getattr(s, f.name) for f in dataclasses.fields(s)})
+
+
+def with_jacobians(s, jx, ju):
+    """The system with constant Jacobians' bounds dF/dx = jx, dF/du = ju (its dynamics are
+    linear here: no terrain), so the second-order bound applies to it too."""
+    cls = type(s)
+
+    def jacobian_bounds(self, x_lo, x_hi, u_lo, u_hi):
+        n = len(x_lo)
+        Jx = np.broadcast_to(jx, (n,) + jx.shape).copy()
+        Ju = np.broadcast_to(ju, (n,) + ju.shape).copy()
+        return Jx, Jx.copy(), Ju, Ju.copy()
+    sub = type(cls.__name__ + "Jacobian", (cls,), {"jacobian_bounds": jacobian_bounds})
+    return sub(**{f.name: getattr(s, f.name) for f in dataclasses.fields(s)})
 
 
 def systems() -> list[tuple[str, object, np.ndarray]]:
@@ -57,9 +82,10 @@ def systems() -> list[tuple[str, object, np.ndarray]]:
     line = build_system({"name": "linear3", "rate": 1.0, "damping": 0.5, "decay": 1.0,
                          "u_max": 1.0, "bound": 2.0, "dt": 0.02, "rest_margin": 0.1})
     del linear_system
-    return [("paper (2-D)", paper, np.eye(2)),
-            ("linear3 (3-D)", line, np.array([[0.0, 0.0, 1.5]])),
-            ("robot (4-D)", robot, np.hstack([np.eye(2), np.eye(2)]))]
+    return [("paper (2-D)", paper, np.eye(2), (np.zeros((2, 2)), np.eye(2))),
+            ("linear3 (3-D)", line, np.array([[0.0, 0.0, 1.5]]),
+             (np.asarray(line.A), np.asarray(line.B))),
+            ("robot (4-D)", robot, np.hstack([np.eye(2), np.eye(2)]), None)]
 
 
 def linear_funnel(system, K: np.ndarray) -> V.Funnel:
@@ -87,18 +113,25 @@ def octave(system, K: np.ndarray, r: float) -> dict:
 
 
 def controlled() -> list[dict]:
+    """Each system's octave with the interval product alone and with the second-order bound
+    (its Jacobians given), at two radii."""
     rows = []
-    for name, s, K in systems():
-        for r in (0.1, 0.2):
-            row = {"system": name, "dim": s.state_dim, **octave(s, K, r)}
-            print(json.dumps(row))
-            rows.append(row)
+    for name, s, K, jac in systems():
+        plain = interval_only(s)
+        second = s if jac is None else with_jacobians(s, *jac)
+        for bound, system in (("interval", plain), ("second-order", second)):
+            for r in (0.1, 0.2):
+                row = {"system": name, "dim": s.state_dim, "bound": bound,
+                       **octave(system, K, r)}
+                print(json.dumps(row))
+                rows.append(row)
     return rows
 
 
-def fit(rows: list[dict]) -> dict:
-    """log(boxes) = a + b n over the proved octaves: k = e^b per added dimension."""
-    ok = [r for r in rows if r["proved"]]
+def fit(rows: list[dict], bound: str) -> dict:
+    """log(boxes) = a + b n over the proved octaves of one bound: k = e^b per added
+    dimension."""
+    ok = [r for r in rows if r["proved"] and r["bound"] == bound]
     n = np.array([r["dim"] for r in ok], dtype=float)
     y = np.log([r["boxes"] for r in ok])
     b, a = np.polyfit(n, y, 1)
@@ -133,7 +166,8 @@ def main() -> None:
     result = {"date": time.strftime("%Y-%m-%d"),
               "command": "python benchmarks/scaling.py " + " ".join(
                   f"--node {s}" for s in a.node),
-              "controlled": rows, "fit": fit(rows),
+              "controlled": rows,
+              "fit": {b: fit(rows, b) for b in ("interval", "second-order")},
               "nodes": [node_rows(s) for s in a.node]}
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result["fit"]))

@@ -121,18 +121,23 @@ print(text)
 ctrl = scaling["controlled"]
 fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
 dims = sorted({r["dim"] for r in ctrl})
-octave = [max(r["boxes"] for r in ctrl if r["dim"] == n) for n in dims]
-fit = scaling["fit"]
 n_axis = np.linspace(2, 4, 50)
-axs[0].semilogy(dims, octave, "o", color="k", label="one octave of a linear funnel")
-axs[0].semilogy(n_axis, fit["at_2"] * fit["per_dimension"] ** (n_axis - 2), "--",
-                color="0.5", label=f"fit: x{fit['per_dimension']:.0f} per dimension")
+octave = {}
+for bound, style in (("interval", "o"), ("second-order", "D")):
+    octave[bound] = [max(r["boxes"] for r in ctrl if r["dim"] == n and r["bound"] == bound)
+                     for n in dims]
+    fit = scaling["fit"][bound]
+    line = axs[0].semilogy(dims, octave[bound], style, ms=6,
+                           label=f"one octave of a linear funnel, {bound} bound")[0]
+    axs[0].semilogy(n_axis, fit["at_2"] * fit["per_dimension"] ** (n_axis - 2), "--",
+                    color=line.get_color(), lw=1,
+                    label=f"fit: x{fit['per_dimension']:.0f} per dimension")
 for r in scaling["nodes"]:
     axs[0].semilogy(r["dim"], r["boxes_median"], "s", ms=7,
                     label=f"{r['name']}: trained node (median, {r['nodes_proved']}/"
                           f"{r['nodes']} proved)")
 axs[0].set(xlabel="state dimension n", ylabel="boxes", xticks=dims)
-axs[0].legend(fontsize=8)
+axs[0].legend(fontsize=7)
 for r in scaling["nodes"]:
     axs[1].plot(r["dim"], 100 * r["radius_share_median"], "s", ms=7, label=r["name"])
 axs[1].set(xlabel="state dimension n", ylabel="proved radius / eta [%] (median)",
@@ -142,7 +147,8 @@ fig.suptitle("the verifier against the state's dimension")
 fig.savefig(paths.systems("fig_robot_scaling.png"), dpi=110)
 text = tables.scaling_table(ctrl, scaling["nodes"], "The verifier against the state's "
                             "dimension: one octave of a linear funnel's quadratic certificate "
-                            "and the pipelines' trained nodes (medians)", "tab:robot_scaling")
+                            "(interval and second-order bounds) and the pipelines' trained "
+                            "nodes (medians)", "tab:robot_scaling")
 paths.systems("robot_scaling.tex").write_text(text)
 print(text)
 
@@ -174,10 +180,13 @@ macros = {
     "RobOneConverged": f"{100 * one['converged_share']:.0f}\\%",
     "RobTopSpeedRun": f"{speed.max():.2f}",
     "RobForceRun": f"{np.abs(tr.u).max():.3f}",
-    "RobOctaveTwo": f"{octave[0]:,}",
-    "RobOctaveThree": f"{octave[1]:,}",
-    "RobOctaveFour": f"{octave[2]:,}",
-    "RobPerDim": f"{fit['per_dimension']:.0f}",
+    "RobOctaveTwo": f"{octave['interval'][0]:,}",
+    "RobOctaveThree": f"{octave['interval'][1]:,}",
+    "RobOctaveFour": f"{octave['interval'][2]:,}",
+    "RobPerDim": f"{scaling['fit']['interval']['per_dimension']:.0f}",
+    "RobOctaveThreeSecond": f"{octave['second-order'][1]:,}",
+    "RobOctaveFourSecond": f"{octave['second-order'][2]:,}",
+    "RobPerDimSecond": f"{scaling['fit']['second-order']['per_dimension']:.0f}",
 }
 numbers = "".join(f"\\newcommand{{\\{k}}}{{{v}}}\n" for k, v in macros.items())
 paths.systems("robot_numbers.tex").write_text(numbers)

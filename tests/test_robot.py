@@ -269,7 +269,7 @@ def test_the_tables_and_the_time_series_draw_what_they_are_given():
               "nodes_proved": 0, "nodes": 38, "radius_share_median": 0.0,
               "volume_share_median": 0.0}]
     t = tables.scaling_table(ctrl, nodes, "caption", "tab:y")
-    assert t.count("262,751") == 1 and "20,450" in t and "0/38" in t
+    assert t.count("262,751") == 1 and "20,450" in t and "0/38" in t and "interval" in t
     s = robot()
     x = np.array([[0.0, 0.0, 1.5, 0.0], [0.1, 0.0, 1.0, 0.0]])
     tr = Trajectory(t=np.array([0.0, 0.05]), x=x, u=np.zeros((2, 2)), active=np.zeros(2, int),

@@ -530,16 +530,18 @@ def scaling_table(controlled: Sequence[Mapping[str, Any]], nodes: Sequence[Mappi
                   caption: str, label: str) -> str:
     """The verifier against the state's dimension: one octave of a linear funnel's quadratic
     certificate (``controlled``: system, dim, boxes, seconds, P's condition number; one row
-    per system), then the pipelines' trained nodes (``nodes``: dim, nodes proved, boxes and
+    per system and bound), then the pipelines' trained nodes (``nodes``: dim, nodes proved, boxes and
     seconds per node, proved radius and volume shares, as medians)."""
     body: list[list[Any]] = []
     seen = set()
     for r in controlled:
-        if r["system"] in seen:
+        which = (r["system"], r.get("bound", "interval"))
+        if which in seen:
             continue
-        seen.add(r["system"])
-        body.append([f"{r['system']}: one octave", str(r["dim"]), f"{r['boxes']:,}",
-                     f"{r['seconds']:.2f}", f"{r['P_condition']:.1f}", "--", "--"])
+        seen.add(which)
+        body.append([f"{r['system']}: one octave, {which[1]}", str(r["dim"]),
+                     f"{r['boxes']:,}", f"{r['seconds']:.2f}", f"{r['P_condition']:.1f}",
+                     "--", "--"])
     body.append([])
     for r in nodes:
         body.append([f"{r['name']}: trained nodes", str(r["dim"]),
