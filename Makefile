@@ -38,7 +38,7 @@ studies: setup              ## the seed spread (every paper scenario over 3 seed
 	dvc repro --force --single-item density comparison   # the notebooks that draw the studies' results
 	dvc repro
 
-systems: setup              ## the systems beyond the paper's (the torque-limited pendulum), planned and proved
+systems: setup              ## the systems beyond the paper's (the torque-limited pendulum, the inertial robot), planned and proved
 	dvc repro systems/dvc.yaml
 	dvc repro                  # the paper's pipeline the report needs (a no-op once it has run)
 	dvc repro --force --single-item report   # the report, with the systems' figures and tables
