@@ -511,6 +511,7 @@ stages:
     deps:
       - paper/report.tex
       - paper/pendulum.tex
+      - paper/robot.tex
       - paper/references.bib
       - paper/layout.tex
       - src/lyapgraph/__init__.py

@@ -169,6 +169,7 @@ def main() -> None:
               "controlled": rows,
               "fit": {b: fit(rows, b) for b in ("interval", "second-order")},
               "nodes": [node_rows(s) for s in a.node]}
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result["fit"]))
     for r in result["nodes"]:

@@ -30,23 +30,21 @@ results_file = "docs/results.json"
 scaling_file = "systems/scaling/scaling.json"
 
 # %%
-import json
-
 import matplotlib.pyplot as plt
 import numpy as np
 
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.kit.results import (load_audit, load_baseline_metrics, load_build, load_share,
-                                   load_verify, read_params)
+from lyapgraph.kit.results import (load_audit, load_baseline_metrics, load_build, load_results,
+                                   load_scaling, load_share, load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
 builds = {s: load_build(paths.data(system_dir, s), p) for s in scenarios}
 verifies = {s: load_verify(paths.data(system_dir, s, "verify.json")) for s in scenarios}
 audits = {s: load_audit(paths.data(system_dir, s, "audit.json")) for s in scenarios}
-paper = json.loads((paths.root() / results_file).read_text())["scenarios"]
-scaling = json.loads(paths.data(scaling_file).read_text())
+paper = load_results(paths.root() / results_file)["scenarios"]
+scaling = load_scaling(paths.data(scaling_file))
 paths.systems("").mkdir(parents=True, exist_ok=True)
 s = p.system
 
@@ -94,10 +92,9 @@ tr = run.trajectory
 fig, axs = plt.subplots(6, 1, figsize=(9, 9), sharex=True, layout="constrained")
 plots.plot_time_series(axs, s, tr, state_bounds=(2, 3))
 speed = np.linalg.norm(tr.x[:, 2:], axis=1)
-axs[0].set_title(f"{graph}, the start {moving_start} (moving at 1.5): top speed "
-                 f"{speed.max():.2f} against the box's {s.speed_bound:g} per axis, the "
-                 f"largest force {np.abs(tr.u).max():.3f} against {s.u_max:g} (dashed)",
-                 fontsize=9)
+axs[0].set_title(f"{graph}, the start {moving_start}: top speed {speed.max():.2f} against "
+                 f"{s.speed_bound:g} per axis, the largest force {np.abs(tr.u).max():.3f} "
+                 f"against {s.u_max:g} (bounds dashed)", fontsize=9)
 fig.savefig(paths.systems("fig_robot_time.png"), dpi=110)
 
 # %%
@@ -132,14 +129,16 @@ for bound, style in (("interval", "o"), ("second-order", "D")):
     axs[0].semilogy(n_axis, fit["at_2"] * fit["per_dimension"] ** (n_axis - 2), "--",
                     color=line.get_color(), lw=1,
                     label=f"fit: x{fit['per_dimension']:.0f} per dimension")
+node_colors = {r["name"]: f"C{k + 2}" for k, r in enumerate(scaling["nodes"])}
 for r in scaling["nodes"]:
-    axs[0].semilogy(r["dim"], r["boxes_median"], "s", ms=7,
+    axs[0].semilogy(r["dim"], r["boxes_median"], "s", ms=7, color=node_colors[r["name"]],
                     label=f"{r['name']}: trained node (median, {r['nodes_proved']}/"
                           f"{r['nodes']} proved)")
 axs[0].set(xlabel="state dimension n", ylabel="boxes", xticks=dims)
-axs[0].legend(fontsize=7)
+axs[0].legend(fontsize=7, loc="lower right")
 for r in scaling["nodes"]:
-    axs[1].plot(r["dim"], 100 * r["radius_share_median"], "s", ms=7, label=r["name"])
+    axs[1].plot(r["dim"], 100 * r["radius_share_median"], "s", ms=7,
+                color=node_colors[r["name"]], label=r["name"])
 axs[1].set(xlabel="state dimension n", ylabel="proved radius / eta [%] (median)",
            xticks=dims, ylim=(-3, 100))
 axs[1].legend(fontsize=8)
@@ -157,12 +156,17 @@ print(text)
 vt, vg = verifies[tree].summary, verifies[graph].summary
 share = load_share(paths.data(system_dir, "gpc", "share.json"))["goals"][0]
 one = load_baseline_metrics(paths.data(system_dir, "baseline", "metrics.json"))
+# the top speed along an axis that the force alone reaches with the terrain's help: c v = u_max
+# + the drift's largest component (over a fine grid of the position plane)
+drift_max = np.abs(s.drift(s.coverage_grid(201)[:, :2])).max()
+top_speed = (s.u_max + drift_max) / s.damping if s.damping else np.inf
 all_runs = [r for b in builds.values() for r in b.runs]
+robot_row = next(r for r in scaling["nodes"] if r["dim"] == 4)   # the tree's proofs
 macros = {
     "RobDamping": f"{s.damping:g}",
     "RobSpeed": f"{s.speed_bound:g}",
     "RobUmax": f"{s.u_max:g}",
-    "RobTopSpeed": f"{(s.u_max + 0.11) / s.damping:.1f}" if s.damping else "--",
+    "RobTopSpeed": f"{top_speed:.1f}" if s.damping else "--",
     "RobEtaUb": f"{p.node.roa.eta_ub:g}",
     "RobRho": f"{p.planner.rho:g}",
     "RobSwitchTol": f"{p.execution.switch_tol:g}",
@@ -174,7 +178,7 @@ macros = {
     "RobNodesProved": str(sum(v.summary.nodes_proved for v in verifies.values())),
     "RobNodes": str(sum(v.summary.nodes for v in verifies.values())),
     "RobProofSeconds": f"{vt.node_seconds_median:.1f}",
-    "RobProofBoxes": f"{vt.boxes_median:,.0f}",
+    "RobProofBoxes": f"{robot_row['boxes_median']:,.0f}",
     "RobSimulated": f"{100 * share['simulated']['share']:.1f}\\%",
     "RobCovered": f"{100 * share['covered']['share']:.1f}\\%",
     "RobOneConverged": f"{100 * one['converged_share']:.0f}\\%",

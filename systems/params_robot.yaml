@@ -94,7 +94,7 @@ planner:
   coverage_rim: 0.25    # ours: the 0.25 about an obstacle no admissible ball reaches does not count
   stall_samples: 5000
   edge_weight: distance
-  bridge_nodes: 8       # ours: a goal the graph's core does not reach gets up to 8 (README)
+  bridge_nodes: 8       # ours: a goal the core does not reach, or a start whose nodes miss its goal (docs/design.md)
   region: ball          # paper ('sublevel': the sampled sublevel ball; 'verified': proved balls)
 
 execution:

@@ -247,6 +247,33 @@ def test_a_verified_goal_at_the_rim_is_bridged_into_the_graph(make_node, tiny):
         assert np.linalg.norm(c - [2.9, 0.0]) < 0.9
 
 
+def test_a_start_on_an_island_is_bridged_to_its_goal(make_node, tiny):
+    """Two nodes past the reach of the goal's balls hold the start and lead only to each
+    other (as the balls on the far side of an obstacle may): no path. Bridge nodes drawn in
+    the start's island, rho / 2 from every center, join it to the goal; a start that already
+    has a path draws nothing, not even from the generator."""
+    from lyapgraph.planning.planner import bridge_start
+    planner = dataclasses.replace(tiny.planner, rho=1.1, graph_batch=2, stall_samples=2000)
+    nodes = [make_node([0.0, 0.0], 2.0), make_node([1.2, 0.0], 2.0),
+             make_node([3.6, 0.0], 1.5), make_node([4.4, 0.8], 1.5)]
+    g = graph_of(nodes, goals={(1.2, 0.0): 1})
+    with pytest.raises(PlanError, match="no path"):
+        plan(g, (4.0, 0.0), (1.2, 0.0))
+    key = lambda c: "%.6f,%.6f" % tuple(c)                                  # noqa: E731
+    rng = np.random.default_rng(0)
+    before = rng.bit_generator.state
+    bridge_start(g, (0.5, 0.0), (1.2, 0.0), fake_synth(make_node), None, key, planner, rng)
+    assert len(g.nodes) == 4 and rng.bit_generator.state == before
+    bridge_start(g, (4.0, 0.0), (1.2, 0.0), fake_synth(make_node), None, key, planner, rng)
+    assert 0 < g.info["bridge_syntheses"] <= planner.bridge_nodes
+    path = plan(g, (4.0, 0.0), (1.2, 0.0))
+    assert path[-1] == 1 and any(i >= 4 for i in path)
+    for c in g.centers[4:]:           # inside the island's balls, rho / 2 from every center
+        assert min(np.linalg.norm(c - [3.6, 0.0]) - 1.5, np.linalg.norm(c - [4.4, 0.8]) - 1.5) < 0
+        others = np.delete(g.centers, np.flatnonzero((g.centers == c).all(1)), axis=0)
+        assert np.linalg.norm(others - c, axis=1).min() >= planner.rho / 2
+
+
 def test_a_round_closes_when_its_region_is_full(make_node, tiny):
     """A round of 50 around one node of radius 1.8 (rho 1.1): few candidates fit, and the round
     closes after round_stall fruitless draws instead of spending the draw budget."""

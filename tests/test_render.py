@@ -389,3 +389,17 @@ def test_no_notebook_parses_a_result_file_itself():
                  if isinstance(n, (ast.Import, ast.ImportFrom))
                  for a in (n.names if isinstance(n, ast.Import) else [ast.alias(n.module)])}
         assert "json" not in names, nb.name
+
+
+def test_the_report_folders_exist_once_named(tmp_path, monkeypatch):
+    """A fresh clone has no paper/figures, paper/tables or paper/systems; a notebook that
+    DVC happens to run first still writes its figure (the smoke pipeline's graph notebook once
+    ran before the one that made the folder)."""
+    import lyapgraph.kit.paths as paths
+    monkeypatch.setenv("LYAPGRAPH_ROOT", str(tmp_path))
+    for where, sub in ((paths.figures, "figures"), (paths.tables, "tables"),
+                       (paths.systems, "systems")):
+        assert not (tmp_path / "paper" / sub).exists()
+        f = where("x.txt")
+        assert f == tmp_path / "paper" / sub / "x.txt" and f.parent.is_dir()
+        f.write_text("ok")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -348,3 +349,29 @@ def test_the_second_order_decrease_bound_holds_and_is_tighter():
     interval = V.dot_up(gc - gr, gc + gr, Fl, Fh)
     new = C.linear_decrease_bound(q, lo, hi)
     assert np.mean(new < interval) > 0.9
+
+
+def test_the_scaling_study_and_the_results_snapshot_are_read_checked(tmp_path):
+    """The notebook's loaders: a well-formed scaling study and results snapshot pass, a wrong
+    bound or a missing count is refused with the key named."""
+    import json
+    from lyapgraph.core.store import StoreError
+    from lyapgraph.kit.results import load_results, load_scaling
+    good = {"controlled": [{"dim": 2, "bound": "interval", "boxes": 96}],
+            "fit": {b: {"per_dimension": 10.0, "at_2": 96.0} for b in ("interval", "second-order")},
+            "nodes": [{"dim": 4, "nodes": 3, "nodes_proved": 2, "boxes_median": 1e5,
+                       "seconds_median": 12.0, "radius_share_median": 0.1}]}
+    f = tmp_path / "scaling.json"
+    f.write_text(json.dumps(good))
+    assert load_scaling(f)["fit"]["interval"]["per_dimension"] == 10.0
+    good["controlled"][0]["bound"] = "cubic"
+    f.write_text(json.dumps(good))
+    with pytest.raises(StoreError, match=r"controlled\[0\]\.bound"):
+        load_scaling(f)
+    r = tmp_path / "results.json"
+    r.write_text(json.dumps({"scenarios": {"tpc": {"build": {"nodes": 24}}}}))
+    assert load_results(r)["scenarios"]["tpc"]["build"]["nodes"] == 24
+    r.write_text(json.dumps({"scenarios": {"tpc": {"build": {}}}}))
+    with pytest.raises(StoreError, match="tpc.build"):
+        load_results(r)
+    assert load_results(Path(__file__).resolve().parents[1] / "docs" / "results.json")

@@ -25,16 +25,27 @@ def data(*parts: str) -> Path:
     return root().joinpath("data", *parts)
 
 
+def _report_folder(name: str) -> Path:
+    """paper/<name>, created if missing: the notebooks write their figures and tables there
+    in whatever order DVC runs them, and a fresh clone has none of these folders."""
+    folder = root() / "paper" / name
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
 def figures(name: str) -> Path:
-    return root() / "paper" / "figures" / name
+    """A figure of the paper's pipeline for the report (paper/figures, created if missing)."""
+    return _report_folder("figures") / name
 
 
 def tables(name: str) -> Path:
-    return root() / "paper" / "tables" / name
+    """A table of the paper's pipeline for the report (paper/tables, created if missing)."""
+    return _report_folder("tables") / name
 
 
 def systems(name: str) -> Path:
-    """A figure or table of the systems pipeline (systems/dvc.yaml) for the report: kept
-    apart from paper/figures and paper/tables, which the default pipeline's report stage
-    depends on, so that its `dvc repro` never pulls the systems pipeline in."""
-    return root() / "paper" / "systems" / name
+    """A figure or table of the systems pipeline (systems/dvc.yaml) for the report
+    (paper/systems, created if missing): kept apart from paper/figures and paper/tables,
+    which the default pipeline's report stage depends on, so that its `dvc repro` never pulls
+    the systems pipeline in."""
+    return _report_folder("systems") / name

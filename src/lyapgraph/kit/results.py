@@ -621,6 +621,42 @@ def load_sweep(path: Path) -> dict[str, Any]:
     return d
 
 
+def load_results(path: Path) -> dict[str, Any]:
+    """A results snapshot (docs/results.json, :func:`save_results`): per scenario its build's
+    counts, its audit's and its proof's summaries, checked where the figures read them."""
+    path = Path(path)
+    d = read_json_object(path)
+    scenarios = _obj(f"{path}: scenarios", d.get("scenarios"))
+    for name, sc in scenarios.items():
+        w = f"{path}: scenarios.{name}"
+        _num(f"{w}.build", _obj(f"{w}.build", _obj(w, sc).get("build")), "nodes", int)
+    return d
+
+
+def load_scaling(path: Path) -> dict[str, Any]:
+    """The verifier's scaling study (benchmarks/scaling.py): the controlled octaves (dimension,
+    bound, boxes), the fitted growth per bound and the pipelines' node rows, checked."""
+    path = Path(path)
+    d = read_json_object(path)
+    for i, r in enumerate(_rows(str(path), d, "controlled")):
+        w = f"{path}: controlled[{i}]"
+        _num(w, r, "dim", int)
+        _num(w, r, "boxes", int)
+        if r.get("bound") not in ("interval", "second-order"):
+            raise StoreError(f"{w}.bound: 'interval' or 'second-order', got {show(r.get('bound'))}")
+    fit = _obj(f"{path}: fit", d.get("fit"))
+    for b in ("interval", "second-order"):
+        for k in ("per_dimension", "at_2"):
+            _num(f"{path}: fit.{b}", _obj(f"{path}: fit.{b}", fit.get(b)), k)
+    for i, r in enumerate(_rows(str(path), d, "nodes")):
+        w = f"{path}: nodes[{i}]"
+        for k, kind in (("dim", int), ("nodes", int), ("nodes_proved", int)):
+            _num(w, r, k, kind)
+        for k in ("boxes_median", "seconds_median", "radius_share_median"):
+            _num(w, r, k)
+    return d
+
+
 def save_results(results: Mapping[str, Any], path: Path) -> None:
     """The results snapshot (``tables.results_snapshot``) as results.json: indented by one,
     a newline at the end (the file ``make gallery`` commits as docs/results.json)."""

@@ -373,7 +373,8 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
                synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
                on_round: Callable[[ControllerGraph], None] | None = None,
                prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
-    """Algorithm 3 (GPC): nodes until the box is covered, then one node per query goal.
+    """Algorithm 3 (GPC): nodes until the box is covered, then one node per query goal, and
+    bridge nodes for a query's start on an island (:func:`bridge_start`).
 
     Rounds as in :func:`grow_tree`; the first node needs no R_k, every later one does. The
     graph stops at full grid coverage, after ``stall_samples`` draws in a row found no valid
@@ -411,6 +412,9 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
                                   if draws.stall >= planner.stall_samples else "budget"))
     for q in scenario.queries:
         add_goal(graph, q.goal, synth, key_of, prove, planner, rng)
+    for q in scenario.queries:
+        for start in q.starts:
+            bridge_start(graph, start, q.goal, synth, prove, key_of, planner, rng)
     return graph
 
 
@@ -504,15 +508,55 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
                               min(planner.graph_batch, planner.bridge_nodes - spent))
         if not batch:
             break
-        nodes = synth(batch)
-        spent += len(nodes)
-        for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
-            if node.accepted and (pr > 0 or graph.region != "verified"):
-                _accept(graph, node, None, key_of, pr)
-            else:
-                graph.rejected.append(_rejection(
-                    node, "bridge node not proved" if node.accepted else "eta <= eta_lb"))
+        spent += _admit_bridges(graph, batch, synth, prove, key_of)
     graph.info["bridge_syntheses"] = graph.info.get("bridge_syntheses", 0) + spent
+
+
+def bridge_start(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
+                 synth: Synth, prove: Prove | None, key_of: KeyOf, planner: PlannerParams,
+                 rng: np.random.Generator) -> None:
+    """A query's start that lies in the graph's balls but from whose nodes no path leads to
+    the goal's node gets bridge nodes, as :func:`bridge_goal` gives a goal's island. It
+    happens where an obstacle splits the box: the draws stall with the balls on one side of
+    it leading only among themselves. Rounds of candidates drawn in the trusted balls of the
+    start's island (the nodes whose balls hold the start and every node they lead to) are
+    synthesized and admitted until the goal is reached from the start or ``bridge_nodes``
+    syntheses are spent. A start outside every ball, or one that already has a path, draws
+    nothing (and takes nothing from ``rng``)."""
+    target = graph.goals.get(tuple(float(v) for v in goal))
+    if target is None:
+        return
+    spent = 0
+    while spent < planner.bridge_nodes:
+        holders = graph.containing(start)
+        if len(holders) == 0:
+            break
+        dg = graph.digraph()
+        island = set(int(h) for h in holders)
+        for h in holders:
+            island |= nx.descendants(dg, int(h))
+        if target in island:
+            break
+        batch = _inside_balls(graph, sorted(island), planner, rng,
+                              min(planner.graph_batch, planner.bridge_nodes - spent))
+        if not batch:
+            break
+        spent += _admit_bridges(graph, batch, synth, prove, key_of)
+    graph.info["bridge_syntheses"] = graph.info.get("bridge_syntheses", 0) + spent
+
+
+def _admit_bridges(graph: ControllerGraph, batch: Sequence[np.ndarray], synth: Synth,
+                   prove: Prove | None, key_of: KeyOf) -> int:
+    """Synthesizes the bridge candidates (proved too, for a verified region) and admits each
+    accepted one as an ordinary node; -> the syntheses spent."""
+    nodes = synth(batch)
+    for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
+        if node.accepted and (pr > 0 or graph.region != "verified"):
+            _accept(graph, node, None, key_of, pr)
+        else:
+            graph.rejected.append(_rejection(
+                node, "bridge node not proved" if node.accepted else "eta <= eta_lb"))
+    return len(nodes)
 
 
 def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
