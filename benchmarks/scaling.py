@@ -39,6 +39,7 @@ import torch
 
 from lyapgraph.checks import verify as V
 from lyapgraph.core.params import VerifyParams
+from lyapgraph.core.store import write_text
 from lyapgraph.systems import System, build_system
 
 FLAT = [[0.0, 0.0, 0.0, 1.0]]       # one bump of height 0: no terrain
@@ -169,8 +170,7 @@ def main() -> None:
               "controlled": rows,
               "fit": {b: fit(rows, b) for b in ("interval", "second-order")},
               "nodes": [node_rows(s) for s in a.node]}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1) + "\n")
+    write_text(out, json.dumps(result, indent=1) + "\n")
     print(json.dumps(result["fit"]))
     for r in result["nodes"]:
         print(json.dumps(r))

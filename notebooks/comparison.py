@@ -27,7 +27,6 @@ metrics = {s: load_build_metrics(paths.data(s, "metrics.json")) for s in scenari
 # the single-policy baseline (`make studies`), where this checkout holds it (else None)
 baseline = load_baseline_metrics(paths.data("baseline", "metrics.json"))
 text = tables.comparison_table(metrics, baseline)
-paths.tables("comparison.tex").parent.mkdir(parents=True, exist_ok=True)
 paths.tables("comparison.tex").write_text(text)
 print(text)
 

@@ -45,7 +45,6 @@ t_build = load_build(paths.data(system_dir, tree), p)
 t_verify = load_verify(paths.data(system_dir, tree, "verify.json"))
 g_build = load_build(paths.data(system_dir, graph), p)
 anchors = load_anchors(paths.root() / anchors_file, "pendulum")
-paths.systems("").mkdir(parents=True, exist_ok=True)
 
 
 def share_row(folder, name, params, label):

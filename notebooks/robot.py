@@ -45,7 +45,6 @@ verifies = {s: load_verify(paths.data(system_dir, s, "verify.json")) for s in sc
 audits = {s: load_audit(paths.data(system_dir, s, "audit.json")) for s in scenarios}
 paper = load_results(paths.root() / results_file)["scenarios"]
 scaling = load_scaling(paths.data(scaling_file))
-paths.systems("").mkdir(parents=True, exist_ok=True)
 s = p.system
 
 
@@ -159,14 +158,13 @@ one = load_baseline_metrics(paths.data(system_dir, "baseline", "metrics.json"))
 # the top speed along an axis that the force alone reaches with the terrain's help: c v = u_max
 # + the drift's largest component (over a fine grid of the position plane)
 drift_max = np.abs(s.drift(s.coverage_grid(201)[:, :2])).max()
-top_speed = (s.u_max + drift_max) / s.damping if s.damping else np.inf
 all_runs = [r for b in builds.values() for r in b.runs]
-robot_row = next(r for r in scaling["nodes"] if r["dim"] == 4)   # the tree's proofs
+robot_row = next(r for r in scaling["nodes"] if r["name"] == "robot")   # the tree's proofs
 macros = {
     "RobDamping": f"{s.damping:g}",
     "RobSpeed": f"{s.speed_bound:g}",
     "RobUmax": f"{s.u_max:g}",
-    "RobTopSpeed": f"{top_speed:.1f}" if s.damping else "--",
+    "RobTopSpeed": f"{(s.u_max + drift_max) / s.damping:.1f}" if s.damping else "--",
     "RobEtaUb": f"{p.node.roa.eta_ub:g}",
     "RobRho": f"{p.planner.rho:g}",
     "RobSwitchTol": f"{p.execution.switch_tol:g}",

@@ -33,11 +33,9 @@ p = read_params(paths.root() / params_file)
 fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.6), layout="constrained")
 fig.colorbar(plots.plot_potential(a, p.system)[0], ax=a, label="$h$")
 fig.colorbar(plots.plot_vector_field(b, p.system)[0], ax=b, label="$|f|$")
-paths.figures("fig_system.png").parent.mkdir(parents=True, exist_ok=True)
 fig.savefig(paths.figures("fig_system.png"), dpi=120)
 
 # %%
 for name, text in tables.parameter_tables(p).items():
-    paths.tables(name).parent.mkdir(parents=True, exist_ok=True)
     paths.tables(name).write_text(text)
     print(text)

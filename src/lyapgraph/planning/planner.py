@@ -500,16 +500,12 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
     the nodes that lead to it, none reached from the core) and at least rho / 2 from every
     center, are synthesized (and proved, for a verified region) and admitted as ordinary
     nodes, until the core reaches the goal or ``bridge_nodes`` syntheses are spent."""
-    spent = 0
-    while goal not in _core_reach(graph) and spent < planner.bridge_nodes:
-        dg = graph.digraph()
-        island = sorted((nx.ancestors(dg, goal) | {goal}) - _core_reach(graph))
-        batch = _inside_balls(graph, island, planner, rng,
-                              min(planner.graph_batch, planner.bridge_nodes - spent))
-        if not batch:
-            break
-        spent += _admit_bridges(graph, batch, synth, prove, key_of)
-    graph.info["bridge_syntheses"] = graph.info.get("bridge_syntheses", 0) + spent
+    def island() -> list[int]:
+        reach = _core_reach(graph)
+        if goal in reach:
+            return []
+        return sorted((nx.ancestors(graph.digraph(), goal) | {goal}) - reach)
+    _bridge(graph, island, synth, prove, key_of, planner, rng)
 
 
 def bridge_start(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
@@ -526,37 +522,41 @@ def bridge_start(graph: ControllerGraph, start: Sequence[float], goal: Sequence[
     target = graph.goals.get(tuple(float(v) for v in goal))
     if target is None:
         return
+
+    def island() -> list[int]:
+        dg = graph.digraph()
+        holders = [int(h) for h in graph.containing(start)]
+        reach = set(holders).union(*(nx.descendants(dg, h) for h in holders))
+        return [] if not holders or target in reach else sorted(reach)
+    _bridge(graph, island, synth, prove, key_of, planner, rng)
+
+
+def _bridge(graph: ControllerGraph, island: Callable[[], list[int]], synth: Synth,
+            prove: Prove | None, key_of: KeyOf, planner: PlannerParams,
+            rng: np.random.Generator) -> None:
+    """Rounds of up to ``planner.graph_batch`` bridge candidates, each drawn in the trusted
+    ball of a node of ``island()`` (the nodes to bridge from; empty once no bridge is needed),
+    synthesized (and proved, for a verified region) and admitted as ordinary nodes, until
+    ``island()`` is empty, no candidate fits, or ``planner.bridge_nodes`` syntheses are
+    spent; the syntheses are counted in ``graph.info["bridge_syntheses"]``."""
     spent = 0
     while spent < planner.bridge_nodes:
-        holders = graph.containing(start)
-        if len(holders) == 0:
+        pool = island()
+        if not pool:
             break
-        dg = graph.digraph()
-        island = set(int(h) for h in holders)
-        for h in holders:
-            island |= nx.descendants(dg, int(h))
-        if target in island:
-            break
-        batch = _inside_balls(graph, sorted(island), planner, rng,
+        batch = _inside_balls(graph, pool, planner, rng,
                               min(planner.graph_batch, planner.bridge_nodes - spent))
         if not batch:
             break
-        spent += _admit_bridges(graph, batch, synth, prove, key_of)
+        nodes = synth(batch)
+        spent += len(nodes)
+        for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
+            if node.accepted and (pr > 0 or graph.region != "verified"):
+                _accept(graph, node, None, key_of, pr)
+            else:
+                graph.rejected.append(_rejection(
+                    node, "bridge node not proved" if node.accepted else "eta <= eta_lb"))
     graph.info["bridge_syntheses"] = graph.info.get("bridge_syntheses", 0) + spent
-
-
-def _admit_bridges(graph: ControllerGraph, batch: Sequence[np.ndarray], synth: Synth,
-                   prove: Prove | None, key_of: KeyOf) -> int:
-    """Synthesizes the bridge candidates (proved too, for a verified region) and admits each
-    accepted one as an ordinary node; -> the syntheses spent."""
-    nodes = synth(batch)
-    for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
-        if node.accepted and (pr > 0 or graph.region != "verified"):
-            _accept(graph, node, None, key_of, pr)
-        else:
-            graph.rejected.append(_rejection(
-                node, "bridge node not proved" if node.accepted else "eta <= eta_lb"))
-    return len(nodes)
 
 
 def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
