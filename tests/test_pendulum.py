@@ -13,7 +13,7 @@ import torch
 
 from lyapgraph.core.fields import ParamsError
 from lyapgraph.systems import REGISTRY, build_system
-from lyapgraph.systems.pendulum import Pendulum, sin_bounds
+from lyapgraph.systems.pendulum import Pendulum, cos_bounds, sin_bounds
 
 BENCH = {"name": "pendulum", "mass": 0.15, "length": 0.5, "damping": 0.1, "gravity": 9.81,
          "u_max": 0.75, "theta_bound": 12.0, "omega_bound": 12.0, "omega_unit": 1.0, "dt": 0.05,
@@ -177,6 +177,45 @@ def test_the_enclosure_holds_on_random_boxes(unit):
         box_lo, box_hi = x - 1e-3, x + 1e-3
         fl, fh, _ = s.enclosure(box_lo, box_hi, np.zeros((500, 1)), np.zeros((500, 1)))
         assert np.all(heavy.dynamics(x, np.zeros((500, 1)))[:, 1] > fh[:, 1])
+
+
+@pytest.mark.parametrize("unit", [1.0, 5.0])
+def test_the_jacobian_bounds_hold_on_random_boxes(unit):
+    """dF/dx and dF/du over random boxes against central differences of F at sampled points
+    (their own error is ~1e-9), exact on point boxes; cos's bounds hold on wide intervals
+    and reach +-1 where the interval holds k pi. A planted error is caught: the bounds of
+    a pendulum with 10% more gravity miss the true Jacobian at upright."""
+    rng = np.random.default_rng(7)
+    s = pendulum(omega_unit=unit)
+    lo = rng.uniform(-12, 11, (400, 2))
+    hi = lo + rng.uniform(0, 1, (400, 2)) * np.array([[4.0, 1.0]])
+    Jl, Jh, Ul, Uh = s.jacobian_bounds(lo, hi, np.zeros((400, 1)), np.zeros((400, 1)))
+    h = 1e-6
+    for _ in range(20):
+        x, u = rng.uniform(lo, hi), rng.uniform(-0.7, 0.7, (400, 1))
+        for k in range(2):
+            dx = np.zeros(2)
+            dx[k] = h
+            J = (s.dynamics(x + dx, u) - s.dynamics(x - dx, u)) / (2 * h)
+            assert np.all(J >= Jl[:, :, k] - 1e-7) and np.all(J <= Jh[:, :, k] + 1e-7)
+        J = (s.dynamics(x, u + h) - s.dynamics(x, u - h)) / (2 * h)
+        assert np.all(J >= Ul[:, :, 0] - 1e-7) and np.all(J <= Uh[:, :, 0] + 1e-7)
+    x = rng.uniform(s.lo, s.hi, (50, 2))
+    Jl, Jh, _, _ = s.jacobian_bounds(x, x, np.zeros((50, 1)), np.zeros((50, 1)))
+    np.testing.assert_allclose(Jl, Jh, atol=1e-12)
+    a = rng.uniform(-14, 14, 2000)
+    b = a + rng.uniform(0, 5, 2000)
+    c_lo, c_hi = cos_bounds(a, b)
+    vals = np.cos(a[:, None] + np.linspace(0, 1, 501)[None] * (b - a)[:, None])
+    assert np.all(vals >= c_lo[:, None]) and np.all(vals <= c_hi[:, None])
+    assert cos_bounds(np.array([-0.1]), np.array([0.1]))[1][0] == 1.0
+    assert cos_bounds(np.array([math.pi - 0.1]), np.array([math.pi]))[0][0] == -1.0
+    heavy = dataclasses.replace(s, gravity=1.1 * s.gravity)
+    up = np.zeros((1, 2))
+    Jl, Jh, _, _ = s.jacobian_bounds(up - 1e-3, up + 1e-3, np.zeros((1, 1)), np.zeros((1, 1)))
+    J = (heavy.dynamics(up + [h, 0], np.zeros((1, 1)))
+         - heavy.dynamics(up - [h, 0], np.zeros((1, 1)))) / (2 * h)
+    assert J[0, 1] > Jh[0, 1, 0]
 
 
 def _pendulum_policy(s: Pendulum, gain: float, rest_at: float):

@@ -18,7 +18,9 @@ sets inside balls, fit it. The unit changes the coordinates only: the Euler step
 (scaled with it) and every share of the box are the same.
 
 The enclosure bounds sin over an interval exactly (its ends and the extrema pi/2 + k pi it
-contains), and every other term is monotone in one variable.
+contains), and every other term is monotone in one variable. The Jacobians' bounds (cos over
+the interval, the same way) let the verifier's quadratic certificate use its second-order
+decrease bound.
 """
 
 from __future__ import annotations
@@ -58,6 +60,17 @@ def sin_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     f_hi = np.where(holds(math.pi / 2), 1.0, np.minimum(f_hi, 1.0))
     f_lo = np.where(holds(-math.pi / 2), -1.0, np.maximum(f_lo, -1.0))
     return f_lo, f_hi
+
+
+def cos_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of cos over each interval [lo, hi]: cos x = sin(x + pi/2).
+
+    The shifted ends are rounded once (by at most an ulp of |x| + pi/2, and |sin'| <= 1), so
+    they are widened outward by that much before :func:`sin_bounds`."""
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    a, b = lo + math.pi / 2, hi + math.pi / 2
+    slack = 2 * np.spacing(np.maximum(np.abs(a), np.abs(b)) + math.pi)
+    return sin_bounds(a - slack, b + slack)
 
 
 @dataclass(frozen=True)
@@ -172,6 +185,27 @@ class Pendulum(System):
             + b * np.maximum(np.abs(u_lo), np.abs(u_hi))
         return (np.stack([w * om_lo, acc_lo], -1), np.stack([w * om_hi, acc_hi], -1),
                 np.stack([w * om_mag, acc_mag], -1))
+
+    def jacobian_bounds(self, x_lo: np.ndarray, x_hi: np.ndarray, u_lo: np.ndarray,
+                        u_hi: np.ndarray) -> tuple[np.ndarray, ...]:
+        """dF/dx = [[0, unit], [(k / unit) cos(theta), -c]] with cos over the box's theta
+        interval (:func:`cos_bounds`); dF/du = [[0], [b / unit]] (sat is the identity inside
+        the bound)."""
+        x_lo, x_hi = np.asarray(x_lo, dtype=np.float64), np.asarray(x_hi, dtype=np.float64)
+        N = len(x_lo)
+        c, k, b = self._coefficients()
+        w = self.omega_unit
+        co_lo, co_hi = cos_bounds(x_lo[:, 0], x_hi[:, 0])
+        Jx = np.zeros((N, 2, 2))
+        Jx[:, 0, 1], Jx[:, 1, 1] = w, -c
+        Jx_lo, Jx_hi = Jx.copy(), Jx.copy()
+        gain = k / w
+        slack = 2 * np.spacing(gain)         # the products' rounding (|cos| <= 1)
+        Jx_lo[:, 1, 0] = gain * co_lo - slack
+        Jx_hi[:, 1, 0] = gain * co_hi + slack
+        Ju = np.zeros((N, 2, 1))
+        Ju[:, 1, 0] = b / w
+        return Jx_lo, Jx_hi, Ju, Ju.copy()
 
     # ---- rest points: (theta*, 0) with the holding torque inside the margin
     @property

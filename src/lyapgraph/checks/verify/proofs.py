@@ -220,7 +220,7 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
 
 # ------------------------------------------------------------------------ nodes of a build
 
-REVISION = 5   # part of every stored proof's key: bump when a proof's arithmetic or its
+REVISION = 6   # part of every stored proof's key: bump when a proof's arithmetic or its
                # row changes (CHANGELOG.md lists the revisions)
 
 
