@@ -247,6 +247,45 @@ def test_the_last_hop_into_the_goals_ball_is_proved_or_refused():
     assert not far["proved"] and "outside the goal's ball" in far["reason"]
 
 
+def test_the_last_hop_is_tried_in_the_regions_the_nodes_proof_grows_through(monkeypatch):
+    """The node's top level is found in one of the regions D its quadratic proof grows
+    through; the last hop is tried in those, smallest first, and stops at the first that
+    proves it (a D of another size lays another grid of boxes, and a box at the box's edge
+    its grid decided can stay undecided: the pendulum's goal node at u_max 6 did)."""
+    from lyapgraph.checks.verify import proofs as P
+    from lyapgraph.checks.verify.bnb import refused
+    assert P.quadratic_reaches(0.01, 1.5) == [0.04, 0.08, 0.16, 0.32, 0.64, 1.28, 1.5]
+    assert P.quadratic_reaches(0.5, 1.5) == [1.5]
+    f = l1_funnel()
+    q = V.quadratic_of(f, np.array([0.003, -0.002]))
+    tiny = read_params(TINY).verify
+    pr = V.prove_quadratic(q, np.zeros(2), 0.01, 1.0, (), tiny)
+    row = {"proved": True, "linked": False, "neural": {"steps": None},
+           "quadratic": {"P": q.P.tolist(), "center": q.eq.tolist(), "g": pr.zc}}
+    tried, real = [], P.prove_band
+
+    def spy(refuse: float):
+        def band(*args, **kw):
+            tried.append(args[3])
+            return refused(0.0, 0.0, 0, "no") if args[3] >= refuse else real(*args, **kw)
+        return band
+    reaches = P.quadratic_reaches(0.01, tiny.region_factor * 1.0)
+    g0 = V.quadratic_terminal(q, np.array([0.004, 0.0]), 0.01)
+    k = next(i for i, r in enumerate(reaches)
+             if real(q, pr.zc, g0, r, (), tiny, measure=False).proved)
+    assert k < len(reaches) - 1             # a region smaller than the whole one holds it
+    monkeypatch.setattr(P, "prove_band", spy(math.inf))
+    assert V.prove_goal_hop(f, row, (0.004, 0.0), 0.01, 1.0, (), tiny)["proved"]
+    assert tried == reaches[:k + 1]         # smallest first, up to the first that proves
+    tried.clear()                           # the whole region failing does not matter
+    monkeypatch.setattr(P, "prove_band", spy(reaches[-1]))
+    assert V.prove_goal_hop(f, row, (0.004, 0.0), 0.01, 1.0, (), tiny)["proved"]
+    tried.clear()                           # every region failing: refused, all tried
+    monkeypatch.setattr(P, "prove_band", spy(0.0))
+    hop = V.prove_goal_hop(f, row, (0.004, 0.0), 0.01, 1.0, (), tiny)
+    assert not hop["proved"] and tried == reaches
+
+
 def test_a_verified_query_proves_its_last_hop(verified):
     v = json.loads((verified / "verify.json").read_text())
     (q,) = v["queries"]

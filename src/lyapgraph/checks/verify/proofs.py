@@ -73,6 +73,16 @@ def ellipsoid_volume(P: np.ndarray, level: float) -> float:
 QUADRATIC_REACH = 4.0   # the quadratic's first region: D = [x* +- 4 switch_tol]
 
 
+def quadratic_reaches(switch_tol: float, full: float) -> list[float]:
+    """The half-widths of D a quadratic proof may take: QUADRATIC_REACH switching radii,
+    doubled up to ``full`` (the whole region), which ends the list."""
+    reach, out = min(QUADRATIC_REACH * switch_tol, full), []
+    while reach < full:
+        out.append(reach)
+        reach = min(2 * reach, full)
+    return out + [full]
+
+
 def prove_quadratic(q: Quadratic, switch_at: np.ndarray, switch_tol: float, radius: float,
                     obstacles: Sequence, cfg: VerifyParams) -> Proof:
     """The quadratic certificate's largest band g0 <= W < g with {W < g0} in the switching
@@ -315,7 +325,10 @@ def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch
     quadratic certificate (its P, centre and top level, from ``row``, a :func:`proof_row`)
     proved again down to the level whose ellipsoid lies in that ball. -> proved, steps (from
     the node's proved set into the goal's ball: the neural band's when linked, plus this
-    band's), and why not."""
+    band's), and why not. The band is tried in the regions the node's proof grows through
+    (:func:`quadratic_reaches`), smallest first: the top level was found in one of them, and
+    another region's grid of boxes can leave a box at the box's edge undecided where that
+    one decided it."""
     qd = row.get("quadratic") or {}
     if not row.get("proved") or qd.get("P") is None:
         return {"proved": False, "steps": None, "reason": "the goal node is not proved"}
@@ -325,8 +338,10 @@ def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch
     if g0 <= 0:
         return {"proved": False, "steps": None,
                 "reason": "the goal node's rest point lies outside the goal's ball"}
-    pr = prove_band(q, float(qd["g"]), g0, cfg.region_factor * radius, obstacles, cfg,
-                    measure=False)
+    for reach in quadratic_reaches(switch_tol, cfg.region_factor * radius):
+        pr = prove_band(q, float(qd["g"]), g0, reach, obstacles, cfg, measure=False)
+        if pr.proved:
+            break
     if not pr.proved:
         return {"proved": False, "steps": None, "reason": pr.reason}
     before = (row["neural"].get("steps") or 0) if row.get("linked") else 0
