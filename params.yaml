@@ -14,9 +14,9 @@ system:
   dt: 0.01              # ours: with 600-step episodes this gives the paper's -15 -> -5 curves
 
 node:
-  init: scratch         # paper: every node from SB3's initial weights ('nearest': from the nearest
-                        # accepted node of earlier rounds, x8 fewer PPO steps; not the default:
-                        # README, "Warm start")
+  init: nearest         # ours: from the nearest accepted node of earlier rounds, x8 fewer PPO
+                        # steps at equal quality (README, "Warm start"); 'scratch' = paper (SB3's
+                        # initial weights, make paper-strict)
   warm:                 # read with init: nearest
     max_distance: 4.6   # 2 eta_ub: a farther neighbour is no start (scratch)
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold

@@ -33,10 +33,12 @@ metrics = {s: load_build_metrics(paths.data(s, "metrics.json")) for s in scenari
 audits = {s: load_audit(paths.data(s, "audit.json")).summary for s in scenarios}
 verifies = {s: load_verify(paths.data(s, "verify.json")).summary for s in scenarios}
 # the reward curves' ends: the mean over a build's nodes trained from scratch of its first and
-# last rollout's reward (a warm node's curve starts where its neighbour's ended)
+# last rollout's reward (a warm node's curve starts where its neighbour's ended; a build whose
+# every node started warm has none)
 results = tables.results_snapshot(metrics, audits, verifies,
                                   {s: (m["reward_start"], m["reward_end"])
-                                   for s, m in metrics.items()})
+                                   for s, m in metrics.items()
+                                   if m["reward_start"] is not None})
 save_results(results, paths.data("results.json"))
 text = tables.numbers_tex(results, p)
 paths.tables("numbers.tex").write_text(text)
