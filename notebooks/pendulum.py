@@ -11,11 +11,12 @@
 # ---
 
 # %% [markdown]
-# # The torque-limited pendulum (fig:pendulum, fig:pendulum_time, fig:pendulum_graph, tab:pendulum)
+# # The torque-limited pendulum (fig:pendulum, fig:pendulum_time, fig:pendulum_graph, fig:pendulum_verified, tab:pendulum)
 # The swing-up tree from hanging to upright over the phase plane, its funnels (the sampled
 # ball dashed, the proved sets solid and dotted, the ball the planner may trust shaded), the
-# trajectory coloured by the node in control; theta, omega / 4 and the torque against time,
-# the torque limit dashed; the graph over the rest line with its queries; and the shares of
+# trajectory coloured by the node in control; theta, omega / unit and the torque against
+# time, the torque limit dashed; the graph over the rest line with its queries; the graph at
+# u_max 6 built from proved balls only, with every node's proved funnel; and the shares of
 # the box each graph brings to upright, proved and simulated, beside the best published
 # single certificate and our own single policy.
 
@@ -24,10 +25,12 @@ system_dir = "systems/pendulum"
 system_u6_dir = "systems/pendulum_u6"
 params_file = "systems/params.yaml"
 params_u6_file = "systems/params_u6.yaml"
+params_u6v_file = "systems/params_u6_verified.yaml"
 tree = "swing_up"
 graph = "rest_graph"
 shares = ["swing_up", "rest_graph", "rest_graph_obstacle"]
 shares_u6 = ["rest_graph"]
+verified_u6 = "rest_graph_verified"   # u_max 6, from proved balls only
 anchors_file = "systems/anchors.yaml"
 
 # %%
@@ -41,6 +44,7 @@ from lyapgraph.kit.results import (load_anchors, load_audit, load_baseline_metri
 
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
+p6v = read_params(paths.root() / params_u6v_file)
 t_build = load_build(paths.data(system_dir, tree), p)
 t_verify = load_verify(paths.data(system_dir, tree, "verify.json"))
 g_build = load_build(paths.data(system_dir, graph), p)
@@ -52,6 +56,15 @@ def share_row(folder, name, params, label):
     up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
     nodes = len(load_build(paths.data(folder, name), params).graph.nodes)
     return {"name": label, "u_max": params.system.u_max, "nodes": nodes, **up}
+
+
+def draw_queries(ax, build, query):
+    """The trajectories of a build's first query (its first six runs), its starts and goal."""
+    for k, r in enumerate(build.runs[:len(query.starts)]):
+        if r.trajectory.path:
+            plots.plot_trajectory(ax, build.graph.system, r.trajectory,
+                                  plots.START_COLORS[k % len(plots.START_COLORS)])
+    plots.plot_points(ax, build.graph.system, query.goal, query.starts)
 
 
 # %%
@@ -82,12 +95,7 @@ fig.savefig(paths.systems("fig_pendulum_time.png"), dpi=110)
 gg = g_build.graph
 fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
 plots.plot_controller(ax, gg, arrows=False, muted=True)
-for k, r in enumerate(g_build.runs[:6]):
-    if r.trajectory.path:
-        plots.plot_trajectory(ax, gg.system, r.trajectory,
-                              plots.START_COLORS[k % len(plots.START_COLORS)])
-q = p.scenarios[graph].queries[0]
-plots.plot_points(ax, gg.system, q.goal, q.starts)
+draw_queries(ax, g_build, p.scenarios[graph].queries[0])
 reached = sum(r.trajectory.reached for r in g_build.runs)
 ax.set_title(f"{graph}: {len(gg.nodes)} nodes over the rest line; {reached}/"
              f"{len(g_build.runs)} queries reached")
@@ -95,8 +103,26 @@ ax.set_aspect("equal")
 fig.savefig(paths.systems("fig_pendulum_graph.png"), dpi=110)
 
 # %%
+# the graph at u_max 6 built from proved balls only: every node's proved funnel, the balls the
+# planner trusts shaded, and the queries' trajectories over them
+v_build = load_build(paths.data(system_u6_dir, verified_u6), p6v)
+v_verify = load_verify(paths.data(system_u6_dir, verified_u6, "verify.json"))
+vg6 = v_build.graph
+fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
+plots.plot_bound(ax, vg6.system)
+for i, node in enumerate(vg6.nodes):
+    plots.plot_proof(ax, vg6.system, node, v_verify.nodes[i])
+draw_queries(ax, v_build, p6v.scenarios[verified_u6].queries[0])
+sv = v_verify.summary
+ax.set_title(f"{verified_u6} at |u| <= {p6v.system.u_max:g}: {sv.nodes_proved}/{sv.nodes} nodes, "
+             f"{sv.edges_proved}/{sv.edges} edges, {sv.queries_proved}/{sv.queries} queries proved")
+ax.set_aspect("equal")
+fig.savefig(paths.systems("fig_pendulum_verified.png"), dpi=110)
+
+# %%
 rows = [share_row(system_dir, s, p, s.replace("_", " ")) for s in shares]
 rows += [share_row(system_u6_dir, s, p6, s.replace("_", " ")) for s in shares_u6]
+rows += [share_row(system_u6_dir, verified_u6, p6v, verified_u6.replace("_", " "))]
 single = []
 for folder, params in ((system_dir, p), (system_u6_dir, p6)):
     b = load_baseline_metrics(paths.data(folder, "baseline", "metrics.json"))
@@ -114,6 +140,7 @@ print(text)
 vg = load_verify(paths.data(system_dir, graph, "verify.json")).summary
 ver = {r["name"]: r for r in rows if r["u_max"] == p.system.u_max}
 six = next(r for r in rows if r["u_max"] == p6.system.u_max)
+six_v = rows[-1]
 best = ver[graph.replace("_", " ")]
 anchor = next(r for r in anchors["rows"] if r["u_max"] == p.system.u_max)
 anchor6 = next(r for r in anchors["rows"] if r["u_max"] == p6.system.u_max)
@@ -145,6 +172,14 @@ macros = {
     "PendCovered": f"{100 * best['covered']['share']:.1f}\\%",
     "PendProvedSix": f"{100 * six['proved']['share']:.1f}\\%",
     "PendSimulatedSix": f"{100 * six['simulated']['share']:.1f}\\%",
+    "PendVerifiedNodes": str(len(vg6.nodes)),
+    "PendVerifiedQueriesProved": f"{sv.queries_proved}/{sv.queries}",
+    "PendVerifiedEdgesProved": f"{sv.edges_proved}/{sv.edges}",
+    "PendVerifiedRin": f"{sv.r_in_median:.2f}",
+    "PendVerifiedRho": f"{p6v.planner.rho:g}",
+    "PendProvedSixVerified": f"{100 * six_v['proved']['share']:.1f}\\%",
+    "PendProvedSixVerifiedLower": f"{100 * six_v['proved']['lower']:.1f}\\%",
+    "PendSimulatedSixVerified": f"{100 * six_v['simulated']['share']:.1f}\\%",
     "PendBallPass": f"{100 * g_audit.ball_pass:.0f}\\%",
     "PendSublevelPass": f"{100 * g_audit.sublevel_pass:.0f}\\%",
     "PendOneConverged": f"{100 * one['converged_share']:.0f}\\%",

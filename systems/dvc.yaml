@@ -60,12 +60,56 @@ stages:
         - ${item.out}/${item.name}/metrics.json:
             cache: false
 
+  build_verified:       # a build that trusts only proved balls: its nodes are proved as it grows
+    foreach:
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
+    do:
+      wdir: ..
+      cmd: >-
+        lyapgraph build ${item.name} --params ${item.params}
+        --out ${item.out}/${item.name}
+      deps:
+        - src/lyapgraph/__init__.py
+        - src/lyapgraph/core
+        - src/lyapgraph/systems
+        - src/lyapgraph/node
+        - src/lyapgraph/planning/__init__.py
+        - src/lyapgraph/planning/planner.py
+        - src/lyapgraph/planning/execute.py
+        - src/lyapgraph/checks
+        - src/lyapgraph/kit/__init__.py
+        - src/lyapgraph/kit/workflows.py
+        - src/lyapgraph/kit/results.py
+        - src/lyapgraph/kit/cli.py
+      params:
+        - ${item.params}:
+            - seed
+            - system
+            - node
+            - planner
+            - execution
+            - verify
+            - scenarios.${item.name}
+      outs:
+        - ${item.out}/${item.name}/nodes:
+            persist: true
+        - ${item.out}/${item.name}/build_proofs:
+            persist: true
+        - ${item.out}/${item.name}/controller.json:
+            cache: false
+        - ${item.out}/${item.name}/trajectories.json:
+            cache: false
+      metrics:
+        - ${item.out}/${item.name}/metrics.json:
+            cache: false
+
   audit:
     foreach:
       pendulum-swing_up: {name: swing_up, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
@@ -104,6 +148,7 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
@@ -150,6 +195,7 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
     do:
@@ -340,6 +386,14 @@ stages:
       - data/systems/pendulum/rest_graph/metrics.json
       - data/systems/pendulum/rest_graph_obstacle/metrics.json
       - data/systems/pendulum_u6/rest_graph/metrics.json
+      - data/systems/pendulum_u6/rest_graph_verified/nodes
+      - data/systems/pendulum_u6/rest_graph_verified/verify.json
+      - data/systems/pendulum_u6/rest_graph_verified/controller.json
+      - data/systems/pendulum_u6/rest_graph_verified/trajectories.json
+      - data/systems/pendulum_u6/rest_graph_verified/share.json
+      - data/systems/pendulum_u6/rest_graph_verified/metrics.json
+      - systems/params_u6.yaml
+      - systems/params_u6_verified.yaml
     params:
       - systems/params.yaml:
           - system
@@ -350,6 +404,8 @@ stages:
       - paper/systems/fig_pendulum_time.png:
           cache: false
       - paper/systems/fig_pendulum_graph.png:
+          cache: false
+      - paper/systems/fig_pendulum_verified.png:
           cache: false
       - paper/systems/pendulum.tex:
           cache: false

@@ -1,0 +1,159 @@
+# lyapgraph parameters for the pendulum at u_max = 6 trusting only proved balls (systems/dvc.yaml):
+# systems/params_u6.yaml with balls, spacing and proof region sized to what the verifier proves
+# there (inscribed radii of 0.7 to 1.2 about the rest line: README.md, "The pendulum").
+seed: 0
+
+system:
+  name: pendulum        # the benchmark's torque-limited pendulum (Yang, Dai et al. 2024)
+  mass: 0.15            # benchmark
+  length: 0.5           # benchmark
+  damping: 0.1          # benchmark: beta
+  gravity: 9.81         # benchmark
+  u_max: 6.0            # benchmark's easy case (eight times the holding torque)
+  theta_bound: 12.0     # benchmark: [-12, 12]^2, theta unwrapped
+  omega_bound: 12.0
+  omega_unit: 5.0       # ours: the state is (theta, omega / 5), near sqrt(g / l) = 4.43: a round phase portrait for ball funnels
+  dt: 0.05              # benchmark: explicit Euler
+  rest_margin: 0.05     # ours: a rest point keeps 5% of the torque free
+
+node:
+  init: nearest         # ours: from the nearest accepted node of earlier rounds (README, "Warm start")
+  warm:                 # read with init: nearest
+    max_distance: 3.4   # 2 eta_ub: a farther neighbour is no start (scratch)
+    total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
+    min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
+  env:
+    episode_steps: 200  # ours (10 s of system time at dt 0.05)
+    init_radius: 2.5    # ours: the policy is trained where most of its certificate lies
+    state_weight: 0.01  # paper
+    control_weight: 0.01  # paper
+  ppo:
+    total_timesteps: 1000000  # paper
+    n_envs: 8           # paper
+    n_steps: 2048       # SB3 default (paper silent)
+    batch_size: 256     # paper
+    n_epochs: 10        # paper
+    learning_rate: 0.0003  # paper
+    gamma: 0.99         # paper
+    gae_lambda: 0.95    # SB3 default
+    clip_range: 0.2     # paper
+    vf_coef: 0.5        # paper
+    ent_coef: 0.0       # SB3 default
+    max_grad_norm: 0.5  # SB3 default
+    pi_arch: [128, 64]  # paper
+    vf_arch: [128, 64]  # paper
+    activation: leaky_relu  # paper
+    vec_env: numpy      # ours: all 8 envs in one numpy step ('dummy' = SB3 reference)
+    update: batched     # ours: many nodes' PPO as one stack per process ('fused' = one node's
+                        # update written out, 'sb3' = SB3's own)
+    stack: 8            # ours: 'batched' trains at most this many nodes at once in a process
+    torch_threads: 1    # ours: one thread per process (tiny matrices; benchmarks/README.md)
+    early_stop: true    # ours: stop once the deterministic return saturates (false = paper)
+    eval_starts: 64
+    eval_every: 1
+    patience: 2         # ours: two scores in a row within rel_tol of the best -> stop
+    rel_tol: 0.03
+    min_timesteps: 150000
+  lyapunov:
+    hidden: [100, 100]  # paper (ReLU, ReLU, GELU output)
+    learning_rate: 0.01 # paper
+    batch_size: 32      # paper
+    epochs: 30          # ours: 3000 states a fit (below)
+    n_samples: 3000     # ours: 1000 leave the first annulus about the equilibrium thin
+    sampling: radius    # ours: uniform in distance; by area leaves the equilibrium's
+                        # neighbourhood almost empty and V < 0 there (README, "Lyapunov fit")
+    sample_radius: 3.3  # ours: covers the whole radius search (eta_ub) and a margin
+    margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
+    exclude_radius: 0.3   # ours: V and dV vanish at the equilibrium; below 0.3 the fit's first annuli fail
+    restarts: 5         # ours: a fit takes ~2 s against PPO's ~15 s
+    derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
+    fd_step: 0.001      # paper
+  roa:
+    eta_ub: 1.7         # ours: eta_ub / 2 < rho, rho below most proved radii
+    eta_lb: 1.0         # ours: between rho and eta_ub
+    d_eta: 0.05         # ours
+    n_check: 1000       # paper
+    n_level: 64
+  equilibrium:
+    settle_steps: 3000
+    tol: 0.001
+    aim_tol: 0.01       # ours: a node rests within this of its center (below switch_tol)
+    aim_iterations: 6   # ours: re-aims of the trained policy (0 = paper: rest where PPO left it)
+    aim: secant         # ours: gravity moves the rest point by x2-3 the shift; a secant step follows it
+
+planner:
+  rho: 0.9             # ours, inside the paper's eta_ub/2 < rho < eta_lb, below most proved radii (1.1)
+  max_samples: 20000    # K
+  max_nodes: 80
+  tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
+  graph_batch: 4
+  round_stall: 500      # a round closes after this many fruitless draws in a row
+  coverage_grid: 101
+  coverage_rim: 0.25    # ours: the 0.25 about an obstacle no admissible ball reaches does not count
+  stall_samples: 5000
+  edge_weight: distance
+  bridge_nodes: 8       # ours: a goal the core does not reach, or a start whose nodes miss its goal (docs/design.md)
+  region: ball          # paper ('sublevel': the sampled sublevel ball; 'verified': proved balls)
+
+execution:
+  switch_tol: 0.1       # ours: the box is 24 wide; the funnels' terminal sets must hold boxes the verifier resolves
+  max_steps_per_node: 5000
+
+executor:
+  kind: process
+  workers: 2
+  address: ""           # 'ray' only: a cluster to join ('auto', host:port); empty = local
+  retries: 3            # 'ray' only: reruns of a pack whose worker died
+
+audit:
+  rollouts: 200
+  steps: 2500
+  tol: 0.1
+  random_starts: 40
+  seed: 11
+  torch_threads: 1     # one per process: the audit's tasks run on the executor's workers
+
+verify:                # ours: the formal verifier (the paper checks samples only)
+  min_width: 0.002     # smallest box the branch and bound splits to
+  max_boxes: 6000      # per node; when spent, the level drops below the boxes still open
+  terminal_radius: 0.15  # first terminal box [x_eq +- 0.15]^2, then twice that (the fit leaves out 0.3)
+  terminal_tries: 2
+  region_factor: 2.0   # the proof's region [x_eq +- 2 eta]^2 within the box: the proved ellipses' long axes reach 2.5
+  delta: 0.0           # no disturbance
+  robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
+  step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
+  workers: 2
+
+sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
+  eta_ub: [2.0, 2.3, 2.6, 2.9]
+  rho_step: 0.1         # rho over (eta_ub / 2, eta_ub)
+  rim: [0.0, 0.25, 0.5]
+  seeds: 6
+  workers: 2
+
+baseline:              # ours: one PPO policy for upright over the whole box, beside the graph
+  goal: [0, 0]
+  init_radius: 12.3     # the box's corners [+-12, +-2.4] are 12.24 from upright
+  episode_steps: 400    # 20 s
+  eta_ub: 12.3
+  early_stop: false     # the graph's whole PPO budget is spent
+  max_steps: 20000
+
+share:                 # ours: the box's share a graph brings to a goal (lyapgraph share)
+  proved_samples: 20000   # Hoeffding: +-0.0096 at 95%
+  simulated_samples: 2000 # +-0.030 at 95%
+  seed: 5
+  confidence: 0.95
+
+scenarios:
+  # States are (theta, omega / 5): [0, 1.6] is upright at 8 rad/s, [3.141593, -1.8] hanging at
+  # -9 rad/s; [12, -2.4] and [-12, 2.4] are the box's corners that move into it (the other two
+  # leave it at once whatever the torque).
+  rest_graph_verified:  # the graph over the rest line from proved balls only (region: verified)
+    kind: graph
+    seed: 3
+    region: verified
+    obstacles: []
+    queries:
+      - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
+      - {goal: [0.5, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
