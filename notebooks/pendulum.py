@@ -30,7 +30,7 @@ tree = "swing_up"
 graph = "rest_graph"
 shares = ["swing_up", "rest_graph", "rest_graph_obstacle"]
 shares_u6 = ["rest_graph"]
-verified_u6 = "rest_graph_verified"   # u_max 6, from proved balls only
+verified_u6 = "rest_graph_verified"   # u_max 6, from proved sets only
 anchors_file = "systems/anchors.yaml"
 
 # %%
@@ -103,15 +103,17 @@ ax.set_aspect("equal")
 fig.savefig(paths.systems("fig_pendulum_graph.png"), dpi=110)
 
 # %%
-# the graph at u_max 6 built from proved balls only: every node's proved funnel, the balls the
-# planner trusts shaded, and the queries' trajectories over them
+# the graph at u_max 6 built from proved sets only: every node's proved funnel, the sets the
+# planner trusts shaded (the inscribed balls, and the proved ellipses under verify.trust:
+# ellipsoid), and the queries' trajectories over them
 v_build = load_build(paths.data(system_u6_dir, verified_u6), p6v)
 v_verify = load_verify(paths.data(system_u6_dir, verified_u6, "verify.json"))
 vg6 = v_build.graph
 fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
 plots.plot_bound(ax, vg6.system)
 for i, node in enumerate(vg6.nodes):
-    plots.plot_proof(ax, vg6.system, node, v_verify.nodes[i])
+    plots.plot_proof(ax, vg6.system, node, v_verify.nodes[i],
+                     trust_ellipse=p6v.verify.trust == "ellipsoid")
 draw_queries(ax, v_build, p6v.scenarios[verified_u6].queries[0])
 sv = v_verify.summary
 ax.set_title(f"{verified_u6} at |u| <= {p6v.system.u_max:g}: {sv.nodes_proved}/{sv.nodes} nodes, "

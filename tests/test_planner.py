@@ -8,8 +8,8 @@ import pytest
 from conftest import SYSTEM
 from lyapgraph.planning.execute import simulate
 from lyapgraph.core.params import Obstacle, Query, Scenario
-from lyapgraph.planning.planner import (ControllerGraph, PlanError, add_goal, candidate_ok,
-                                        coverage, grow, plan, trusted_radius)
+from lyapgraph.planning.planner import (ControllerGraph, Ellipsoid, PlanError, Trusted, add_goal,
+                                        candidate_ok, coverage, grow, plan, trusted_radius)
 
 OB = Obstacle((2.0, 0.0), 1.0, 2.5)
 
@@ -165,7 +165,7 @@ def fake_prover(radius=lambda c: 1.3):
 
     def prove(nodes, keys):
         calls.append(list(keys))
-        return [radius(n.center) for n in nodes]
+        return [Trusted(float(radius(n.center))) for n in nodes]
     prove.calls = calls
     return prove
 
@@ -367,3 +367,106 @@ def test_a_verified_graph_finds_the_slivers_uniform_draws_miss(make_node, tiny):
         assert np.min(np.linalg.norm(centers[:i] - centers[i], axis=1)) >= planner.rho / 2
         assert np.any(np.linalg.norm(eq[:i] - eq[i], axis=1) < g.radii[:i])
     assert g.info["coverage"] > 0.6 and len(g.containing(np.array([-4.0, -4.0]))) > 0
+
+
+# ---------------------------------------------------------------- trusted ellipsoids
+
+def _ellipse(center, axes, angle=0.0):
+    """The ellipse of semi-axes ``axes`` turned by ``angle``, as an Ellipsoid of level 1."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.array([[c, -s], [s, c]])
+    return Ellipsoid(np.asarray(center, dtype=float), R @ np.diag(1 / np.square(axes)) @ R.T,
+                     1.0)
+
+
+def test_an_ellipsoid_holds_a_ball_only_when_every_sampled_point_of_it_is_inside():
+    """Margin 0 is the P-norm test itself; with a margin, every point of each held ball
+    (its rim sampled at 256 angles) lies inside, and the held balls are those the triangle
+    inequality in the P-norm admits (|x - c|_P + margin sqrt(lambda_max(P)) < sqrt(level))."""
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(2, 2))
+    e = Ellipsoid(np.array([0.5, -0.2]), A @ A.T + 0.3 * np.eye(2), 2.0)
+    pts = e.center + rng.uniform(-4, 4, (6000, 2))
+
+    def inside(x):
+        d = x - e.center
+        return np.einsum("mi,ij,mj->m", d, e.P, d) < e.level
+    np.testing.assert_array_equal(e.holds(pts), inside(pts))
+    th = np.linspace(0, 2 * np.pi, 256, endpoint=False)
+    for margin in (0.05, 0.3):
+        held = e.holds(pts, margin)
+        assert 50 < held.sum() < inside(pts).sum()
+        ring = margin * np.stack([np.cos(th), np.sin(th)], 1)
+        for x in pts[held]:
+            assert inside(x + ring).all()
+        lmax = np.linalg.eigvalsh(e.P)[-1]          # the bound's own rule, as an oracle
+        d = pts - e.center
+        pn = np.sqrt(np.einsum("mi,ij,mj->m", d, e.P, d))
+        np.testing.assert_array_equal(held, pn + margin * np.sqrt(lmax) < np.sqrt(e.level))
+
+
+def test_a_trusted_set_is_its_ball_or_its_ellipsoid():
+    e = _ellipse([0.0, 0.0], [2.0, 0.5])
+    t = Trusted(1.0, e)
+    pts = np.array([[0.9, 0.0], [1.5, 0.0], [0.0, 0.9], [0.0, 1.1], [2.1, 0.0]])
+    np.testing.assert_array_equal(t.holds(np.zeros(2), pts), [True, True, True, False, False])
+    np.testing.assert_array_equal(Trusted(1.0).holds(np.zeros(2), pts),
+                                  [True, False, True, False, False])
+    assert not Trusted(0.0).holds(np.zeros(2), np.zeros((1, 2)))[0]
+
+
+def test_a_verified_graph_trusting_ellipsoids_gets_the_edges_and_starts_they_hold(make_node):
+    """Node 0's proved ball (0.6) holds neither node 1's switching ball nor the start at
+    [-1.3, 0]; its proved ellipse, long along x1, holds both. Without the ellipse the graph
+    has no edge, plans no path and covers only the balls."""
+    nodes = [make_node([0, 0], 2.0), make_node([1.2, 0], 2.0)]
+
+    def graph(ells):
+        return ControllerGraph("graph", SYSTEM, (), "verified", nodes, [None, None],
+                               {(0.0, 0.0): 0}, [], ["a", "b"], proved=[0.6, 0.6],
+                               ellipsoids=ells, handover=0.01)
+    ball, ell = graph([]), graph([_ellipse([0.0, 0.0], [1.5, 0.4]), None])
+    assert ball.edges() == [] and ell.edges() == [(1, 0)]
+    assert list(ell.containing([-1.3, 0.0])) == [0] and len(ball.containing([-1.3, 0.0])) == 0
+    assert plan(ell, [1.7, 0.0], [0.0, 0.0]) == [1, 0]
+    with pytest.raises(PlanError):
+        plan(ball, [1.7, 0.0], [0.0, 0.0])
+    assert list(ell.containing([1.48, 0.0], margin=0.01)) == [1]    # margin counts
+    xs = np.linspace(-5, 5, 2001)                     # the union of the three on a grid
+    X, Y = np.meshgrid(xs, xs)
+    union = (X ** 2 + Y ** 2 < 0.36) | ((X - 1.2) ** 2 + Y ** 2 < 0.36) \
+        | ((X / 1.5) ** 2 + (Y / 0.4) ** 2 < 1)
+    assert coverage(ball, 301) == pytest.approx(2 * np.pi * 0.36 / 100, abs=0.002)
+    assert coverage(ell, 301) == pytest.approx(union.mean(), abs=0.002)
+
+
+def test_a_verified_tree_grows_through_its_proved_ellipses(make_node, tiny):
+    """Each node is proved a ball of 0.9 (below rho's reach from a centre) and an ellipse
+    long along x1: every parent's trusted set holds its child's switching ball, some hops are
+    held by the ellipse alone, and the tree reaches its start with fewer nodes than the same
+    draws trusting the balls."""
+    planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
+    key_of = lambda c: "%.6f,%.6f" % tuple(c)                         # noqa: E731
+    tol = 0.05
+
+    def prover(with_ellipse):
+        def prove(nodes, keys):
+            return [Trusted(0.9, _ellipse(n.equilibrium, [2.2, 1.0]) if with_ellipse
+                            else None) for n in nodes]
+        return prove
+    sc = Scenario("t", "tree", 1, (), (Query((4.0, 0.0), ((-4.0, 0.0),)),))
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             key_of, prove=prover(True), handover=tol)
+    assert len(g.ellipsoids) == len(g.nodes) and all(e is not None for e in g.ellipsoids)
+    eq = g.equilibria
+    by_ellipse = 0
+    for i, p in enumerate(g.parents):
+        if p is None:
+            continue
+        assert Trusted(g.proved[p], g.ellipsoids[p]).holds(eq[p], eq[i], tol)[0]
+        by_ellipse += not np.linalg.norm(eq[i] - eq[p]) + tol < g.proved[p]
+    assert by_ellipse > 0 and len(g.containing([-4.0, 0.0])) > 0
+    b = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             key_of, prove=prover(False), handover=tol)
+    assert b.ellipsoids == [None] * len(b.nodes)
+    assert len(b.containing([-4.0, 0.0])) > 0 and len(g.nodes) < len(b.nodes)   # 69 vs 121

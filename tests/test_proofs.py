@@ -13,6 +13,7 @@ import torch
 
 from lyapgraph.checks import verify as V
 from lyapgraph.checks.verify import rounding
+from lyapgraph.core.store import StoreError
 from lyapgraph.kit.results import load_controller, read_params
 
 from conftest import ROOT, TINY
@@ -116,6 +117,86 @@ def test_every_leafs_step_bound_encloses_sampled_steps(fixture_node):
     assert np.all(z1 - z0 <= np.repeat(step[pick], 12))
 
 
+def test_the_audit_rolls_out_from_the_proved_ellipse_and_finds_a_planted_one(verified,
+                                                                            fixture_node):
+    """The audit's draws fill the ellipse uniformly (a quarter inside its half-size copy in
+    two dimensions); from each node's proved ellipse every rollout stays in it and converges
+    within the executor's budget a hop (the audit's own 800 steps are too few from its rim),
+    and an ellipse planted beside the rest point (which holds no equilibrium, so every run
+    leaves it) fails every rollout; the ball's and sublevel's rows do not change."""
+    import dataclasses
+    from lyapgraph.checks.audit import audit_node, sample_ellipsoid
+    from lyapgraph.kit.workflows import trusted_of
+    p, g, _ = fixture_node
+    v = json.loads((verified / "verify.json").read_text())
+    cfg = dataclasses.replace(p.audit, rollouts=200)
+    for i, row in enumerate(v["nodes"]):
+        e = trusted_of(row, "ellipsoid").ellipsoid
+        x = sample_ellipsoid(np.random.default_rng(0), e, 4000)
+        d = x - e.center
+        w = np.einsum("mi,ij,mj->m", d, e.P, d) / e.level
+        assert w.max() < 1 and abs(np.mean(w < 0.25) - 0.25) < 0.03
+        rng = lambda: np.random.default_rng([7, i])             # noqa: E731
+        plain = audit_node(g.nodes[i], row["r_in"], p.system, cfg, rng())
+        hop = p.execution.max_steps_per_node
+        out = audit_node(g.nodes[i], row["r_in"], p.system, cfg, rng(), e, hop)
+        assert out["ellipsoid_pass"] == 1.0 and out["ellipsoid_samples"] == 200
+        assert {k: out[k] for k in plain} == plain
+        axis = np.linalg.eigh(e.P)[1][:, 0] * math.sqrt(e.level / np.linalg.eigvalsh(e.P)[0])
+        planted = dataclasses.replace(e, center=e.center + 0.6 * axis, level=e.level * 0.09)
+        assert audit_node(g.nodes[i], row["r_in"], p.system, cfg, rng(), planted,
+                          hop)["ellipsoid_pass"] == 0.0
+
+
+def _ellipse_graph(tmp_path):
+    """The gpc fixture as a verified graph whose node 0 trusts a proved ellipse, long along
+    x2, that holds node 2's switching ball (an edge no ball gives), saved beside its nodes;
+    -> (folder, graph, the params that load it)."""
+    import dataclasses
+    from lyapgraph.kit.results import save_controller
+    from lyapgraph.planning.planner import Ellipsoid
+    p = read_params(TINY)
+    p = dataclasses.replace(p, planner=dataclasses.replace(p.planner, region="verified"),
+                            verify=dataclasses.replace(p.verify, trust="ellipsoid"))
+    d = tmp_path / "gpc"
+    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
+    g = load_controller(d, read_params(TINY))
+    eq0 = g.equilibria[0]
+    e = Ellipsoid(eq0, np.diag([1 / 0.6 ** 2, 1 / 4.6 ** 2]), 1.0)
+    v = dataclasses.replace(g, region="verified", proved=[1.0] * len(g.nodes),
+                            ellipsoids=[e] + [None] * (len(g.nodes) - 1),
+                            handover=p.execution.switch_tol)
+    save_controller(v, d)
+    return d, v, p
+
+
+def test_a_controller_keeps_its_trusted_ellipses_and_refuses_forged_ones(tmp_path):
+    d, v, p = _ellipse_graph(tmp_path)
+    assert (2, 0) in v.edges()
+    back = load_controller(d, p)
+    assert back.edges() == v.edges() and back.ellipsoids[1:] == [None] * 4
+    e, b = v.ellipsoids[0], back.ellipsoids[0]
+    assert np.array_equal(e.P, b.P) and np.array_equal(e.center, b.center) \
+        and e.level == b.level
+    import dataclasses
+    ball = dataclasses.replace(p, verify=dataclasses.replace(p.verify, trust="ball"))
+    with pytest.raises(StoreError, match=r"nodes\[0\].trusted_ellipsoid.*verify.trust"):
+        load_controller(d, ball)
+    raw = json.loads((d / "controller.json").read_text())
+
+    def forged(edit, match):
+        bad = json.loads(json.dumps(raw))
+        edit(bad["nodes"][0]["trusted_ellipsoid"])
+        (d / "controller.json").write_text(json.dumps(bad))
+        with pytest.raises(StoreError, match=match):
+            load_controller(d, p)
+    forged(lambda t: t["P"][0].__setitem__(1, 0.5), "symmetric positive definite")
+    forged(lambda t: t["P"][0].__setitem__(0, -1.0), "symmetric positive definite")
+    forged(lambda t: t.__setitem__("level", 0), "level must be a positive number")
+    forged(lambda t: t.__setitem__("center", [9.0, 0.0]), "center must be a point")
+    forged(lambda t: t["P"][1].__setitem__(1, 1.0), "edges do not match")   # shrunk: no edge
+
+
 # ------------------------------------------------------------- verify, budgets, digests
 
 @pytest.fixture(scope="module")
@@ -170,6 +251,30 @@ def test_an_execution_from_the_proved_set_ends_within_the_bound(verified, fixtur
             x0 = node.equilibrium + s * np.array([np.cos(a), np.sin(a)])
             tr = simulate([i], g.nodes, x0, node.equilibrium, p.system, p.execution)
             assert tr.reached and len(tr.t) - 1 <= row["steps"], (i, len(tr.t), row["steps"])
+
+
+def test_an_execution_from_the_proved_ellipse_ends_within_the_bound(verified, fixture_node):
+    """What ``verify.trust: ellipsoid`` trusts: from states drawn in each node's proved
+    ellipse E_g (most of them outside its proved ball), the node's own run ends in its
+    switching ball within the node's step bound."""
+    from lyapgraph.kit.workflows import trusted_of
+    from lyapgraph.planning.execute import simulate
+    p, g, _ = fixture_node
+    v = json.loads((verified / "verify.json").read_text())
+    rng = np.random.default_rng(3)
+    beyond = 0
+    for i, row in enumerate(v["nodes"]):
+        node, e = g.nodes[i], trusted_of(row, "ellipsoid").ellipsoid
+        L = np.linalg.cholesky(e.P)                  # P = L L'; x = c + sqrt(g) L'^-1 u
+        u = rng.normal(size=(24, 2))
+        u *= (np.sqrt(rng.uniform(0.5, 1, 24)) * (1 - 1e-6) / np.linalg.norm(u, axis=1))[:, None]
+        xs = e.center + math.sqrt(e.level) * np.linalg.solve(L.T, u.T).T
+        assert e.holds(xs).all()
+        beyond += int(np.sum(np.linalg.norm(xs - node.equilibrium, axis=1) >= row["r_in"]))
+        for x0 in xs:
+            tr = simulate([i], g.nodes, x0, node.equilibrium, p.system, p.execution)
+            assert tr.reached and len(tr.t) - 1 <= row["steps"], (i, len(tr.t), row["steps"])
+    assert beyond > 0
 
 
 def _edit_actor(d, k):

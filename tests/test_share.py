@@ -98,3 +98,77 @@ def test_hoeffdings_bound():
     assert s.share == 0.25
     assert s.half_width == pytest.approx(math.sqrt(math.log(40) / 20000))
     assert s.lower == pytest.approx(0.25 - s.half_width) and Share(10, 0, 0.95).lower == 0.0
+
+
+def test_the_proved_share_trusts_the_proved_ellipse_only_under_verify_trust_ellipsoid(params):
+    """One node, the goal's, proved a ball of 0.5 and the ellipse of semi-axes 2 and 1:
+    under ``verify.trust: ellipsoid`` the proved share is the ellipse's area (2 pi / 100),
+    under 'ball' the ball's (pi / 16 / 100) on the same graph and samples; an unproved
+    quadratic part lends nothing."""
+    import dataclasses
+    from lyapgraph.kit.workflows import path_proved, trusted_of
+    from lyapgraph.planning.planner import Ellipsoid
+    P = np.diag([0.25, 1.0])
+    g = ControllerGraph(kind="graph", system=SYSTEM, obstacles=(), region="verified",
+                        nodes=[fake_node([0.0, 0.0], 2.5)], parents=[None],
+                        goals={(0.0, 0.0): 0}, rejected=[], keys=["k0"], proved=[0.5],
+                        ellipsoids=[Ellipsoid(np.zeros(2), P, 1.0)], handover=0.01)
+    row = {"proved": True, "r_in": 0.5,
+           "quadratic": {"proved": True, "center": [0.0, 0.0], "P": P.tolist(), "g": 1.0}}
+    verify = {"nodes": [row], "edges": [],
+              "queries": [{"goal": [0.0, 0.0], "last_hop": {"proved": True}}]}
+
+    def share(trust):
+        p = dataclasses.replace(params, verify=dataclasses.replace(params.verify, trust=trust))
+        return box_shares(g, verify, (0.0, 0.0), p, 40000, 10, seed=5)["proved"]
+    ell, ball = share("ellipsoid"), share("ball")
+    assert ell["lower"] <= 2 * math.pi / 100 <= ell["upper"], ell
+    assert ball["lower"] <= math.pi / 16 / 100 <= ball["upper"], ball
+    t = trusted_of(row, "ellipsoid")
+    assert t.radius == 0.5 and t.ellipsoid is not None and trusted_of(row, "ball").ellipsoid \
+        is None
+    assert path_proved([0], [1.9, 0.0], [row], g.equilibria, set(), "ellipsoid")
+    assert not path_proved([0], [1.9, 0.0], [row], g.equilibria, set(), "ball")
+    unq = dict(row, quadratic=dict(row["quadratic"], proved=False))
+    assert trusted_of(unq, "ellipsoid").ellipsoid is None
+    assert trusted_of(dict(row, proved=False), "ellipsoid").radius == 0.0
+
+
+def test_an_edge_is_proved_when_the_switching_ball_lies_in_the_targets_proved_ellipse():
+    """Node 1 rests 1.2 from node 0, outside node 0's proved ball (0.6) but inside its
+    proved ellipse (semi-axes 1.5 and 0.4): the edge 1 -> 0 is proved under 'ellipsoid' and
+    not under 'ball'; with node 1 unproved it is not proved at all."""
+    from lyapgraph.kit.workflows import edge_rows
+    from lyapgraph.planning.planner import Ellipsoid
+    P = np.diag([1 / 1.5 ** 2, 1 / 0.4 ** 2])
+    e = Ellipsoid(np.zeros(2), P, 1.0)
+    g = ControllerGraph(kind="graph", system=SYSTEM, obstacles=(), region="verified",
+                        nodes=[fake_node([0.0, 0.0], 2.5), fake_node([1.2, 0.0], 2.5)],
+                        parents=[None, None], goals={}, rejected=[], keys=["a", "b"],
+                        proved=[0.6, 0.6], ellipsoids=[e, None], handover=0.01)
+    q = {"proved": True, "center": [0.0, 0.0], "P": P.tolist(), "g": 1.0}
+    rows = [{"proved": True, "r_in": 0.6, "quadratic": q},
+            {"proved": True, "r_in": 0.6, "quadratic": dict(q, center=[1.2, 0.0])}]
+    assert g.edges() == [(1, 0)]
+    assert edge_rows(g, rows, 0.01, "ellipsoid") == [{"from": 1, "to": 0, "proved": True}]
+    assert edge_rows(g, rows, 0.01, "ball") == [{"from": 1, "to": 0, "proved": False}]
+    assert edge_rows(g, rows, 0.35, "ellipsoid")[0]["proved"] is False   # the margin counts
+    rows[1] = dict(rows[1], proved=False)
+    assert edge_rows(g, rows, 0.01, "ellipsoid")[0]["proved"] is False
+
+
+def test_the_single_policys_proved_share_is_the_area_of_what_is_trusted():
+    """The baseline's proved share (:func:`trusted_share`) on a 401 x 401 grid of the box:
+    the inscribed ball's area under 'ball', the ellipse's (semi-axes 3 and 1, holding the
+    ball of 0.8) under 'ellipsoid', nothing when not proved."""
+    from lyapgraph.kit.workflows import trusted_share
+    xs = np.linspace(-5, 5, 401)
+    box = np.stack(np.meshgrid(xs, xs), -1).reshape(-1, 2)
+    eq = np.array([1.0, 0.5])
+    row = {"proved": True, "r_in": 0.8,
+           "quadratic": {"proved": True, "center": eq.tolist(),
+                         "P": [[1 / 9, 0.0], [0.0, 1.0]], "g": 1.0}}
+    assert trusted_share(row, "ball", eq, box) == pytest.approx(math.pi * 0.64 / 100, abs=1e-3)
+    assert trusted_share(row, "ellipsoid", eq, box) == pytest.approx(3 * math.pi / 100,
+                                                                     abs=1e-3)
+    assert trusted_share(dict(row, proved=False), "ellipsoid", eq, box) == 0.0

@@ -3,9 +3,10 @@
 Zero Lyapunov risk on samples is evidence, not proof, so each claim is tested on the true
 system:
 
-* per node and region (the paper's ball, the sublevel set {V < c}): rollouts of the node's own
-  policy from states uniform in the region; a rollout passes if it ends within ``tol`` of the
-  node's equilibrium *and never leaves the region* (invariance, which a ball does not promise);
+* per node and region (the paper's ball, the sublevel set {V < c}, and the proved ellipse a
+  verified graph trusts under ``verify.trust: ellipsoid``): rollouts of the node's own policy
+  from states uniform in the region; a rollout passes if it ends within ``tol`` of the node's
+  equilibrium *and never leaves the region* (invariance, which a ball does not promise);
 * per graph edge j -> i: controller i switched on near x_eq,j (anywhere the switch rule allows)
   must bring the state to x_eq,i;
 * per query and for random starts in the covered region: the switching execution reaches the
@@ -25,8 +26,8 @@ from ..core.params import AuditParams, ExecutionParams, Scenario
 from ..core.pool import run_ordered
 from ..node.synthesis import Node
 from ..planning.execute import simulate
-from ..planning.planner import ControllerGraph, PlanError, plan
-from ..systems import System, obstacle_distance
+from ..planning.planner import ControllerGraph, Ellipsoid, PlanError, plan
+from ..systems import System, obstacle_distance, sample_shell
 
 
 @dataclass(frozen=True)
@@ -86,12 +87,27 @@ def lower_bound(passed: int, n: int, confidence: float = 0.95) -> float:
     return hi
 
 
-def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
-               rng: np.random.Generator) -> dict[str, Any]:
-    """Pass shares for the trusted ball of ``radius`` and for the sublevel set.
+def sample_ellipsoid(rng: np.random.Generator, e: Ellipsoid, n: int) -> np.ndarray:
+    """n states uniform in the ellipsoid's volume: the unit ball's mapped by
+    x = center + sqrt(level) L'^-1 u, where P = L L'."""
+    u = sample_shell(rng, np.zeros(len(e.center)), 0.0, 1.0, n, "area", len(e.center))
+    L = np.linalg.cholesky(e.P)
+    return e.center + math.sqrt(e.level) * np.linalg.solve(L.T, u.T).T
 
-    Both sets of starts are drawn first (ball, then sublevel candidates) and simulated as one
-    batch, each checked against its own region."""
+
+def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
+               rng: np.random.Generator, ellipsoid: Ellipsoid | None = None,
+               hop_steps: int = 0) -> dict[str, Any]:
+    """Pass shares for the trusted ball of ``radius``, for the sublevel set and, where
+    given, for the trusted ``ellipsoid``.
+
+    The sets of starts are drawn first (ball, sublevel candidates, then the ellipsoid's, so
+    the first two do not depend on the third); the ball's and the sublevel set's are
+    simulated as one batch for ``cfg.steps``, each checked against its own region, the
+    ellipsoid's for max(cfg.steps, ``hop_steps``): what is trusted of a proved ellipse is
+    that its runs end in the switching ball within the executor's budget a hop
+    (``execution.max_steps_per_node``), which the proof's step bound fits, and from its rim
+    that takes longer than from the ball's."""
     eq = node.equilibrium
     out: dict[str, Any] = {"radius": radius, "sublevel_radius": node.sublevel_radius}
     ball = system.sample_ball(rng, eq, 0.0, radius, cfg.rollouts) if radius > 0 \
@@ -101,7 +117,9 @@ def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
     if node.radius > 0 and np.isfinite(node.level):
         cand = system.sample_ball(rng, eq, 0.0, node.radius, 8 * cfg.rollouts)
         sub = cand[_V(node, cand) < node.level][:cfg.rollouts]
-    nb = len(ball)
+    ell = sample_ellipsoid(rng, ellipsoid, cfg.rollouts) if ellipsoid is not None \
+        else np.zeros((0, system.state_dim))
+    nb, ns = len(ball), len(sub)
 
     def inside(x: np.ndarray) -> np.ndarray:
         in_ball = np.linalg.norm(x[:nb] - eq, axis=1) <= radius + 1e-9
@@ -109,19 +127,28 @@ def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
             np.linalg.norm(x[nb:] - eq, axis=1) < cfg.tol)
         return np.concatenate([in_ball, in_sub])
 
-    if nb + len(sub):
-        ok, entered = rollout_region(node, np.vstack([ball, sub]), system, cfg.steps, cfg.tol,
-                                     inside)
+    def in_ellipsoid(x: np.ndarray) -> np.ndarray:
+        d = x - ellipsoid.center
+        return np.einsum("mi,ij,mj->m", d, ellipsoid.P, d) <= ellipsoid.level * (1 + 1e-9)
+
+    if len(ell):
+        ok_e, _ = rollout_region(node, ell, system, max(cfg.steps, hop_steps), cfg.tol,
+                                 in_ellipsoid)
+        out["ellipsoid_pass"] = float(ok_e.mean())
+        out["ellipsoid_passed"], out["ellipsoid_samples"] = int(ok_e.sum()), int(len(ell))
+    if nb + ns:
+        ok, entered = rollout_region(node, np.vstack([ball, sub]), system, cfg.steps,
+                                     cfg.tol, inside)
         if nb:
             out["ball_pass"] = float(ok[:nb].mean())
             out["ball_passed"], out["ball_samples"] = int(ok[:nb].sum()), int(nb)
             # seconds to come within tol of the equilibrium, for the audit figure (-1: never)
             out["ball_seconds"] = [round(float(k) * system.dt, 4) if k >= 0 else -1.0
                                    for k in entered[:nb]]
-        if len(sub):
+        if ns:
             out["sublevel_pass"] = float(ok[nb:].mean())
             out["sublevel_passed"] = int(ok[nb:].sum())
-            out["sublevel_samples"] = int(len(sub))
+            out["sublevel_samples"] = int(ns)
     return out
 
 
@@ -183,10 +210,11 @@ def _task(task: tuple) -> Any:
     kind, *args = task
     st = _STATE
     if kind == "node":
-        i, radius = args
+        i, radius, ellipsoid = args
         # each node has its own stream: the result does not depend on the number of workers
         rng = np.random.default_rng([st["cfg"].seed, 0, i])
-        return audit_node(st["nodes"][i], radius, st["system"], st["cfg"], rng)
+        return audit_node(st["nodes"][i], radius, st["system"], st["cfg"], rng, ellipsoid,
+                          st["ex"].max_steps_per_node)
     if kind == "edges":
         i, starts = args
         return audit_edges_into(st["nodes"][i], starts, st["system"], st["cfg"])
@@ -223,7 +251,8 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
         except PlanError as err:
             row.update(reached=False, collided=False, error=str(err))
         runs.append(row)
-    tasks = ([("node", i, float(r)) for i, r in enumerate(graph.radii)]
+    ells = list(graph.ellipsoids) + [None] * (len(graph.nodes) - len(graph.ellipsoids))
+    tasks = ([("node", i, float(r), e) for i, (r, e) in enumerate(zip(graph.radii, ells))]
              + [("edges", i, [edges[k][2] for k in ks]) for i, ks in into.items()] + run_tasks)
     results = iter(_run_tasks(tasks, (graph.nodes, system, ex, cfg, graph.obstacles,
                                        cfg.torch_threads),
@@ -251,7 +280,7 @@ def summarize(nodes: list[dict[str, Any]], edge_rows: list[dict[str, Any]],
         return (int(sum(r.get(f"{key}_passed", 0) for r in nodes)),
                 int(sum(r.get(f"{key}_samples", 0) for r in nodes)))
 
-    (bp, bn), (sp, sn) = pooled("ball"), pooled("sublevel")
+    (bp, bn), (sp, sn), (ep, en) = pooled("ball"), pooled("sublevel"), pooled("ellipsoid")
     q = [r for r in runs if r["kind"] == "query"]
     rnd = [r for r in runs if r["kind"] == "random"]
     clearances = [r["clearance"] for r in runs if r.get("clearance") is not None]
@@ -272,4 +301,10 @@ def summarize(nodes: list[dict[str, Any]], edge_rows: list[dict[str, Any]],
         "random_starts": len(rnd), "random_reached": int(sum(r["reached"] for r in rnd)),
         "collisions": int(sum(r["collided"] for r in runs)),
         "min_clearance": min(clearances) if obstacles and clearances else None,
+        # the trusted ellipses' rollouts, where a verified graph trusts them
+        **({"ellipsoid_pass": share(nodes, "ellipsoid_pass"),
+            "ellipsoid_nodes_all_pass": int(sum(r.get("ellipsoid_pass", 0) == 1.0
+                                                for r in nodes if "ellipsoid_pass" in r)),
+            "ellipsoid_rollouts": en, "ellipsoid_passed": ep,
+            "ellipsoid_pass_lower95": lower_bound(ep, en)} if en else {}),
     }

@@ -39,6 +39,11 @@ class AuditSummary:
     random_starts: int
     random_reached: int
     collisions: int
+    ellipsoid_pass: float | None = None     # the same for the trusted proved ellipses (none:
+    ellipsoid_nodes_all_pass: int = 0       # the build trusts its proved balls only)
+    ellipsoid_rollouts: int = 0
+    ellipsoid_passed: int = 0
+    ellipsoid_pass_lower95: float | None = None
     stored: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
     """The summary as audit.json holds it (for the results snapshot)."""
 

@@ -159,6 +159,7 @@ class NodeParams:
 
 
 REGIONS = ("ball", "sublevel", "verified")   # what a planner may trust
+TRUSTS = ("ball", "ellipsoid")               # what of a proof a verified planner trusts
 
 
 @dataclass(frozen=True)
@@ -239,6 +240,10 @@ class VerifyParams:
     step_boxes: int = _f("boxes split per band to tighten its proved step bound (0: the "
                          "branch and bound's own leaves)", 0, 10 ** 8)
     workers: int = _f("processes that prove nodes side by side", 1, 1024)
+    trust: str = _f("what of a node's proof the verified planner, the edge and query proofs "
+                    "and the proved share trust: 'ball', the ball inscribed in the proved set "
+                    "about the node's rest point; 'ellipsoid', that ball and the quadratic "
+                    "certificate's proved ellipsoid", choices=TRUSTS)
 
 
 @dataclass(frozen=True)

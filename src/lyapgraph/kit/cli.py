@@ -256,7 +256,9 @@ def cmd_audit(a: argparse.Namespace) -> int:
           f"({sm['sublevel_nodes_all_pass']}/{sm['nodes']}), edges verified "
           f"{sm['edges_verified']}/{sm['edges']}, queries reached {sm['queries_reached']}/"
           f"{sm['queries']}, random {sm['random_reached']}/{sm['random_starts']}, collisions "
-          f"{sm['collisions']} -> {out}")
+          f"{sm['collisions']}"
+          + (f", ellipse pass {sm['ellipsoid_pass']:.3f} ({sm['ellipsoid_nodes_all_pass']}/"
+             f"{sm['nodes']})" if "ellipsoid_pass" in sm else "") + f" -> {out}")
     return 0
 
 

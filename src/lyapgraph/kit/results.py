@@ -30,7 +30,7 @@ from ..core.store import (LOCK, MAX_DIGITS, StoreError, carries_marker, check_ou
 from ..node.cache import KEY, load_node, node_key
 from ..node.synthesis import Node, node_seed
 from ..planning.execute import Trajectory
-from ..planning.planner import ControllerGraph
+from ..planning.planner import ControllerGraph, Ellipsoid, Trusted
 from .workflows import SPREAD_KEYS, Build, QueryResult, VerifyResult, metrics_of, reward_matrix
 
 FORMAT = 1
@@ -91,8 +91,14 @@ def read_params(path: str | Path) -> Params:
         raise ParamsError(f"{p}: {err}") from None
 
 
+def _ellipsoid_dict(e: Ellipsoid | None) -> dict[str, Any] | None:
+    return None if e is None else {"center": e.center.tolist(), "P": e.P.tolist(),
+                                   "level": e.level}
+
+
 def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
     radii = graph.radii
+    ells = list(graph.ellipsoids) + [None] * (len(graph.nodes) - len(graph.ellipsoids))
     return {
         "format": FORMAT, "kind": graph.kind, "bound": graph.system.scale, "region": graph.region,
         "handover": graph.handover,
@@ -101,7 +107,9 @@ def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
         "nodes": [{"id": i, "key": graph.keys[i], "order": i, "center": n.center,
                    "equilibrium": n.equilibrium, "radius": n.radius,
                    "sublevel_radius": n.sublevel_radius, "level": n.level,
-                   "trusted_radius": radii[i], "parent": graph.parents[i]}
+                   "trusted_radius": radii[i], "parent": graph.parents[i],
+                   **({"trusted_ellipsoid": _ellipsoid_dict(ells[i])}
+                      if graph.region == "verified" else {})}
                   for i, n in enumerate(graph.nodes)],
         "edges": [list(e) for e in graph.edges()],
         "goals": [{"goal": list(g), "node": i} for g, i in graph.goals.items()],
@@ -154,7 +162,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         raise _fail(path, "nodes must be a non-empty list")
     if len(rows) > MAX_NODES:
         raise _fail(path, f"{len(rows)} nodes, more than the {MAX_NODES} a controller holds")
-    nodes, keys, parents, proved = [], [], [], []
+    nodes, keys, parents, proved, ells = [], [], [], [], []
     seen: dict[str, int] = {}
     for i, nd in enumerate(rows):
         node, key, parent, r = _controller_node(path, folder, i, nd, kind, region, p, seen)
@@ -162,7 +170,8 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         keys.append(key)
         parents.append(parent)
         if r is not None:
-            proved.append(r)
+            proved.append(r.radius)
+            ells.append(r.ellipsoid)
     goals = _controller_goals(path, d, len(nodes), p)
     if kind == "tree" and list(goals.values()) != [0]:
         raise _fail(path, "a tree has exactly one goal, at its root")
@@ -172,7 +181,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     graph = ControllerGraph(kind=kind, system=p.system, obstacles=tuple(obstacles),
                             region=region, nodes=nodes, parents=parents, goals=goals,
                             rejected=list(rejected), keys=keys, info=dict(d["info"]),
-                            proved=proved, handover=handover)
+                            proved=proved, ellipsoids=ells, handover=handover)
     if d.get("edges") != [list(e) for e in graph.edges()]:
         raise _fail(path, "edges do not match the nodes' regions")
     return graph
@@ -225,10 +234,10 @@ def _controller_obstacles(path: Path, d: dict[str, Any]) -> list[Obstacle]:
 
 def _controller_node(path: Path, folder: Path, i: int, nd: Any, kind: str, region: str,
                      p: Params, seen: dict[str, int]) -> tuple[Node, str, int | None,
-                                                               float | None]:
+                                                               Trusted | None]:
     """Row ``i`` of controller.json's nodes and its node folder, checked against the params
-    and the rows before it (``seen``: key -> row) -> (node, key, parent, proved radius of a
-    verified region or None)."""
+    and the rows before it (``seen``: key -> row) -> (node, key, parent, what a verified
+    region trusts of it, or None)."""
     if not isinstance(nd, dict) or nd.get("id") != i:
         raise _fail(path, f"nodes[{i}]: ids must be 0..n-1 in order")
     key, center = nd.get("key"), _points(path, f"nodes[{i}].center", nd.get("center"),
@@ -263,7 +272,35 @@ def _controller_node(path: Path, folder: Path, i: int, nd: Any, kind: str, regio
     if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < 1e3:
         raise _fail(path, f"nodes[{i}].trusted_radius: a verified node's proved "
                           f"radius must be in (0, 1e3), got {show(r)}")
-    return node, key, parent, float(r)
+    return node, key, parent, Trusted(float(r), _controller_ellipsoid(
+        path, f"nodes[{i}].trusted_ellipsoid", nd.get("trusted_ellipsoid"), p))
+
+
+def _controller_ellipsoid(path: Path, field: str, v: Any, p: Params) -> Ellipsoid | None:
+    """A verified node's trusted ellipsoid (None: its ball only): its centre in the box, P a
+    symmetric positive definite n x n matrix, a positive level; only under ``verify.trust``
+    'ellipsoid'."""
+    if v is None:
+        return None
+    if p.verify.trust != "ellipsoid":
+        raise _fail(path, f"{field}: the params' verify.trust is {p.verify.trust!r}, so a "
+                          f"node trusts no ellipsoid (built with verify.trust: ellipsoid?)")
+    n = p.system.state_dim
+    if not isinstance(v, dict) or set(v) != {"center", "P", "level"}:
+        raise _fail(path, f"{field} must be an object of center, P and level")
+    center = np.asarray(_points(path, f"{field}.center", v["center"], p.system.scale, n))
+    try:
+        P = np.asarray(v["P"], dtype=np.float64)
+    except (TypeError, ValueError):
+        P = np.zeros(0)
+    if P.shape != (n, n) or not np.isfinite(P).all() or not np.array_equal(P, P.T) \
+            or not np.all(np.linalg.eigvalsh(P) > 0):
+        raise _fail(path, f"{field}.P must be a symmetric positive definite {n} x {n} matrix")
+    level = v["level"]
+    if isinstance(level, bool) or not isinstance(level, (int, float)) \
+            or not 0 < level < 1e300:
+        raise _fail(path, f"{field}.level must be a positive number, got {show(level)}")
+    return Ellipsoid(center, P, float(level))
 
 
 def _controller_goals(path: Path, d: dict[str, Any], n_nodes: int, p: Params
@@ -456,12 +493,13 @@ def audit_report(data: Mapping[str, Any], where: str = "audit") -> AuditReport:
     w = f"{where}.summary"
     counts = {k: _num(w, sm, k, int) for k in AUDIT_COUNTS}
     pooled: dict[str, Any] = {}
-    for region in ("ball", "sublevel"):
+    for region in ("ball", "sublevel", "ellipsoid"):     # no ellipsoid: none trusted
         pooled[f"{region}_pass"] = _num(w, sm, f"{region}_pass", optional=True)
         # audits from before the pooled counts: none pooled
         pooled[f"{region}_rollouts"] = _num(w, sm, f"{region}_rollouts", int, default=0)
         pooled[f"{region}_passed"] = _num(w, sm, f"{region}_passed", int, default=0)
         pooled[f"{region}_pass_lower95"] = _num(w, sm, f"{region}_pass_lower95", optional=True)
+    counts["ellipsoid_nodes_all_pass"] = _num(w, sm, "ellipsoid_nodes_all_pass", int, default=0)
     summary = AuditSummary(**counts, **pooled, stored=MappingProxyType(dict(sm)))
     nodes = []
     for i, r in enumerate(_rows(where, data, "nodes")):

@@ -24,7 +24,8 @@ from ..core.params import (ExecutionParams, NodeParams, Params, check_point_free
 from ..node.cache import Synthesizer
 from ..node.synthesis import Node, node_seed
 from ..planning.execute import Trajectory, simulate
-from ..planning.planner import ControllerGraph, PlanError, add_goal, grow, plan
+from ..planning.planner import (ControllerGraph, Ellipsoid, PlanError, Trusted, add_goal, grow,
+                               plan)
 from ..systems import System, grid
 
 
@@ -312,9 +313,10 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     the run when its certificate is proved and its proved step bound (from anywhere in its
     proved set into its switching ball) is below ``execution.max_steps_per_node``, the
     executor's budget per hop. An edge j -> i is proved when both nodes are and node j's
-    switching ball lies in a ball inside node i's proved set (|x_j - x_i| + switch_tol <
-    r_in_i; :func:`edge_rows`); a query when its start lies in the first node's inscribed
-    ball, every hop is a proved edge, and its last hop is proved into the ball the executor
+    switching ball lies in what ``verify.trust`` trusts of node i's proved set (the ball
+    of r_in_i: |x_j - x_i| + switch_tol < r_in_i; or its proved ellipsoid; :func:`edge_rows`);
+    a query when its start lies in the first node's trusted set (:func:`trusted_of`), every
+    hop is a proved edge, and its last hop is proved into the ball the executor
     ends in (the goal's own, :func:`lyapgraph.checks.verify.prove_goal_hop`, when the goal
     node rests within switch_tol of the goal; :func:`query_rows`, :class:`LastHops`). Each
     node's proof is kept in ``proof_dir`` under a key of everything it depends on
@@ -327,9 +329,10 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     nodes = [{"id": i, "eta": n.radius, "sublevel_radius": n.sublevel_radius, **r,
               "certified": r["proved"], "proved": hop_fits(r, budget)}
              for i, (n, r) in enumerate(zip(graph.nodes, rows))]
-    edges = edge_rows(graph, nodes, p.execution.switch_tol)
+    edges = edge_rows(graph, nodes, p.execution.switch_tol, p.verify.trust)
     last_hops = LastHops(graph, rows, nodes, p)
-    queries = query_rows(graph, sc.queries, nodes, edges, last_hops, p.planner.edge_weight)
+    queries = query_rows(graph, sc.queries, nodes, edges, last_hops, p.planner.edge_weight,
+                         p.verify.trust)
     goal_hops = last_hops.goal_hops
     summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh,
                "max_steps_per_node": budget, "goal_hops": len(goal_hops),
@@ -337,17 +340,40 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     return VerifyResult(summary, nodes, edges, queries)
 
 
-def edge_rows(graph: ControllerGraph, nodes: Sequence[dict[str, Any]], tol: float
-              ) -> list[dict[str, Any]]:
+def trusted_of(row: dict[str, Any], trust: str) -> Trusted:
+    """What a proof row (a verifier's node row) lends to a run: nothing unless proved; the
+    ball of radius r_in about the node's rest point; with ``trust`` 'ellipsoid', also the
+    quadratic certificate's proved ellipsoid {(x - center)' P (x - center) < g}, from which
+    its proof brings every trajectory into the switching ball within the node's step bound."""
+    if not row.get("proved"):
+        return Trusted(0.0)
+    q = row.get("quadratic") or {}
+    ell = None
+    if trust == "ellipsoid" and q.get("proved") and q.get("P") is not None:
+        ell = Ellipsoid(np.asarray(q["center"], dtype=np.float64),
+                        np.asarray(q["P"], dtype=np.float64), float(q["g"]))
+    return Trusted(float(row["r_in"]), ell)
+
+
+def trusted_share(row: dict[str, Any], trust: str, eq: np.ndarray, pts: np.ndarray) -> float:
+    """The share of ``pts`` (a grid or samples of the box) inside what ``trust`` trusts of a
+    proof row (:func:`trusted_of`) about the rest point ``eq``: 0 when not proved."""
+    t = trusted_of(row, trust)
+    return float(np.mean(t.holds(eq, pts))) if t.radius > 0 else 0.0
+
+
+def edge_rows(graph: ControllerGraph, nodes: Sequence[dict[str, Any]], tol: float,
+              trust: str = "ball") -> list[dict[str, Any]]:
     """One row per edge j -> i of the graph: proved when both nodes are (``nodes``: the
     verifier's node rows) and node j's switching ball, of radius ``tol`` around its rest
-    point, lies in the ball of radius r_in_i inside node i's proved set."""
+    point, lies in what is trusted of node i's proved set (:func:`trusted_of`: the ball of
+    radius r_in_i, and with ``trust`` 'ellipsoid' the proved ellipsoid)."""
     eq = graph.equilibria
+    sets = [trusted_of(r, trust) for r in nodes]
 
     def hop(j: int, i: int) -> bool:
-        a, b = nodes[j], nodes[i]
-        return bool(a["proved"] and b["proved"]
-                    and np.linalg.norm(eq[j] - eq[i]) + tol < b["r_in"])
+        return bool(nodes[j]["proved"] and nodes[i]["proved"]
+                    and sets[i].holds(eq[i], eq[j], tol)[0])
 
     return [{"from": j, "to": i, "proved": hop(j, i)} for j, i in graph.edges()]
 
@@ -383,11 +409,12 @@ class LastHops:
 def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[dict[str, Any]],
                edges: Sequence[dict[str, Any]], last_hop: Callable[[int, tuple[float, ...]],
                                                                    dict[str, Any]],
-               edge_weight: str) -> list[dict[str, Any]]:
+               edge_weight: str, trust: str = "ball") -> list[dict[str, Any]]:
     """One row per start of each of the scenario's ``queries``, in order: the planned path
-    (``edge_weight``) and whether it is proved: its start lies in the first node's inscribed
-    ball, every hop is a proved edge and ``last_hop`` (:class:`LastHops`) proves the last;
-    a start the planner finds no path from is unproved, with the planner's error."""
+    (``edge_weight``) and whether it is proved: its start lies in the first node's trusted
+    set (:func:`trusted_of`), every hop is a proved edge and ``last_hop``
+    (:class:`LastHops`) proves the last; a start the planner finds no path from is
+    unproved, with the planner's error."""
     proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
     eq = graph.equilibria
     rows = []
@@ -400,19 +427,19 @@ def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[d
                              "proved": False, "error": str(err)})
                 continue
             end = last_hop(path[-1], tuple(map(float, q.goal)))
-            ok = path_proved(path, s, nodes, eq, proved_edges) and bool(end["proved"])
+            ok = path_proved(path, s, nodes, eq, proved_edges, trust) and bool(end["proved"])
             rows.append({"start": list(s), "goal": list(q.goal), "path": path,
                          "proved": ok, "last_hop": end})
     return rows
 
 
 def path_proved(path: Sequence[int], start: Sequence[float], nodes: Sequence[dict[str, Any]],
-                equilibria: np.ndarray, proved_edges: set[tuple[int, int]]) -> bool:
+                equilibria: np.ndarray, proved_edges: set[tuple[int, int]],
+                trust: str = "ball") -> bool:
     """Whether a planned path is proved up to its last hop: its first node is proved with
-    the start inside its inscribed ball, and every hop is a proved edge."""
-    first = nodes[path[0]]
-    return bool(first["proved"]
-                and np.linalg.norm(np.asarray(start) - equilibria[path[0]]) < first["r_in"]
+    the start inside its trusted set (:func:`trusted_of`), and every hop is a proved edge."""
+    first = trusted_of(nodes[path[0]], trust)
+    return bool(first.holds(equilibria[path[0]], np.asarray(start, dtype=np.float64))[0]
                 and all((a, b) in proved_edges for a, b in zip(path, path[1:])))
 
 
@@ -455,11 +482,13 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
 
     - proved: uniform states whose planned path (:func:`plan`) is proved as a query is
       (:func:`path_proved`, and the goal node's last hop as verify.json proved it for this
-      goal), so the union of the proved balls from which a proved path leads to the goal;
+      goal), so the union of the proved sets (:func:`trusted_of`: the proved balls, and with
+      ``verify.trust`` 'ellipsoid' the proved ellipsoids) from which a proved path leads to
+      the goal;
     - simulated: uniform states from which the switching controller, run along its planned
       path, reaches the goal within the executor's budget, off the obstacles and inside the
       box (:func:`lyapgraph.planning.execute.reached_many`);
-    - covered: uniform states inside some node's trusted ball (the region R_k).
+    - covered: uniform states inside some node's trusted set (the region R_k).
 
     ``verify``: verify.json's object for this build (its nodes, edges and queries rows).
     Each share comes with Hoeffding's bound at ``confidence`` (:class:`Share`)."""
@@ -475,7 +504,7 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     rng = np.random.default_rng(seed)
     xs = s.sample_state(rng, max(proved_samples, simulated_samples))
     paths: list[tuple[int, ...] | None] = []
-    covered = 0                 # states in some trusted ball, among the first proved_samples
+    covered = 0                 # states in some trusted set, among the first proved_samples
     for k, x in enumerate(xs):
         held = len(graph.containing(x)) > 0
         covered += held and k < proved_samples
@@ -486,7 +515,7 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
         if progress is not None and (k + 1) % 1000 == 0:
             progress(k + 1, len(xs))
     proved = 0 if not end_proved else sum(
-        pt is not None and path_proved(pt, x, nodes, eq, proved_edges)
+        pt is not None and path_proved(pt, x, nodes, eq, proved_edges, p.verify.trust)
         for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
     reached = np.zeros(simulated_samples, dtype=bool)
     groups: dict[tuple[int, ...], list[int]] = {}
@@ -527,24 +556,24 @@ def proof_keys(node_keys: Sequence[str], funnels: Sequence[Any], nodes: Sequence
             for k, f, n in zip(node_keys, funnels, nodes)]
 
 
-def proof_bar(prove: Callable[..., list[float]] | None
+def proof_bar(prove: Callable[..., list[Trusted]] | None
               ) -> Callable[[Sequence[Node], Sequence[str]], list[bool]] | None:
     """A verified build's bar for warm nodes (:class:`lyapgraph.node.cache.Synthesizer`): the
     node is proved, with a step bound the executor's budget holds (None: no prover, no bar)."""
     if prove is None:
         return None
-    return lambda nodes, keys: [r > 0 for r in prove(nodes, keys)]
+    return lambda nodes, keys: [t.radius > 0 for t in prove(nodes, keys)]
 
 
-def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[float]]:
-    """What a verified region trusts: nodes, keys -> each node's proved radius (0: not
-    proved, or its step bound does not fit the executor's budget), the proofs kept in
-    ``proof_dir``."""
+def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[Trusted]]:
+    """What a verified region trusts: nodes, keys -> what is proved of each node
+    (:func:`trusted_of` under ``verify.trust``; nothing when not proved, or when its step
+    bound does not fit the executor's budget), the proofs kept in ``proof_dir``."""
     budget = p.execution.max_steps_per_node
 
-    def prove(nodes: Sequence[Node], keys: Sequence[str]) -> list[float]:
+    def prove(nodes: Sequence[Node], keys: Sequence[str]) -> list[Trusted]:
         rows, _ = prove_rows(nodes, keys, obstacles, p, proof_dir)
-        return [float(r["r_in"]) if hop_fits(r, budget) else 0.0 for r in rows]
+        return [trusted_of({**r, "proved": hop_fits(r, budget)}, p.verify.trust) for r in rows]
     return prove
 
 
@@ -687,7 +716,8 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
              box_starts: int = 400, prove: bool = True) -> tuple[Node, dict[str, Any]]:
     """One PPO policy for ``p.baseline.goal``, trained over the whole box with ``budget``
     steps (a tree's), certified as every node is (the sampled ball, and the verifier's proof
-    with ``prove``). -> the node and its metrics: the certified (and proved) share of the box,
+    with ``prove``). -> the node and its metrics: the certified (and proved: what
+    ``verify.trust`` trusts of the proof) share of the box,
     the share of ``box_starts`` uniform starts in the box its closed loop brings within
     switch_tol of the goal in ``baseline.max_steps`` steps, and each of ``starts`` run."""
     b = p.baseline
@@ -735,6 +765,7 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
                                node.equilibrium, p.execution.switch_tol, (),
                                dataclasses.replace(p.verify, robustness_steps=0))
         row = verify.proof_row(pr, time.process_time() - t0)
-        metrics.update(proved=row["proved"], r_in=row["r_in"], proved_share=share(row["r_in"]),
-                       proof_seconds=row["seconds"])
+        metrics.update(proved=row["proved"], r_in=row["r_in"],
+                       proved_share=trusted_share(row, p.verify.trust, node.equilibrium, box),
+                       trust=p.verify.trust, proof_seconds=row["seconds"])
     return node, metrics

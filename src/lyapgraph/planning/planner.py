@@ -2,8 +2,9 @@
 
 A :class:`ControllerGraph` is the value every build returns: the accepted nodes in order of
 addition, each with the radius the planner trusts (the paper's ball, the sublevel ball or the
-proved ball, shrunk so it never reaches into an obstacle), tree parents or graph edges, and
-the rejected candidates. The planner reads a node only through :class:`Funnel` (its center,
+proved ball, shrunk so it never reaches into an obstacle; a verified region may trust the
+node's proved ellipsoid beside its ball), tree parents or graph edges, and the rejected
+candidates. The planner reads a node only through :class:`Funnel` (its center,
 rest point, radii and acceptance): a build's nodes are :class:`lyapgraph.node.synthesis.Node`
 values, the node-count sweep's are stand-ins of its own (:mod:`lyapgraph.planning.sweep`).
 Positions are (n,) states; obstacles are discs in the system's drawn plane.
@@ -58,8 +59,50 @@ Synth = Callable[[Sequence[Sequence[float]]], list[Funnel]]
 """centers -> their nodes, in order (synthesized or loaded from the node cache)"""
 KeyOf = Callable[[Sequence[float]], str]
 """center -> the node's cache key, recorded beside each node"""
-Prove = Callable[[Sequence[Funnel], Sequence[str]], list[float]]
-"""nodes and their keys -> the radius of a proved ball about each equilibrium (0: none);
+
+
+@dataclass(frozen=True, eq=False)
+class Ellipsoid:
+    """A proved ellipsoid {x : (x - center)' P (x - center) < level}: a node's quadratic
+    certificate's funnel, which a verified region trusts beside the node's proved ball
+    (``verify.trust: ellipsoid``)."""
+
+    center: np.ndarray      # (n,)
+    P: np.ndarray           # (n, n), symmetric positive definite
+    level: float
+
+    def holds(self, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(m,): whether the ball of radius ``margin`` about each row of ``pts`` lies inside:
+        the P-norm of x - center plus margin * sqrt(lambda_max(P)) below sqrt(level) (the
+        triangle inequality in the P-norm, since |y|_P <= sqrt(lambda_max) |y|; exact for
+        margin 0)."""
+        e = np.atleast_2d(np.asarray(pts, dtype=np.float64)) - self.center
+        pn = np.sqrt(np.maximum(np.einsum("mi,ij,mj->m", e, self.P, e), 0.0))
+        grow = margin * math.sqrt(float(np.linalg.eigvalsh(self.P)[-1])) if margin else 0.0
+        return pn + grow < math.sqrt(self.level)
+
+
+@dataclass(frozen=True)
+class Trusted:
+    """What a verified region trusts of a node: the proved ball of ``radius`` about its rest
+    point (0: not proved) and, where given, a proved ellipsoid that holds that ball."""
+
+    radius: float
+    ellipsoid: Ellipsoid | None = None
+
+    def holds(self, eq: np.ndarray, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(m,): whether the ball of radius ``margin`` about each row of ``pts`` lies in the
+        ball about ``eq`` (the node's rest point) or in the ellipsoid."""
+        pts = np.atleast_2d(np.asarray(pts, dtype=np.float64))
+        out = np.linalg.norm(pts - np.asarray(eq, dtype=np.float64), axis=1) + margin \
+            < self.radius
+        if self.ellipsoid is not None:
+            out |= self.ellipsoid.holds(pts, margin)
+        return out
+
+
+Prove = Callable[[Sequence[Funnel], Sequence[str]], list[Trusted]]
+"""nodes and their keys -> what is proved about each (:class:`Trusted`; radius 0: nothing);
 what ``region: verified`` trusts"""
 
 
@@ -86,6 +129,8 @@ class ControllerGraph:
     keys: list[str] = field(default_factory=list)   # node folder names, parallel to nodes
     info: dict = field(default_factory=dict)   # draws, coverage, build seconds
     proved: list[float] = field(default_factory=list)  # 'verified': proved radii, parallel
+    ellipsoids: list[Ellipsoid | None] = field(default_factory=list)  # 'verified': proved
+                                # ellipsoids, parallel to nodes (empty: none trusted)
     handover: float = 0.0       # 'verified': the switching ball's radius, which an edge's
                                 # target must hold around the source's equilibrium
 
@@ -108,12 +153,22 @@ class ControllerGraph:
         return np.array([trusted_radius(n, self.region, self.obstacles, self.system)
                          for n in self.nodes])
 
+    def holds(self, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(m, k): whether node k's trusted region (its ball, and its proved ellipsoid where
+        the graph has one) holds the ball of radius ``margin`` about point m."""
+        pts = np.asarray(pts, dtype=np.float64).reshape(-1, self.dim)
+        d = np.linalg.norm(pts[:, None] - self.equilibria[None], axis=-1)
+        out = d + margin < self.radii[None]
+        for k, e in enumerate(self.ellipsoids):
+            if e is not None:
+                out[:, k] |= e.holds(pts, margin)
+        return out
+
     def containing(self, x: Sequence[float], margin: float = 0.0) -> np.ndarray:
-        """Ids of the nodes whose trusted ball holds the ball of radius ``margin`` about x."""
+        """Ids of the nodes whose trusted region holds the ball of radius ``margin`` about x."""
         if not self.nodes:
             return np.zeros(0, dtype=int)
-        d = np.linalg.norm(self.equilibria - np.asarray(x), axis=1)
-        return np.flatnonzero(d + margin < self.radii)
+        return np.flatnonzero(self.holds(np.asarray(x, dtype=np.float64), margin)[0])
 
     def holding(self, node: Funnel) -> np.ndarray:
         """Ids of the nodes that can take over from ``node``: their balls hold its equilibrium
@@ -124,10 +179,10 @@ class ControllerGraph:
         """Directed edges j -> i: node i can take over from node j (:meth:`holding`)."""
         if self.kind == "tree":
             return [(i, p) for i, p in enumerate(self.parents) if p is not None]
-        eq, r = self.equilibria, self.radii
-        d = np.linalg.norm(eq[:, None] - eq[None], axis=-1) + self.handover
-        return [(j, i) for j in range(len(eq)) for i in range(len(eq))
-                if i != j and d[j, i] < r[i]]
+        if not self.nodes:
+            return []
+        h = self.holds(self.equilibria, self.handover)
+        return [(j, i) for j in range(len(h)) for i in range(len(h)) if i != j and h[j, i]]
 
     def digraph(self, weight: str = "distance") -> nx.DiGraph:
         g = nx.DiGraph()
@@ -179,8 +234,7 @@ def coverage(graph: ControllerGraph, n: int, rim: float = 0.0) -> float:
         pts = pts[far > ob.radius + rim]
     if not graph.nodes:
         return 0.0
-    d = np.linalg.norm(pts[:, None] - graph.equilibria[None], axis=-1)
-    return float(np.mean(np.any(d < graph.radii[None], axis=1)))
+    return float(np.mean(np.any(graph.holds(pts), axis=1)))
 
 
 @dataclass
@@ -192,7 +246,7 @@ class CandidateStream:
 
     rng: np.random.Generator
     planner: PlannerParams
-    prove: Prove | None = None      # 'verified' regions: the nodes' proved radii
+    prove: Prove | None = None      # 'verified' regions: what is proved of the nodes
     key_of: KeyOf = _no_key
     draws: int = 0
     stall: int = 0
@@ -254,23 +308,24 @@ class CandidateStream:
         return candidates
 
     def synthesize(self, graph: ControllerGraph, candidates: Sequence[np.ndarray],
-                   synth: Synth) -> Iterator[tuple[Funnel, np.ndarray, float]]:
+                   synth: Synth) -> Iterator[tuple[Funnel, np.ndarray, Trusted]]:
         """Synthesize a round together, then yield its admissible nodes in draw order with the
-        ids of the nodes that can take over from them (their possible parents) and their
-        proved radii (verified regions; else 0). A node with eta <= eta_lb, an unproved node
-        (verified regions), or one whose equilibrium lies outside R_k is recorded as
-        rejected. Lazy: a node yielded and accepted counts for the containment of the next."""
+        ids of the nodes that can take over from them (their possible parents) and what is
+        proved of them (verified regions; else radius 0). A node with eta <= eta_lb, an
+        unproved node (verified regions), or one whose equilibrium lies outside R_k is
+        recorded as rejected. Lazy: a node yielded and accepted counts for the containment
+        of the next."""
         nodes = synth(candidates)
         self.synthesized += len(nodes)
-        radii = proved_radii(graph, nodes, self.prove, self.key_of)
-        for node, r in zip(nodes, radii):
+        trusted = proved_sets(graph, nodes, self.prove, self.key_of)
+        for node, r in zip(nodes, trusted):
             if not node.accepted:
                 graph.rejected.append(_rejection(node, "eta <= eta_lb"))
                 continue
-            if graph.region == "verified" and r <= 0:
+            if graph.region == "verified" and r.radius <= 0:
                 graph.rejected.append(_rejection(node, "not proved"))
                 continue
-            if graph.region == "verified" and not graph.nodes and r <= self.planner.rho:
+            if graph.region == "verified" and not graph.nodes and r.radius <= self.planner.rho:
                 # every later candidate must be >= rho from it and inside its ball
                 graph.rejected.append(_rejection(node, "first node's proved ball within rho"))
                 continue
@@ -281,16 +336,20 @@ class CandidateStream:
             yield node, holders, r
 
 
-def proved_radii(graph: ControllerGraph, nodes: Sequence[Funnel], prove: Prove | None,
-                 key_of: KeyOf) -> list[float]:
-    """The proved radii of accepted nodes for a verified region (0 for the rest), else 0s."""
+NOTHING = Trusted(0.0)
+
+
+def proved_sets(graph: ControllerGraph, nodes: Sequence[Funnel], prove: Prove | None,
+                 key_of: KeyOf) -> list[Trusted]:
+    """What is proved of the accepted nodes for a verified region (nothing for the rest),
+    else nothing."""
     if graph.region != "verified":
-        return [0.0] * len(nodes)
+        return [NOTHING] * len(nodes)
     if prove is None:
         raise ValueError("a verified region needs a prover")
     ok = [n for n in nodes if n.accepted]
-    radii = iter(prove(ok, [key_of(n.center) for n in ok]) if ok else [])
-    return [float(next(radii)) if n.accepted else 0.0 for n in nodes]
+    found = iter(prove(ok, [key_of(n.center) for n in ok]) if ok else [])
+    return [next(found) if n.accepted else NOTHING for n in nodes]
 
 
 def _rejection(node: Funnel, reason: str) -> dict:
@@ -299,24 +358,26 @@ def _rejection(node: Funnel, reason: str) -> dict:
 
 
 def _accept(graph: ControllerGraph, node: Funnel, parent: int | None, key_of: KeyOf,
-            proved: float = 0.0) -> int:
+            proved: Trusted = NOTHING) -> int:
     graph.nodes.append(node)
     graph.parents.append(parent)
     graph.keys.append(key_of(node.center))
     if graph.region == "verified":
-        graph.proved.append(proved)
+        graph.proved.append(float(proved.radius))
+        graph.ellipsoids.extend([None] * (len(graph.nodes) - 1 - len(graph.ellipsoids)))
+        graph.ellipsoids.append(proved.ellipsoid)
     return len(graph.nodes) - 1
 
 
 def _goal_node(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
-               prove: Prove | None, key_of: KeyOf) -> tuple[Funnel, float]:
-    """The node at a goal, with its proved radius; PlanError when rejected or unproved."""
+               prove: Prove | None, key_of: KeyOf) -> tuple[Funnel, Trusted]:
+    """The node at a goal, with what is proved of it; PlanError when rejected or unproved."""
     (node,) = synth([goal])
     if not node.accepted:
         raise PlanError(f"the goal node at {show(list(goal))} was rejected "
                         f"(eta {node.radius:g})")
-    (r,) = proved_radii(graph, [node], prove, key_of)
-    if graph.region == "verified" and r <= 0:
+    (r,) = proved_sets(graph, [node], prove, key_of)
+    if graph.region == "verified" and r.radius <= 0:
         raise PlanError(f"the goal node at {show(list(goal))} could not be proved")
     return node, r
 
@@ -550,8 +611,8 @@ def _bridge(graph: ControllerGraph, island: Callable[[], list[int]], synth: Synt
             break
         nodes = synth(batch)
         spent += len(nodes)
-        for node, pr in zip(nodes, proved_radii(graph, nodes, prove, key_of)):
-            if node.accepted and (pr > 0 or graph.region != "verified"):
+        for node, pr in zip(nodes, proved_sets(graph, nodes, prove, key_of)):
+            if node.accepted and (pr.radius > 0 or graph.region != "verified"):
                 _accept(graph, node, None, key_of, pr)
             else:
                 graph.rejected.append(_rejection(

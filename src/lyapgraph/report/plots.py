@@ -372,13 +372,14 @@ def _plane_matrix(system: System, P: np.ndarray) -> np.ndarray:
 
 
 def plot_proof(ax: Axes, system: System, node: Node, row: NodeProof,
-               boxes: dict[str, np.ndarray] | None = None, color: str = "tab:purple"
-               ) -> list[Any]:
+               boxes: dict[str, np.ndarray] | None = None, color: str = "tab:purple",
+               trust_ellipse: bool = False) -> list[Any]:
     """One node's proof against its claim, in the drawn plane: the paper's sampled ball of
     radius eta (dashed), the proved quadratic funnel E_g (an ellipse: the ellipsoid's
     projection) and the proved set of the paper's V, S_c (the contour V = c on the plane
-    through the equilibrium, dotted), the inscribed ball the planner may trust (solid), and,
-    with ``boxes`` (keys lo, hi, kind: the state boxes), the branch and bound's boxes."""
+    through the equilibrium, dotted), the inscribed ball the planner may trust (shaded; with
+    ``trust_ellipse``, under ``verify.trust: ellipsoid``, E_g shaded too), and, with
+    ``boxes`` (keys lo, hi, kind: the state boxes), the branch and bound's boxes."""
     eq = system.project(np.asarray(node.equilibrium, dtype=np.float64))
     arts: list[Any] = []
     if boxes is not None:
@@ -392,6 +393,10 @@ def plot_proof(ax: Axes, system: System, node: Node, row: NodeProof,
         arts.append(ax.add_patch(Ellipse(system.project(np.asarray(q.center)),
                                          2 * np.sqrt(q.g / w[0]), 2 * np.sqrt(q.g / w[1]),
                                          angle=ang, fill=False, ec=color, lw=1.6)))
+        if trust_ellipse and row.proved:
+            arts.append(ax.add_patch(Ellipse(system.project(np.asarray(q.center)),
+                                             2 * np.sqrt(q.g / w[0]), 2 * np.sqrt(q.g / w[1]),
+                                             angle=ang, color=color, alpha=0.15, lw=0)))
     n = row.neural
     if n.proved:
         r = 1.6 * node.radius
