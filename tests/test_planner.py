@@ -470,3 +470,18 @@ def test_a_verified_tree_grows_through_its_proved_ellipses(make_node, tiny):
              key_of, prove=prover(False), handover=tol)
     assert b.ellipsoids == [None] * len(b.nodes)
     assert len(b.containing([-4.0, 0.0])) > 0 and len(g.nodes) < len(b.nodes)   # 69 vs 121
+
+
+def test_a_verified_graph_draws_where_a_node_can_hold_the_switching_ball(make_node, tiny):
+    """A candidate drawn inside R_k but within the handover of its rim would be rejected once
+    synthesized (no trusted set holds its switching ball), and its rejection blocks rho about
+    it: a stall where the graph had room. So a verified graph draws inside R_k shrunk by the
+    handover: with rest points at their centres, no node is rejected for its equilibrium
+    (drawn inside R_k itself: 16 such rejections beside 65 nodes)."""
+    planner = dataclasses.replace(tiny.planner, max_nodes=80, max_samples=20000,
+                                  stall_samples=500, coverage_grid=21)
+    sc = Scenario("g", "graph", 3, (), (Query((1.0, 1.0), ((-1.0, -1.0),)),))
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             prove=fake_prover(lambda c: 1.6), handover=0.3)
+    assert len(g.nodes) > 5
+    assert not [r for r in g.rejected if r["reason"] == "equilibrium outside R_k"]

@@ -262,7 +262,8 @@ class CandidateStream:
         """Up to ``size`` valid candidates (the scenario kind's ``planner.tree_batch`` or
         ``graph_batch``), mutually >= rho apart, in draw order.
 
-        ``need_rk``: each must lie in R_k (the tree always, the graph after its first node);
+        ``need_rk``: each must lie in R_k (the tree always, the graph after its first node),
+        with the handover's margin (a verified region's switching ball; 0 for the others);
         without it the first valid candidate ends the round. A round holding a candidate
         closes after ``round_stall`` fruitless draws in a row: R_k has no room left for
         another until the round's nodes join it. ``stop_on_stall``: an empty round also ends
@@ -276,7 +277,9 @@ class CandidateStream:
             self.draws += 1
             ok = candidate_ok(x, np.vstack([graph.centers] + batch) if batch else graph.centers,
                               blocked, p.rho, graph.system, graph.obstacles)
-            if ok and (not need_rk or len(graph.containing(x)) > 0):
+            # inside R_k shrunk by the handover: a centre nearer its rim would rest where no
+            # node holds its switching ball, be rejected and block rho about it
+            if ok and (not need_rk or len(graph.containing(x, graph.handover)) > 0):
                 batch.append(x[None])
                 self.stall = 0
             else:
@@ -529,7 +532,8 @@ def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerP
                   rng: np.random.Generator, count: int, spacing: float | None = None,
                   blocked: np.ndarray | None = None) -> list[np.ndarray]:
     """Up to ``count`` candidates, each drawn from the rest set inside the trusted ball of a
-    node drawn from ``pool`` (:meth:`System.sample_centre_in`) and at least ``spacing``
+    node drawn from ``pool`` less the handover (:meth:`System.sample_centre_in`), so the
+    node holds the candidate's switching ball, and at least ``spacing``
     (default rho / 2) from every center, every other candidate and every ``blocked`` point (at
     most ``planner.stall_samples`` draws)."""
     pool = list(pool)
@@ -543,7 +547,9 @@ def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerP
         if len(batch) >= count:
             break
         k = pool[int(rng.integers(len(pool)))]
-        x = graph.system.sample_centre_in(rng, eq[k], r[k])
+        if r[k] <= graph.handover:
+            continue
+        x = graph.system.sample_centre_in(rng, eq[k], r[k] - graph.handover)
         pts = np.vstack([graph.centers] + batch)
         if candidate_ok(x, pts, blocked, spacing, graph.system, graph.obstacles):
             batch.append(x[None])
