@@ -217,7 +217,7 @@ def test_a_verified_graph_does_not_start_from_a_ball_too_small_to_grow(make_node
         return 0.5 if len(seen) == 1 else 1.6
     g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
              prove=fake_prover(small_first), handover=0.01)
-    first = [r for r in g.rejected if r["reason"] == "first node's proved ball within rho"]
+    first = [r for r in g.rejected if r["reason"] == "first node's proved set within rho"]
     assert first and g.radii[0] == 1.6 and len(g.nodes) > 5
 
 
@@ -403,6 +403,38 @@ def test_an_ellipsoid_holds_a_ball_only_when_every_sampled_point_of_it_is_inside
         d = pts - e.center
         pn = np.sqrt(np.einsum("mi,ij,mj->m", d, e.P, d))
         np.testing.assert_array_equal(held, pn + margin * np.sqrt(lmax) < np.sqrt(e.level))
+
+
+def test_a_trusted_sets_reach_bounds_its_farthest_point():
+    """The reach against the farthest of 4096 points on the ellipse's rim (off-centre by
+    0.1), and a ball's reach its radius: a first node whose proved ellipse reaches past rho
+    is not refused for a ball within it."""
+    e = _ellipse([0.1, 0.0], [2.0, 0.5], angle=0.7)
+    t = Trusted(0.4, e)
+    th = np.linspace(0, 2 * np.pi, 4096, endpoint=False)
+    w, v = np.linalg.eigh(e.P)
+    rim = e.center + (v @ (np.sqrt(e.level / w)[:, None] * np.stack([np.cos(th),
+                                                                      np.sin(th)]))).T
+    far = np.linalg.norm(rim, axis=1).max()
+    assert far <= t.reach(np.zeros(2)) <= far + 0.1 + 1e-9
+    assert Trusted(0.4).reach(np.zeros(2)) == 0.4
+
+
+def test_a_first_node_whose_proved_ellipse_reaches_past_rho_starts_the_graph(make_node, tiny):
+    planner = dataclasses.replace(tiny.planner, max_nodes=30, max_samples=5000,
+                                  stall_samples=300, coverage_grid=21)
+    sc = Scenario("g", "graph", 3, (), (Query((1.0, 1.0), ((-1.0, -1.0),)),))
+
+    def prover(ellipse):
+        return lambda nodes, keys: [Trusted(0.5, _ellipse(n.equilibrium, [2.5, 1.5])
+                                            if ellipse else None) for n in nodes]
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             prove=prover(True), handover=0.01)
+    reason = "first node's proved set within rho"
+    assert not [r for r in g.rejected if r["reason"] == reason] and len(g.nodes) > 3
+    b = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             prove=prover(False), handover=0.01)
+    assert [r for r in b.rejected if r["reason"] == reason]
 
 
 def test_a_trusted_set_is_its_ball_or_its_ellipsoid():

@@ -90,6 +90,17 @@ class Trusted:
     radius: float
     ellipsoid: Ellipsoid | None = None
 
+    def reach(self, eq: np.ndarray) -> float:
+        """How far from ``eq`` (the node's rest point) the trusted set reaches, at most: the
+        ball's radius, or the ellipsoid's farthest point (its centre's distance plus its
+        longest semi-axis)."""
+        if self.ellipsoid is None:
+            return float(self.radius)
+        e = self.ellipsoid
+        far = float(np.linalg.norm(np.asarray(eq, dtype=np.float64) - e.center)) \
+            + math.sqrt(e.level / float(np.linalg.eigvalsh(e.P)[0]))
+        return max(float(self.radius), far)
+
     def holds(self, eq: np.ndarray, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """(m,): whether the ball of radius ``margin`` about each row of ``pts`` lies in the
         ball about ``eq`` (the node's rest point) or in the ellipsoid."""
@@ -328,9 +339,10 @@ class CandidateStream:
             if graph.region == "verified" and r.radius <= 0:
                 graph.rejected.append(_rejection(node, "not proved"))
                 continue
-            if graph.region == "verified" and not graph.nodes and r.radius <= self.planner.rho:
-                # every later candidate must be >= rho from it and inside its ball
-                graph.rejected.append(_rejection(node, "first node's proved ball within rho"))
+            if graph.region == "verified" and not graph.nodes \
+                    and r.reach(node.equilibrium) <= self.planner.rho:
+                # every later candidate must be >= rho from it and inside its trusted set
+                graph.rejected.append(_rejection(node, "first node's proved set within rho"))
                 continue
             holders = graph.holding(node)
             if graph.nodes and len(holders) == 0:
