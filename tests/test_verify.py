@@ -94,6 +94,64 @@ def test_every_bound_encloses_sampled_values(seed):
     assert np.all((rep(dlo) <= dv) & (dv <= rep(dhi)))
 
 
+@pytest.mark.parametrize("hidden", [[8, 8], [30, 20], [12, 10, 9]])
+def test_the_blocked_tangent_zonotope_is_the_dense_one(hidden):
+    """directional_bounds keeps a layer's new generators as shared weight products scaled
+    per box; the numbers are the dense zonotope's (directional_dense) to float64 rounding,
+    deeper nets included (a scaled block turns dense after a second activation), and both
+    hold grad z . v at sampled states and tangents."""
+    torch.manual_seed(len(hidden))
+    z = make_mlp(2, hidden, 1, nn.ReLU, nn.GELU)
+    with torch.no_grad():
+        for q in z.parameters():
+            q.mul_(2.0)
+    layers = V.layers_of(z)
+    rng = np.random.default_rng(7)
+    lo, hi = random_boxes(rng, 1500)                 # over two chunks of boxes
+    _, _, pre = V.ibp(layers, lo, hi)
+    vlo = rng.uniform(-2, 1, lo.shape)
+    vhi = vlo + rng.uniform(0, 1, lo.shape)
+    blo, bhi = V.directional_bounds(layers, pre, vlo, vhi)
+    parts = [bounds.directional_dense(layers, [(l[i:i + 1024], u[i:i + 1024]) for l, u in pre],
+                                      vlo[i:i + 1024], vhi[i:i + 1024])
+             for i in range(0, 1500, 1024)]
+    dlo, dhi = np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])
+    scale = 1.0 + np.abs(dlo) + np.abs(dhi)
+    assert np.max(np.abs(blo - dlo) / scale) < 1e-12
+    assert np.max(np.abs(bhi - dhi) / scale) < 1e-12
+    X = inside(rng, lo, hi, 6).reshape(-1, 2)
+    v = np.repeat(vlo, 6, axis=0) + rng.uniform(0, 1, X.shape) * np.repeat(vhi - vlo, 6, axis=0)
+    f = V.Funnel(layers, random_funnel(0)[0].policy, np.zeros(2), SYSTEM)
+    dv = (V.z_and_grad(f, X)[1] * v).sum(1)       # grad z, z before V's GELU
+    rep = lambda a: np.repeat(a, 6)                  # noqa: E731
+    assert np.all((rep(blo) <= dv) & (dv <= rep(bhi)))
+    assert np.all(np.isfinite(blo) & np.isfinite(bhi)) and np.any(dv > 0) and np.any(dv < 0)
+
+
+def test_a_scaled_generator_block_is_its_dense_matrix():
+    """Every step of a scaled block (diag(R) A diag(C)) against the dense (N, w, g) matrix it
+    stands for: linear maps before and after a row scaling, two in a row, row sums of |.|."""
+    rng = np.random.default_rng(3)
+    N, w = 5, 6
+    C = rng.uniform(0, 1, (N, w))
+    blk, dense = bounds._Scaled(C), np.einsum("ij,nj->nij", np.eye(w), C)
+    for op in ("lin", "abs", "lin", "abs", "rows", "abs", "rows", "lin", "abs"):
+        if op == "lin":
+            Wt = rng.normal(size=(dense.shape[1], int(rng.integers(3, 7))))
+            blk, dense = blk.linear(Wt), np.matmul(Wt.T, dense)
+            if isinstance(blk, np.ndarray):
+                assert np.allclose(blk, dense, rtol=1e-13, atol=1e-13)
+                break
+        elif op == "rows":
+            mid = rng.uniform(-1, 1, (N, dense.shape[1]))
+            blk.scale_rows(mid)
+            dense = dense * mid[..., None]
+        else:
+            assert np.allclose(blk.row_abs(), np.abs(dense).sum(-1), rtol=1e-13, atol=1e-13)
+    else:
+        raise AssertionError("the block never turned dense")
+
+
 def test_policy_rounding_bounds_float32_against_exact():
     f, pol = random_funnel(3, scale=3.0)
     rng = np.random.default_rng(0)

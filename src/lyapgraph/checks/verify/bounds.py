@@ -127,9 +127,10 @@ def directional_bounds(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: 
     there, taken as the middle factor plus one new generator for the rest. Tighter than
     :func:`gradient_bounds` dotted with v, at more cost. -> (N,) twice.
 
-    The generators take (n_in + the widths so far) numbers per neuron and box, so the boxes
-    go through in chunks of :data:`DIRECTIONAL_CHUNK` (each box's bounds are its own: the
-    chunks change no number)."""
+    The generators a layer adds are a diagonal matrix, and the next layers act on them as
+    shared weight products scaled per box (:class:`_Scaled`), so a box costs (n_in + width)
+    numbers per neuron, not (n_in + widths so far) squared; the boxes go through in chunks of
+    :data:`DIRECTIONAL_CHUNK` (each box's bounds are its own: the chunks change no number)."""
     N = len(vlo)
     if N > DIRECTIONAL_CHUNK:
         parts = [_directional(layers, [(l[i:i + DIRECTIONAL_CHUNK], u[i:i + DIRECTIONAL_CHUNK])
@@ -140,12 +141,82 @@ def directional_bounds(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: 
     return _directional(layers, pre, vlo, vhi)
 
 
-DIRECTIONAL_CHUNK = 1024   # boxes a zonotope pass holds at once (~1 GB at two 100-wide layers)
+DIRECTIONAL_CHUNK = 1024   # boxes a zonotope pass holds at once
+
+
+class _Scaled:
+    """Generators diag(R) A diag(C) of a tangent zonotope, per box: A (w, g) shared by every
+    box (None: the identity, a layer's new generators), R (N, w) the row factors the later
+    activations applied (None: none yet), C (N, g) >= 0 the generators' own sizes. A linear
+    layer maps the shared A alone while no activation has scaled the rows; after one it
+    returns the dense (N, out, g) block. In a net of two hidden layers that is the output
+    layer's (N, 1, g): no per-box matrix product of two hidden widths is ever formed."""
+
+    def __init__(self, C: np.ndarray) -> None:
+        self.A: np.ndarray | None = None
+        self.R: np.ndarray | None = None
+        self.C = C
+
+    def linear(self, Wt: np.ndarray) -> "_Scaled | np.ndarray":
+        """Wt.T times the generators: shared while R is None, else a dense (N, out, g)."""
+        if self.R is None:
+            self.A = Wt.T.copy() if self.A is None else Wt.T @ self.A
+            return self
+        M = Wt.T[None] * self.R[:, None, :]                    # (N, out, w)
+        M = M * self.C[:, None, :] if self.A is None else np.matmul(M, self.A) * self.C[:, None, :]
+        return M
+
+    def row_abs(self) -> np.ndarray:
+        """(N, w): the sum of |generator| over the generators of each row."""
+        s = self.C if self.A is None else self.C @ np.abs(self.A).T
+        return s if self.R is None else s * np.abs(self.R)
+
+    def scale_rows(self, mid: np.ndarray) -> None:
+        self.R = mid if self.R is None else self.R * mid
+
+
+def _row_abs(blocks: list) -> np.ndarray:
+    return sum(b.row_abs() if isinstance(b, _Scaled) else np.abs(b).sum(-1) for b in blocks)
 
 
 def _directional(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`directional_bounds` on one chunk of boxes."""
+    """:func:`directional_bounds` on one chunk of boxes: the same zonotope as the dense
+    :func:`directional_dense`, its generators kept as blocks."""
+    N, n_in = vlo.shape
+    c = (vlo + vhi) / 2
+    G = np.zeros((N, n_in, n_in))
+    idx = np.arange(n_in)
+    G[:, idx, idx] = (vhi - vlo) / 2
+    blocks: list = [G]                 # dense (N, w, g) arrays and _Scaled blocks
+    mag = np.abs(c) + (vhi - vlo) / 2
+    for k, (Wt, _, act) in enumerate(layers):
+        c = c @ Wt
+        blocks = [b.linear(Wt) if isinstance(b, _Scaled) else np.matmul(Wt.T, b)
+                  for b in blocks]
+        mag = mag @ np.abs(Wt)
+        if k == len(layers) - 1:
+            break
+        s_lo, s_hi = act.derivative(*pre[k])
+        r = _row_abs(blocks)
+        mid = (s_lo + s_hi) / 2
+        nu = (s_hi - s_lo) / 2 * (np.abs(c) + r)
+        c = c * mid
+        for b in blocks:
+            if isinstance(b, _Scaled):
+                b.scale_rows(mid)
+            else:
+                b *= mid[..., None]
+        blocks.append(_Scaled(nu))
+        mag = mag * np.maximum(mid, 1.0) + nu
+    r = _row_abs(blocks)[:, 0]
+    return pad(c[:, 0] - r, c[:, 0] + r, mag[:, 0])
+
+
+def directional_dense(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`directional_bounds` with every generator stored (N, w, n_in + widths so far):
+    the plain form of the zonotope, the reference the blocked form is tested against."""
     N, n_in = vlo.shape
     c = (vlo + vhi) / 2
     G = np.zeros((N, n_in, n_in))
@@ -153,10 +224,9 @@ def _directional(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.nda
     G[:, idx, idx] = (vhi - vlo) / 2
     mag = np.abs(c) + (vhi - vlo) / 2
     for k, (Wt, _, act) in enumerate(layers):
-        aW = np.abs(Wt)
         c = c @ Wt
-        G = np.matmul(Wt.T, G)      # (N, out, generators): BLAS, x5 numpy's einsum here
-        mag = mag @ aW
+        G = np.matmul(Wt.T, G)
+        mag = mag @ np.abs(Wt)
         if k == len(layers) - 1:
             break
         s_lo, s_hi = act.derivative(*pre[k])
