@@ -16,6 +16,7 @@ from lyapgraph.core.params import Obstacle, RoAParams, VerifyParams
 from lyapgraph.systems.paper import GaussianField
 
 from conftest import SYSTEM
+from oracles.zonotope import directional_dense
 
 FLAT = GaussianField(gaussians=((0.0, 0.0, 0.0, 1.0),), u_max=0.5, bound=1.0, dt=0.01)
 
@@ -97,7 +98,7 @@ def test_every_bound_encloses_sampled_values(seed):
 @pytest.mark.parametrize("hidden", [[8, 8], [30, 20], [12, 10, 9]])
 def test_the_blocked_tangent_zonotope_is_the_dense_one(hidden):
     """directional_bounds keeps a layer's new generators as shared weight products scaled
-    per box; the numbers are the dense zonotope's (directional_dense) to float64 rounding,
+    per box; the numbers are the dense zonotope's (the oracle) to float64 rounding,
     deeper nets included (a scaled block turns dense after a second activation), and both
     hold grad z . v at sampled states and tangents."""
     torch.manual_seed(len(hidden))
@@ -112,7 +113,7 @@ def test_the_blocked_tangent_zonotope_is_the_dense_one(hidden):
     vlo = rng.uniform(-2, 1, lo.shape)
     vhi = vlo + rng.uniform(0, 1, lo.shape)
     blo, bhi = V.directional_bounds(layers, pre, vlo, vhi)
-    parts = [bounds.directional_dense(layers, [(l[i:i + 1024], u[i:i + 1024]) for l, u in pre],
+    parts = [directional_dense(layers, [(l[i:i + 1024], u[i:i + 1024]) for l, u in pre],
                                       vlo[i:i + 1024], vhi[i:i + 1024])
              for i in range(0, 1500, 1024)]
     dlo, dhi = np.concatenate([a for a, _ in parts]), np.concatenate([b for _, b in parts])

@@ -181,8 +181,9 @@ def _row_abs(blocks: list) -> np.ndarray:
 
 def _directional(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`directional_bounds` on one chunk of boxes: the same zonotope as the dense
-    :func:`directional_dense`, its generators kept as blocks."""
+    """:func:`directional_bounds` on one chunk of boxes: the zonotope with every generator
+    stored densely (the tests' oracle, tests/oracles/zonotope.py), its generators kept as
+    blocks."""
     N, n_in = vlo.shape
     c = (vlo + vhi) / 2
     G = np.zeros((N, n_in, n_in))
@@ -210,36 +211,6 @@ def _directional(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.nda
         blocks.append(_Scaled(nu))
         mag = mag * np.maximum(mid, 1.0) + nu
     r = _row_abs(blocks)[:, 0]
-    return pad(c[:, 0] - r, c[:, 0] + r, mag[:, 0])
-
-
-def directional_dense(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`directional_bounds` with every generator stored (N, w, n_in + widths so far):
-    the plain form of the zonotope, the reference the blocked form is tested against."""
-    N, n_in = vlo.shape
-    c = (vlo + vhi) / 2
-    G = np.zeros((N, n_in, n_in))
-    idx = np.arange(n_in)
-    G[:, idx, idx] = (vhi - vlo) / 2
-    mag = np.abs(c) + (vhi - vlo) / 2
-    for k, (Wt, _, act) in enumerate(layers):
-        c = c @ Wt
-        G = np.matmul(Wt.T, G)
-        mag = mag @ np.abs(Wt)
-        if k == len(layers) - 1:
-            break
-        s_lo, s_hi = act.derivative(*pre[k])
-        r = np.abs(G).sum(-1)
-        mid = (s_lo + s_hi) / 2
-        nu = (s_hi - s_lo) / 2 * (np.abs(c) + r)
-        c, G = c * mid, G * mid[..., None]
-        w = nu.shape[1]
-        extra = np.zeros((N, w, w))
-        extra[:, np.arange(w), np.arange(w)] = nu
-        G = np.concatenate([G, extra], axis=2)
-        mag = mag * np.maximum(mid, 1.0) + nu
-    r = np.abs(G).sum(-1)[:, 0]
     return pad(c[:, 0] - r, c[:, 0] + r, mag[:, 0])
 
 
