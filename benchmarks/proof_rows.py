@@ -12,14 +12,12 @@ proofs; a build's obstacles only cut the proved sets)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
-import time
 from pathlib import Path
 
 import numpy as np
-import torch
-from threadpoolctl import threadpool_limits
 
 from lyapgraph.checks import verify
 from lyapgraph.kit.results import read_params
@@ -32,23 +30,24 @@ def main() -> None:
     ap.add_argument("--params", required=True)
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
-    torch.set_num_threads(1)
     p = read_params(a.params)
+    nodes = [load_node(folder, p.system, p.node) for folder in a.nodes]
     rows = {}
-    for folder in a.nodes:
-        node = load_node(folder, p.system, p.node)
-        f = verify.node_funnel(node, p.system, p.verify.delta)
-        t0 = time.process_time()
-        with threadpool_limits(limits=1, user_api="blas"):
-            pr = verify.prove_node(f, node.radius, node.equilibrium, p.execution.switch_tol,
-                                   (), p.verify, p.node.lyapunov.exclude_radius)
-        row = verify.proof_row(pr, time.process_time() - t0)
+
+    def keep(k: int, row: dict) -> None:             # the verify stage's rows, one core each
+        row = dict(row)
         seconds = row.pop("seconds")
         digest = hashlib.sha256(json.dumps(row, sort_keys=True, default=str).encode()).hexdigest()
-        rows[folder.name] = {"seconds": seconds, "digest": digest[:16], "proved": pr.proved,
-                             "r_in": pr.r_in}
-        print(f"{folder.name} {seconds:6.2f} s proved {pr.proved!s:5s} r_in {pr.r_in:.4f} "
+        name = a.nodes[k].name
+        rows[name] = {"seconds": seconds, "digest": digest[:16], "proved": row["proved"],
+                      "r_in": row["r_in"]}
+        print(f"{name} {seconds:6.2f} s proved {row['proved']!s:5s} r_in {row['r_in']:.4f} "
               f"row {digest[:16]}", flush=True)
+
+    verify.prove_nodes([verify.node_funnel(n, p.system, p.verify.delta) for n in nodes],
+                       [n.radius for n in nodes], [n.equilibrium for n in nodes],
+                       p.execution.switch_tol, (), dataclasses.replace(p.verify, workers=1),
+                       claim_r0=p.node.lyapunov.exclude_radius, each=keep)
     s = [r["seconds"] for r in rows.values()]
     print(f"median {np.median(s):.2f} s, max {max(s):.2f} s over {len(s)} nodes")
     if a.json:

@@ -128,8 +128,8 @@ def directional_bounds(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: 
     :func:`gradient_bounds` dotted with v, at more cost. -> (N,) twice.
 
     The generators a layer adds are a diagonal matrix, and the next layers act on them as
-    shared weight products scaled per box (:class:`_Scaled`), so a box costs (n_in + width)
-    numbers per neuron, not (n_in + widths so far) squared; the boxes go through in chunks of
+    shared weight products scaled per box (:class:`_Scaled`), so no box carries a dense
+    (width, n_in + the widths so far) stack of them; the boxes go through in chunks of
     :data:`DIRECTIONAL_CHUNK` (each box's bounds are its own: the chunks change no number)."""
     N = len(vlo)
     if N > DIRECTIONAL_CHUNK:
@@ -160,7 +160,7 @@ class _Scaled:
     def linear(self, Wt: np.ndarray) -> "_Scaled | np.ndarray":
         """Wt.T times the generators: shared while R is None, else a dense (N, out, g)."""
         if self.R is None:
-            self.A = Wt.T.copy() if self.A is None else Wt.T @ self.A
+            self.A = Wt.T if self.A is None else Wt.T @ self.A
             return self
         M = Wt.T[None] * self.R[:, None, :]                    # (N, out, w)
         M = M * self.C[:, None, :] if self.A is None else np.matmul(M, self.A) * self.C[:, None, :]
@@ -181,9 +181,9 @@ def _row_abs(blocks: list) -> np.ndarray:
 
 def _directional(layers: Sequence[Layer], pre: Pre, vlo: np.ndarray, vhi: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`directional_bounds` on one chunk of boxes: the zonotope with every generator
-    stored densely (the tests' oracle, tests/oracles/zonotope.py), its generators kept as
-    blocks."""
+    """:func:`directional_bounds` on one chunk of boxes, the generators kept as dense blocks
+    and :class:`_Scaled` ones (the all-dense form is the tests' oracle,
+    tests/oracles/zonotope.py)."""
     N, n_in = vlo.shape
     c = (vlo + vhi) / 2
     G = np.zeros((N, n_in, n_in))
