@@ -72,8 +72,10 @@ tg = t_build.graph
 tr = t_build.runs[0].trajectory
 fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
 plots.plot_bound(ax, tg.system)
-for i in tr.path:
-    plots.plot_proof(ax, tg.system, tg.nodes[i], t_verify.nodes[i])
+cells = p.verify.trust == "cells"       # each node's proved cells shaded
+for k, i in enumerate(tr.path):
+    plots.plot_proof(ax, tg.system, tg.nodes[i], t_verify.nodes[i], cells=cells,
+                     color=plots.FUNNEL_COLORS[k % len(plots.FUNNEL_COLORS)])
 plots.plot_active(ax, tg.system, tr)
 q = p.scenarios[tree].queries[0]
 plots.plot_points(ax, tg.system, q.goal, q.starts)
@@ -101,6 +103,26 @@ ax.set_title(f"{graph}: {len(gg.nodes)} nodes over the rest line; {reached}/"
              f"{len(g_build.runs)} queries reached")
 ax.set_aspect("equal")
 fig.savefig(paths.systems("fig_pendulum_graph.png"), dpi=110)
+
+# %%
+# the graph over the rest line with its nodes' proved cells (under verify.trust: cells):
+# from every state of a node's shaded cells the node's own controller provably reaches its
+# switching ball; the darker, the more nodes' cells hold the state
+g_verify = load_verify(paths.data(system_dir, graph, "verify.json"))
+fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
+plots.plot_bound(ax, gg.system)
+for i, node in enumerate(gg.nodes):
+    if g_verify.nodes[i].cells is not None and g_verify.nodes[i].proved:
+        plots.plot_cells(ax, gg.system, g_verify.nodes[i].cells,
+                         plots.FUNNEL_COLORS[i % len(plots.FUNNEL_COLORS)], alpha=0.12)
+    ax.plot(*gg.system.project(node.equilibrium), "ko", ms=3)
+draw_queries(ax, g_build, p.scenarios[graph].queries[0])
+sg = g_verify.summary
+ax.set_title(f"{graph} at |u| <= {p.system.u_max:g}: the nodes' proved cells; "
+             f"{sg.nodes_proved}/{sg.nodes} nodes, {sg.edges_proved}/{sg.edges} edges, "
+             f"{sg.queries_proved}/{sg.queries} queries proved")
+ax.set_aspect("equal")
+fig.savefig(paths.systems("fig_pendulum_cells.png"), dpi=110)
 
 # %%
 # the graph at u_max 6 built from proved sets only: every node's proved funnel, the sets the

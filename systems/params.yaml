@@ -125,7 +125,8 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
   step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
-  trust: ellipsoid     # the edge, query and share proofs trust the proved ellipse beside the ball inscribed in it
+  trust: cells         # the edge, query and share proofs trust the proved cells beside the ellipse and the ball inscribed in it
+  cell_width: 0.03     # the basin proof's cells: 800 x 160 over the box (README, "The pendulum")
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
   eta_ub: [2.0, 2.3, 2.6, 2.9]

@@ -124,6 +124,7 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
   trust: ellipsoid     # the proved ellipse beside the ball inscribed in it
+  cell_width: 0.03     # read with trust: cells (the side of the basin proof's cells)
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
   eta_ub: [2.0, 2.3, 2.6, 2.9]

@@ -235,7 +235,7 @@ def test_a_fault_planted_in_a_4d_funnel_is_found():
     s = robot(gaussians=FLAT)
     cfg = VerifyParams(min_width=2e-3, max_boxes=400_000, terminal_radius=0.05,
                        terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
-                       step_boxes=4000, workers=1, trust="ball")
+                       step_boxes=4000, workers=1, trust="ball", cell_width=0.05)
     clean = V.quadratic_of(_pd_funnel(s, 0.0), np.zeros(4))
     g0 = V.quadratic_terminal(clean, np.zeros(4), 0.2)
     g = float(clean.P[0, 0]) * 0.35 ** 2

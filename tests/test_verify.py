@@ -22,7 +22,7 @@ FLAT = GaussianField(gaussians=((0.0, 0.0, 0.0, 1.0),), u_max=0.5, bound=1.0, dt
 
 CFG = VerifyParams(min_width=2e-3, max_boxes=400_000, terminal_radius=0.05, terminal_tries=1,
                    region_factor=1.5, delta=0.0, robustness_steps=0, step_boxes=4000,
-                   workers=1, trust="ball")
+                   workers=1, trust="ball", cell_width=0.05)
 """the verifier's options for the analytic funnels (one terminal box [x_eq +- 0.05])"""
 
 

@@ -123,6 +123,7 @@ class NodeProof:
     proved: bool
     neural: NeuralCertificate
     quadratic: QuadraticCertificate
+    cells: Any = None                   # the basin proof's proved cells (a CellSet), if any
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,8 @@ YAML; the stage entry points in :mod:`lyapgraph.kit.cli` do.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import re
 import typing
@@ -159,7 +161,7 @@ class NodeParams:
 
 
 REGIONS = ("ball", "sublevel", "verified")   # what a planner may trust
-TRUSTS = ("ball", "ellipsoid")               # what of a proof a verified planner trusts
+TRUSTS = ("ball", "ellipsoid", "cells")      # what of a proof a verified planner trusts
 
 
 @dataclass(frozen=True)
@@ -243,7 +245,18 @@ class VerifyParams:
     trust: str = _f("what of a node's proof the verified planner, the edge and query proofs "
                     "and the proved share trust: 'ball', the ball inscribed in the proved set "
                     "about the node's rest point; 'ellipsoid', that ball and the quadratic "
-                    "certificate's proved ellipsoid", choices=TRUSTS)
+                    "certificate's proved ellipsoid; 'cells', those and the cells of the box "
+                    "the node's basin proof proves", choices=TRUSTS)
+    cell_width: float = _f("side of the cells the basin proof grids the box into (read with "
+                           "trust: cells)", 0.0, 1e3, open_lo=True)
+
+    def key_fields(self) -> dict:
+        """What names these settings in a proof's key: every field, the cells' width only
+        where the cells are proved (trust: cells), so a width no proof reads keys nothing."""
+        d = dataclasses.asdict(self)
+        if self.trust != "cells":
+            d.pop("cell_width")
+        return d
 
 
 @dataclass(frozen=True)

@@ -541,12 +541,19 @@ def verify_report(data: Mapping[str, Any], where: str = "verify") -> VerifyRepor
                          else None)
             center, P = tuple(float(v) for v in c), tuple(tuple(float(v) for v in row)
                                                            for row in P_)
+        cells = None
+        if r.get("cells") is not None:
+            from ..checks.verify.cells import CellSet
+            try:
+                cells = CellSet.from_row(_obj(f"{wi}.cells", r["cells"]))
+            except (KeyError, TypeError, ValueError) as err:
+                raise StoreError(f"{wi}.cells: not a cell set ({err})") from None
         nodes.append(NodeProof(
             i, _num(wi, r, "eta"), _num(wi, r, "r_in"), _flag(wi, r, "proved"),
             NeuralCertificate(_flag(f"{wi}.neural", ne, "proved"), _num(f"{wi}.neural", ne, "c", finite=False),
                               _num(f"{wi}.neural", ne, "r_in")),
             QuadraticCertificate(q_proved, _num(f"{wi}.quadratic", qu, "g", finite=False),
-                                 center, P)))
+                                 center, P), cells))
     queries = []
     for k, q in enumerate(_rows(where, data, "queries")):
         wk = f"{where}.queries[{k}]"

@@ -344,22 +344,28 @@ def trusted_of(row: dict[str, Any], trust: str) -> Trusted:
     """What a proof row (a verifier's node row) lends to a run: nothing unless proved; the
     ball of radius r_in about the node's rest point; with ``trust`` 'ellipsoid', also the
     quadratic certificate's proved ellipsoid {(x - center)' P (x - center) < g}, from which
-    its proof brings every trajectory into the switching ball within the node's step bound."""
+    its proof brings every trajectory into the switching ball within the node's step bound;
+    with ``trust`` 'cells', also those and the cells its basin proof proved, from each of
+    which every trajectory reaches the switching ball within the same bound."""
     if not row.get("proved"):
         return Trusted(0.0)
     q = row.get("quadratic") or {}
     ell = None
-    if trust == "ellipsoid" and q.get("proved") and q.get("P") is not None:
+    if trust in ("ellipsoid", "cells") and q.get("proved") and q.get("P") is not None:
         ell = Ellipsoid(np.asarray(q["center"], dtype=np.float64),
                         np.asarray(q["P"], dtype=np.float64), float(q["g"]))
-    return Trusted(float(row["r_in"]), ell)
+    cells = None
+    if trust == "cells" and row.get("cells") is not None:
+        from ..checks.verify.cells import CellSet
+        cells = CellSet.from_row(row["cells"])
+    return Trusted(float(row["r_in"]), ell, cells)
 
 
 def trusted_share(row: dict[str, Any], trust: str, eq: np.ndarray, pts: np.ndarray) -> float:
     """The share of ``pts`` (a grid or samples of the box) inside what ``trust`` trusts of a
     proof row (:func:`trusted_of`) about the rest point ``eq``: 0 when not proved."""
     t = trusted_of(row, trust)
-    return float(np.mean(t.holds(eq, pts))) if t.radius > 0 else 0.0
+    return float(np.mean(t.holds(eq, pts))) if row.get("proved") else 0.0
 
 
 def edge_rows(graph: ControllerGraph, nodes: Sequence[dict[str, Any]], tol: float,
@@ -550,9 +556,13 @@ def proof_keys(node_keys: Sequence[str], funnels: Sequence[Any], nodes: Sequence
     the claim's inner radius, the verifier's settings and revision. A node folder whose
     files change gets a new key, so its stored proof is never reused."""
     from ..checks import verify
+    # the cells' proof also reads the executor's budget (cells that need more are left out)
+    from ..checks.verify import cells
+    budget = (p.execution.max_steps_per_node, "cells", cells.REVISION) \
+        if p.verify.trust == "cells" else ()
     return [digest(k, verify.funnel_digest(f, n.radius, n.equilibrium), p.system,
                    tuple(obstacles), p.execution.switch_tol, p.node.lyapunov.exclude_radius,
-                   p.verify, verify.REVISION)
+                   p.verify, verify.REVISION, *budget)
             for k, f, n in zip(node_keys, funnels, nodes)]
 
 
@@ -607,9 +617,10 @@ def prove_rows(nodes: Sequence[Node], node_keys: Sequence[str], obstacles: Seque
             write_marker(Path(proof_dir), "proofs")
 
     verify.prove_nodes([funnels[i] for i in todo], [nodes[i].radius for i in todo],
-                               [nodes[i].equilibrium for i in todo],
-                               p.execution.switch_tol, obstacles, p.verify, progress,
-                               p.node.lyapunov.exclude_radius, each=keep)
+                       [nodes[i].equilibrium for i in todo],
+                       p.execution.switch_tol, obstacles, p.verify, progress,
+                       p.node.lyapunov.exclude_radius, each=keep,
+                       budget=p.execution.max_steps_per_node)
     if Path(proof_dir).is_dir() and marker_kind(Path(proof_dir)) is None:
         write_marker(Path(proof_dir), "proofs")          # travels with the proofs (dvc pull)
     return rows, len(todo)  # type: ignore[return-value]
@@ -763,7 +774,8 @@ def baseline(p: Params, budget: int, cache_dir: Path, starts: Sequence[Sequence[
         # the node's funnel and step bound only: no claim, no disturbance bisection
         pr = verify.prove_node(verify.node_funnel(node, p.system, p.verify.delta), node.radius,
                                node.equilibrium, p.execution.switch_tol, (),
-                               dataclasses.replace(p.verify, robustness_steps=0))
+                               dataclasses.replace(p.verify, robustness_steps=0),
+                               budget=p.execution.max_steps_per_node)
         row = verify.proof_row(pr, time.process_time() - t0)
         metrics.update(proved=row["proved"], r_in=row["r_in"],
                        proved_share=trusted_share(row, p.verify.trust, node.equilibrium, box),

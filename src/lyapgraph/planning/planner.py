@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Protocol, Sequence
+from typing import Any, Callable, Iterator, Protocol, Sequence
 
 import networkx as nx
 import numpy as np
@@ -89,26 +89,34 @@ class Trusted:
 
     radius: float
     ellipsoid: Ellipsoid | None = None
+    cells: Any = None          # a proved CellSet (lyapgraph.checks.verify.cells), or None
 
     def reach(self, eq: np.ndarray) -> float:
         """How far from ``eq`` (the node's rest point) the trusted set reaches, at most: the
-        ball's radius, or the ellipsoid's farthest point (its centre's distance plus its
-        longest semi-axis)."""
-        if self.ellipsoid is None:
-            return float(self.radius)
-        e = self.ellipsoid
-        far = float(np.linalg.norm(np.asarray(eq, dtype=np.float64) - e.center)) \
-            + math.sqrt(e.level / float(np.linalg.eigvalsh(e.P)[0]))
-        return max(float(self.radius), far)
+        ball's radius, the ellipsoid's farthest point (its centre's distance plus its
+        longest semi-axis), the proved cells' farthest corner."""
+        eq = np.asarray(eq, dtype=np.float64)
+        far = float(self.radius)
+        if self.ellipsoid is not None:
+            e = self.ellipsoid
+            far = max(far, float(np.linalg.norm(eq - e.center))
+                      + math.sqrt(e.level / float(np.linalg.eigvalsh(e.P)[0])))
+        if self.cells is not None and self.cells.mask.any():
+            lo, hi = self.cells.boxes(np.flatnonzero(self.cells.mask))
+            corner = np.maximum(np.abs(lo - eq), np.abs(hi - eq))
+            far = max(far, float(np.linalg.norm(corner, axis=1).max()))
+        return far
 
     def holds(self, eq: np.ndarray, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """(m,): whether the ball of radius ``margin`` about each row of ``pts`` lies in the
-        ball about ``eq`` (the node's rest point) or in the ellipsoid."""
+        ball about ``eq`` (the node's rest point), in the ellipsoid or in the cells."""
         pts = np.atleast_2d(np.asarray(pts, dtype=np.float64))
         out = np.linalg.norm(pts - np.asarray(eq, dtype=np.float64), axis=1) + margin \
             < self.radius
         if self.ellipsoid is not None:
             out |= self.ellipsoid.holds(pts, margin)
+        if self.cells is not None:
+            out |= self.cells.holds(pts, margin)
         return out
 
 

@@ -373,15 +373,18 @@ def _plane_matrix(system: System, P: np.ndarray) -> np.ndarray:
 
 def plot_proof(ax: Axes, system: System, node: Node, row: NodeProof,
                boxes: dict[str, np.ndarray] | None = None, color: str = "tab:purple",
-               trust_ellipse: bool = False) -> list[Any]:
+               trust_ellipse: bool = False, cells: bool = False) -> list[Any]:
     """One node's proof against its claim, in the drawn plane: the paper's sampled ball of
     radius eta (dashed), the proved quadratic funnel E_g (an ellipse: the ellipsoid's
     projection) and the proved set of the paper's V, S_c (the contour V = c on the plane
     through the equilibrium, dotted), the inscribed ball the planner may trust (shaded; with
-    ``trust_ellipse``, under ``verify.trust: ellipsoid``, E_g shaded too), and, with
-    ``boxes`` (keys lo, hi, kind: the state boxes), the branch and bound's boxes."""
+    ``trust_ellipse``, under ``verify.trust: ellipsoid``, E_g shaded too; with ``cells``,
+    the proved cells of its basin proof shaded, :func:`plot_cells`), and, with ``boxes``
+    (keys lo, hi, kind: the state boxes), the branch and bound's boxes."""
     eq = system.project(np.asarray(node.equilibrium, dtype=np.float64))
     arts: list[Any] = []
+    if cells and getattr(row, "cells", None) is not None and row.proved:
+        arts.append(plot_cells(ax, system, row.cells, color))
     if boxes is not None:
         arts += plot_boxes(ax, system.project(boxes["lo"]), system.project(boxes["hi"]),
                            boxes["kind"])
@@ -408,6 +411,20 @@ def plot_proof(ax: Axes, system: System, node: Node, row: NodeProof,
         arts.append(ax.add_patch(Circle(eq, row.r_in, color=color, alpha=0.15, lw=0)))
     arts.append(ax.plot(*eq, "o", color=color, ms=3)[0])
     return arts
+
+
+def plot_cells(ax: Axes, system: System, cells: Any, color: str = "tab:green",
+               alpha: float = 0.22) -> Any:
+    """A plane's proved cells (a :class:`~lyapgraph.checks.verify.cells.CellSet` over the
+    state plane), shaded in ``color`` as one image over their grid."""
+    from matplotlib.colors import ListedColormap
+    if len(cells.shape) != 2:
+        raise ValueError("plot_cells draws a grid over the plane (a 2-D system's cells)")
+    lo, hi = system.project(np.asarray(cells.lo)), system.project(np.asarray(cells.hi))
+    grid = cells.mask.reshape(cells.shape).T.astype(float)
+    return ax.imshow(np.ma.masked_equal(grid, 0.0), origin="lower",
+                     extent=(lo[0], hi[0], lo[1], hi[1]), cmap=ListedColormap([color]),
+                     alpha=alpha, interpolation="nearest", aspect="auto", zorder=0.5)
 
 
 FUNNEL_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown")

@@ -16,6 +16,7 @@ from typing import Any, Sequence
 
 import numpy as np
 import torch
+from zlib import error as zlib_error
 
 from ...core.params import VerifyParams, show
 from ...core.pool import run_ordered
@@ -23,6 +24,7 @@ from ...core.store import ProofWarning, StoreError, read_json, write_json
 from ...systems import System, ball_volume, sphere_directions
 from .activations import GELU, layers_of
 from .bnb import Claim, Proof, prove_band, prove_claim, prove_top, refused
+from .cells import CellProof, CellSet, prove_cells
 from .certificates import Funnel, Quadratic, closed_loop, quadratic_of
 
 CLAIM_REFINE = 4     # the claim's boxes split to min_width / CLAIM_REFINE: its margins are
@@ -168,9 +170,11 @@ class NodeProof:
     ``quadratic`` proves that every trajectory from E_g = {W < g} reaches the switching ball
     without leaving E_g; ``neural`` proves that every trajectory from S_c reaches S_c0 without
     leaving S_c; ``linked``: S_c0 lies in E_g, so S_c's trajectories go on to the switching
-    ball too. The node is proved when the quadratic part is; its proved set is E_g, joined by
-    S_c when linked, and ``r_in`` is the radius of a ball about the switching centre inside
-    it."""
+    ball too; ``cells`` (under ``verify.trust: cells``) proves the cells of the box from which
+    every trajectory reaches the switching ball or E_g within the executor's budget
+    (:func:`lyapgraph.checks.verify.cells.prove_cells`). The node is proved when the
+    quadratic part is or some cell is; its proved set is E_g, joined by S_c when linked and by
+    the cells, and ``r_in`` is the radius of a ball about the switching centre inside it."""
 
     neural: Proof
     quadratic: Proof
@@ -180,28 +184,39 @@ class NodeProof:
     P: np.ndarray | None
     claim: Claim | None = None      # the paper's ball of radius eta, proved or refuted
     delta: tuple[float, float] | None = None   # disturbance proved / refuted (quadratic)
+    cells: CellProof | None = None  # the basin proof's cells (trust: cells)
 
     @property
     def proved(self) -> bool:
-        return self.quadratic.proved
+        return self.quadratic.proved or self.cells_proved
+
+    @property
+    def cells_proved(self) -> bool:
+        return self.cells is not None and bool(self.cells.cells.mask.any())
 
     @property
     def steps(self) -> float:
         """Euler steps from anywhere in the proved set into the switching ball, at most: the
-        quadratic band's, plus the neural band's when S_c is joined (inf when not proved)."""
+        quadratic band's, plus the neural band's when S_c is joined, and the cells' largest
+        (inf when not proved)."""
         if not self.proved:
             return math.inf
-        return self.quadratic.steps + (self.neural.steps if self.linked else 0.0)
+        own = self.quadratic.steps + (self.neural.steps if self.linked else 0.0) \
+            if self.quadratic.proved else 0.0
+        return max(own, float(self.cells.max_steps)) if self.cells_proved else own
 
 
 def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: float,
-               obstacles: Sequence, cfg: VerifyParams, claim_r0: float | None = None
-               ) -> NodeProof:
+               obstacles: Sequence, cfg: VerifyParams, claim_r0: float | None = None,
+               budget: int | None = None) -> NodeProof:
     """Both certificates of a node (:func:`prove_neural`, :func:`prove_quadratic`) and their
     link (:func:`terminal_inside`); radii are measured about ``switch_at``, the point the
     execution's switching rule is measured from. ``claim_r0``: also check the paper's claim
     on r0 <= |x - eq| <= radius (:func:`prove_claim`); ``cfg.robustness_steps`` > 0: also
-    bisect the disturbance the quadratic funnel tolerates (:func:`robustness`)."""
+    bisect the disturbance the quadratic funnel tolerates (:func:`robustness`); under
+    ``cfg.trust`` 'cells', also the cells of the box from which every run reaches the
+    switching ball (or the proved E_g) in fewer than ``budget`` steps, the executor's budget
+    per hop (:func:`~lyapgraph.checks.verify.cells.prove_cells`)."""
     s = np.asarray(switch_at, dtype=np.float64)
     neural = prove_neural(f, radius, obstacles, cfg, keep_leaves=True)
     q = quadratic_of(f, s)
@@ -224,8 +239,28 @@ def prove_node(f: Funnel, radius: float, switch_at: np.ndarray, switch_tol: floa
     delta = None
     if cfg.robustness_steps and quad.proved and q is not None:
         delta = robustness(q, quad.zc, quad.zc0, cfg.region_factor * radius, obstacles, cfg)
+    cells = None
+    if cfg.trust == "cells":
+        if budget is None:
+            raise ValueError("the cells' proof needs the executor's step budget")
+        target = (q, quad.zc, int(quad.steps)) if quad.proved and q is not None else None
+        cells = prove_cells(f, f.system.lo, f.system.hi, cfg.cell_width, s, switch_tol,
+                            budget, target, obstacles)
+        r_in = max(r_in, inscribed_in_cells(cells.cells, s))
     return NodeProof(neural, quad, linked, max(r_in, 0.0), None if q is None else q.eq,
-                     None if q is None else q.P, claim, delta)
+                     None if q is None else q.P, claim, delta, cells)
+
+
+def inscribed_in_cells(cells: CellSet, x: np.ndarray) -> float:
+    """The radius of the largest ball about x inside the union of the set's cells: the
+    distance to the nearest cell not in it, or to the grid's border (0 when x is in no
+    cell of it)."""
+    if not cells.mask.any() or not cells.holds(np.asarray(x)[None])[0]:
+        return 0.0
+    lo, hi = cells.boxes(np.flatnonzero(~cells.mask))
+    d = np.linalg.norm(np.clip(x, lo, hi) - x, axis=1).min() if len(lo) else math.inf
+    border = float(np.min(np.minimum(x - cells.lo, cells.hi - x)))
+    return float(min(d, border)) * (1 - 1e-9)
 
 
 # ------------------------------------------------------------------------ nodes of a build
@@ -260,6 +295,7 @@ def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
     V's levels (c = GELU(zc)) and sets, the quadratic's levels, centre and matrix ("area" is
     a set's volume in n dimensions)."""
     n, q = np_.neural, np_.quadratic
+    extra = {} if np_.cells is None else {"cells": np_.cells.row()}
     return {"proved": np_.proved, "r_in": np_.r_in, "linked": np_.linked,
             "steps": _steps(np_.steps), "boxes": n.boxes + q.boxes, "seconds": seconds,
             "neural": {**_part(n), "c0": float(GELU.value(np.asarray(n.zc0))),
@@ -271,29 +307,29 @@ def proof_row(np_: NodeProof, seconds: float) -> dict[str, Any]:
                           "delta_refuted": None if np_.delta is None else np_.delta[1]},
             "claim": None if np_.claim is None else {
                 "status": np_.claim.status, "boxes": np_.claim.boxes,
-                "counterexample": np_.claim.counterexample}}
+                "counterexample": np_.claim.counterexample}, **extra}
 
 
 def _prove_task(args: tuple) -> dict[str, Any]:
     import time
-    f, radius, switch_at, tol, obstacles, cfg, claim_r0 = args
+    f, radius, switch_at, tol, obstacles, cfg, claim_r0, budget = args
     from threadpoolctl import threadpool_limits
     torch.set_num_threads(1)
     t0 = time.process_time()
     with threadpool_limits(limits=1, user_api="blas"):   # one core a proof: no oversubscription
-        pr = prove_node(f, radius, switch_at, tol, obstacles, cfg, claim_r0)
+        pr = prove_node(f, radius, switch_at, tol, obstacles, cfg, claim_r0, budget)
     return proof_row(pr, time.process_time() - t0)
 
 
 def prove_nodes(funnels: Sequence[Funnel], radii: Sequence[float],
                 switch_at: Sequence[np.ndarray], switch_tol: float, obstacles: Sequence,
                 cfg: VerifyParams, progress: Any = None, claim_r0: float | None = None,
-                each: Any = None) -> list[dict[str, Any]]:
+                each: Any = None, budget: int | None = None) -> list[dict[str, Any]]:
     """:func:`prove_node` for every funnel, on ``cfg.workers`` processes; one row each, in
     order, and ``each(k, row)`` as each comes. ``seconds`` is each proof's own CPU time (one
-    core)."""
+    core); ``budget``: the executor's steps per hop (the cells' proof needs it)."""
     tasks = [(f, float(r), np.asarray(s, dtype=np.float64), switch_tol, tuple(obstacles), cfg,
-              claim_r0) for f, r, s in zip(funnels, radii, switch_at)]
+              claim_r0, budget) for f, r, s in zip(funnels, radii, switch_at)]
     return run_ordered(_prove_task, tasks, cfg.workers, progress, each=each)
 
 
@@ -332,6 +368,10 @@ def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch
     qd = row.get("quadratic") or {}
     if not row.get("proved") or qd.get("P") is None:
         return {"proved": False, "steps": None, "reason": "the goal node is not proved"}
+    if qd.get("proved") is False:
+        return {"proved": False, "steps": None,
+                "reason": "the goal node is proved by its cells alone, with no quadratic "
+                          "funnel to bring into the goal's ball"}
     q = Quadratic(np.asarray(qd["P"], dtype=np.float64),
                   np.asarray(qd["center"], dtype=np.float64), f)
     g0 = quadratic_terminal(q, np.asarray(goal, dtype=np.float64), switch_tol)
@@ -385,6 +425,16 @@ def proof_problem(row: Any, key: str, limit: float) -> str | None:
     if not all(isinstance(d, dict) and isinstance(d.get("proved"), bool)
                and _num(d.get("r_in"), 0.0, limit) for d in parts):
         return "neural and quadratic must each hold proved and r_in in range"
+    cells = row.get("cells")
+    if cells is not None:
+        try:
+            cs = CellSet.from_row(cells)
+        except (KeyError, TypeError, ValueError, zlib_error) as err:
+            return f"cells must be a cell set (grid and mask): {show(str(err))[:60]}"
+        if not isinstance(cells.get("steps"), int) or isinstance(cells.get("steps"), bool):
+            return "cells.steps must be a step count"
+        if proved and cs.mask.any() and parts[1].get("proved") is not True:
+            return None                    # proved by its cells alone
     if proved:
         q = parts[1]
         try:
