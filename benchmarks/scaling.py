@@ -46,7 +46,7 @@ FLAT = [[0.0, 0.0, 0.0, 1.0]]       # one bump of height 0: no terrain
 
 CFG = VerifyParams(min_width=1e-4, max_boxes=4_000_000, terminal_radius=0.05,
                    terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
-                   step_boxes=0, workers=1, trust="ball")
+                   step_boxes=0, workers=1, trust="ball", cell_width=0.05)
 
 
 def interval_only(s):
