@@ -40,7 +40,7 @@ from .bounds import crown_linear, output_bounds, policy_rounding
 from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds
 from .rounding import pad
 
-REVISION = 1        # part of a cells proof's key (beside the verifier's): bump when the
+REVISION = 2        # part of a cells proof's key (beside the verifier's): bump when the
                     # cells' arithmetic or their row changes
 CHUNK = 40_000      # cells bounded at once (memory: the policy's CROWN pass per chunk)
 SNAP = 1e-9         # an image's cell range widened by this share of a cell (grid rounding)
@@ -170,13 +170,13 @@ def mean_value_images(f: Funnel, lo: np.ndarray, hi: np.ndarray, steps: int = 1,
                       way: bool = False) -> tuple[np.ndarray, ...]:
     """Boxes holding the state after ``steps`` Euler steps from each box (N, n), from the
     mean value theorem on the closed loop, and the box of every state on the way (-inf, inf
-    and False where it does not apply: the system gives no Jacobians, or an input of the
-    policy may cross its bound on a box of the way). -> lo, hi (N, n), and (N,) whether it
+    and False where it does not apply: the system gives no Jacobians). -> lo, hi (N, n), and (N,) whether it
     applied; with ``way``, also the hull (lo, hi) of the start box and every box on the way.
 
     Over a box with centre c (:func:`_linearized`): u(x) = u_c + K d + eta, d = x - c,
-    |eta| <= gamma, so F(x) = F_c + M d + J_u eta with M = J_x + J_u K, the Jacobians in the
-    system's bounds over the box and the inputs' range. The state after j steps is kept as
+    |eta| <= gamma (K an interval where the policy's output may cross its bound), so
+    F(x) = F_c + M d + J_u eta with M = J_x + J_u K, the Jacobians in the system's bounds
+    over the box and the inputs' range. The state after j steps is kept as
     c_j + T_j d_0 + b_j (d_0 the start's offset in its box, T_j an interval matrix, |b_j| a
     box): one step maps it to c_j + dt F_c + (I + dt M)(T_j d_0 + b_j) + dt J_u eta, so the
     rotation and contraction of many steps are those of the product of the steps' matrices,
@@ -220,13 +220,16 @@ def mean_value_images(f: Funnel, lo: np.ndarray, hi: np.ndarray, steps: int = 1,
 
 
 def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...] | None:
-    """The closed loop about the centres of boxes (N, n): CROWN bounds each policy output
-    between two affine maps, so u(x) = u_c + K d + eta with |eta| <= gamma (the maps' half-gap
-    and float32's rounding); an output that stays beyond its bound on the whole box is
-    constant there (K = 0, gamma = 0). -> (N,) whether each box has it (no output crosses
-    its bound) and, for those boxes, F_c's midpoint and radius (the enclosure at the centre,
-    with the disturbance), M = J_x + J_u K as midpoint and radius, |J_u| and gamma; None when
-    the system gives no Jacobians."""
+    """The closed loop about the centres of boxes (N, n): CROWN bounds each policy output mu
+    between two affine maps, so mu(x) = mu_c + A d + eta with |eta| <= gamma (the maps'
+    half-gap and float32's rounding). The input is u = u_bound clip(mu): where mu stays
+    inside the bound on the box, u(x) = u_c + K d + eta' (K = u_bound A S, S the
+    observation's scale); where it stays beyond, u is constant (K = 0, gamma = 0); where it
+    may cross, clip(mu(x)) - clip(mu_c) = s (mu(x) - mu_c) with a secant slope s in [0, 1]
+    (clip is monotone and 1-Lipschitz), so the input's gain is s K: K / 2 +- |K| / 2.
+    -> (N,) True (every box has it) and F_c's midpoint and radius (the enclosure at the
+    centre, with the disturbance), M = J_x + J_u K as midpoint and radius, |J_u| and gamma;
+    None when the system gives no Jacobians."""
     system = f.system
     N, n = lo.shape
     if type(system).jacobian_bounds is System.jacobian_bounds:
@@ -247,32 +250,30 @@ def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
     a_hi = np.maximum(au + err, mu_c + gamma_mu)
     free = (a_lo > -1) & (a_hi < 1)                      # the clip is the identity
     top, bottom = al - err >= 1, au + err <= -1          # the clip is constant
-    ok = np.all(free | top | bottom, axis=1)
-    m = system.control_dim
-    empty = (np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, n, n)), np.zeros((0, n, n)),
-             np.zeros((0, n, m)), np.zeros((0, m)))
-    if not ok.any():
-        return (ok, *empty)
-    free, top = free[ok], top[ok]
+    const = ~free & (top | bottom)
+    cross = ~free & ~const                               # the clip may bend on the box
     ub = system.u_bound
-    const = np.where(top, 1.0, -1.0)
-    u_lo = ub * np.where(free, a_lo[ok], const)
-    u_hi = ub * np.where(free, a_hi[ok], const)
-    jac = system.jacobian_bounds(lo[ok], hi[ok], u_lo, u_hi)
+    u_lo = ub * np.clip(a_lo, -1.0, 1.0)
+    u_hi = ub * np.clip(a_hi, -1.0, 1.0)
+    jac = system.jacobian_bounds(lo, hi, u_lo, u_hi)
     if jac is None:
         return None
     Jx_lo, Jx_hi, Ju_lo, Ju_hi = jac
     S = 2.0 / (system.hi - system.lo)                    # obs = S x + s0
-    K = np.where(free[:, :, None], ub[None, :, None] * A_m[ok] * S[None, None, :], 0.0)
-    gamma = np.where(free, ub * gamma_mu[ok], 0.0)
-    u_c = np.where(free, ub * mu_c[ok], ub * const)
-    c = (lo[ok] + hi[ok]) / 2
+    K = np.where(const[:, :, None], 0.0, ub[None, :, None] * A_m * S[None, None, :])
+    gain_m = np.where(cross[:, :, None], K / 2, K)       # s K with s in [0, 1] where crossing
+    gain_r = np.where(cross[:, :, None], np.abs(K) / 2, 0.0)
+    gamma = np.where(const, 0.0, ub * gamma_mu)
+    u_c = ub * np.clip(mu_c, -1.0, 1.0)
+    c = (lo + hi) / 2
     w = f.delta + 4e-16 * (_extent(system) + 1) / system.dt
     Fl, Fh, fmag = system.enclosure(c, c, u_c, u_c)
     Fl, Fh = pad(Fl - w, Fh + w, fmag)
     Jx_m, Jx_r = (Jx_lo + Jx_hi) / 2, (Jx_hi - Jx_lo) / 2
     Ju_m, Ju_r = (Ju_lo + Ju_hi) / 2, (Ju_hi - Ju_lo) / 2
-    return (ok, (Fl + Fh) / 2, (Fh - Fl) / 2, Jx_m + Ju_m @ K, Jx_r + Ju_r @ np.abs(K),
+    M_m = Jx_m + Ju_m @ gain_m
+    M_r = Jx_r + np.abs(Ju_m) @ gain_r + Ju_r @ (np.abs(gain_m) + gain_r)
+    return (np.ones(N, dtype=bool), (Fl + Fh) / 2, (Fh - Fl) / 2, M_m, M_r,
             np.abs(Ju_m) + Ju_r, gamma)
 
 
