@@ -62,6 +62,9 @@ stages:
 
   build_verified:       # a build that trusts only proved balls: its nodes are proved as it grows
     foreach:
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
     do:
       wdir: ..
@@ -109,6 +112,9 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
@@ -148,6 +154,9 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-tpc: {name: tpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
@@ -195,6 +204,9 @@ stages:
       pendulum-rest_graph: {name: rest_graph, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle: {name: rest_graph_obstacle, params: systems/params.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph: {name: rest_graph, params: systems/params_u6.yaml, out: data/systems/pendulum_u6}
+      pendulum-swing_up_verified: {name: swing_up_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
+      pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}

@@ -396,3 +396,42 @@ def test_a_verified_query_proves_its_last_hop(verified):
     (q,) = v["queries"]
     assert q["proved"] and q["last_hop"]["proved"] and q["last_hop"]["into"] == "goal"
     assert v["summary"]["goal_hops_proved"] == v["summary"]["goal_hops"] == 1
+
+
+def test_a_verified_graph_trusts_its_cells_and_its_controller_keeps_them(tmp_path):
+    """A verified graph whose node 0 trusts a proved cell set holding node 2's switching ball
+    (far outside its ball) gains that edge, its controller.json round-trips the cells, a
+    params file without trust: cells refuses them, and a forged mask is refused."""
+    import dataclasses
+    from lyapgraph.checks.verify.cells import CellSet
+    from lyapgraph.kit.results import save_controller
+    p = read_params(TINY)
+    p = dataclasses.replace(p, planner=dataclasses.replace(p.planner, region="verified"),
+                            verify=dataclasses.replace(p.verify, trust="cells"))
+    d = tmp_path / "gpc"
+    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
+    g = load_controller(d, read_params(TINY))
+    s = p.system
+    shape = (50, 50)
+    lo, hi = CellSet(s.lo, s.hi, shape, np.zeros(2500, bool)).boxes()
+    eq2 = g.equilibria[2]
+    near = np.all((hi > eq2 - 0.3) & (lo < eq2 + 0.3), axis=1) \
+        | np.all((hi > g.equilibria[0] - 0.3) & (lo < g.equilibria[0] + 0.3), axis=1)
+    cells = CellSet(s.lo, s.hi, shape, near)
+    plain = dataclasses.replace(g, region="verified", proved=[1e-3] * len(g.nodes),
+                                ellipsoids=[], handover=p.execution.switch_tol)
+    v = dataclasses.replace(plain, cells=[cells] + [None] * (len(g.nodes) - 1))
+    assert (2, 0) in v.edges() and (2, 0) not in plain.edges()
+    assert list(v.containing(eq2 + 0.2)) == [0]
+    save_controller(v, d)
+    back = load_controller(d, p)
+    assert back.edges() == v.edges() and back.cells[1:] == [None] * (len(g.nodes) - 1)
+    assert np.array_equal(back.cells[0].mask, cells.mask)
+    ball = dataclasses.replace(p, verify=dataclasses.replace(p.verify, trust="ball"))
+    with pytest.raises(StoreError, match=r"nodes\[0\].trusted_cells.*verify.trust"):
+        load_controller(d, ball)
+    raw = json.loads((d / "controller.json").read_text())
+    raw["nodes"][0]["trusted_cells"]["shape"] = [50, 49]
+    (d / "controller.json").write_text(json.dumps(raw))
+    with pytest.raises(StoreError, match="trusted_cells"):
+        load_controller(d, p)

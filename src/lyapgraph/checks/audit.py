@@ -3,8 +3,9 @@
 Zero Lyapunov risk on samples is evidence, not proof, so each claim is tested on the true
 system:
 
-* per node and region (the paper's ball, the sublevel set {V < c}, and the proved ellipse a
-  verified graph trusts under ``verify.trust: ellipsoid``): rollouts of the node's own policy
+* per node and region (the paper's ball, the sublevel set {V < c}, the proved ellipse a
+  verified graph trusts under ``verify.trust: ellipsoid``, and the proved cells it trusts
+  under ``cells``, whose runs must reach the switching ball inside the box): rollouts of the node's own policy
   from states uniform in the region; a rollout passes if it ends within ``tol`` of the node's
   equilibrium *and never leaves the region* (invariance, which a ball does not promise);
 * per graph edge j -> i: controller i switched on near x_eq,j (anywhere the switch rule allows)
@@ -95,11 +96,21 @@ def sample_ellipsoid(rng: np.random.Generator, e: Ellipsoid, n: int) -> np.ndarr
     return e.center + math.sqrt(e.level) * np.linalg.solve(L.T, u.T).T
 
 
+def sample_cells(rng: np.random.Generator, cells: Any, n: int) -> np.ndarray:
+    """n states uniform over a cell set's cells (all cells have one volume: a cell drawn
+    uniformly, then a point uniform in it)."""
+    idx = np.flatnonzero(cells.mask)
+    lo, hi = cells.boxes(rng.choice(idx, n))
+    return lo + rng.random(lo.shape) * (hi - lo)
+
+
 def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
                rng: np.random.Generator, ellipsoid: Ellipsoid | None = None,
-               hop_steps: int = 0) -> dict[str, Any]:
+               hop_steps: int = 0, cells: Any = None) -> dict[str, Any]:
     """Pass shares for the trusted ball of ``radius``, for the sublevel set and, where
-    given, for the trusted ``ellipsoid``.
+    given, for the trusted ``ellipsoid`` and the trusted ``cells`` (a proved cell set: its
+    runs must reach the switching ball within max(cfg.steps, ``hop_steps``) without
+    leaving the box; drawn last, so the other draws do not depend on it).
 
     The sets of starts are drawn first (ball, sublevel candidates, then the ellipsoid's, so
     the first two do not depend on the third); the ball's and the sublevel set's are
@@ -136,6 +147,12 @@ def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
                                  in_ellipsoid)
         out["ellipsoid_pass"] = float(ok_e.mean())
         out["ellipsoid_passed"], out["ellipsoid_samples"] = int(ok_e.sum()), int(len(ell))
+    if cells is not None and cells.mask.any():
+        xc = sample_cells(rng, cells, cfg.rollouts)
+        in_box = lambda x: np.all((x >= system.lo - 1e-9) & (x <= system.hi + 1e-9), axis=1)
+        ok_c, _ = rollout_region(node, xc, system, max(cfg.steps, hop_steps), cfg.tol, in_box)
+        out["cells_pass"] = float(ok_c.mean())
+        out["cells_passed"], out["cells_samples"] = int(ok_c.sum()), int(len(xc))
     if nb + ns:
         ok, entered = rollout_region(node, np.vstack([ball, sub]), system, cfg.steps,
                                      cfg.tol, inside)
@@ -210,11 +227,11 @@ def _task(task: tuple) -> Any:
     kind, *args = task
     st = _STATE
     if kind == "node":
-        i, radius, ellipsoid = args
+        i, radius, ellipsoid, cells = args
         # each node has its own stream: the result does not depend on the number of workers
         rng = np.random.default_rng([st["cfg"].seed, 0, i])
         return audit_node(st["nodes"][i], radius, st["system"], st["cfg"], rng, ellipsoid,
-                          st["ex"].max_steps_per_node)
+                          st["ex"].max_steps_per_node, cells)
     if kind == "edges":
         i, starts = args
         return audit_edges_into(st["nodes"][i], starts, st["system"], st["cfg"])
@@ -252,7 +269,9 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
             row.update(reached=False, collided=False, error=str(err))
         runs.append(row)
     ells = list(graph.ellipsoids) + [None] * (len(graph.nodes) - len(graph.ellipsoids))
-    tasks = ([("node", i, float(r), e) for i, (r, e) in enumerate(zip(graph.radii, ells))]
+    cells = list(graph.cells) + [None] * (len(graph.nodes) - len(graph.cells))
+    tasks = ([("node", i, float(r), e, c)
+              for i, (r, e, c) in enumerate(zip(graph.radii, ells, cells))]
              + [("edges", i, [edges[k][2] for k in ks]) for i, ks in into.items()] + run_tasks)
     results = iter(_run_tasks(tasks, (graph.nodes, system, ex, cfg, graph.obstacles,
                                        cfg.torch_threads),
@@ -281,6 +300,7 @@ def summarize(nodes: list[dict[str, Any]], edge_rows: list[dict[str, Any]],
                 int(sum(r.get(f"{key}_samples", 0) for r in nodes)))
 
     (bp, bn), (sp, sn), (ep, en) = pooled("ball"), pooled("sublevel"), pooled("ellipsoid")
+    cp, cn = pooled("cells")
     q = [r for r in runs if r["kind"] == "query"]
     rnd = [r for r in runs if r["kind"] == "random"]
     clearances = [r["clearance"] for r in runs if r.get("clearance") is not None]
@@ -307,4 +327,7 @@ def summarize(nodes: list[dict[str, Any]], edge_rows: list[dict[str, Any]],
                                                 for r in nodes if "ellipsoid_pass" in r)),
             "ellipsoid_rollouts": en, "ellipsoid_passed": ep,
             "ellipsoid_pass_lower95": lower_bound(ep, en)} if en else {}),
+        # the trusted cells' rollouts, where a verified graph trusts them
+        **({"cells_pass": share(nodes, "cells_pass"), "cells_rollouts": cn, "cells_passed": cp,
+            "cells_pass_lower95": lower_bound(cp, cn)} if cn else {}),
     }

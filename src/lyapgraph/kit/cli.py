@@ -258,7 +258,9 @@ def cmd_audit(a: argparse.Namespace) -> int:
           f"{sm['queries']}, random {sm['random_reached']}/{sm['random_starts']}, collisions "
           f"{sm['collisions']}"
           + (f", ellipse pass {sm['ellipsoid_pass']:.3f} ({sm['ellipsoid_nodes_all_pass']}/"
-             f"{sm['nodes']})" if "ellipsoid_pass" in sm else "") + f" -> {out}")
+             f"{sm['nodes']})" if "ellipsoid_pass" in sm else "")
+          + (f", cells pass {sm['cells_passed']}/{sm['cells_rollouts']}"
+             if "cells_pass" in sm else "") + f" -> {out}")
     return 0
 
 

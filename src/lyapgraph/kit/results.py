@@ -99,6 +99,7 @@ def _ellipsoid_dict(e: Ellipsoid | None) -> dict[str, Any] | None:
 def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
     radii = graph.radii
     ells = list(graph.ellipsoids) + [None] * (len(graph.nodes) - len(graph.ellipsoids))
+    cells = list(graph.cells) + [None] * (len(graph.nodes) - len(graph.cells))
     return {
         "format": FORMAT, "kind": graph.kind, "bound": graph.system.scale, "region": graph.region,
         "handover": graph.handover,
@@ -109,7 +110,9 @@ def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
                    "sublevel_radius": n.sublevel_radius, "level": n.level,
                    "trusted_radius": radii[i], "parent": graph.parents[i],
                    **({"trusted_ellipsoid": _ellipsoid_dict(ells[i])}
-                      if graph.region == "verified" else {})}
+                      if graph.region == "verified" else {}),
+                   **({"trusted_cells": None if cells[i] is None else cells[i].row()}
+                      if graph.region == "verified" and graph.cells else {})}
                   for i, n in enumerate(graph.nodes)],
         "edges": [list(e) for e in graph.edges()],
         "goals": [{"goal": list(g), "node": i} for g, i in graph.goals.items()],
@@ -162,7 +165,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         raise _fail(path, "nodes must be a non-empty list")
     if len(rows) > MAX_NODES:
         raise _fail(path, f"{len(rows)} nodes, more than the {MAX_NODES} a controller holds")
-    nodes, keys, parents, proved, ells = [], [], [], [], []
+    nodes, keys, parents, proved, ells, cells = [], [], [], [], [], []
     seen: dict[str, int] = {}
     for i, nd in enumerate(rows):
         node, key, parent, r = _controller_node(path, folder, i, nd, kind, region, p, seen)
@@ -172,6 +175,7 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
         if r is not None:
             proved.append(r.radius)
             ells.append(r.ellipsoid)
+            cells.append(r.cells)
     goals = _controller_goals(path, d, len(nodes), p)
     if kind == "tree" and list(goals.values()) != [0]:
         raise _fail(path, "a tree has exactly one goal, at its root")
@@ -181,7 +185,8 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
     graph = ControllerGraph(kind=kind, system=p.system, obstacles=tuple(obstacles),
                             region=region, nodes=nodes, parents=parents, goals=goals,
                             rejected=list(rejected), keys=keys, info=dict(d["info"]),
-                            proved=proved, ellipsoids=ells, handover=handover)
+                            proved=proved, ellipsoids=ells, handover=handover,
+                            cells=cells if any(c is not None for c in cells) else [])
     if d.get("edges") != [list(e) for e in graph.edges()]:
         raise _fail(path, "edges do not match the nodes' regions")
     return graph
@@ -273,7 +278,27 @@ def _controller_node(path: Path, folder: Path, i: int, nd: Any, kind: str, regio
         raise _fail(path, f"nodes[{i}].trusted_radius: a verified node's proved "
                           f"radius must be in (0, 1e3), got {show(r)}")
     return node, key, parent, Trusted(float(r), _controller_ellipsoid(
-        path, f"nodes[{i}].trusted_ellipsoid", nd.get("trusted_ellipsoid"), p))
+        path, f"nodes[{i}].trusted_ellipsoid", nd.get("trusted_ellipsoid"), p),
+        _controller_cells(path, f"nodes[{i}].trusted_cells", nd.get("trusted_cells"), p))
+
+
+def _controller_cells(path: Path, field: str, v: Any, p: Params) -> Any:
+    """A verified node's trusted cells (None: none): a cell set over the system's box, only
+    under ``verify.trust`` 'cells'."""
+    if v is None:
+        return None
+    if p.verify.trust != "cells":
+        raise _fail(path, f"{field}: the params' verify.trust is {p.verify.trust!r}, so a "
+                          f"node trusts no cells (built with verify.trust: cells?)")
+    from ..checks.verify.cells import CellSet
+    try:
+        cs = CellSet.from_row(v) if isinstance(v, dict) else None
+    except (KeyError, TypeError, ValueError) as err:
+        raise _fail(path, f"{field}: not a cell set ({err})") from None
+    if cs is None or len(cs.shape) != p.system.state_dim or not (
+            np.all(cs.lo >= p.system.lo - 1e-9) and np.all(cs.hi <= p.system.hi + 1e-9)):
+        raise _fail(path, f"{field} must be a cell set over the system's box")
+    return cs
 
 
 def _controller_ellipsoid(path: Path, field: str, v: Any, p: Params) -> Ellipsoid | None:

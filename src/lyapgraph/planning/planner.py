@@ -150,6 +150,8 @@ class ControllerGraph:
     proved: list[float] = field(default_factory=list)  # 'verified': proved radii, parallel
     ellipsoids: list[Ellipsoid | None] = field(default_factory=list)  # 'verified': proved
                                 # ellipsoids, parallel to nodes (empty: none trusted)
+    cells: list[Any] = field(default_factory=list)   # 'verified': proved CellSets (trust:
+                                # cells), parallel to nodes (empty: none trusted)
     handover: float = 0.0       # 'verified': the switching ball's radius, which an edge's
                                 # target must hold around the source's equilibrium
 
@@ -173,14 +175,18 @@ class ControllerGraph:
                          for n in self.nodes])
 
     def holds(self, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """(m, k): whether node k's trusted region (its ball, and its proved ellipsoid where
-        the graph has one) holds the ball of radius ``margin`` about point m."""
+        """(m, k): whether node k's trusted region (its ball, and its proved ellipsoid and
+        proved cells where the graph has them) holds the ball of radius ``margin`` about
+        point m."""
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, self.dim)
         d = np.linalg.norm(pts[:, None] - self.equilibria[None], axis=-1)
         out = d + margin < self.radii[None]
         for k, e in enumerate(self.ellipsoids):
             if e is not None:
                 out[:, k] |= e.holds(pts, margin)
+        for k, c in enumerate(self.cells):
+            if c is not None:
+                out[:, k] |= c.holds(pts, margin)
         return out
 
     def containing(self, x: Sequence[float], margin: float = 0.0) -> np.ndarray:
@@ -389,6 +395,9 @@ def _accept(graph: ControllerGraph, node: Funnel, parent: int | None, key_of: Ke
         graph.proved.append(float(proved.radius))
         graph.ellipsoids.extend([None] * (len(graph.nodes) - 1 - len(graph.ellipsoids)))
         graph.ellipsoids.append(proved.ellipsoid)
+        if proved.cells is not None or graph.cells:
+            graph.cells.extend([None] * (len(graph.nodes) - 1 - len(graph.cells)))
+            graph.cells.append(proved.cells)
     return len(graph.nodes) - 1
 
 
