@@ -40,7 +40,7 @@ from .bounds import crown_linear, output_bounds, policy_rounding
 from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds
 from .rounding import pad
 
-REVISION = 2        # part of a cells proof's key (beside the verifier's): bump when the
+REVISION = 3        # part of a cells proof's key (beside the verifier's): bump when the
                     # cells' arithmetic or their row changes
 CHUNK = 40_000      # cells bounded at once (memory: the policy's CROWN pass per chunk)
 SNAP = 1e-9         # an image's cell range widened by this share of a cell (grid rounding)
@@ -70,8 +70,9 @@ class CellSet:
         ``which``."""
         idx = np.arange(int(np.prod(self.shape))) if which is None else np.asarray(which)
         sub = np.stack(np.unravel_index(idx, self.shape), 1)
-        lo = self.lo + sub * self.width
-        return lo, lo + self.width
+        lo = np.where(sub == 0, self.lo, self.lo + sub * self.width)
+        hi = np.where(sub == np.asarray(self.shape) - 1, self.hi, self.lo + (sub + 1) * self.width)
+        return lo, hi   # the outer faces exactly the grid's: a state on them lies in a cell
 
     def _range(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per box (N, n): the first and last cell index per axis of the cells it meets
@@ -79,6 +80,11 @@ class CellSet:
         w, top = self.width, float(max(self.shape) + 1)
         a = np.floor(np.clip((lo - self.lo) / w - SNAP, -1.0, top)).astype(np.int64)
         b = np.floor(np.clip((hi - self.lo) / w + SNAP, -1.0, top)).astype(np.int64)
+        # a box inside the grid's closed extent meets its outer cells only (its faces are
+        # the outer cells' own): the snap must not push it past them
+        shape = np.asarray(self.shape)
+        a = np.where(lo >= self.lo, np.maximum(a, 0), a)
+        b = np.where(hi <= self.hi, np.minimum(b, shape - 1), b)
         return a, b
 
     def holds(self, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -314,7 +320,9 @@ def cell_grid(system: System, D_lo: np.ndarray, D_hi: np.ndarray, width: float
     a = np.floor((D_lo - box_lo) / w + 1e-9).astype(np.int64)
     b = np.ceil((D_hi - box_lo) / w - 1e-9).astype(np.int64)
     a, b = np.clip(a, 0, per), np.clip(b, 0, per)
-    return box_lo + a * w, box_lo + b * w, tuple(int(v) for v in b - a)
+    lo = np.where(a == 0, box_lo, box_lo + a * w)      # the box's own faces where they meet
+    hi = np.where(b == per, box_hi, box_lo + b * w)
+    return lo, hi, tuple(int(v) for v in b - a)
 
 
 MULTI_STEPS = (4, 16, 64)
