@@ -26,11 +26,14 @@ system_u6_dir = "systems/pendulum_u6"
 params_file = "systems/params.yaml"
 params_u6_file = "systems/params_u6.yaml"
 params_u6v_file = "systems/params_u6_verified.yaml"
+params_v_file = "systems/params_verified.yaml"
 tree = "swing_up"
 graph = "rest_graph"
 shares = ["swing_up", "rest_graph", "rest_graph_obstacle"]
 shares_u6 = ["rest_graph"]
 verified_u6 = "rest_graph_verified"   # u_max 6, from proved sets only
+verified = ["swing_up_verified", "rest_graph_verified", "rest_graph_obstacle_verified"]
+verified_graph = "rest_graph_verified"  # u_max 0.75, from proved sets only (trust: cells)
 anchors_file = "systems/anchors.yaml"
 
 # %%
@@ -45,6 +48,7 @@ from lyapgraph.kit.results import (load_anchors, load_audit, load_baseline_metri
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
 p6v = read_params(paths.root() / params_u6v_file)
+pv = read_params(paths.root() / params_v_file)
 t_build = load_build(paths.data(system_dir, tree), p)
 t_verify = load_verify(paths.data(system_dir, tree, "verify.json"))
 g_build = load_build(paths.data(system_dir, graph), p)
@@ -105,22 +109,25 @@ ax.set_aspect("equal")
 fig.savefig(paths.systems("fig_pendulum_graph.png"), dpi=110)
 
 # %%
-# the graph over the rest line with its nodes' proved cells (under verify.trust: cells):
-# from every state of a node's shaded cells the node's own controller provably reaches its
-# switching ball; the darker, the more nodes' cells hold the state
-g_verify = load_verify(paths.data(system_dir, graph, "verify.json"))
+# the graph at u_max 0.75 built from proved sets only (verify.trust: cells): each node's proved
+# cells shaded (from every state of them the node's own controller provably reaches its
+# switching ball; the darker, the more nodes' cells hold the state), the rest points, and the
+# queries' trajectories
+c_build = load_build(paths.data(system_dir, verified_graph), pv)
+c_verify = load_verify(paths.data(system_dir, verified_graph, "verify.json"))
+cg = c_build.graph
 fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
-plots.plot_bound(ax, gg.system)
-for i, node in enumerate(gg.nodes):
-    if g_verify.nodes[i].cells is not None and g_verify.nodes[i].proved:
-        plots.plot_cells(ax, gg.system, g_verify.nodes[i].cells,
-                         plots.FUNNEL_COLORS[i % len(plots.FUNNEL_COLORS)], alpha=0.12)
-    ax.plot(*gg.system.project(node.equilibrium), "ko", ms=3)
-draw_queries(ax, g_build, p.scenarios[graph].queries[0])
-sg = g_verify.summary
-ax.set_title(f"{graph} at |u| <= {p.system.u_max:g}: the nodes' proved cells; "
-             f"{sg.nodes_proved}/{sg.nodes} nodes, {sg.edges_proved}/{sg.edges} edges, "
-             f"{sg.queries_proved}/{sg.queries} queries proved")
+plots.plot_bound(ax, cg.system)
+for i, node in enumerate(cg.nodes):
+    if c_verify.nodes[i].cells is not None and c_verify.nodes[i].proved:
+        plots.plot_cells(ax, cg.system, c_verify.nodes[i].cells,
+                         plots.FUNNEL_COLORS[i % len(plots.FUNNEL_COLORS)], alpha=0.15)
+    ax.plot(*cg.system.project(node.equilibrium), "ko", ms=3)
+draw_queries(ax, c_build, pv.scenarios[verified_graph].queries[0])
+sc = c_verify.summary
+ax.set_title(f"{verified_graph} at |u| <= {pv.system.u_max:g}: {sc.nodes_proved}/{sc.nodes} "
+             f"nodes, {sc.edges_proved}/{sc.edges} edges, {sc.queries_proved}/{sc.queries} "
+             f"queries proved; every node's proved cells shaded")
 ax.set_aspect("equal")
 fig.savefig(paths.systems("fig_pendulum_cells.png"), dpi=110)
 
@@ -146,6 +153,7 @@ fig.savefig(paths.systems("fig_pendulum_verified.png"), dpi=110)
 # %%
 rows = [share_row(system_dir, s, p, s.replace("_", " ")) for s in shares]
 rows += [share_row(system_u6_dir, s, p6, s.replace("_", " ")) for s in shares_u6]
+rows += [share_row(system_dir, s, pv, s.replace("_", " ")) for s in verified]
 rows += [share_row(system_u6_dir, verified_u6, p6v, verified_u6.replace("_", " "))]
 single = []
 for folder, params in ((system_dir, p), (system_u6_dir, p6)):
@@ -166,6 +174,7 @@ ver = {r["name"]: r for r in rows if r["u_max"] == p.system.u_max}
 six = next(r for r in rows if r["u_max"] == p6.system.u_max)
 six_v = rows[-1]
 best = ver[graph.replace("_", " ")]
+cells_row = ver[verified_graph.replace("_", " ")]
 anchor = next(r for r in anchors["rows"] if r["u_max"] == p.system.u_max)
 anchor6 = next(r for r in anchors["rows"] if r["u_max"] == p6.system.u_max)
 runs = g_build.runs
@@ -209,6 +218,17 @@ macros = {
     "PendOneConverged": f"{100 * one['converged_share']:.0f}\\%",
     "PendOneStarts": str(one["box_starts"]),
     "PendOneEta": f"{one['eta']:.2f}",
+    "PendOneProved": f"{100 * one['proved_share']:.1f}\\%",
+    "PendCellWidth": f"{p.verify.cell_width:g}",
+    "PendCellsNodes": str(len(cg.nodes)),
+    "PendCellsEdgesProved": f"{sc.edges_proved}/{sc.edges}",
+    "PendCellsQueriesProved": f"{sc.queries_proved}/{sc.queries}",
+    "PendCellsProofSeconds": f"{sc.node_seconds_median:.0f}",
+    "PendCellsProved": f"{100 * cells_row['proved']['share']:.1f}\\%",
+    "PendCellsProvedLower": f"{100 * cells_row['proved']['lower']:.1f}\\%",
+    "PendCellsSimulated": f"{100 * cells_row['simulated']['share']:.1f}\\%",
+    "PendTreeProved": f"{100 * ver['swing up']['proved']['share']:.1f}\\%",
+    "PendObstacleProved": f"{100 * ver['rest graph obstacle']['proved']['share']:.1f}\\%",
     "PendAnchorProved": f"{100 * anchor['proved']:.1f}\\%",
     "PendAnchorSimulated": f"{100 * anchor['simulated']:.1f}\\%",
     "PendAnchorProvedSix": f"{100 * anchor6['proved']:.1f}\\%",

@@ -404,14 +404,36 @@ stages:
       - data/systems/pendulum_u6/rest_graph_verified/trajectories.json
       - data/systems/pendulum_u6/rest_graph_verified/share.json
       - data/systems/pendulum_u6/rest_graph_verified/metrics.json
+      - data/systems/pendulum/swing_up_verified/nodes
+      - data/systems/pendulum/swing_up_verified/verify.json
+      - data/systems/pendulum/swing_up_verified/controller.json
+      - data/systems/pendulum/swing_up_verified/trajectories.json
+      - data/systems/pendulum/swing_up_verified/share.json
+      - data/systems/pendulum/swing_up_verified/metrics.json
+      - data/systems/pendulum/rest_graph_verified/nodes
+      - data/systems/pendulum/rest_graph_verified/verify.json
+      - data/systems/pendulum/rest_graph_verified/controller.json
+      - data/systems/pendulum/rest_graph_verified/trajectories.json
+      - data/systems/pendulum/rest_graph_verified/share.json
+      - data/systems/pendulum/rest_graph_verified/metrics.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/nodes
+      - data/systems/pendulum/rest_graph_obstacle_verified/verify.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/controller.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/trajectories.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/share.json
+      - data/systems/pendulum/rest_graph_obstacle_verified/metrics.json
       - systems/params_u6.yaml
       - systems/params_u6_verified.yaml
+      - systems/params_verified.yaml
     params:
       - systems/params.yaml:
           - system
           - scenarios
+          - verify
     outs:
       - paper/systems/fig_pendulum.png:
+          cache: false
+      - paper/systems/fig_pendulum_cells.png:
           cache: false
       - paper/systems/fig_pendulum_time.png:
           cache: false
