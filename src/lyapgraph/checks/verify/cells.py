@@ -36,8 +36,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ...systems import System
-from .bounds import crown_linear, output_bounds, policy_rounding
-from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds
+from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds, policy_affine
 from .rounding import pad
 
 REVISION = 3        # part of a cells proof's key (beside the verifier's): bump when the
@@ -240,22 +239,9 @@ def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
     N, n = lo.shape
     if type(system).jacobian_bounds is System.jacobian_bounds:
         return None
-    olo, ohi = system.normalize(lo), system.normalize(hi)
-    al, au, pre = output_bounds(f.policy, olo, ohi)
-    err = policy_rounding(f.policy, olo, ohi, pre)
-    A_lo, c_lo, A_up, c_up, cmag = crown_linear(f.policy, pre, N)
-    oc, orr = (olo + ohi) / 2, (ohi - olo) / 2
-    A_m, c_m = (A_lo + A_up) / 2, (c_lo + c_up) / 2
-    dA = A_up - A_lo
-    gap = np.einsum("noi,ni->no", dA, oc) + np.einsum("noi,ni->no", np.abs(dA), orr) \
-        + (c_up - c_lo)
-    gmag = np.einsum("noi,ni->no", np.abs(dA), np.abs(oc) + orr) + 2 * cmag
-    gamma_mu = np.maximum(gap, 0.0) / 2 + err + 1e-9 * (1 + gmag)
-    mu_c = np.einsum("noi,ni->no", A_m, oc) + c_m
-    a_lo = np.minimum(al - err, mu_c - gamma_mu)
-    a_hi = np.maximum(au + err, mu_c + gamma_mu)
+    A_m, mu_c, gamma_mu, a_lo, a_hi, i_lo, i_hi = policy_affine(f, lo, hi)
     free = (a_lo > -1) & (a_hi < 1)                      # the clip is the identity
-    top, bottom = al - err >= 1, au + err <= -1          # the clip is constant
+    top, bottom = i_lo >= 1, i_hi <= -1                  # the clip is constant
     const = ~free & (top | bottom)
     cross = ~free & ~const                               # the clip may bend on the box
     ub = system.u_bound

@@ -286,6 +286,32 @@ class Quadratic:
                 2 * np.einsum("ni,ij,nj->n", e, self.P, closed_loop(self.loop, x)))
 
 
+def policy_affine(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The policy's output mu (before the clip) over each box (N, n) as an affine map about
+    the box's centre: CROWN's two affine bounds, their mean A_m (per observation unit) and
+    its value mu_c at the centre, and gamma, the largest half-gap between them on the box
+    plus float32's rounding, so that mu(x) = mu_c + A_m (obs(x) - obs(c)) + eta with
+    |eta| <= gamma. -> A_m (N, m, n), mu_c, gamma, the range [a_lo, a_hi] of mu on the box,
+    and the interval bounds al - err, au + err (N, m) each."""
+    system = f.system
+    olo, ohi = system.normalize(lo), system.normalize(hi)
+    al, au, pre = output_bounds(f.policy, olo, ohi)
+    err = policy_rounding(f.policy, olo, ohi, pre)
+    A_lo, c_lo, A_up, c_up, cmag = crown_linear(f.policy, pre, len(lo))
+    oc, orr = (olo + ohi) / 2, (ohi - olo) / 2
+    A_m, c_m = (A_lo + A_up) / 2, (c_lo + c_up) / 2
+    dA = A_up - A_lo
+    # the half-gap's largest value on the box, and mu's distance to the mean there
+    gap = np.einsum("noi,ni->no", dA, oc) + np.einsum("noi,ni->no", np.abs(dA), orr) \
+        + (c_up - c_lo)
+    gmag = np.einsum("noi,ni->no", np.abs(dA), np.abs(oc) + orr) + 2 * cmag
+    gamma_mu = np.maximum(gap, 0.0) / 2 + err + 1e-9 * (1 + gmag)
+    mu_c = np.einsum("noi,ni->no", A_m, oc) + c_m
+    a_lo = np.minimum(al - err, mu_c - gamma_mu)
+    a_hi = np.maximum(au + err, mu_c + gamma_mu)
+    return A_m, mu_c, gamma_mu, a_lo, a_hi, al - err, au + err
+
+
 def linear_decrease_bound(q: Quadratic, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """An upper bound of grad W . F = 2 e^T P F(x) over each box, second order in its width
     (the interval product is first order: it loses w |e| where the decrease is |e|^2).
@@ -309,21 +335,7 @@ def linear_decrease_bound(q: Quadratic, lo: np.ndarray, hi: np.ndarray) -> np.nd
     out = np.full(N, np.inf)
     if type(system).jacobian_bounds is System.jacobian_bounds or not N:
         return out                        # no Jacobians: the interval product alone
-    olo, ohi = system.normalize(lo), system.normalize(hi)
-    al, au, pre = output_bounds(f.policy, olo, ohi)
-    err = policy_rounding(f.policy, olo, ohi, pre)
-    A_lo, c_lo, A_up, c_up, cmag = crown_linear(f.policy, pre, N)
-    oc, orr = (olo + ohi) / 2, (ohi - olo) / 2
-    A_m, c_m = (A_lo + A_up) / 2, (c_lo + c_up) / 2
-    dA = A_up - A_lo
-    # the half-gap's largest value on the box, and mu's distance to the mean there
-    gap = np.einsum("noi,ni->no", dA, oc) + np.einsum("noi,ni->no", np.abs(dA), orr) \
-        + (c_up - c_lo)
-    gmag = np.einsum("noi,ni->no", np.abs(dA), np.abs(oc) + orr) + 2 * cmag
-    gamma_mu = np.maximum(gap, 0.0) / 2 + err + 1e-9 * (1 + gmag)
-    mu_c = np.einsum("noi,ni->no", A_m, oc) + c_m
-    a_lo = np.minimum(al - err, mu_c - gamma_mu)
-    a_hi = np.maximum(au + err, mu_c + gamma_mu)
+    A_m, mu_c, gamma_mu, a_lo, a_hi, _, _ = policy_affine(f, lo, hi)
     ok = np.all((a_lo > -1) & (a_hi < 1), axis=1)
     if not ok.any():
         return out
