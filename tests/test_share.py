@@ -88,6 +88,7 @@ def test_the_proved_share_is_the_area_of_the_proved_balls_on_proved_paths(params
     assert out["covered"]["lower"] <= covered <= out["covered"]["upper"]
     assert out["goal_hop_proved"]
     assert 0 < out["simulated"]["share"] <= out["covered"]["upper"]
+    assert out["proved_not_reached"] == 0             # the balls hold, as the audit finds
     unproved_end = dict(verify, queries=[{"goal": [1.0, 0.0], "last_hop": {"proved": False}}])
     assert box_shares(g, unproved_end, (1.0, 0.0), params, 2000, 10, seed=3)[
         "proved"]["hits"] == 0

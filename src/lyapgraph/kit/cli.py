@@ -298,7 +298,8 @@ def cmd_share(a: argparse.Namespace) -> int:
         print(f"{name} -> {r['goal']}: proved {100 * r['proved']['share']:.1f}% "
               f"(>= {100 * r['proved']['lower']:.1f}%), simulated "
               f"{100 * r['simulated']['share']:.1f}%, covered {100 * r['covered']['share']:.1f}%"
-              f" of the box -> {out}")
+              f" of the box; proved but not reached in simulation: "
+              f"{r['proved_not_reached']} -> {out}")
     return 0
 
 

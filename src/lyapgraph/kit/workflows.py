@@ -497,7 +497,9 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     - covered: uniform states inside some node's trusted set (the region R_k).
 
     ``verify``: verify.json's object for this build (its nodes, edges and queries rows).
-    Each share comes with Hoeffding's bound at ``confidence`` (:class:`Share`)."""
+    Each share comes with Hoeffding's bound at ``confidence`` (:class:`Share`);
+    ``proved_not_reached`` counts the simulated states that are proved and yet not brought
+    to the goal (a false proof; 0 whenever the proofs are sound)."""
     from ..planning.execute import reached_many
     s = p.system
     g = tuple(float(v) for v in goal)
@@ -520,9 +522,10 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
             paths.append(None)
         if progress is not None and (k + 1) % 1000 == 0:
             progress(k + 1, len(xs))
-    proved = 0 if not end_proved else sum(
-        pt is not None and path_proved(pt, x, nodes, eq, proved_edges, p.verify.trust)
-        for pt, x in zip(paths[:proved_samples], xs[:proved_samples]))
+    held = [end_proved and pt is not None
+            and path_proved(pt, x, nodes, eq, proved_edges, p.verify.trust)
+            for pt, x in zip(paths, xs)]
+    proved = sum(held[:proved_samples])
     reached = np.zeros(simulated_samples, dtype=bool)
     groups: dict[tuple[int, ...], list[int]] = {}
     for k, pt in enumerate(paths[:simulated_samples]):
@@ -531,7 +534,10 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     for pt, idx in groups.items():
         reached[idx] = reached_many(pt, graph.nodes, xs[idx], g, s, p.execution,
                                     graph.obstacles)
+    # a proved state whose run fails would be a false proof: counted, never expected
+    failed = int(sum(h and not r for h, r in zip(held[:simulated_samples], reached)))
     return {"goal": list(g), "seed": seed, "goal_hop_proved": end_proved,
+            "proved_not_reached": failed,
             "proved": Share(proved_samples, int(proved), confidence).row(),
             "covered": Share(proved_samples, int(covered), confidence).row(),
             "simulated": Share(simulated_samples, int(reached.sum()), confidence).row()}
