@@ -435,3 +435,13 @@ def test_a_verified_graph_trusts_its_cells_and_its_controller_keeps_them(tmp_pat
     (d / "controller.json").write_text(json.dumps(raw))
     with pytest.raises(StoreError, match="trusted_cells"):
         load_controller(d, p)
+
+
+def test_a_controller_built_trusting_cells_keeps_its_ellipses(tmp_path):
+    """Under trust: cells a node trusts its proved ellipse too, so a verified controller
+    that holds one loads."""
+    import dataclasses
+    d, v, p = _ellipse_graph(tmp_path)
+    cells = dataclasses.replace(p, verify=dataclasses.replace(p.verify, trust="cells"))
+    back = load_controller(d, cells)
+    assert back.edges() == v.edges() and back.ellipsoids[0] is not None

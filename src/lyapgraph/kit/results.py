@@ -304,10 +304,10 @@ def _controller_cells(path: Path, field: str, v: Any, p: Params) -> Any:
 def _controller_ellipsoid(path: Path, field: str, v: Any, p: Params) -> Ellipsoid | None:
     """A verified node's trusted ellipsoid (None: its ball only): its centre in the box, P a
     symmetric positive definite n x n matrix, a positive level; only under ``verify.trust``
-    'ellipsoid'."""
+    'ellipsoid' or 'cells'."""
     if v is None:
         return None
-    if p.verify.trust != "ellipsoid":
+    if p.verify.trust not in ("ellipsoid", "cells"):
         raise _fail(path, f"{field}: the params' verify.trust is {p.verify.trust!r}, so a "
                           f"node trusts no ellipsoid (built with verify.trust: ellipsoid?)")
     n = p.system.state_dim
