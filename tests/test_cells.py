@@ -35,12 +35,14 @@ def test_box_sums_and_holds_match_brute_force(shape):
         got = cs.holds(pts, margin)
         w = cs.width
         for x, g in zip(pts, got):
-            lo_i = np.floor((x - margin - cs.lo) / w).astype(int)
-            hi_i = np.floor((x + margin - cs.lo) / w).astype(int)
-            inside = np.all(lo_i >= 0) and np.all(hi_i < np.asarray(shape))
-            ok = inside and grid[tuple(slice(i, j + 1) for i, j in zip(lo_i, hi_i))].all()
+            lo_i = np.maximum(np.floor((x - margin - cs.lo) / w).astype(int), 0)
+            hi_i = np.minimum(np.floor((x + margin - cs.lo) / w).astype(int),
+                              np.asarray(shape) - 1)      # the ball cut to the grid
+            ok = grid[tuple(slice(i, j + 1) for i, j in zip(lo_i, hi_i))].all()
             assert g == ok
     assert not cs.holds(cs.lo[None] - 0.01)[0]          # outside the grid: never held
+    full = C.CellSet(cs.lo, cs.hi, shape, np.ones(cs.mask.shape, bool))
+    assert full.holds(cs.lo[None], 0.5)[0]              # a ball poking out: its inside part
 
 
 def test_a_cell_set_survives_its_row_and_a_forged_one_is_refused():

@@ -87,12 +87,16 @@ class CellSet:
         return a, b
 
     def holds(self, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """(m,): whether the ball of radius ``margin`` about each point lies in the set:
-        every cell its bounding box meets is one of the set's (exact for margin 0 up to the
-        faces, conservative for a ball)."""
+        """(m,): whether the ball of radius ``margin`` about each point, cut to the grid,
+        lies in the set: the point lies in the grid and every cell the ball's bounding box
+        meets is one of the set's (exact for margin 0 up to the faces, conservative for a
+        ball). The cut is what a node's cells need: their grid is the state box, outside
+        which no run the proofs admit ever goes, so a switching ball that pokes out of the
+        box is held when its part inside is."""
         pts = np.atleast_2d(np.asarray(pts, dtype=np.float64))
-        a, b = self._range(pts - margin, pts + margin)
-        return _all_in(self._table(), a, b, np.asarray(self.shape))
+        inside = np.all((pts >= self.lo) & (pts <= self.hi), axis=1)
+        a, b = self._range(np.maximum(pts - margin, self.lo), np.minimum(pts + margin, self.hi))
+        return inside & _all_in(self._table(), a, b, np.asarray(self.shape))
 
     def _table(self) -> np.ndarray:
         return _summed(self.mask.reshape(self.shape))
