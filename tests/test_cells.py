@@ -115,14 +115,15 @@ def _sampled_in(cs: C.CellSet, which: np.ndarray, rng: np.random.Generator, k: i
 def test_images_hold_every_sampled_run():
     """One step's image and the image of 4 and 16 steps (with the boxes on the way) hold
     the runs from sampled states of each box, near upright where the policy is linear and
-    where it saturates."""
+    far from it, where it stays clipped."""
     from lyapgraph.checks.verify.certificates import closed_loop
     s = pendulum(u_max=6.0, omega_unit=4.0)
     f = _stripe_funnel(s, 0.0)
     rng = np.random.default_rng(6)
-    c = rng.uniform([-1.5, -1.5], [1.5, 1.5], (60, 2))
+    c = np.concatenate([rng.uniform([-1.5, -1.5], [1.5, 1.5], (60, 2)),
+                        rng.uniform([-8.0, -2.0], [8.0, 2.0], (60, 2))])   # clipped there
     lo, hi = c - 0.02, c + 0.02
-    x = lo[:, None] + rng.random((60, 30, 2)) * (hi - lo)[:, None]
+    x = lo[:, None] + rng.random((120, 30, 2)) * (hi - lo)[:, None]
     ilo, ihi, _, _ = C.step_images(f, lo, hi)
     y = x + s.dt * closed_loop(f, x.reshape(-1, 2)).reshape(x.shape)
     assert np.all((y >= ilo[:, None]) & (y <= ihi[:, None]))

@@ -39,7 +39,7 @@ from ...systems import System
 from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds, policy_affine
 from .rounding import pad
 
-REVISION = 3        # part of a cells proof's key (beside the verifier's): bump when the
+REVISION = 4        # part of a cells proof's key (beside the verifier's): bump when the
                     # cells' arithmetic or their row changes
 CHUNK = 40_000      # cells bounded at once (memory: the policy's CROWN pass per chunk)
 SNAP = 1e-9         # an image's cell range widened by this share of a cell (grid rounding)
@@ -260,7 +260,10 @@ def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
     gain_m = np.where(cross[:, :, None], K / 2, K)       # s K with s in [0, 1] where crossing
     gain_r = np.where(cross[:, :, None], np.abs(K) / 2, 0.0)
     gamma = np.where(const, 0.0, ub * gamma_mu)
-    u_c = ub * np.clip(mu_c, -1.0, 1.0)
+    # the centre's input: the constant where the output stays clipped (CROWN's mean there
+    # need not lie beyond the bound when the interval bound is the tighter), else the clip
+    # of the mean, the point the secant slopes are taken from
+    u_c = np.where(const, ub * np.where(top, 1.0, -1.0), ub * np.clip(mu_c, -1.0, 1.0))
     c = (lo + hi) / 2
     w = f.delta + 4e-16 * (_extent(system) + 1) / system.dt
     Fl, Fh, fmag = system.enclosure(c, c, u_c, u_c)
