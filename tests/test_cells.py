@@ -234,3 +234,31 @@ def test_a_node_proof_with_cells_keeps_them_in_its_row_and_its_trusted_set():
     assert V.proof_problem(forged, "k" * 16, 100.0) is not None
     plain = V.prove_node(f, 1.0, np.zeros(2), 0.2, (), dataclasses.replace(cfg, trust="ball"))
     assert plain.cells is None and "cells" not in V.proof_row(plain, 1.0)
+
+
+def test_a_goal_hop_from_proved_cells_counts_the_cells_steps():
+    """A goal node trusted on its cells hands over to the goal's ball only through its own
+    switching ball: the hop is proved with the row's steps (the cells') added, and a row
+    without a switching centre or budget is refused outright."""
+    from lyapgraph.core.params import VerifyParams
+    s = pendulum(u_max=6.0, omega_unit=4.0)
+    f = _pushed_funnel(s, 0.0)
+    cfg = VerifyParams(min_width=1e-3, max_boxes=20_000, terminal_radius=0.05,
+                       terminal_tries=1, region_factor=0.5, delta=0.0, robustness_steps=0,
+                       step_boxes=0, workers=1, trust="cells", cell_width=0.1)
+    row = V.proof_row(V.prove_node(f, 1.0, np.zeros(2), 0.2, (), cfg, budget=3000), 1.0)
+    goal = (0.05, 0.0)
+    with pytest.raises(ValueError):
+        V.prove_goal_hop(f, row, goal, 0.2, 1.0, (), cfg)
+    hop = V.prove_goal_hop(f, row, goal, 0.2, 1.0, (), cfg, np.zeros(2), 3000)
+    assert hop["proved"] and hop["steps"] > row["steps"]
+    x = _sampled_in(C.CellSet.from_row(row["cells"]),
+                    np.flatnonzero(C.CellSet.from_row(row["cells"]).mask),
+                    np.random.default_rng(8), 2).reshape(-1, 2)
+    shifted = x - np.asarray(goal)                       # runs into the goal's ball, in time
+    from lyapgraph.checks.verify.certificates import closed_loop
+    hit = np.linalg.norm(shifted, axis=1) < 0.2
+    for _ in range(hop["steps"]):
+        x = x + s.dt * closed_loop(f, x)
+        hit |= np.linalg.norm(x - np.asarray(goal), axis=1) < 0.2
+    assert hit.all()

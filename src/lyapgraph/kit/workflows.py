@@ -406,7 +406,8 @@ class LastHops:
             node = self.graph.nodes[k]
             f = verify.node_funnel(node, p.system, p.verify.delta)
             r = verify.prove_goal_hop(f, self.rows[k], goal, tol, node.radius,
-                                      self.graph.obstacles, p.verify)
+                                      self.graph.obstacles, p.verify, self.eq[k],
+                                      p.execution.max_steps_per_node)
             fits = hop_fits(r, p.execution.max_steps_per_node)
             self.goal_hops[(k, goal)] = {**r, "proved": fits, "into": "goal"}
         return self.goal_hops[(k, goal)]

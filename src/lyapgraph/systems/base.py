@@ -154,9 +154,10 @@ class System(ABC):
 
     def jacobian_bounds(self, x_lo: np.ndarray, x_hi: np.ndarray, u_lo: np.ndarray,
                         u_hi: np.ndarray) -> tuple[np.ndarray, ...] | None:
-        """Bounds of F's Jacobians over each box of states and inputs (inputs strictly within
-        the bound, where sat is the identity): for every x in [x_lo, x_hi] and u in
-        [u_lo, u_hi], Jx_lo <= dF/dx <= Jx_hi and Ju_lo <= dF/du <= Ju_hi entrywise.
+        """Bounds of F's Jacobians over each box of states and inputs (inputs within the
+        closed bound, where sat is the identity): for every x in [x_lo, x_hi] and u in
+        [u_lo, u_hi], Jx_lo <= dF/dx <= Jx_hi and Ju_lo <= dF/du <= Ju_hi entrywise (at the
+        bound, the one-sided derivatives from inside it).
         -> (batch, n, n) twice and (batch, n, m) twice; None (the default): not given, and
         the verifier's quadratic certificate uses the enclosure alone."""
         return None

@@ -1,24 +1,29 @@
-"""A node's basin proved cell by cell: the closed loop's one-step images over a regular grid.
+"""A node's basin proved cell by cell: the closed loop's images over a regular grid.
 
 A Lyapunov certificate proves a set only as far as one function's levels reach, and at a
 saturated torque a node's quadratic funnel is a few tenths wide while its controller brings
 most of the box home in simulation. This proof needs no certificate: it grids D (a box in the
 state space) into cells and bounds, for each cell c, where one Euler step of the closed loop
 takes it, x + dt F(x) for x in c (:func:`step_images`: the interval box c + dt F(c), cut by
-a mean-value form with the system's Jacobians where the policy does not saturate). A cell is
+a mean-value form through the system's Jacobians and the policy's affine bounds). A cell is
 proved (:func:`prove_cells`) when
 
 - it lies in the target T (the switching ball, or the quadratic certificate's proved
   ellipse, from which that proof brings every run into the switching ball), or
 - every cell its image meets is proved earlier, or is c itself and c is *transient*: one of
   F's coordinates keeps a sign on c with |F_i| >= a > 0, so a run stays in c for at most
-  floor(w_i / (dt a)) + 1 states in a row.
+  floor(w_i / (dt a)) + 1 states in a row, or
+- every cell its image after k steps meets is proved earlier, and every state on the way
+  stays in D and off the obstacles (k in :data:`MULTI_STEPS`, tried where one step stalls).
 
-By induction on the order cells are proved, a run from a proved cell stays in proved cells
-and reaches T: each step either stays in its cell (a bounded number of times) or moves to a
-cell proved earlier. The step bound of a cell is its stay plus the largest bound among the
-cells its image meets (:attr:`CellProof.steps`); cells whose bound reaches the executor's
-budget are left out, and with them every cell that depends on them.
+By induction on the order cells are proved, a run from a proved cell reaches T without
+leaving D or meeting an obstacle: it either stays in its cell (a bounded number of times) or
+moves, one step or k steps on, into cells proved earlier. (It need not stay in proved cells
+on the way of k steps, nor, once in the ellipse, in cells at all: what is proved is the
+arrival and the box, not an invariant set of cells.) The step bound of a cell is its stay (or
+k) plus the largest bound among the cells its image meets (:attr:`CellProof.steps`); a way
+whose bound reaches the executor's budget is dropped, and cells no other way proves are left
+out, with every cell that depends on them.
 
 The cells are closed boxes (a point on a shared face lies in both); an image's cells are
 every cell its box meets, with a margin against the grid's own rounding. The grid costs
@@ -288,7 +293,8 @@ class CellProof:
     steps: np.ndarray
     rounds: int
     target: int                 # cells in the target
-    over_budget: int            # cells whose step bound reached the budget
+    over_budget: int            # ways dropped for a step bound at the budget (a cell may
+                                # count more than once, and be proved by another way)
 
     @property
     def max_steps(self) -> int:
@@ -368,6 +374,8 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
     for s in range(0, count, CHUNK):
         sl = slice(s, s + CHUNK)
         ilo, ihi, Fl, Fh = step_images(f, lo[sl], hi[sl])
+        if np.any(ilo > ihi):               # two enclosures that do not meet: a bug, not a proof
+            raise ArithmeticError("a cell's interval and mean-value images do not intersect")
         a[sl], b[sl] = grid._range(ilo, ihi)
         speed = np.where(Fl > 0, Fl, np.where(Fh < 0, -Fh, 0.0))      # |F_i| on the cell
         with np.errstate(divide="ignore"):
@@ -379,7 +387,7 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
     steps = np.full(count, -1, dtype=np.int64)
     far = np.linalg.norm(np.maximum(np.abs(lo - switch_at), np.abs(hi - switch_at)), axis=1)
     steps[far * (1 + 1e-9) + 1e-12 < switch_tol] = 0
-    if quadratic is not None:
+    if quadratic is not None and quadratic[2] < budget:
         q, g, q_steps = quadratic
         _, wu = q.bounds(lo, hi)
         steps[(wu < g) & (steps < 0)] = q_steps
@@ -390,8 +398,9 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
     one = usable & (~own | np.isfinite(stay))
     idx = np.flatnonzero(one)
     prop = _Propagation(steps, shape, budget)
-    prop.add(_Hops(idx, a[idx], b[idx], own[idx],
-                   np.where(own[idx], stay[idx], 1).astype(np.int64)))
+    # a stay of the budget or more never fits (and is kept from int64's overflow)
+    stay_steps = np.minimum(np.where(own[idx], stay[idx], 1), budget).astype(np.int64)
+    prop.add(_Hops(idx, a[idx], b[idx], own[idx], stay_steps))
     prop.run()
     tried = {k: np.zeros(count, dtype=bool) for k in MULTI_STEPS}
     inside = np.all((a >= 0) & (b < np.asarray(shape)), axis=1)
@@ -547,22 +556,6 @@ def _segment_max(values: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.
     seg = _segments(values, start, stop)
     count = stop - start
     return np.maximum.reduceat(seg, np.concatenate([[0], np.cumsum(count)[:-1]]))
-
-
-def _box_max(grid: np.ndarray, a: np.ndarray, b: np.ndarray, own: np.ndarray) -> np.ndarray:
-    """Per row: the largest value of ``grid`` over the index box a..b, the row's own cell
-    ``own`` left out (every other cell of the box holds a value >= 0 here)."""
-    ext = b - a + 1
-    best = np.zeros(len(a), dtype=np.int64)
-    for off in np.ndindex(*[int(e) for e in ext.max(0)]):
-        o = np.asarray(off)
-        use = np.all(o < ext, axis=1)
-        pos = a + o
-        use &= ~np.all(pos == own, axis=1)
-        if use.any():
-            v = grid[tuple(pos[use].T)]
-            best[use] = np.maximum(best[use], v)
-    return best
 
 
 def _meets_obstacles(system: System, lo: np.ndarray, hi: np.ndarray,

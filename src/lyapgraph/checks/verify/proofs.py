@@ -355,7 +355,9 @@ def funnel_digest(f: Funnel, radius: float, switch_at: np.ndarray) -> str:
 
 
 def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch_tol: float,
-                   radius: float, obstacles: Sequence, cfg: VerifyParams) -> dict[str, Any]:
+                   radius: float, obstacles: Sequence, cfg: VerifyParams,
+                   switch_at: Sequence[float] | None = None,
+                   budget: int | None = None) -> dict[str, Any]:
     """The last hop of a query, into the goal's own ball |x - goal| < switch_tol (the
     executor's target when the goal node rests within switch_tol of the goal): the node's
     quadratic certificate (its P, centre and top level, from ``row``, a :func:`proof_row`)
@@ -364,28 +366,58 @@ def prove_goal_hop(f: Funnel, row: dict[str, Any], goal: Sequence[float], switch
     band's), and why not. The band is tried in the regions the node's proof grows through
     (:func:`quadratic_reaches`), smallest first: the top level was found in one of them, and
     another region's grid of boxes can leave a box at the box's edge undecided where that
-    one decided it."""
+    one decided it.
+
+    A node whose row holds proved cells (``verify.trust: cells``) is trusted on them, and
+    from a cell its proof brings a run only into its own switching ball about ``switch_at``
+    (or its ellipse) within the row's steps. So the hop is proved on, either: that ball lies
+    in the ellipse whose band is proved (the band's steps follow the row's); or the cells
+    from which every run reaches the goal's ball (:func:`prove_cells` with that target,
+    within ``budget``) hold that ball (their steps follow the row's)."""
     qd = row.get("quadratic") or {}
-    if not row.get("proved") or qd.get("P") is None:
+    if not row.get("proved"):
         return {"proved": False, "steps": None, "reason": "the goal node is not proved"}
-    if qd.get("proved") is False:
-        return {"proved": False, "steps": None,
-                "reason": "the goal node is proved by its cells alone, with no quadratic "
-                          "funnel to bring into the goal's ball"}
+    band, why = _goal_band(f, qd, goal, switch_tol, radius, obstacles, cfg)
+    if row.get("cells") is None:
+        if band is None:
+            return {"proved": False, "steps": None, "reason": why}
+        before = (row["neural"].get("steps") or 0) if row.get("linked") else 0
+        return {"proved": True, "steps": _steps(band.steps + before), "reason": ""}
+    if switch_at is None or budget is None:
+        raise ValueError("a goal hop from proved cells needs the switching centre and budget")
+    s = np.asarray(switch_at, dtype=np.float64)
+    lo, hi = s - switch_tol, s + switch_tol
+    if band is not None:
+        q = Quadratic(np.asarray(qd["P"], dtype=np.float64),
+                      np.asarray(qd["center"], dtype=np.float64), f)
+        if q.bounds(lo[None], hi[None])[1][0] < float(qd["g"]):
+            return {"proved": True, "steps": _steps(row["steps"] + band.steps), "reason": ""}
+    home = prove_cells(f, f.system.lo, f.system.hi, cfg.cell_width,
+                       np.asarray(goal, dtype=np.float64), switch_tol, budget, None, obstacles)
+    if home.cells.holds(s[None], switch_tol)[0]:
+        return {"proved": True, "steps": _steps(row["steps"] + home.max_steps), "reason": ""}
+    return {"proved": False, "steps": None,
+            "reason": "the cells that reach the goal's ball do not hold the node's switching "
+                      "ball" + ("" if band is None else ", nor does the proved ellipse")}
+
+
+def _goal_band(f: Funnel, qd: dict[str, Any], goal: Sequence[float], switch_tol: float,
+               radius: float, obstacles: Sequence, cfg: VerifyParams
+               ) -> tuple[Proof | None, str]:
+    """The quadratic funnel's band from its top level down to the ellipse inside the goal's
+    ball, proved (:func:`prove_goal_hop`) -> (the proof, "") or (None, why not)."""
+    if qd.get("P") is None or qd.get("proved") is False:
+        return None, "the goal node has no proved quadratic funnel"
     q = Quadratic(np.asarray(qd["P"], dtype=np.float64),
                   np.asarray(qd["center"], dtype=np.float64), f)
     g0 = quadratic_terminal(q, np.asarray(goal, dtype=np.float64), switch_tol)
     if g0 <= 0:
-        return {"proved": False, "steps": None,
-                "reason": "the goal node's rest point lies outside the goal's ball"}
+        return None, "the goal node's rest point lies outside the goal's ball"
     for reach in quadratic_reaches(switch_tol, cfg.region_factor * radius):
         pr = prove_band(q, float(qd["g"]), g0, reach, obstacles, cfg, measure=False)
         if pr.proved:
-            break
-    if not pr.proved:
-        return {"proved": False, "steps": None, "reason": pr.reason}
-    before = (row["neural"].get("steps") or 0) if row.get("linked") else 0
-    return {"proved": True, "steps": _steps(pr.steps + before), "reason": ""}
+            return pr, ""
+    return None, pr.reason
 
 
 # ------------------------------------------------------------------ stored proofs
