@@ -175,6 +175,8 @@ six = next(r for r in rows if r["u_max"] == p6.system.u_max)
 six_v = rows[-1]
 best = ver[graph.replace("_", " ")]
 cells_row = ver[verified_graph.replace("_", " ")]
+tree_v = load_verify(paths.data(system_dir, verified[0], "verify.json")).summary
+obst_v = load_verify(paths.data(system_dir, verified[2], "verify.json")).summary
 anchor = next(r for r in anchors["rows"] if r["u_max"] == p.system.u_max)
 anchor6 = next(r for r in anchors["rows"] if r["u_max"] == p6.system.u_max)
 runs = g_build.runs
@@ -228,6 +230,12 @@ macros = {
     "PendCellsProvedLower": f"{100 * cells_row['proved']['lower']:.1f}\\%",
     "PendCellsSimulated": f"{100 * cells_row['simulated']['share']:.1f}\\%",
     "PendTreeProved": f"{100 * ver['swing up']['proved']['share']:.1f}\\%",
+    "PendCellsTreeNodes": str(tree_v.nodes),
+    "PendCellsTreeProved": f"{100 * ver['swing up verified']['proved']['share']:.1f}\\%",
+    "PendCellsObstacleNodes": str(obst_v.nodes),
+    "PendCellsObstacleQueriesProved": f"{obst_v.queries_proved}/{obst_v.queries}",
+    "PendCellsObstacleProved":
+        f"{100 * ver['rest graph obstacle verified']['proved']['share']:.1f}\\%",
     "PendObstacleProved": f"{100 * ver['rest graph obstacle']['proved']['share']:.1f}\\%",
     "PendAnchorProved": f"{100 * anchor['proved']:.1f}\\%",
     "PendAnchorSimulated": f"{100 * anchor['simulated']:.1f}\\%",
