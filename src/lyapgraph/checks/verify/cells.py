@@ -34,6 +34,7 @@ dimensions at coarse widths.
 from __future__ import annotations
 
 import base64
+import functools
 import zlib
 from dataclasses import dataclass
 from typing import Any, Sequence
@@ -101,9 +102,11 @@ class CellSet:
         pts = np.atleast_2d(np.asarray(pts, dtype=np.float64))
         inside = np.all((pts >= self.lo) & (pts <= self.hi), axis=1)
         a, b = self._range(np.maximum(pts - margin, self.lo), np.minimum(pts + margin, self.hi))
-        return inside & _all_in(self._table(), a, b, np.asarray(self.shape))
+        return inside & _all_in(self._table, a, b, np.asarray(self.shape))
 
+    @functools.cached_property
     def _table(self) -> np.ndarray:
+        """The mask's summed-volume table, made once (a set's membership tests are many)."""
         return _summed(self.mask.reshape(self.shape))
 
     def row(self) -> dict[str, Any]:
