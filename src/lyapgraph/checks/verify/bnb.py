@@ -120,12 +120,19 @@ def at_border(system: System, lo: np.ndarray, hi: np.ndarray, D_lo: np.ndarray,
     """(N,) bool: the box touches the border of D or meets an obstacle (a disc in the drawn
     plane: the box's projection there comes within its radius of its centre)."""
     edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
+    return edge | meets_obstacles(system, lo, hi, obstacles)
+
+
+def meets_obstacles(system: System, lo: np.ndarray, hi: np.ndarray,
+                    obstacles: Sequence) -> np.ndarray:
+    """(N,) bool: the box's projection on the drawn plane comes within an obstacle's disc."""
+    out = np.zeros(len(lo), dtype=bool)
     if len(obstacles):
         plo, phi = system.project(lo), system.project(hi)
         for ob in obstacles:
             c = np.asarray(ob.center)
-            edge |= np.linalg.norm(np.clip(c, plo, phi) - c, axis=1) <= ob.radius
-    return edge
+            out |= np.linalg.norm(np.clip(c, plo, phi) - c, axis=1) <= ob.radius
+    return out
 
 
 def border_points(D_lo: np.ndarray, D_hi: np.ndarray) -> np.ndarray:

@@ -42,6 +42,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ...systems import System
+from .bnb import meets_obstacles
 from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds, policy_affine
 from .rounding import pad
 
@@ -394,7 +395,7 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
         q, g, q_steps = quadratic
         _, wu = q.bounds(lo, hi)
         steps[(wu < g) & (steps < 0)] = q_steps
-    blocked = _meets_obstacles(system, lo, hi, obstacles)
+    blocked = meets_obstacles(system, lo, hi, obstacles)
     steps[blocked] = -1
     target = int((steps >= 0).sum())
     usable = ~blocked & (steps < 0)
@@ -444,7 +445,7 @@ def _multi_hops(f: Funnel, grid: CellSet, lo: np.ndarray, hi: np.ndarray, cells:
         good = ok & np.all((wa >= 0) & (wb < shp), axis=1) \
             & ~np.all((a <= sub[c]) & (sub[c] <= b), axis=1)
         if len(obstacles):
-            good &= ~_meets_obstacles(f.system, wlo, whi, obstacles)
+            good &= ~meets_obstacles(f.system, wlo, whi, obstacles)
         keep_c.append(c[good])
         keep_a.append(a[good])
         keep_b.append(b[good])
@@ -561,22 +562,5 @@ def _segment_max(values: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.
     return np.maximum.reduceat(seg, np.concatenate([[0], np.cumsum(count)[:-1]]))
 
 
-def _meets_obstacles(system: System, lo: np.ndarray, hi: np.ndarray,
-                     obstacles: Sequence) -> np.ndarray:
-    """(N,) bool: the cell's projection on the drawn plane comes within an obstacle's disc."""
-    out = np.zeros(len(lo), dtype=bool)
-    if len(obstacles):
-        plo, phi = system.project(lo), system.project(hi)
-        for ob in obstacles:
-            c = np.asarray(ob.center)
-            out |= np.linalg.norm(np.clip(c, plo, phi) - c, axis=1) <= ob.radius
-    return out
-
-
-def cells_volume(proof: CellProof) -> float:
-    """The proved cells' area (volume in n dimensions)."""
-    return proof.cells.volume if proof.cells.mask.any() else 0.0
-
-
-__all__ = ["CellProof", "CellSet", "cell_grid", "cells_volume", "mean_value_images",
+__all__ = ["CellProof", "CellSet", "cell_grid", "mean_value_images",
            "prove_cells", "step_images"]
