@@ -140,6 +140,28 @@ def test_images_hold_every_sampled_run():
         assert np.median((mhi - mlo)[ok]) < 0.2            # and they are not vacuous
 
 
+def test_a_run_taken_on_equals_one_run_of_all_its_steps():
+    """The multi-step images go on from where a shorter try stopped (4 steps, then 12 more):
+    the boxes and the way's hull are those of one run of 16 steps; one step's mean-value
+    image is the same with the caller's policy pass and without."""
+    from lyapgraph.checks.verify.certificates import policy_affine
+    s = pendulum(u_max=6.0, omega_unit=4.0)
+    f = _stripe_funnel(s, 0.0)
+    c = np.random.default_rng(8).uniform([-6.0, -2.0], [6.0, 2.0], (50, 2))
+    lo, hi = c - 0.02, c + 0.02
+    run = C._MeanValueRun.start(lo, hi)
+    run.advance(f, 4)
+    store = C._Carried(80)
+    store.put(np.arange(50) + 30, run)
+    on = store.take(np.arange(50) + 30, int(store.done[30]))
+    on.advance(f, 12)
+    for got, want in zip(on.image(s.dt, way=True), C.mean_value_images(f, lo, hi, 16, way=True)):
+        np.testing.assert_array_equal(got, want)
+    for got, want in zip(C.mean_value_images(f, lo, hi, 1, affine=policy_affine(f, lo, hi)),
+                         C.mean_value_images(f, lo, hi, 1)):
+        np.testing.assert_array_equal(got, want)
+
+
 def _pushed_funnel(s, push: float) -> V.Funnel:
     """The upright funnel of u = -K theta - D omega (K = 3, D = 0.5, as a ReLU policy) with a
     planted fault: + push relu(theta - 0.5), which beyond theta of about 0.55 overpowers the

@@ -55,7 +55,14 @@ def crown(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray, pre: Pre
     """CROWN bounds of the outputs over the boxes, from ``pre`` (:func:`ibp`'s pre-activation
     bounds): each activation is relaxed by two lines, propagated back to the input, and the
     linear bounds are minimized and maximized over the box. -> (N, n_out) twice."""
-    A_lo, c_lo, A_up, c_up, mag = crown_linear(layers, pre, len(lo))
+    return concretize(lo, hi, *crown_linear(layers, pre, len(lo)))
+
+
+def concretize(lo: np.ndarray, hi: np.ndarray, A_lo: np.ndarray, c_lo: np.ndarray,
+               A_up: np.ndarray, c_up: np.ndarray, mag: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`crown_linear`'s bounds minimized and maximized over the boxes [lo, hi], padded
+    for their rounding. -> (N, n_out) twice."""
     xc, xr = (lo + hi) / 2, (hi - lo) / 2
     hi_ = np.einsum("noi,ni->no", A_up, xc) + np.einsum("noi,ni->no", np.abs(A_up), xr) + c_up
     low = np.einsum("noi,ni->no", A_lo, xc) - np.einsum("noi,ni->no", np.abs(A_lo), xr) + c_lo

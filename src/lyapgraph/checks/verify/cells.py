@@ -46,9 +46,10 @@ from .bnb import meets_obstacles
 from .certificates import Funnel, Quadratic, _extent, closed_loop_bounds, policy_affine
 from .rounding import pad
 
-REVISION = 4        # part of a cells proof's key (beside the verifier's): bump when the
+REVISION = 5        # part of a cells proof's key (beside the verifier's): bump when the
                     # cells' arithmetic or their row changes
-CHUNK = 40_000      # cells bounded at once (memory: the policy's CROWN pass per chunk)
+CHUNK = 2048        # cells bounded at once: the policy pass's arrays stay in the cache (x1.5
+                    # against 40,000 a pass on one core)
 SNAP = 1e-9         # an image's cell range widened by this share of a cell (grid rounding)
 
 
@@ -175,69 +176,118 @@ def step_images(f: Funnel, lo: np.ndarray, hi: np.ndarray, mean_value: bool = Tr
     mean-value form where it applies (:func:`mean_value_images`), which is second order in
     the box's width and shrinks along contracting directions. -> image lo, hi, F lo, F hi."""
     dt = f.system.dt
-    Fl, Fh = closed_loop_bounds(f, lo, hi)
+    affine = policy_affine(f, lo, hi)                 # one policy pass for both images
+    Fl, Fh = closed_loop_bounds(f, lo, hi, outputs=affine[5:])
     ilo, ihi = lo + dt * Fl, hi + dt * Fh
     ilo, ihi = pad(ilo, ihi, np.abs(lo) + np.abs(hi) + dt * (np.abs(Fl) + np.abs(Fh)))
     if not mean_value:
         return ilo, ihi, Fl, Fh
-    mlo, mhi, _ = mean_value_images(f, lo, hi)
+    mlo, mhi, _ = mean_value_images(f, lo, hi, affine=affine)
     return np.maximum(ilo, mlo), np.minimum(ihi, mhi), Fl, Fh
 
 
 def mean_value_images(f: Funnel, lo: np.ndarray, hi: np.ndarray, steps: int = 1,
-                      way: bool = False) -> tuple[np.ndarray, ...]:
+                      way: bool = False, affine: tuple | None = None
+                      ) -> tuple[np.ndarray, ...]:
     """Boxes holding the state after ``steps`` Euler steps from each box (N, n), from the
     mean value theorem on the closed loop, and the box of every state on the way (-inf, inf
-    and False where it does not apply: the system gives no Jacobians). -> lo, hi (N, n), and (N,) whether it
-    applied; with ``way``, also the hull (lo, hi) of the start box and every box on the way.
+    and False where it does not apply: the system gives no Jacobians). -> lo, hi (N, n), and
+    (N,) whether it applied; with ``way``, also the hull (lo, hi) of the start box and every
+    box on the way. ``affine``: :func:`policy_affine` over the boxes themselves (the first
+    step's), where the caller has it. The runs themselves: :class:`_MeanValueRun`."""
+    run = _MeanValueRun.start(lo, hi)
+    run.advance(f, steps, affine)
+    return run.image(f.system.dt, way)
+
+
+@dataclass
+class _MeanValueRun:
+    """Boxes (N, n) carried through Euler steps by the mean value theorem on the closed loop.
 
     Over a box with centre c (:func:`_linearized`): u(x) = u_c + K d + eta, d = x - c,
     |eta| <= gamma (K an interval where the policy's output may cross its bound), so
     F(x) = F_c + M d + J_u eta with M = J_x + J_u K, the Jacobians in the system's bounds
     over the box and the inputs' range. The state after j steps is kept as
-    c_j + T_j d_0 + b_j (d_0 the start's offset in its box, T_j an interval matrix, |b_j| a
-    box): one step maps it to c_j + dt F_c + (I + dt M)(T_j d_0 + b_j) + dt J_u eta, so the
-    rotation and contraction of many steps are those of the product of the steps' matrices,
-    not of boxes wrapped at every step."""
-    N, n = lo.shape
-    out_lo, out_hi = np.full((N, n), -np.inf), np.full((N, n), np.inf)
-    ok = np.ones(N, dtype=bool)
-    c = (lo + hi) / 2
-    r = (hi - lo) / 2
-    T_m = np.broadcast_to(np.eye(n), (N, n, n)).copy()
-    T_r = np.zeros((N, n, n))
-    b = np.zeros((N, n))
-    dt = f.system.dt
-    w_lo, w_hi = lo.copy(), hi.copy()
-    nothing = (out_lo, out_hi, np.zeros(N, dtype=bool)) + ((out_lo, out_hi) if way else ())
-    for _ in range(steps):
-        half = np.einsum("kij,kj->ki", np.abs(T_m) + T_r, r) + b
-        w_lo, w_hi = np.minimum(w_lo, c - half), np.maximum(w_hi, c + half)
-        idx = np.flatnonzero(ok)
-        lin = _linearized(f, c[idx] - half[idx], c[idx] + half[idx])
-        if lin is None:
-            return nothing
-        good, F_m, F_r, M_m, M_r, Ju_abs, gamma = lin
-        ok[idx[~good]] = False
-        idx = idx[good]
-        G_m = np.eye(n)[None] + dt * M_m
-        G_r = dt * M_r
-        Tm, Tr = T_m[idx], T_r[idx]
-        T_m[idx] = G_m @ Tm
-        T_r[idx] = np.abs(G_m) @ Tr + G_r @ (np.abs(Tm) + Tr)
-        b[idx] = np.einsum("kij,kj->ki", np.abs(G_m) + G_r, b[idx]) \
-            + dt * np.einsum("kij,kj->ki", Ju_abs, gamma) + dt * F_r
-        c[idx] = c[idx] + dt * F_m
-    half = np.einsum("kij,kj->ki", np.abs(T_m) + T_r, r) + b
-    mag = np.abs(c) + half + steps * dt * np.abs(c)
-    plo, phi = pad(c - half, c + half, mag)
-    out_lo[ok], out_hi[ok] = plo[ok], phi[ok]
-    if not way:
-        return out_lo, out_hi, ok
-    return out_lo, out_hi, ok, np.minimum(w_lo, out_lo), np.maximum(w_hi, out_hi)
+    c_j + T_j d_0 + b_j (d_0 the start's offset in its box, radius r; T_j an interval
+    matrix as midpoint and radius; |b_j| a box): one step maps it to
+    c_j + dt F_c + (I + dt M)(T_j d_0 + b_j) + dt J_u eta, so the rotation and contraction
+    of many steps are those of the product of the steps' matrices, not of boxes wrapped at
+    every step. A run can be taken on where it stopped (the cells' 16 steps go on from
+    their 4)."""
+
+    lo: np.ndarray              # the start boxes
+    hi: np.ndarray
+    c: np.ndarray
+    r: np.ndarray
+    T_m: np.ndarray
+    T_r: np.ndarray
+    b: np.ndarray
+    w_lo: np.ndarray            # the hull of the boxes on the way so far
+    w_hi: np.ndarray
+    ok: np.ndarray              # (N,) the form applied at every step so far
+    done: int = 0               # steps taken
+
+    FIELDS = ("lo", "hi", "c", "r", "T_m", "T_r", "b", "w_lo", "w_hi", "ok")
+
+    @classmethod
+    def start(cls, lo: np.ndarray, hi: np.ndarray) -> "_MeanValueRun":
+        N, n = lo.shape
+        return cls(lo, hi, (lo + hi) / 2, (hi - lo) / 2,
+                   np.broadcast_to(np.eye(n), (N, n, n)).copy(), np.zeros((N, n, n)),
+                   np.zeros((N, n)), lo.copy(), hi.copy(), np.ones(N, dtype=bool))
+
+    def rows(self, which: np.ndarray) -> "_MeanValueRun":
+        return _MeanValueRun(*(getattr(self, k)[which] for k in self.FIELDS), done=self.done)
+
+    def _half(self) -> np.ndarray:
+        return np.einsum("kij,kj->ki", np.abs(self.T_m) + self.T_r, self.r) + self.b
+
+    def advance(self, f: Funnel, steps: int, affine: tuple | None = None) -> None:
+        """``steps`` more Euler steps (``affine``: :func:`policy_affine` over the start boxes,
+        for a run that has taken none)."""
+        n, dt = self.lo.shape[1], f.system.dt
+        c, T_m, T_r, b, ok = self.c, self.T_m, self.T_r, self.b, self.ok
+        for _ in range(steps):
+            idx = np.flatnonzero(ok)
+            if self.done == 0:           # the boxes themselves (T = I, b = 0)
+                lin = _linearized(f, self.lo, self.hi, affine)
+            else:
+                half = self._half()
+                self.w_lo = np.minimum(self.w_lo, c - half)
+                self.w_hi = np.maximum(self.w_hi, c + half)
+                lin = _linearized(f, c[idx] - half[idx], c[idx] + half[idx])
+            self.done += 1
+            if lin is None:
+                ok[:] = False
+                return
+            good, F_m, F_r, M_m, M_r, Ju_abs, gamma = lin
+            ok[idx[~good]] = False
+            idx = idx[good]
+            G_m = np.eye(n)[None] + dt * M_m
+            G_r = dt * M_r
+            Tm, Tr = T_m[idx], T_r[idx]
+            T_m[idx] = G_m @ Tm
+            T_r[idx] = np.abs(G_m) @ Tr + G_r @ (np.abs(Tm) + Tr)
+            b[idx] = np.einsum("kij,kj->ki", np.abs(G_m) + G_r, b[idx]) \
+                + dt * np.einsum("kij,kj->ki", Ju_abs, gamma) + dt * F_r
+            c[idx] = c[idx] + dt * F_m
+
+    def image(self, dt: float, way: bool = False) -> tuple[np.ndarray, ...]:
+        """:func:`mean_value_images`' boxes after the steps taken."""
+        N, n = self.lo.shape
+        out_lo, out_hi = np.full((N, n), -np.inf), np.full((N, n), np.inf)
+        ok = self.ok.copy()
+        half = self._half()
+        mag = np.abs(self.c) + half + self.done * dt * np.abs(self.c)
+        plo, phi = pad(self.c - half, self.c + half, mag)
+        out_lo[ok], out_hi[ok] = plo[ok], phi[ok]
+        if not way:
+            return out_lo, out_hi, ok
+        return out_lo, out_hi, ok, np.minimum(self.w_lo, out_lo), np.maximum(self.w_hi, out_hi)
 
 
-def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...] | None:
+def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray, affine: tuple | None = None
+                ) -> tuple[np.ndarray, ...] | None:
     """The closed loop about the centres of boxes (N, n): CROWN bounds each policy output mu
     between two affine maps, so mu(x) = mu_c + A d + eta with |eta| <= gamma (the maps'
     half-gap and float32's rounding). The input is u = u_bound clip(mu): where mu stays
@@ -247,12 +297,14 @@ def _linearized(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, 
     (clip is monotone and 1-Lipschitz), so the input's gain is s K: K / 2 +- |K| / 2.
     -> (N,) True (every box has it) and F_c's midpoint and radius (the enclosure at the
     centre, with the disturbance), M = J_x + J_u K as midpoint and radius, |J_u| and gamma;
-    None when the system gives no Jacobians."""
+    None when the system gives no Jacobians. ``affine``: :func:`policy_affine` over these
+    boxes, where the caller has it."""
     system = f.system
     N, n = lo.shape
     if type(system).jacobian_bounds is System.jacobian_bounds:
         return None
-    A_m, mu_c, gamma_mu, a_lo, a_hi, i_lo, i_hi = policy_affine(f, lo, hi)
+    A_m, mu_c, gamma_mu, a_lo, a_hi, i_lo, i_hi = affine if affine is not None \
+        else policy_affine(f, lo, hi)
     free = (a_lo > -1) & (a_hi < 1)                      # the clip is the identity
     top, bottom = i_lo >= 1, i_hi <= -1                  # the clip is constant
     const = ~free & (top | bottom)
@@ -407,6 +459,7 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
     prop.add(_Hops(idx, a[idx], b[idx], own[idx], stay_steps))
     prop.run()
     tried = {k: np.zeros(count, dtype=bool) for k in MULTI_STEPS}
+    carried = _Carried(count)
     inside = np.all((a >= 0) & (b < np.asarray(shape)), axis=1)
     progress = True
     while progress:                  # the shortest runs first, again after every gain
@@ -419,7 +472,7 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
             if not len(front):
                 continue
             tried[k][front] = True
-            way = _multi_hops(f, grid, lo, hi, front, k, sub, obstacles)
+            way = _multi_hops(f, grid, lo, hi, front, k, sub, obstacles, carried)
             if len(way.cell):
                 prop.add(way)
                 if prop.run():
@@ -430,25 +483,62 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
     return CellProof(CellSet(g_lo, g_hi, shape, mask), steps, rounds, target, over)
 
 
+class _Carried:
+    """The cells' runs of :func:`_multi_hops` where they stopped, so that a cell tried with 16
+    steps after 4 takes 12 more, not 16 (rows indexed by cell; ``done`` 0 where none is
+    kept)."""
+
+    def __init__(self, count: int) -> None:
+        self.count = count
+        self.done = np.zeros(count, np.int64)
+        self.fields: dict[str, np.ndarray] = {}
+
+    def put(self, cells: np.ndarray, run: _MeanValueRun) -> None:
+        for k in _MeanValueRun.FIELDS:
+            v = getattr(run, k)
+            if k not in self.fields:
+                self.fields[k] = np.zeros((self.count,) + v.shape[1:], v.dtype)
+            self.fields[k][cells] = v
+        self.done[cells] = run.done
+
+    def take(self, cells: np.ndarray, done: int) -> _MeanValueRun:
+        """The runs of cells that all stopped after ``done`` steps."""
+        return _MeanValueRun(*(self.fields[k][cells] for k in _MeanValueRun.FIELDS),
+                             done=done)
+
+
 def _multi_hops(f: Funnel, grid: CellSet, lo: np.ndarray, hi: np.ndarray, cells: np.ndarray,
-                k: int, sub: np.ndarray, obstacles: Sequence) -> _Hops:
-    """The cells' images after k steps (:func:`mean_value_images`) as a way to prove them:
-    kept where every state on the way stays in the grid and off the obstacles and the last
-    image leaves the cell itself."""
+                k: int, sub: np.ndarray, obstacles: Sequence, carried: _Carried) -> _Hops:
+    """The cells' images after k steps (:class:`_MeanValueRun`, taken on from ``carried``
+    where a cell's run stopped earlier) as a way to prove them: kept where every state on
+    the way stays in the grid and off the obstacles and the last image leaves the cell
+    itself."""
     keep_c, keep_a, keep_b = [], [], []
+    shp = np.asarray(grid.shape)
     for s in range(0, len(cells), CHUNK):
-        c = cells[s:s + CHUNK]
-        ilo, ihi, ok, wlo, whi = mean_value_images(f, lo[c], hi[c], k, way=True)
-        a, b = grid._range(ilo, ihi)
-        wa, wb = grid._range(wlo, whi)
-        shp = np.asarray(grid.shape)
-        good = ok & np.all((wa >= 0) & (wb < shp), axis=1) \
-            & ~np.all((a <= sub[c]) & (sub[c] <= b), axis=1)
-        if len(obstacles):
-            good &= ~meets_obstacles(f.system, wlo, whi, obstacles)
-        keep_c.append(c[good])
-        keep_a.append(a[good])
-        keep_b.append(b[good])
+        chunk = cells[s:s + CHUNK]
+        done = carried.done[chunk]
+        done = np.where(done < k, done, 0)          # a longer run kept: start again
+        for d in np.unique(done):
+            c = chunk[done == d]
+            run = carried.take(c, int(d)) if d else _MeanValueRun.start(lo[c], hi[c])
+            run.advance(f, k - int(d))
+            carried.put(c, run)
+            ilo, ihi, ok, wlo, whi = run.image(f.system.dt, way=True)
+            a, b = grid._range(ilo, ihi)
+            wa, wb = grid._range(wlo, whi)
+            good = ok & np.all((wa >= 0) & (wb < shp), axis=1) \
+                & ~np.all((a <= sub[c]) & (sub[c] <= b), axis=1)
+            if len(obstacles):
+                good &= ~meets_obstacles(f.system, wlo, whi, obstacles)
+            keep_c.append(c[good])
+            keep_a.append(a[good])
+            keep_b.append(b[good])
+    if not keep_c:
+        n = len(grid.shape)
+        return _Hops(np.zeros(0, np.int64), np.zeros((0, n), np.int64),
+                     np.zeros((0, n), np.int64), np.zeros(0, dtype=bool),
+                     np.zeros(0, np.int64))
     cell = np.concatenate(keep_c)
     return _Hops(cell, np.concatenate(keep_a), np.concatenate(keep_b),
                  np.zeros(len(cell), dtype=bool), np.full(len(cell), k, dtype=np.int64))
@@ -501,13 +591,13 @@ class _Propagation:
         self.succ = np.concatenate([self.succ, flat])
         self.succ_ptr = np.concatenate([self.succ_ptr, self.succ_ptr[-1] + np.cumsum(per)])
         # the reverse lists: (cell waited on, way) pairs ordered by cell; the new batch's
-        # sorted, then merged (a stable sort of two sorted runs is a merge)
+        # sorted, then inserted after the pairs of the same cell already there
         order = np.argsort(flat, kind="stable")
-        keys = np.concatenate([self.pred_key, flat[order]])
-        ways = np.concatenate([self.pred, base + w[order]])
-        merged = np.argsort(keys, kind="stable")
-        self.pred_key, self.pred = keys[merged], ways[merged]
-        self.pred_ptr = np.searchsorted(self.pred_key, np.arange(len(self.pred_ptr)))
+        at = np.searchsorted(self.pred_key, flat[order], side="right")
+        self.pred_key = np.insert(self.pred_key, at, flat[order])
+        self.pred = np.insert(self.pred, at, base + w[order])
+        self.pred_ptr = np.concatenate([[0], np.cumsum(np.bincount(
+            self.pred_key, minlength=len(self.pred_ptr) - 1))])
 
     def run(self) -> int:
         """Rounds until nothing more is proved, from the ways ready now. -> cells proved."""
@@ -518,7 +608,7 @@ class _Propagation:
             worst = np.zeros(len(ready), np.int64)
             has = s1 > s0
             if has.any():
-                worst[has] = _segment_max(steps[self.succ], s0[has], s1[has])
+                worst[has] = _segment_max(steps, self.succ, s0[has], s1[has])
             cand = self.length[ready] + worst
             fits = cand < self.budget
             self.over += int((~fits).sum())
@@ -555,9 +645,10 @@ def _segments(values: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.nda
     return values[idx]
 
 
-def _segment_max(values: np.ndarray, start: np.ndarray, stop: np.ndarray) -> np.ndarray:
-    """max(values[start[i]:stop[i]]) for every i (every segment non-empty)."""
-    seg = _segments(values, start, stop)
+def _segment_max(values: np.ndarray, index: np.ndarray, start: np.ndarray, stop: np.ndarray
+                 ) -> np.ndarray:
+    """max(values[index[start[i]:stop[i]]]) for every i (every segment non-empty)."""
+    seg = values[_segments(index, start, stop)]
     count = stop - start
     return np.maximum.reduceat(seg, np.concatenate([[0], np.cumsum(count)[:-1]]))
 

@@ -24,8 +24,8 @@ import numpy as np
 
 from ...systems import System
 from .activations import Layer
-from .bounds import (Pre, crown_linear, directional_bounds, dot_up, forward, gradient_bounds,
-                     output_bounds, policy_rounding)
+from .bounds import (Pre, concretize, crown_linear, directional_bounds, dot_up, forward,
+                     gradient_bounds, ibp, output_bounds, policy_rounding)
 from .rounding import mul, pad, up
 
 
@@ -72,16 +72,22 @@ class Funnel:
         return self
 
 
-def closed_loop_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray
+def closed_loop_bounds(f: Funnel, lo: np.ndarray, hi: np.ndarray,
+                       outputs: tuple[np.ndarray, np.ndarray] | None = None
                        ) -> tuple[np.ndarray, np.ndarray]:
     """F(x, u) with u = u_bound clip(mu(obs(x)), -1, 1) (+ w, |w_i| <= delta) over the boxes
     (N, n): the policy's m output bounds (and their float32 rounding) give the input's box,
-    and the system's enclosure gives F over the state box and that input box."""
+    and the system's enclosure gives F over the state box and that input box. ``outputs``:
+    those output bounds, rounding included, where the caller has them over the same boxes
+    (:func:`policy_affine`'s last two)."""
     system = f.system
-    olo, ohi = system.normalize(lo), system.normalize(hi)     # increasing in each coordinate
-    al, au, pre = output_bounds(f.policy, olo, ohi)
-    err = policy_rounding(f.policy, olo, ohi, pre)
-    fl, fh, mag = system.enclosure(lo, hi, system.control(al - err), system.control(au + err))
+    if outputs is None:
+        olo, ohi = system.normalize(lo), system.normalize(hi)     # increasing in each coordinate
+        al, au, pre = output_bounds(f.policy, olo, ohi)
+        err = policy_rounding(f.policy, olo, ohi, pre)
+        outputs = (al - err, au + err)
+    fl, fh, mag = system.enclosure(lo, hi, system.control(outputs[0]),
+                                   system.control(outputs[1]))
     # the Euler step's own float64 rounding, as a disturbance: |x| ulp over dt
     w = f.delta + 4e-16 * (_extent(system) + 1) / system.dt
     return pad(fl - w, fh + w, mag)
@@ -295,9 +301,12 @@ def policy_affine(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray
     and the interval bounds al - err, au + err (N, m) each."""
     system = f.system
     olo, ohi = system.normalize(lo), system.normalize(hi)
-    al, au, pre = output_bounds(f.policy, olo, ohi)
+    il, iu, pre = ibp(f.policy, olo, ohi)
     err = policy_rounding(f.policy, olo, ohi, pre)
-    A_lo, c_lo, A_up, c_up, cmag = crown_linear(f.policy, pre, len(lo))
+    linear = crown_linear(f.policy, pre, len(lo))
+    cl, cu = concretize(olo, ohi, *linear)               # output_bounds, one CROWN pass
+    al, au = np.maximum(il, cl), np.minimum(iu, cu)
+    A_lo, c_lo, A_up, c_up, cmag = linear
     oc, orr = (olo + ohi) / 2, (ohi - olo) / 2
     A_m, c_m = (A_lo + A_up) / 2, (c_lo + c_up) / 2
     dA = A_up - A_lo
