@@ -148,6 +148,18 @@ def test_graph_covers_the_box_and_adds_goals(make_node, tiny):
         tr = simulate(path, g.nodes, start, (-0.75, -1.0), tiny.system, tiny.execution)
         assert tr.reached and tr.goal_error < tiny.execution.switch_tol
         assert list(dict.fromkeys(tr.active.tolist())) == path
+    # a caller planning many starts passes the digraph and the holders it computed once:
+    # the same paths for both weights, and the digraph it passed is left as it was
+    pts = np.random.default_rng(1).uniform(-5, 5, (60, 2))
+    H = g.holds(pts)
+    for weight in ("distance", "hops"):
+        dg = g.digraph(weight)
+        edges = sorted(dg.edges(data="weight"))
+        for x, row in zip(pts, H):
+            if row.any():
+                assert plan(g, x, (-0.75, -1.0), weight, dg, np.flatnonzero(row)) \
+                    == plan(g, x, (-0.75, -1.0), weight)
+        assert sorted(dg.edges(data="weight")) == edges and "start" not in dg
 
 
 def test_simulation_detects_collisions(make_node, tiny):

@@ -9,6 +9,7 @@ the CLI and the notebooks call the same functions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -442,10 +443,11 @@ def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[d
 
 def path_proved(path: Sequence[int], start: Sequence[float], nodes: Sequence[dict[str, Any]],
                 equilibria: np.ndarray, proved_edges: set[tuple[int, int]],
-                trust: str = "ball") -> bool:
+                trust: str = "ball", trusted: Callable[[int], Any] | None = None) -> bool:
     """Whether a planned path is proved up to its last hop: its first node is proved with
-    the start inside its trusted set (:func:`trusted_of`), and every hop is a proved edge."""
-    first = trusted_of(nodes[path[0]], trust)
+    the start inside its trusted set (:func:`trusted_of`; ``trusted(i)``: node i's, where
+    the caller keeps them), and every hop is a proved edge."""
+    first = trusted_of(nodes[path[0]], trust) if trusted is None else trusted(path[0])
     return bool(first.holds(equilibria[path[0]], np.asarray(start, dtype=np.float64))[0]
                 and all((a, b) in proved_edges for a, b in zip(path, path[1:])))
 
@@ -514,17 +516,23 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     xs = s.sample_state(rng, max(proved_samples, simulated_samples))
     paths: list[tuple[int, ...] | None] = []
     covered = 0                 # states in some trusted set, among the first proved_samples
-    for k, x in enumerate(xs):
-        held = len(graph.containing(x)) > 0
-        covered += held and k < proved_samples
-        try:
-            paths.append(tuple(plan(graph, x, g, p.planner.edge_weight)) if held else None)
-        except PlanError:
-            paths.append(None)
-        if progress is not None and (k + 1) % 1000 == 0:
-            progress(k + 1, len(xs))
+    # the graph's digraph and each state's holders once, not at every plan
+    dg = graph.digraph(p.planner.edge_weight) if graph.kind == "graph" else None
+    for s0 in range(0, len(xs), 1000):
+        H = graph.holds(xs[s0:s0 + 1000])
+        for k, row in enumerate(H, start=s0):
+            holders = np.flatnonzero(row)
+            covered += len(holders) > 0 and k < proved_samples
+            try:
+                paths.append(tuple(plan(graph, xs[k], g, p.planner.edge_weight, dg, holders))
+                             if len(holders) else None)
+            except PlanError:
+                paths.append(None)
+        if progress is not None:
+            progress(min(s0 + 1000, len(xs)), len(xs))
+    trusted = functools.cache(lambda i: trusted_of(nodes[i], p.verify.trust))
     held = [end_proved and pt is not None
-            and path_proved(pt, x, nodes, eq, proved_edges, p.verify.trust)
+            and path_proved(pt, x, nodes, eq, proved_edges, p.verify.trust, trusted)
             for pt, x in zip(paths, xs)]
     proved = sum(held[:proved_samples])
     reached = np.zeros(simulated_samples, dtype=bool)

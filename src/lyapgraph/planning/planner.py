@@ -656,14 +656,18 @@ def _bridge(graph: ControllerGraph, island: Callable[[], list[int]], synth: Synt
 
 
 def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
-         weight: str = "distance") -> list[int]:
+         weight: str = "distance", digraph: nx.DiGraph | None = None,
+         holders: np.ndarray | None = None) -> list[int]:
     """Node ids from the start's node to the goal's node.
 
     Tree: the closest node whose ball holds the start, then parents to the root. Graph: Dijkstra
     (networkx) from a virtual source joined to every node whose ball holds the start.
+    ``digraph`` (``graph.digraph(weight)``, left unchanged) and ``holders`` (``graph.
+    containing(start)``): the same, computed once by a caller that plans many starts.
     """
     s = np.asarray(start, dtype=np.float64)
-    holders = graph.containing(s)
+    if holders is None:
+        holders = graph.containing(s)
     if len(holders) == 0:
         raise PlanError(f"start {show(list(s))} is outside the covered region R_k")
     g = tuple(float(v) for v in goal)
@@ -678,7 +682,7 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
         if path[-1] != target:
             raise PlanError("the tree's root is not this goal")
         return path
-    dg = graph.digraph(weight)
+    dg = graph.digraph(weight) if digraph is None else digraph.copy()
     eq = graph.equilibria
     for i in holders:
         dg.add_edge("start", int(i), weight=float(np.linalg.norm(eq[i] - s))
