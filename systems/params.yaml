@@ -145,7 +145,7 @@ baseline:              # ours: one PPO policy for upright over the whole box, be
 
 share:                 # ours: the box's share a graph brings to a goal (lyapgraph share)
   proved_samples: 20000   # Hoeffding: +-0.0096 at 95%
-  simulated_samples: 2000 # +-0.030 at 95%
+  simulated_samples: 20000 # +-0.0096 at 95%: the graph's simulated share against the anchor's 97.4%
   seed: 5
   confidence: 0.95
 

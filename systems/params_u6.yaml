@@ -122,8 +122,8 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
   step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
-  trust: ellipsoid     # the edge, query and share proofs trust the proved ellipse beside the ball inscribed in it
-  cell_width: 0.03     # read with trust: cells (the side of the basin proof's cells)
+  trust: cells         # the edge, query and share proofs trust the proved cells beside the ellipse and the ball inscribed in it
+  cell_width: 0.03     # the basin proof's cells: 800 x 160 over the box (README, "The pendulum")
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
   eta_ub: [2.0, 2.3, 2.6, 2.9]
@@ -142,7 +142,7 @@ baseline:              # ours: one PPO policy for upright over the whole box, be
 
 share:                 # ours: the box's share a graph brings to a goal (lyapgraph share)
   proved_samples: 20000   # Hoeffding: +-0.0096 at 95%
-  simulated_samples: 2000 # +-0.030 at 95%
+  simulated_samples: 20000 # +-0.0096 at 95%: the graph's simulated share against the anchor's 97.4%
   seed: 5
   confidence: 0.95
 

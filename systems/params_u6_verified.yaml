@@ -1,6 +1,6 @@
-# lyapgraph parameters for the pendulum at u_max = 6 trusting only proved balls (systems/dvc.yaml):
-# systems/params_u6.yaml with balls, spacing and proof region sized to what the verifier proves
-# there (inscribed radii of 0.7 to 1.2 about the rest line: README.md, "The pendulum").
+# lyapgraph parameters for the pendulum at u_max = 6 built from proved sets only (systems/dvc.yaml):
+# systems/params_u6.yaml with the graph's planner trusting what the verifier proves of each node
+# as it is synthesized (region: verified; verify.trust: cells: README.md, "The pendulum").
 seed: 0
 
 system:
@@ -19,7 +19,7 @@ system:
 node:
   init: nearest         # ours: from the nearest accepted node of earlier rounds (README, "Warm start")
   warm:                 # read with init: nearest
-    max_distance: 3.4   # 2 eta_ub: a farther neighbour is no start (scratch)
+    max_distance: 6.0   # 2 eta_ub: a farther neighbour is no start (scratch)
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
     min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
   env:
@@ -69,8 +69,8 @@ node:
     derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
     fd_step: 0.001      # paper
   roa:
-    eta_ub: 1.7         # ours: eta_ub / 2 < rho, rho below most proved radii
-    eta_lb: 1.0         # ours: between rho and eta_ub
+    eta_ub: 3.0         # ours: a node's ball may hold a box corner [+-12, -+2.4]
+    eta_lb: 1.6         # ours: between rho and eta_ub
     d_eta: 0.05         # ours
     n_check: 1000       # paper
     n_level: 64
@@ -82,7 +82,7 @@ node:
     aim: secant         # ours: gravity moves the rest point by x2-3 the shift; a secant step follows it
 
 planner:
-  rho: 0.9             # ours, inside the paper's eta_ub/2 < rho < eta_lb, below most proved radii (1.1)
+  rho: 1.55              # ours, inside the paper's eta_ub/2 < rho < eta_lb
   max_samples: 20000    # K
   max_nodes: 80
   tree_batch: 4         # ours: candidates per round (benchmarks/README.md, "Scale")
@@ -118,13 +118,13 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   max_boxes: 6000      # per node; when spent, the level drops below the boxes still open
   terminal_radius: 0.15  # first terminal box [x_eq +- 0.15]^2, then twice that (the fit leaves out 0.3)
   terminal_tries: 2
-  region_factor: 2.0   # the proof's region [x_eq +- 2 eta]^2 within the box: the proved ellipses' long axes reach 2.5
+  region_factor: 1.5   # the proof's region [x_eq +- 1.5 eta]^2 within the box
   delta: 0.0           # no disturbance
   robustness_steps: 6  # bisection of the disturbance each quadratic funnel tolerates
   step_boxes: 4000     # boxes split per band to tighten the proved step bound of a hop
   workers: 2
-  trust: ellipsoid     # the proved ellipse beside the ball inscribed in it
-  cell_width: 0.03     # read with trust: cells (the side of the basin proof's cells)
+  trust: cells         # the edge, query and share proofs trust the proved cells beside the ellipse and the ball inscribed in it
+  cell_width: 0.03     # the basin proof's cells: 800 x 160 over the box (README, "The pendulum")
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
   eta_ub: [2.0, 2.3, 2.6, 2.9]
@@ -143,7 +143,7 @@ baseline:              # ours: one PPO policy for upright over the whole box, be
 
 share:                 # ours: the box's share a graph brings to a goal (lyapgraph share)
   proved_samples: 20000   # Hoeffding: +-0.0096 at 95%
-  simulated_samples: 2000 # +-0.030 at 95%
+  simulated_samples: 20000 # +-0.0096 at 95%: the graph's simulated share against the anchor's 97.4%
   seed: 5
   confidence: 0.95
 
@@ -151,10 +151,10 @@ scenarios:
   # States are (theta, omega / 5): [0, 1.6] is upright at 8 rad/s, [3.141593, -1.8] hanging at
   # -9 rad/s; [12, -2.4] and [-12, 2.4] are the box's corners that move into it (the other two
   # leave it at once whatever the torque).
-  rest_graph_verified:  # the graph over the rest line from proved balls only (region: verified)
+  rest_graph_verified:  # the graph over the rest line from proved sets only (region: verified)
     kind: graph
-    seed: 3
     region: verified
+    seed: 3
     obstacles: []
     queries:
       - {goal: [0, 0], starts: [[3.141593, 0], [-3.141593, 0], [0, 1.6], [3.141593, -1.8], [12, -2.4], [-12, 2.4]]}
