@@ -9,7 +9,7 @@ import pytest
 
 from lyapgraph.checks import verify as V
 from lyapgraph.checks.verify import cells as C
-from test_pendulum import _stripe_funnel, pendulum
+from test_pendulum import _stripe_funnel, pd_funnel, pendulum
 
 
 def _random_set(rng: np.random.Generator, shape: tuple[int, ...], p: float = 0.7) -> C.CellSet:
@@ -163,23 +163,10 @@ def test_a_run_taken_on_equals_one_run_of_all_its_steps():
 
 
 def _pushed_funnel(s, push: float) -> V.Funnel:
-    """The upright funnel of u = -K theta - D omega (K = 3, D = 0.5, as a ReLU policy) with a
+    """The upright funnel of u = -K theta - D omega (:func:`test_pendulum.pd_funnel`) with a
     planted fault: + push relu(theta - 0.5), which beyond theta of about 0.55 overpowers the
     controller and throws the arm over (0: no fault)."""
-    import torch
-    K, D = 3.0, 0.5
-    half_th, half_om = s.hi
-    W1 = torch.tensor([[1.0, 0], [-1, 0], [0, 1], [0, -1], [1, 0]])
-    b1 = torch.tensor([0.0, 0, 0, 0, -0.5 / half_th])
-    cK, cD = -K * half_th / s.u_max, -D * half_om * s.omega_unit / s.u_max
-    W2 = torch.tensor([[cK, -cK, cD, -cD, push * half_th / s.u_max]])
-    first, second = torch.nn.Linear(2, 5), torch.nn.Linear(5, 1)
-    with torch.no_grad():
-        first.weight.copy_(W1), first.bias.copy_(b1)
-        second.weight.copy_(W2), second.bias.zero_()
-    policy = V.layers_of(torch.nn.Sequential(first, torch.nn.ReLU(), second))
-    z = [(np.eye(2), np.zeros(2), V.Leaky(0.0)), (np.ones((2, 1)), np.zeros(1), V.IDENTITY)]
-    return V.Funnel(z, policy, np.zeros(2), s)
+    return pd_funnel(s, (((1.0, 0.0), -0.5 / s.hi[0], push * s.hi[0] / s.u_max),))
 
 
 def _runs_reach(f: V.Funnel, x: np.ndarray, steps: int, tol: float) -> np.ndarray:

@@ -253,25 +253,34 @@ def test_the_secant_re_aim_follows_gravity_where_the_shift_overshoots(gain):
         assert np.linalg.norm(eq_f - target) > 1e-4
 
 
-def _stripe_funnel(s: Pendulum, depth: float):
-    """The funnel of u = -K theta - D omega (K = 3 > m g l, so upright is held) as a ReLU
-    policy, plus a planted tent of half-width h = 0.006 rad at theta = 0.3 that pushes the
-    arm the wrong way (``depth`` scales it; 0: no fault)."""
+def pd_funnel(s: Pendulum, extra: tuple = ()):
+    """The upright funnel of u = -K theta - D omega (K = 3 > m g l, so upright is held) as a
+    ReLU policy, plus ``extra`` ReLU units (input row, bias, output weight; in the
+    observation's units) that plant a fault; V = |theta| + |omega|."""
     from lyapgraph.checks import verify as V
     K, D = 3.0, 0.5
     half_th, half_om = s.hi
-    p, h = 0.3 / half_th, 0.006 / half_th           # in the observation's units
-    W1 = torch.tensor([[1.0, 0], [-1, 0], [0, 1], [0, -1], [1, 0], [1, 0], [1, 0]])
-    b1 = torch.tensor([0.0, 0, 0, 0, -(p - h), -p, -(p + h)])
     cK, cD = -K * half_th / s.u_max, -D * half_om * s.omega_unit / s.u_max
-    W2 = torch.tensor([[cK, -cK, cD, -cD, depth, -2 * depth, depth]])
-    first, second = torch.nn.Linear(2, 7), torch.nn.Linear(7, 1)
+    rows = [((1.0, 0.0), 0.0, cK), ((-1.0, 0.0), 0.0, -cK), ((0.0, 1.0), 0.0, cD),
+            ((0.0, -1.0), 0.0, -cD), *extra]
+    W1 = torch.tensor([r[0] for r in rows])
+    b1 = torch.tensor([r[1] for r in rows])
+    W2 = torch.tensor([[r[2] for r in rows]])
+    first, second = torch.nn.Linear(2, len(rows)), torch.nn.Linear(len(rows), 1)
     with torch.no_grad():
         first.weight.copy_(W1), first.bias.copy_(b1)
         second.weight.copy_(W2), second.bias.zero_()
     policy = V.layers_of(torch.nn.Sequential(first, torch.nn.ReLU(), second))
     z = [(np.eye(2), np.zeros(2), V.Leaky(0.0)), (np.ones((2, 1)), np.zeros(1), V.IDENTITY)]
     return V.Funnel(z, policy, np.zeros(2), s)
+
+
+def _stripe_funnel(s: Pendulum, depth: float):
+    """:func:`pd_funnel` with a planted tent of half-width h = 0.006 rad at theta = 0.3 that
+    pushes the arm the wrong way (``depth`` scales it; 0: no fault)."""
+    p, h = 0.3 / s.hi[0], 0.006 / s.hi[0]            # in the observation's units
+    return pd_funnel(s, (((1.0, 0.0), -(p - h), depth), ((1.0, 0.0), -p, -2 * depth),
+                         ((1.0, 0.0), -(p + h), depth)))
 
 
 def test_a_fault_planted_in_a_pendulum_funnel_is_found():
