@@ -16,7 +16,7 @@
 # ball dashed, the proved sets solid and dotted, the ball the planner may trust shaded), the
 # trajectory coloured by the node in control; theta, omega / unit and the torque against
 # time, the torque limit dashed; the graph over the rest line with its queries; the graph at
-# u_max 6 built from proved balls only, with every node's proved funnel; and the shares of
+# u_max 0.75 and 6 built from proved sets only, with every node's proved cells; and the shares of
 # the box each graph brings to upright, proved and simulated, beside the best published
 # single certificate and our own single policy.
 
@@ -43,7 +43,7 @@ import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
 from lyapgraph.kit.results import (load_anchors, load_audit, load_baseline_metrics, load_build,
-                                   load_share, load_verify, read_params)
+                                   load_build_metrics, load_share, load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
@@ -58,7 +58,7 @@ anchors = load_anchors(paths.root() / anchors_file, "pendulum")
 def share_row(folder, name, params, label):
     d = load_share(paths.data(folder, name, "share.json"))
     up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
-    nodes = len(load_build(paths.data(folder, name), params).graph.nodes)
+    nodes = load_build_metrics(paths.data(folder, name, "metrics.json"))["nodes"]
     return {"name": label, "u_max": params.system.u_max, "nodes": nodes, **up}
 
 
@@ -109,46 +109,48 @@ ax.set_aspect("equal")
 fig.savefig(paths.systems("fig_pendulum_graph.png"), dpi=110)
 
 # %%
-# the graph at u_max 0.75 built from proved sets only (verify.trust: cells): each node's proved
-# cells shaded (from every state of them the node's own controller provably reaches its
-# switching ball; the darker, the more nodes' cells hold the state), the rest points, and the
-# queries' trajectories
+def draw_verified(build, verify, params, name, out):
+    """A graph built from proved sets only, with its first query's trajectories: under
+    verify.trust: cells each node's proved cells shaded (from every state of them the node's
+    own controller provably reaches its switching ball; the darker, the more nodes' cells hold
+    the state) and the rest points; else every node's proved funnel and the sets the planner
+    trusts (the inscribed ball, and the proved ellipse under verify.trust: ellipsoid). -> the
+    proofs' summary."""
+    g = build.graph
+    cells = params.verify.trust == "cells"
+    fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
+    plots.plot_bound(ax, g.system)
+    for i, node in enumerate(g.nodes):
+        if not cells:
+            plots.plot_proof(ax, g.system, node, verify.nodes[i],
+                             trust_ellipse=params.verify.trust == "ellipsoid")
+            continue
+        if verify.nodes[i].cells is not None and verify.nodes[i].proved:
+            plots.plot_cells(ax, g.system, verify.nodes[i].cells,
+                             plots.FUNNEL_COLORS[i % len(plots.FUNNEL_COLORS)], alpha=0.15)
+        ax.plot(*g.system.project(node.equilibrium), "ko", ms=3)
+    draw_queries(ax, build, params.scenarios[name].queries[0])
+    sm = verify.summary
+    ax.set_title(f"{name} at |u| <= {params.system.u_max:g}: {sm.nodes_proved}/{sm.nodes} "
+                 f"nodes, {sm.edges_proved}/{sm.edges} edges, {sm.queries_proved}/{sm.queries} "
+                 f"queries proved" + ("; every node's proved cells shaded" if cells else ""))
+    ax.set_aspect("equal")
+    fig.savefig(out, dpi=110)
+    return sm
+
+
+# the graph at u_max 0.75 built from proved sets only (verify.trust: cells)
 c_build = load_build(paths.data(system_dir, verified_graph), pv)
-c_verify = load_verify(paths.data(system_dir, verified_graph, "verify.json"))
 cg = c_build.graph
-fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
-plots.plot_bound(ax, cg.system)
-for i, node in enumerate(cg.nodes):
-    if c_verify.nodes[i].cells is not None and c_verify.nodes[i].proved:
-        plots.plot_cells(ax, cg.system, c_verify.nodes[i].cells,
-                         plots.FUNNEL_COLORS[i % len(plots.FUNNEL_COLORS)], alpha=0.15)
-    ax.plot(*cg.system.project(node.equilibrium), "ko", ms=3)
-draw_queries(ax, c_build, pv.scenarios[verified_graph].queries[0])
-sc = c_verify.summary
-ax.set_title(f"{verified_graph} at |u| <= {pv.system.u_max:g}: {sc.nodes_proved}/{sc.nodes} "
-             f"nodes, {sc.edges_proved}/{sc.edges} edges, {sc.queries_proved}/{sc.queries} "
-             f"queries proved; every node's proved cells shaded")
-ax.set_aspect("equal")
-fig.savefig(paths.systems("fig_pendulum_cells.png"), dpi=110)
+sc = draw_verified(c_build, load_verify(paths.data(system_dir, verified_graph, "verify.json")),
+                   pv, verified_graph, paths.systems("fig_pendulum_cells.png"))
 
 # %%
-# the graph at u_max 6 built from proved sets only: every node's proved funnel, the sets the
-# planner trusts shaded (the inscribed balls, and the proved ellipses under verify.trust:
-# ellipsoid), and the queries' trajectories over them
+# the graph at u_max 6 built from proved sets only
 v_build = load_build(paths.data(system_u6_dir, verified_u6), p6v)
 v_verify = load_verify(paths.data(system_u6_dir, verified_u6, "verify.json"))
 vg6 = v_build.graph
-fig, ax = plt.subplots(figsize=(12, 3.7), layout="constrained")
-plots.plot_bound(ax, vg6.system)
-for i, node in enumerate(vg6.nodes):
-    plots.plot_proof(ax, vg6.system, node, v_verify.nodes[i],
-                     trust_ellipse=p6v.verify.trust == "ellipsoid")
-draw_queries(ax, v_build, p6v.scenarios[verified_u6].queries[0])
-sv = v_verify.summary
-ax.set_title(f"{verified_u6} at |u| <= {p6v.system.u_max:g}: {sv.nodes_proved}/{sv.nodes} nodes, "
-             f"{sv.edges_proved}/{sv.edges} edges, {sv.queries_proved}/{sv.queries} queries proved")
-ax.set_aspect("equal")
-fig.savefig(paths.systems("fig_pendulum_verified.png"), dpi=110)
+sv = draw_verified(v_build, v_verify, p6v, verified_u6, paths.systems("fig_pendulum_verified.png"))
 
 # %%
 rows = [share_row(system_dir, s, p, s.replace("_", " ")) for s in shares]

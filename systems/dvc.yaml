@@ -390,6 +390,7 @@ stages:
       - data/systems/pendulum/rest_graph/controller.json
       - data/systems/pendulum/rest_graph/trajectories.json
       - data/systems/pendulum/rest_graph/share.json
+      - data/systems/pendulum/rest_graph/audit.json
       - data/systems/pendulum/rest_graph_obstacle/share.json
       - data/systems/pendulum_u6/rest_graph/share.json
       - data/systems/pendulum/baseline/metrics.json
