@@ -42,8 +42,9 @@ import matplotlib.pyplot as plt
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
+from lyapgraph.core.store import read_json_object
 from lyapgraph.kit.results import (load_anchors, load_audit, load_baseline_metrics, load_build,
-                                   load_build_metrics, load_share, load_verify, read_params)
+                                   load_share, load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
 p6 = read_params(paths.root() / params_u6_file)
@@ -58,7 +59,7 @@ anchors = load_anchors(paths.root() / anchors_file, "pendulum")
 def share_row(folder, name, params, label):
     d = load_share(paths.data(folder, name, "share.json"))
     up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
-    nodes = load_build_metrics(paths.data(folder, name, "metrics.json"))["nodes"]
+    nodes = read_json_object(paths.data(folder, name, "metrics.json"))["nodes"]
     return {"name": label, "u_max": params.system.u_max, "nodes": nodes, **up}
 
 
@@ -212,8 +213,6 @@ macros = {
     "PendVerifiedNodes": str(len(vg6.nodes)),
     "PendVerifiedQueriesProved": f"{sv.queries_proved}/{sv.queries}",
     "PendVerifiedEdgesProved": f"{sv.edges_proved}/{sv.edges}",
-    "PendVerifiedRin": f"{sv.r_in_median:.2f}",
-    "PendVerifiedRho": f"{p6v.planner.rho:g}",
     "PendProvedSixVerified": f"{100 * six_v['proved']['share']:.1f}\\%",
     "PendProvedSixVerifiedLower": f"{100 * six_v['proved']['lower']:.1f}\\%",
     "PendSimulatedSixVerified": f"{100 * six_v['simulated']['share']:.1f}\\%",
@@ -227,7 +226,7 @@ macros = {
     "PendCellsNodes": str(len(cg.nodes)),
     "PendCellsEdgesProved": f"{sc.edges_proved}/{sc.edges}",
     "PendCellsQueriesProved": f"{sc.queries_proved}/{sc.queries}",
-    "PendCellsProofSeconds": f"{sc.node_seconds_median:.0f}",
+    "PendCellsProofSeconds": f"{sc.node_seconds_median:.1f}",
     "PendCellsProved": f"{100 * cells_row['proved']['share']:.1f}\\%",
     "PendCellsProvedLower": f"{100 * cells_row['proved']['lower']:.1f}\\%",
     "PendCellsSimulated": f"{100 * cells_row['simulated']['share']:.1f}\\%",
