@@ -42,7 +42,6 @@ import matplotlib.pyplot as plt
 import lyapgraph.kit.paths as paths
 import lyapgraph.report.plots as plots
 import lyapgraph.report.tables as tables
-from lyapgraph.core.store import read_json_object
 from lyapgraph.kit.results import (load_anchors, load_audit, load_baseline_metrics, load_build,
                                    load_share, load_verify, read_params)
 
@@ -59,7 +58,7 @@ anchors = load_anchors(paths.root() / anchors_file, "pendulum")
 def share_row(folder, name, params, label):
     d = load_share(paths.data(folder, name, "share.json"))
     up = next(r for r in d["goals"] if r["goal"] == [0.0, 0.0])
-    nodes = read_json_object(paths.data(folder, name, "metrics.json"))["nodes"]
+    nodes = load_verify(paths.data(folder, name, "verify.json")).summary.nodes
     return {"name": label, "u_max": params.system.u_max, "nodes": nodes, **up}
 
 

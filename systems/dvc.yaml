@@ -392,7 +392,9 @@ stages:
       - data/systems/pendulum/rest_graph/share.json
       - data/systems/pendulum/rest_graph/audit.json
       - data/systems/pendulum/rest_graph_obstacle/share.json
+      - data/systems/pendulum/rest_graph_obstacle/verify.json
       - data/systems/pendulum_u6/rest_graph/share.json
+      - data/systems/pendulum_u6/rest_graph/verify.json
       - data/systems/pendulum/baseline/metrics.json
       - data/systems/pendulum_u6/baseline/metrics.json
       - data/systems/pendulum/swing_up/metrics.json
