@@ -682,7 +682,7 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
         if path[-1] != target:
             raise PlanError("the tree's root is not this goal")
         return path
-    dg = graph.digraph(weight) if digraph is None else digraph.copy()
+    dg = graph.digraph(weight) if digraph is None else digraph
     eq = graph.equilibria
     for i in holders:
         dg.add_edge("start", int(i), weight=float(np.linalg.norm(eq[i] - s))
@@ -692,3 +692,5 @@ def plan(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
     except nx.NetworkXNoPath:
         raise PlanError(f"no path from start {show(list(s))} to goal "
                         f"{show(list(g))}") from None
+    finally:
+        dg.remove_node("start")          # a caller's digraph is left as it was passed

@@ -103,9 +103,17 @@ def output_bounds(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, Pre]:
     """The tighter of :func:`ibp` and :func:`crown` for every output; and ibp's pre-activation
     bounds."""
+    return linear_output_bounds(layers, lo, hi)[:3]
+
+
+def linear_output_bounds(layers: Sequence[Layer], lo: np.ndarray, hi: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, Pre, tuple[np.ndarray, ...]]:
+    """:func:`output_bounds`, and the CROWN linear bounds they came from
+    (:func:`crown_linear`'s five arrays), for a caller that needs both from one pass."""
     il, iu, pre = ibp(layers, lo, hi)
-    cl, cu = crown(layers, lo, hi, pre)
-    return np.maximum(il, cl), np.minimum(iu, cu), pre
+    linear = crown_linear(layers, pre, len(lo))
+    cl, cu = concretize(lo, hi, *linear)
+    return np.maximum(il, cl), np.minimum(iu, cu), pre, linear
 
 
 def gradient_bounds(layers: Sequence[Layer], pre: Pre) -> tuple[np.ndarray, np.ndarray]:

@@ -36,7 +36,7 @@ from __future__ import annotations
 import base64
 import functools
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Sequence
 
 import numpy as np
@@ -227,17 +227,12 @@ class _MeanValueRun:
     ok: np.ndarray              # (N,) the form applied at every step so far
     done: int = 0               # steps taken
 
-    FIELDS = ("lo", "hi", "c", "r", "T_m", "T_r", "b", "w_lo", "w_hi", "ok")
-
     @classmethod
     def start(cls, lo: np.ndarray, hi: np.ndarray) -> "_MeanValueRun":
         N, n = lo.shape
         return cls(lo, hi, (lo + hi) / 2, (hi - lo) / 2,
                    np.broadcast_to(np.eye(n), (N, n, n)).copy(), np.zeros((N, n, n)),
                    np.zeros((N, n)), lo.copy(), hi.copy(), np.ones(N, dtype=bool))
-
-    def rows(self, which: np.ndarray) -> "_MeanValueRun":
-        return _MeanValueRun(*(getattr(self, k)[which] for k in self.FIELDS), done=self.done)
 
     def _half(self) -> np.ndarray:
         return np.einsum("kij,kj->ki", np.abs(self.T_m) + self.T_r, self.r) + self.b
@@ -483,6 +478,9 @@ def prove_cells(f: Funnel, D_lo: np.ndarray, D_hi: np.ndarray, width: float,
     return CellProof(CellSet(g_lo, g_hi, shape, mask), steps, rounds, target, over)
 
 
+_RUN_ARRAYS = tuple(f.name for f in fields(_MeanValueRun) if f.name != "done")
+
+
 class _Carried:
     """The cells' runs of :func:`_multi_hops` where they stopped, so that a cell tried with 16
     steps after 4 takes 12 more, not 16 (rows indexed by cell; ``done`` 0 where none is
@@ -494,7 +492,7 @@ class _Carried:
         self.fields: dict[str, np.ndarray] = {}
 
     def put(self, cells: np.ndarray, run: _MeanValueRun) -> None:
-        for k in _MeanValueRun.FIELDS:
+        for k in _RUN_ARRAYS:
             v = getattr(run, k)
             if k not in self.fields:
                 self.fields[k] = np.zeros((self.count,) + v.shape[1:], v.dtype)
@@ -503,8 +501,7 @@ class _Carried:
 
     def take(self, cells: np.ndarray, done: int) -> _MeanValueRun:
         """The runs of cells that all stopped after ``done`` steps."""
-        return _MeanValueRun(*(self.fields[k][cells] for k in _MeanValueRun.FIELDS),
-                             done=done)
+        return _MeanValueRun(**{k: self.fields[k][cells] for k in _RUN_ARRAYS}, done=done)
 
 
 def _multi_hops(f: Funnel, grid: CellSet, lo: np.ndarray, hi: np.ndarray, cells: np.ndarray,
@@ -534,11 +531,6 @@ def _multi_hops(f: Funnel, grid: CellSet, lo: np.ndarray, hi: np.ndarray, cells:
             keep_c.append(c[good])
             keep_a.append(a[good])
             keep_b.append(b[good])
-    if not keep_c:
-        n = len(grid.shape)
-        return _Hops(np.zeros(0, np.int64), np.zeros((0, n), np.int64),
-                     np.zeros((0, n), np.int64), np.zeros(0, dtype=bool),
-                     np.zeros(0, np.int64))
     cell = np.concatenate(keep_c)
     return _Hops(cell, np.concatenate(keep_a), np.concatenate(keep_b),
                  np.zeros(len(cell), dtype=bool), np.full(len(cell), k, dtype=np.int64))

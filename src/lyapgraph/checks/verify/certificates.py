@@ -24,8 +24,8 @@ import numpy as np
 
 from ...systems import System
 from .activations import Layer
-from .bounds import (Pre, concretize, crown_linear, directional_bounds, dot_up, forward,
-                     gradient_bounds, ibp, output_bounds, policy_rounding)
+from .bounds import (Pre, directional_bounds, dot_up, forward, gradient_bounds,
+                     linear_output_bounds, output_bounds, policy_rounding)
 from .rounding import mul, pad, up
 
 
@@ -301,12 +301,8 @@ def policy_affine(f: Funnel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray
     and the interval bounds al - err, au + err (N, m) each."""
     system = f.system
     olo, ohi = system.normalize(lo), system.normalize(hi)
-    il, iu, pre = ibp(f.policy, olo, ohi)
+    al, au, pre, (A_lo, c_lo, A_up, c_up, cmag) = linear_output_bounds(f.policy, olo, ohi)
     err = policy_rounding(f.policy, olo, ohi, pre)
-    linear = crown_linear(f.policy, pre, len(lo))
-    cl, cu = concretize(olo, ohi, *linear)               # output_bounds, one CROWN pass
-    al, au = np.maximum(il, cl), np.minimum(iu, cu)
-    A_lo, c_lo, A_up, c_up, cmag = linear
     oc, orr = (olo + ohi) / 2, (ohi - olo) / 2
     A_m, c_m = (A_lo + A_up) / 2, (c_lo + c_up) / 2
     dA = A_up - A_lo
