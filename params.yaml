@@ -124,6 +124,7 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   workers: 2
   trust: ball          # a verified planner, its edge and query proofs trust the proved set's inscribed ball (ellipsoid: the proved ellipse too)
   cell_width: 0.03     # read with trust: cells (the side of the basin proof's cells)
+  reach_boxes: 0        # ours: no reach proofs (edges and starts by containment alone)
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
   eta_ub: [2.0, 2.3, 2.6, 2.9]

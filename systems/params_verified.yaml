@@ -126,6 +126,7 @@ verify:                # ours: the formal verifier (the paper checks samples onl
   workers: 2
   trust: cells         # the edge, query and share proofs trust the proved cells beside the ellipse and the ball inscribed in it
   cell_width: 0.03     # the basin proof's cells: 800 x 160 over the box (README, "The pendulum")
+  reach_boxes: 0        # ours: no reach proofs (edges and starts by containment alone)
 
 sweep:                 # ours: node counts against rho, eta_ub and the coverage rim (lyapgraph sweep)
   eta_ub: [2.0, 2.3, 2.6, 2.9]

@@ -62,7 +62,7 @@ execution: {switch_tol: 0.01, max_steps_per_node: 5000}
 executor: {kind: serial, workers: 1, address: "", retries: 3}
 audit: {rollouts: 32, steps: 800, tol: 0.05, random_starts: 4, seed: 11, torch_threads: 1}
 verify: {min_width: 0.004, max_boxes: 100000, terminal_radius: 0.05, terminal_tries: 3,
-  region_factor: 1.5, delta: 0.0, robustness_steps: 3, step_boxes: 4000, workers: 1, trust: ball, cell_width: 0.05}
+  region_factor: 1.5, delta: 0.0, robustness_steps: 3, step_boxes: 4000, workers: 1, trust: ball, cell_width: 0.05, reach_boxes: 0}
 sweep: {eta_ub: [1.0, 2.0], rho_step: 0.3, rim: [0.0, 0.25], seeds: 2, workers: 1}
 baseline: {goal: [1.0, 1.0], init_radius: 2.0, episode_steps: 300, eta_ub: 2.0,
   early_stop: false, max_steps: 3000}

@@ -30,6 +30,7 @@ LAYERS: tuple[str, ...] = (
     "checks.audit", "checks.verify.rounding", "checks.verify.activations",
     "checks.verify.bounds", "checks.verify.certificates", "checks.verify.bnb",
     "checks.verify.cells",
+    "checks.verify.reach",
     "checks.verify.proofs", "checks.verify", "checks.reports",
     "report.plots", "report.tables",
     "kit.workflows", "kit.results", "kit.render", "kit.bench", "kit.paths", "kit.cli", "__main__",

@@ -249,13 +249,18 @@ class VerifyParams:
                     "the node's basin proof proves", choices=TRUSTS)
     cell_width: float = _f("side of the cells the basin proof grids the box into (read with "
                            "trust: cells)", 0.0, 1e3, open_lo=True)
+    reach_boxes: int = _f("boxes a hop's reach proof may run (0: no reach proofs; edges and "
+                          "starts proved by containment alone)", 0,
+                          10 ** 8, default=0)
 
     def key_fields(self) -> dict:
-        """What names these settings in a proof's key: every field, the cells' width only
-        where the cells are proved (trust: cells), so a width no proof reads keys nothing."""
+        """What names these settings in a node proof's key: every field, the cells' width only
+        where the cells are proved (trust: cells), so a width no proof reads keys nothing;
+        never the reach proofs' budget (a node's proof does not read it)."""
         d = dataclasses.asdict(self)
         if self.trust != "cells":
             d.pop("cell_width")
+        d.pop("reach_boxes")
         return d
 
 

@@ -410,6 +410,10 @@ def cmd_verify(a: argparse.Namespace) -> int:
           f"alone {sm['nodes_neural_proved']}), edges {sm['edges_proved']}/{sm['edges']}, "
           f"queries {sm['queries_proved']}/{sm['queries']}, {sm['node_seconds_median']:.1f} s "
           f"a node (median, one core) -> {out}")
+    if "edges_reach_tried" in sm:
+        print(f"{name}: edges proved by reach {sm['edges_reach_proved']}/"
+              f"{sm['edges_reach_tried']} ({sm['reach_boxes']} boxes, "
+              f"{sm['reach_seconds']:.0f} s of one core)")
     return 0
 
 

@@ -331,14 +331,78 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
               "certified": r["proved"], "proved": hop_fits(r, budget)}
              for i, (n, r) in enumerate(zip(graph.nodes, rows))]
     edges = edge_rows(graph, nodes, p.execution.switch_tol, p.verify.trust)
+    reach: dict[str, Any] = {}
+    first_hop = None
+    if p.verify.reach_boxes:
+        reach = reach_edges(graph, rows, nodes, edges, p, progress)
+        first_hop = FirstHops(graph, rows, nodes, p)
     last_hops = LastHops(graph, rows, nodes, p)
     queries = query_rows(graph, sc.queries, nodes, edges, last_hops, p.planner.edge_weight,
-                         p.verify.trust)
+                         p.verify.trust, first_hop)
     goal_hops = last_hops.goal_hops
     summary = {**verify_summary(nodes, edges, queries), "proved_now": fresh,
                "max_steps_per_node": budget, "goal_hops": len(goal_hops),
-               "goal_hops_proved": sum(bool(h["proved"]) for h in goal_hops.values())}
+               "goal_hops_proved": sum(bool(h["proved"]) for h in goal_hops.values()),
+               **reach}
     return VerifyResult(summary, nodes, edges, queries)
+
+
+def reach_edges(graph: ControllerGraph, rows: Sequence[dict[str, Any]],
+                nodes: Sequence[dict[str, Any]], edges: list[dict[str, Any]], p: Params,
+                progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """The edges j -> i that containment leaves unproved, tried by reach
+    (:func:`lyapgraph.checks.verify.reach.prove_hops`): node i's controller carries the box
+    about node j's switching ball (|x - x_j| < switch_tol lies in [x_j +- switch_tol]) into
+    its proved ellipsoid, or straight into its switching ball where its certificate is not
+    proved, within the executor's budget (a hop that ends in node i's switching ball needs
+    no proof of node j: the hop before it brought the state there). The rows get the
+    proof's fields (``by: reach``, its step bound, what it proved into), in place; ``progress(done, total)`` follows the nodes proved into.
+    -> the summary's reach counts: edges tried and proved by reach, the boxes run, the CPU
+    seconds (one core's, summed over nodes) and the wall seconds."""
+    from ..checks.verify import node_funnel
+    from ..checks.verify.reach import prove_hops
+    tol = p.execution.switch_tol
+    eq = graph.equilibria
+    todo = [e for e in edges if not e["proved"]]
+    funnels = {e["to"]: node_funnel(graph.nodes[e["to"]], p.system, p.verify.delta)
+               for e in todo}
+    hops = [(e["to"], eq[e["from"]] - tol, eq[e["from"]] + tol) for e in todo]
+    t0 = time.perf_counter()
+    found, spent = prove_hops(funnels, rows, eq, tol, hops, p.execution.max_steps_per_node,
+                              graph.obstacles, p.verify.min_width, p.verify.reach_boxes,
+                              p.verify.workers, progress)
+    for e, r in zip(todo, found):
+        e.update(r)
+    return {"edges_reach_tried": len(todo),
+            "edges_reach_proved": sum(bool(r["proved"]) for r in found),
+            "reach_boxes": sum(s["boxes"] for s in spent),
+            "reach_seconds": sum(s["seconds"] for s in spent),
+            "reach_wall_seconds": time.perf_counter() - t0}
+
+
+class FirstHops:
+    """The proof of a query's first hop where its start lies outside the first node's trusted
+    set: node k's controller carries the start (a point: a validated run) into its proved
+    ellipsoid, or its switching ball, within the executor's budget
+    (:func:`lyapgraph.checks.verify.reach.prove_hops`), proved once per node and start."""
+
+    def __init__(self, graph: ControllerGraph, rows: Sequence[dict[str, Any]],
+                 nodes: Sequence[dict[str, Any]], p: Params) -> None:
+        self.graph, self.rows, self.nodes, self.p = graph, rows, nodes, p
+        self.hops: dict[tuple[int, tuple[float, ...]], dict[str, Any]] = {}
+
+    def __call__(self, k: int, start: tuple[float, ...]) -> dict[str, Any]:
+        from ..checks.verify import node_funnel
+        from ..checks.verify.reach import prove_hops
+        if (k, start) not in self.hops:
+            p, x = self.p, np.asarray(start, dtype=np.float64)
+            f = node_funnel(self.graph.nodes[k], p.system, p.verify.delta)
+            (r,), _ = prove_hops({k: f}, self.rows, self.graph.equilibria,
+                                 p.execution.switch_tol, [(k, x, x)],
+                                 p.execution.max_steps_per_node, self.graph.obstacles,
+                                 p.verify.min_width, p.verify.reach_boxes)
+            self.hops[(k, start)] = r
+        return self.hops[(k, start)]
 
 
 def trusted_of(row: dict[str, Any], trust: str) -> Trusted:
@@ -401,8 +465,10 @@ class LastHops:
         from ..checks import verify
         p, tol = self.p, self.p.execution.switch_tol
         if np.linalg.norm(self.eq[k] - np.asarray(goal)) >= tol:
-            return {"proved": self.nodes[k]["proved"], "steps": self.nodes[k]["steps"],
-                    "into": "node"}
+            # the hop before (an edge, or the first hop) ends in this node's switching ball:
+            # by the node's proof, or, where reach proofs run, by the hop's own
+            return {"proved": self.nodes[k]["proved"] or p.verify.reach_boxes > 0,
+                    "steps": self.nodes[k]["steps"], "into": "node"}
         if (k, goal) not in self.goal_hops:
             node = self.graph.nodes[k]
             f = verify.node_funnel(node, p.system, p.verify.delta)
@@ -417,12 +483,14 @@ class LastHops:
 def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[dict[str, Any]],
                edges: Sequence[dict[str, Any]], last_hop: Callable[[int, tuple[float, ...]],
                                                                    dict[str, Any]],
-               edge_weight: str, trust: str = "ball") -> list[dict[str, Any]]:
+               edge_weight: str, trust: str = "ball",
+               first_hop: Callable[[int, tuple[float, ...]], dict[str, Any]] | None = None
+               ) -> list[dict[str, Any]]:
     """One row per start of each of the scenario's ``queries``, in order: the planned path
     (``edge_weight``) and whether it is proved: its start lies in the first node's trusted
-    set (:func:`trusted_of`), every hop is a proved edge and ``last_hop``
-    (:class:`LastHops`) proves the last; a start the planner finds no path from is
-    unproved, with the planner's error."""
+    set (:func:`trusted_of`) or ``first_hop`` (:class:`FirstHops`) proves that node brings
+    it in, every hop is a proved edge and ``last_hop`` (:class:`LastHops`) proves the last;
+    a start the planner finds no path from is unproved, with the planner's error."""
     proved_edges = {(e["from"], e["to"]) for e in edges if e["proved"]}
     eq = graph.equilibria
     rows = []
@@ -435,9 +503,13 @@ def query_rows(graph: ControllerGraph, queries: Sequence[Any], nodes: Sequence[d
                              "proved": False, "error": str(err)})
                 continue
             end = last_hop(path[-1], tuple(map(float, q.goal)))
-            ok = path_proved(path, s, nodes, eq, proved_edges, trust) and bool(end["proved"])
-            rows.append({"start": list(s), "goal": list(q.goal), "path": path,
-                         "proved": ok, "last_hop": end})
+            hops = all((a, b) in proved_edges for a, b in zip(path, path[1:]))
+            inside = path_proved(path[:1], s, nodes, eq, proved_edges, trust)
+            first = {"proved": inside, "by": "set"} if inside or first_hop is None \
+                else first_hop(path[0], tuple(map(float, s)))
+            ok = bool(first["proved"]) and hops and bool(end["proved"])
+            rows.append({"start": list(s), "goal": list(q.goal), "path": path, "proved": ok,
+                         **({"first_hop": first} if first_hop else {}), "last_hop": end})
     return rows
 
 
@@ -534,6 +606,10 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     held = [end_proved and pt is not None
             and path_proved(pt, x, nodes, eq, proved_edges, p.verify.trust, trusted)
             for pt, x in zip(paths, xs)]
+    by_run = 0
+    if p.verify.reach_boxes:      # the rest of the proved paths: each state's own first hop
+        by_run = _first_hops_by_run(graph, nodes, paths, xs[:proved_samples], held,
+                                    proved_edges, end_proved, p)
     proved = sum(held[:proved_samples])
     reached = np.zeros(simulated_samples, dtype=bool)
     groups: dict[tuple[int, ...], list[int]] = {}
@@ -546,10 +622,39 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     # a proved state whose run fails would be a false proof: counted, never expected
     failed = int(sum(h and not r for h, r in zip(held[:simulated_samples], reached)))
     return {"goal": list(g), "seed": seed, "goal_hop_proved": end_proved,
-            "proved_not_reached": failed,
+            "proved_not_reached": failed, **({"proved_by_run": by_run}
+                                             if p.verify.reach_boxes else {}),
             "proved": Share(proved_samples, int(proved), confidence).row(),
             "covered": Share(proved_samples, int(covered), confidence).row(),
             "simulated": Share(simulated_samples, int(reached.sum()), confidence).row()}
+
+
+def _first_hops_by_run(graph: ControllerGraph, nodes: Sequence[dict[str, Any]],
+                       paths: Sequence[tuple[int, ...] | None], xs: np.ndarray,
+                       held: list[bool], proved_edges: set[tuple[int, int]],
+                       end_proved: bool, p: Params) -> int:
+    """The sampled states ``xs`` whose planned path is proved but for its first hop (the
+    state lies outside the first node's trusted set): each state's own validated run under
+    the first node's controller into its proved ellipsoid
+    (:func:`lyapgraph.checks.verify.reach.prove_hops`, all states of a node in one task).
+    Marks the proved ones in ``held``, in place. -> how many."""
+    from ..checks.verify import node_funnel
+    from ..checks.verify.reach import prove_hops
+    if not end_proved:
+        return 0
+    todo = [k for k, pt in enumerate(paths[:len(xs)]) if pt is not None and not held[k]
+            and all((a, b) in proved_edges for a, b in zip(pt, pt[1:]))]
+    if not todo:
+        return 0
+    firsts = sorted({paths[k][0] for k in todo})           # type: ignore[index]
+    funnels = {i: node_funnel(graph.nodes[i], p.system, p.verify.delta) for i in firsts}
+    hops = [(paths[k][0], xs[k], xs[k]) for k in todo]    # type: ignore[index]
+    found, _ = prove_hops(funnels, nodes, graph.equilibria, p.execution.switch_tol, hops,
+                          p.execution.max_steps_per_node, graph.obstacles,
+                          p.verify.min_width, p.verify.reach_boxes, p.verify.workers)
+    for k, r in zip(todo, found):
+        held[k] = bool(r["proved"])
+    return sum(bool(r["proved"]) for r in found)
 
 
 def hop_fits(row: dict[str, Any], budget: int) -> bool:

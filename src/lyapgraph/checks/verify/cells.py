@@ -234,6 +234,11 @@ class _MeanValueRun:
                    np.broadcast_to(np.eye(n), (N, n, n)).copy(), np.zeros((N, n, n)),
                    np.zeros((N, n)), lo.copy(), hi.copy(), np.ones(N, dtype=bool))
 
+    def take(self, idx: np.ndarray) -> "_MeanValueRun":
+        """The runs of boxes ``idx`` alone, where they stand (a caller drops finished runs)."""
+        return _MeanValueRun(*(getattr(self, k.name)[idx] for k in fields(self)
+                               if k.name != "done"), done=self.done)
+
     def _half(self) -> np.ndarray:
         return np.einsum("kij,kj->ki", np.abs(self.T_m) + self.T_r, self.r) + self.b
 
