@@ -178,11 +178,3 @@ scenarios:
     queries:
       - {goal: [4, 4, 0, 0], starts: [[-4, -4, 0, 0], [-3.5, 2.25, 0, 0], [4.5, -3, 0, 0], [-4, -4, 1, 0]]}
       - {goal: [-0.75, -1, 0, 0], starts: [[3.75, 4, 0, 0], [3, -3.75, 0, 0], [-4, -3.5, 0, 0], [3, -3.75, 0, 1.5]]}
-  gpc_verified:         # the graph trusting only formally proved balls
-    kind: graph
-    seed: 3
-    region: verified
-    obstacles: []
-    queries:
-      - {goal: [4, 4, 0, 0], starts: [[-4, -4, 0, 0], [-3.5, 2.25, 0, 0], [4.5, -3, 0, 0], [-4, -4, 1, 0]]}
-      - {goal: [-0.75, -1, 0, 0], starts: [[3.75, 4, 0, 0], [3, -3.75, 0, 0], [-4, -3.5, 0, 0], [3, -3.75, 0, 1.5]]}

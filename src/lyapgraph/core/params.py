@@ -161,7 +161,7 @@ class NodeParams:
 
 
 REGIONS = ("ball", "sublevel", "verified")   # what a planner may trust
-TRUSTS = ("ball", "ellipsoid", "cells")      # what of a proof a verified planner trusts
+TRUSTS = ("ball", "ellipsoid", "cells", "reach")   # what of a proof a verified planner trusts
 
 
 @dataclass(frozen=True)
@@ -246,7 +246,9 @@ class VerifyParams:
                     "and the proved share trust: 'ball', the ball inscribed in the proved set "
                     "about the node's rest point; 'ellipsoid', that ball and the quadratic "
                     "certificate's proved ellipsoid; 'cells', those and the cells of the box "
-                    "the node's basin proof proves", choices=TRUSTS)
+                    "the node's basin proof proves; 'reach', the ball and the ellipsoid for "
+                    "the proofs, and for the verified planner the sampled ball, as far as each "
+                    "hop into it is proved by reach (reach_boxes > 0)", choices=TRUSTS)
     cell_width: float = _f("side of the cells the basin proof grids the box into (read with "
                            "trust: cells)", 0.0, 1e3, open_lo=True)
     reach_boxes: int = _f("boxes a hop's reach proof may run (0: no reach proofs; edges and "

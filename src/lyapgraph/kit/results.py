@@ -115,6 +115,8 @@ def controller_dict(graph: ControllerGraph) -> dict[str, Any]:
                       if graph.region == "verified" and graph.cells else {})}
                   for i, n in enumerate(graph.nodes)],
         "edges": [list(e) for e in graph.edges()],
+        **({"hops": [[j, i, ok] for (j, i), ok in sorted(graph.hops.items())]}
+           if graph.hops is not None else {}),
         "goals": [{"goal": list(g), "node": i} for g, i in graph.goals.items()],
         "rejected": graph.rejected, "info": graph.info,
     }
@@ -186,10 +188,37 @@ def load_controller(folder: Path, p: Params, scenario: str | None = None) -> Con
                             region=region, nodes=nodes, parents=parents, goals=goals,
                             rejected=list(rejected), keys=keys, info=dict(d["info"]),
                             proved=proved, ellipsoids=ells, handover=handover,
-                            cells=cells if any(c is not None for c in cells) else [])
+                            cells=cells if any(c is not None for c in cells) else [],
+                            hops=_controller_hops(path, d, len(nodes), region, p))
     if d.get("edges") != [list(e) for e in graph.edges()]:
         raise _fail(path, "edges do not match the nodes' regions")
     return graph
+
+
+def _controller_hops(path: Path, d: dict[str, Any], n: int, region: str, p: Params
+                     ) -> dict[tuple[int, int], bool] | None:
+    """A verified graph's hops under trust 'reach' (each pair its balls admit, proved or
+    not: [j, i, proved] rows on existing nodes); None for every other controller, which
+    must hold none."""
+    rows = d.get("hops")
+    want = region == "verified" and p.verify.trust == "reach"
+    if not want:
+        if rows is not None:
+            raise _fail(path, "hops are kept only by a verified controller under verify.trust "
+                              "'reach' (built with other params?)")
+        return None
+    if not isinstance(rows, list):
+        raise _fail(path, "hops must be a list of [from, to, proved] (a verified controller "
+                          "under verify.trust 'reach')")
+    hops: dict[tuple[int, int], bool] = {}
+    for k, r in enumerate(rows):
+        if not (isinstance(r, list) and len(r) == 3 and all(type(v) is int for v in r[:2])
+                and isinstance(r[2], bool) and 0 <= r[0] < n and 0 <= r[1] < n
+                and r[0] != r[1]):
+            raise _fail(path, f"hops[{k}] must be [from, to, proved] on two nodes of the "
+                              f"controller")
+        hops[(r[0], r[1])] = r[2]
+    return hops
 
 
 def _controller_header(path: Path, d: dict[str, Any], p: Params, scenario: str | None

@@ -25,8 +25,8 @@ from ..core.params import (ExecutionParams, NodeParams, Params, check_point_free
 from ..node.cache import Synthesizer
 from ..node.synthesis import Node, node_seed
 from ..planning.execute import Trajectory, simulate
-from ..planning.planner import (ControllerGraph, Ellipsoid, PlanError, Trusted, add_goal, grow,
-                               plan)
+from ..planning.planner import (ControllerGraph, Ellipsoid, HopProver, PlanError, Trusted,
+                                add_goal, grow, plan, trusted_radius)
 from ..systems import System, grid
 
 
@@ -216,18 +216,20 @@ def build(p: Params, scenario: str, cache_dir: Path,
     ``on_node`` is called for every node a round needs, ``on_round`` after every round."""
     sc = scenario_of(p, scenario)
     region = region_of(p, sc)
-    prove = None
+    prove = hops = None
     if region == "verified":
         if proof_dir is None:
             raise WorkflowError(f"scenario {sc.name}: a verified region needs a proof folder")
         prove = node_prover(p, sc.obstacles, Path(proof_dir))
+        if p.verify.trust == "reach":
+            hops = hop_prover(p, Path(proof_dir))
     synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node,
-                        bar=proof_bar(prove))
+                        bar=None if hops is not None else proof_bar(prove))
     t0 = time.perf_counter()
     try:
         graph = grow(sc, p.system, region, p.planner, synth,
                      np.random.default_rng(sc.seed), synth.key, on_round, prove,
-                     p.execution.switch_tol)
+                     p.execution.switch_tol, hops)
     finally:
         synth.close()
     graph.info.update(build_seconds=time.perf_counter() - t0, computed_nodes=synth.computed,
@@ -264,6 +266,11 @@ def query(graph: ControllerGraph, p: Params, start: Sequence[float], goal: Seque
     cannot be planned; the caller keeps ``graph`` only when it can."""
     added = check_query(graph, p, start, goal)
     g = tuple(float(v) for v in goal)
+    if graph.hops is not None and graph.hop_prover is None:
+        # a loaded graph of proved hops proves the pairs a new goal's node brings; the view
+        # shares the caller's lists and hops, so what it adds is the caller's
+        graph = dataclasses.replace(graph, hop_prover=hop_prover(
+            p, Path(cache_dir).parent / BUILD_PROOFS))
     if added:
         if on_new_goal:
             on_new_goal(g)
@@ -416,7 +423,7 @@ def trusted_of(row: dict[str, Any], trust: str) -> Trusted:
         return Trusted(0.0)
     q = row.get("quadratic") or {}
     ell = None
-    if trust in ("ellipsoid", "cells") and q.get("proved") and q.get("P") is not None:
+    if trust in ("ellipsoid", "cells", "reach") and q.get("proved") and q.get("P") is not None:
         ell = Ellipsoid(np.asarray(q["center"], dtype=np.float64),
                         np.asarray(q["P"], dtype=np.float64), float(q["g"]))
     cells = None
@@ -698,12 +705,46 @@ def proof_bar(prove: Callable[..., list[Trusted]] | None
 def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[Trusted]]:
     """What a verified region trusts: nodes, keys -> what is proved of each node
     (:func:`trusted_of` under ``verify.trust``; nothing when not proved, or when its step
-    bound does not fit the executor's budget), the proofs kept in ``proof_dir``."""
+    bound does not fit the executor's budget), the proofs kept in ``proof_dir``. Under
+    trust 'reach', each node's sampled ball (cut by the obstacles, as a 'ball' region
+    trusts it): what of it is trusted is decided hop by hop (:func:`hop_prover`)."""
     budget = p.execution.max_steps_per_node
 
     def prove(nodes: Sequence[Node], keys: Sequence[str]) -> list[Trusted]:
+        if p.verify.trust == "reach":
+            return [Trusted(trusted_radius(n, "ball", obstacles, p.system)) for n in nodes]
         rows, _ = prove_rows(nodes, keys, obstacles, p, proof_dir)
         return [trusted_of({**r, "proved": hop_fits(r, budget)}, p.verify.trust) for r in rows]
+    return prove
+
+
+def hop_prover(p: Params, proof_dir: Path) -> HopProver:
+    """A verified region's hops under trust 'reach': graph, pairs (a node, an accepted node
+    i) -> whether node i's controller carries the box about the node's switching ball into
+    node i's switching ball within the executor's budget (into its proved ellipsoid, or
+    straight into the ball where its certificate is not proved;
+    :func:`lyapgraph.checks.verify.reach.prove_hops`), every pair of one call at once on
+    ``verify.workers`` processes. The target nodes' proofs are kept in ``proof_dir`` (the
+    verify stage reads them back)."""
+    from ..checks.verify import node_funnel
+    from ..checks.verify.reach import prove_hops
+
+    def prove(graph: ControllerGraph, pairs: Sequence[tuple[Any, int]]) -> list[bool]:
+        if not pairs:
+            return []
+        targets = sorted({int(i) for _, i in pairs})
+        rows, _ = prove_rows([graph.nodes[i] for i in targets],
+                             [graph.keys[i] for i in targets], graph.obstacles, p, proof_dir)
+        by = dict(zip(targets, rows))
+        funnels = {i: node_funnel(graph.nodes[i], p.system, p.verify.delta) for i in targets}
+        tol = p.execution.switch_tol
+        eq = graph.equilibria
+        hops = [(int(i), np.asarray(n.equilibrium) - tol, np.asarray(n.equilibrium) + tol)
+                for n, i in pairs]
+        found, _ = prove_hops(funnels, by, eq, tol, hops, p.execution.max_steps_per_node,
+                              graph.obstacles, p.verify.min_width, p.verify.reach_boxes,
+                              p.verify.workers)
+        return [bool(r["proved"]) for r in found]
     return prove
 
 

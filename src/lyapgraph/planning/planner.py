@@ -124,6 +124,12 @@ Prove = Callable[[Sequence[Funnel], Sequence[str]], list[Trusted]]
 """nodes and their keys -> what is proved about each (:class:`Trusted`; radius 0: nothing);
 what ``region: verified`` trusts"""
 
+HopProver = Callable[["ControllerGraph", Sequence[tuple[Funnel, int]]], list[bool]]
+"""graph, pairs (a node, the id of an accepted node i) -> per pair, whether node i's controller
+provably brings every state of the node's switching ball into its own switching ball within
+the executor's budget (a hop the executor makes): what a verified region trusting 'reach'
+asks of an edge"""
+
 
 def _no_key(center: Sequence[float]) -> str:
     return ""
@@ -154,6 +160,10 @@ class ControllerGraph:
                                 # cells), parallel to nodes (empty: none trusted)
     handover: float = 0.0       # 'verified': the switching ball's radius, which an edge's
                                 # target must hold around the source's equilibrium
+    hops: dict[tuple[int, int], bool] | None = None   # 'verified' under trust 'reach': each
+                                # edge j -> i the balls admit, proved or not (None: edges are
+                                # the balls' containments alone)
+    hop_prover: "HopProver | None" = field(default=None, repr=False)  # proves new pairs
 
     @property
     def dim(self) -> int:
@@ -201,13 +211,24 @@ class ControllerGraph:
         return self.containing(node.equilibrium, self.handover)
 
     def edges(self) -> list[tuple[int, int]]:
-        """Directed edges j -> i: node i can take over from node j (:meth:`holding`)."""
+        """Directed edges j -> i: node i can take over from node j (:meth:`holding`), and
+        where the graph keeps proved hops (:attr:`hops`), only those proved (the pairs not
+        yet asked are proved now, all at once, by :attr:`hop_prover`; without one they are
+        not edges)."""
         if self.kind == "tree":
             return [(i, p) for i, p in enumerate(self.parents) if p is not None]
         if not self.nodes:
             return []
         h = self.holds(self.equilibria, self.handover)
-        return [(j, i) for j in range(len(h)) for i in range(len(h)) if i != j and h[j, i]]
+        pairs = [(j, i) for j in range(len(h)) for i in range(len(h)) if i != j and h[j, i]]
+        if self.hops is None:
+            return pairs
+        new = [e for e in pairs if e not in self.hops]
+        if new:
+            found = (self.hop_prover(self, [(self.nodes[j], i) for j, i in new])
+                     if self.hop_prover is not None else [False] * len(new))
+            self.hops.update(zip(new, map(bool, found)))
+        return [e for e in pairs if self.hops[e]]
 
     def digraph(self, weight: str = "distance") -> nx.DiGraph:
         g = nx.DiGraph()
@@ -417,7 +438,8 @@ def _goal_node(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
 def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerParams,
               synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
               on_round: Callable[[ControllerGraph], None] | None = None,
-              prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
+              prove: Prove | None = None, handover: float = 0.0,
+              hop_prover: HopProver | None = None) -> ControllerGraph:
     """Algorithm 2 (TPC): a tree rooted at the goal, grown until it holds the start.
 
     Each round draws up to ``planner.tree_batch`` candidates, synthesizes them together, then
@@ -431,7 +453,7 @@ def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerP
     ``planner.stall_samples`` draws is followed by one drawn inside the trusted balls at
     rho / 2 (:func:`_inside_balls`, as a graph's bridge nodes are), and the ordinary draws
     resume."""
-    graph = _empty("tree", scenario, system, region, handover)
+    graph = _empty("tree", scenario, system, region, handover, hop_prover)
     start = np.asarray(scenario.queries[0].starts[0])
     goal = scenario.queries[0].goal
     root, r = _goal_node(graph, goal, synth, prove, key_of)
@@ -446,6 +468,13 @@ def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerP
         if not candidates:
             break
         for node, holders, r in draws.synthesize(graph, candidates, synth):
+            if graph.hops is not None:          # only a parent the hop is proved into
+                assert graph.hop_prover is not None
+                ok = graph.hop_prover(graph, [(node, int(h)) for h in holders])
+                holders = holders[np.asarray(ok, dtype=bool)]
+                if not len(holders):
+                    graph.rejected.append(_rejection(node, "no proved hop to a holder"))
+                    continue
             d = np.linalg.norm(graph.equilibria[holders] - node.equilibrium, axis=1)
             _accept(graph, node, int(holders[np.argmin(d)]), key_of, r)
             if len(graph.containing(start)) > 0:
@@ -465,7 +494,8 @@ def grow_tree(scenario: Scenario, system: System, region: str, planner: PlannerP
 def grow_graph(scenario: Scenario, system: System, region: str, planner: PlannerParams,
                synth: Synth, rng: np.random.Generator, key_of: KeyOf = _no_key,
                on_round: Callable[[ControllerGraph], None] | None = None,
-               prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
+               prove: Prove | None = None, handover: float = 0.0,
+               hop_prover: HopProver | None = None) -> ControllerGraph:
     """Algorithm 3 (GPC): nodes until the box is covered, then one node per query goal, and
     bridge nodes for a query's start on an island (:func:`bridge_start`).
 
@@ -479,7 +509,7 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
     (the rejected points blocked), as a tree's and a goal's bridge nodes are, after which the
     ordinary draws get ``planner.round_stall`` tries before the next such round; the graph
     stops when that finds none either."""
-    graph = _empty("graph", scenario, system, region, handover)
+    graph = _empty("graph", scenario, system, region, handover, hop_prover)
     draws = CandidateStream(rng, planner, prove, key_of)
     done = False
     inside = region == "verified"
@@ -511,21 +541,24 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
     return graph
 
 
-def _empty(kind: str, scenario: Scenario, system: System, region: str, handover: float
-           ) -> ControllerGraph:
+def _empty(kind: str, scenario: Scenario, system: System, region: str, handover: float,
+           hop_prover: HopProver | None = None) -> ControllerGraph:
     return ControllerGraph(kind=kind, system=system, obstacles=scenario.obstacles,
                            region=region, nodes=[], parents=[], goals={}, rejected=[],
-                           handover=handover if region == "verified" else 0.0)
+                           handover=handover if region == "verified" else 0.0,
+                           hops=None if hop_prover is None else {}, hop_prover=hop_prover)
 
 
 def grow(scenario: Scenario, system: System, region: str, planner: PlannerParams, synth: Synth,
          rng: np.random.Generator, key_of: KeyOf = _no_key,
          on_round: Callable[[ControllerGraph], None] | None = None,
-         prove: Prove | None = None, handover: float = 0.0) -> ControllerGraph:
-    """:func:`grow_tree` or :func:`grow_graph`, by the scenario's kind."""
+         prove: Prove | None = None, handover: float = 0.0,
+         hop_prover: HopProver | None = None) -> ControllerGraph:
+    """:func:`grow_tree` or :func:`grow_graph`, by the scenario's kind; with ``hop_prover``
+    (a verified region trusting 'reach'), an edge or a parent is one whose hop it proves."""
     grower = grow_tree if scenario.kind == "tree" else grow_graph
     return grower(scenario, system, region, planner, synth, rng, key_of, on_round, prove,
-                  handover)
+                  handover, hop_prover)
 
 
 def add_goal(graph: ControllerGraph, goal: Sequence[float], synth: Synth,
