@@ -529,3 +529,69 @@ def test_a_verified_graph_draws_where_a_node_can_hold_the_switching_ball(make_no
              prove=fake_prover(lambda c: 1.6), handover=0.3)
     assert len(g.nodes) > 5
     assert not [r for r in g.rejected if r["reason"] == "equilibrium outside R_k"]
+
+
+def _hop_prover(refused):
+    """A stand-in for the reach proofs: every hop into node i is proved unless the source's
+    centre is refused (``refused(source centre, i)``); the pairs asked are kept."""
+    asked = []
+
+    def prove(graph, pairs):
+        asked.append([(tuple(np.round(n.center, 6)), int(i)) for n, i in pairs])
+        return [not refused(n.center, int(i)) for n, i in pairs]
+    prove.asked = asked
+    return prove
+
+
+def test_a_graph_of_proved_hops_keeps_only_the_proved_edges_and_asks_each_pair_once(make_node,
+                                                                                  tiny):
+    """Under trust 'reach' a verified graph's edges are the balls' containments whose hop the
+    prover proves: each pair asked once (the results kept in ``hops``), a refused pair never
+    an edge, a start planned over proved hops only; the same draws as a ball graph (its
+    sampled balls are what the planner trusts)."""
+    planner = dataclasses.replace(tiny.planner, max_nodes=60, max_samples=20000,
+                                  stall_samples=2000, coverage_grid=21, graph_batch=3)
+    sc = Scenario("g", "graph", 3, (), (Query((4.0, 4.0), ((-4.0, -4.0),)),))
+    refused = lambda c, i: c[0] < -2 and i % 2 == 1                  # noqa: E731
+    hp = _hop_prover(refused)
+    prove = fake_prover(lambda c: 1.8)               # what node_prover lends: the ball
+    g = grow(sc, SYSTEM, "verified", planner, fake_synth(make_node), np.random.default_rng(0),
+             prove=prove, handover=0.05, hop_prover=hp)
+    edges = g.edges()
+    plain = dataclasses.replace(g, hops=None, hop_prover=None).edges()
+    assert set(edges) < set(plain)                   # some containments are refused hops
+    assert set(edges) == {(j, i) for j, i in plain if not refused(g.centers[j], i)}
+    asked = [p for call in hp.asked for p in call]
+    assert len(asked) == len(set(asked)) == len(g.hops)          # each pair once
+    assert set(g.hops) == set(plain) and sorted(e for e, ok in g.hops.items() if ok) \
+        == sorted(edges)
+    n_calls = len(hp.asked)
+    g.edges()
+    assert len(hp.asked) == n_calls                  # nothing new: nothing asked
+    assert len(g.nodes) > 10
+    far = int(np.argmax(np.linalg.norm(g.centers - [4.0, 4.0], axis=1)))
+    path = plan(g, g.equilibria[far], [4.0, 4.0])
+    assert len(path) > 2 and all(e in set(edges) for e in zip(path, path[1:]))
+    # a graph with hops but no prover: pairs not asked are not edges
+    bare = dataclasses.replace(g, hops={}, hop_prover=None)
+    assert bare.edges() == []
+
+
+def test_a_tree_of_proved_hops_takes_a_parent_only_through_a_proved_hop(make_node, tiny):
+    """A tree child whose holders' hops are all refused is rejected ('no proved hop to a
+    holder'); every parent is a holder whose hop was proved."""
+    planner = dataclasses.replace(tiny.planner, max_nodes=200, max_samples=20000)
+    refused = lambda c, i: i == 0 and c[0] < 3.2                    # noqa: E731
+    hp = _hop_prover(refused)
+    g = grow(tree_scenario(), SYSTEM, "verified", planner, fake_synth(make_node),
+             np.random.default_rng(0), prove=fake_prover(lambda c: 1.8), handover=0.05,
+             hop_prover=hp)
+    for i, p in enumerate(g.parents):
+        if p is not None:
+            assert not refused(g.centers[i], p)
+    asked = {p for call in hp.asked for p in call}
+    for r in g.rejected:
+        if r["reason"] == "no proved hop to a holder":
+            assert all(refused(np.array(c), i) for c, i in asked
+                       if np.allclose(c, r["center"]))
+    assert any(r["reason"] == "no proved hop to a holder" for r in g.rejected)

@@ -197,6 +197,46 @@ def test_a_controller_keeps_its_trusted_ellipses_and_refuses_forged_ones(tmp_pat
     forged(lambda t: t["P"][1].__setitem__(1, 1.0), "edges do not match")   # shrunk: no edge
 
 
+def test_a_controller_of_proved_hops_keeps_them_and_refuses_forged_ones(tmp_path):
+    """A verified graph under trust 'reach' saves every pair its balls admit with its proof's
+    outcome (``hops``) and loads back the same edges without a prover; a refused hop is no
+    edge, and hops under other params, on missing nodes or out of form are refused."""
+    import dataclasses
+    from lyapgraph.kit.results import save_controller
+    p = read_params(TINY)
+    p = dataclasses.replace(p, planner=dataclasses.replace(p.planner, region="verified"),
+                            verify=dataclasses.replace(p.verify, trust="reach"))
+    d = tmp_path / "gpc"
+    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
+    g = load_controller(d, read_params(TINY))
+    radii = [float(r) for r in g.radii]
+    v = dataclasses.replace(g, region="verified", proved=radii,
+                            ellipsoids=[None] * len(g.nodes), handover=p.execution.switch_tol)
+    admitted = v.edges()                       # the balls' pairs with the switching ball
+    i0 = max({i for _, i in admitted}, key=[i for _, i in admitted].count)
+    v = dataclasses.replace(v, hops={}, hop_prover=lambda gr, ps: [i != i0 for _, i in ps])
+    edges = v.edges()
+    assert edges and set(edges) < set(admitted) and all(i != i0 for _, i in edges)
+    assert any(not ok for ok in v.hops.values())
+    save_controller(v, d)
+    back = load_controller(d, p)
+    assert back.hops == v.hops and back.edges() == edges and back.hop_prover is None
+    raw = json.loads((d / "controller.json").read_text())
+
+    def forged(edit, match, params=p):
+        bad = json.loads(json.dumps(raw))
+        edit(bad)
+        (d / "controller.json").write_text(json.dumps(bad))
+        with pytest.raises(StoreError, match=match):
+            load_controller(d, params)
+    forged(lambda c: c["hops"].__setitem__(0, [0, 99, True]), "hops.0. must be")
+    forged(lambda c: c["hops"].__setitem__(0, [0, 1, "yes"]), "hops.0. must be")
+    forged(lambda c: c.pop("hops"), "hops must be a list")
+    forged(lambda c: [h.__setitem__(2, True) for h in c["hops"]], "edges do not match")
+    ellipsoid = dataclasses.replace(p, verify=dataclasses.replace(p.verify, trust="ellipsoid"))
+    forged(lambda c: None, "hops are kept only by", ellipsoid)
+
+
 # ------------------------------------------------------------- verify, budgets, digests
 
 @pytest.fixture(scope="module")
