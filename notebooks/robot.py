@@ -25,6 +25,8 @@ params_file = "systems/params_robot.yaml"
 scenarios = ["tpc", "tpc_obstacle", "gpc", "gpc_obstacle"]
 tree = "tpc"
 graph = "gpc_obstacle"
+verified = "gpc_verified"
+verified_params = "systems/params_robot_verified.yaml"
 moving_start = [3.0, -3.75, 0.0, 1.5]
 results_file = "docs/results.json"
 scaling_file = "systems/scaling/scaling.json"
@@ -40,9 +42,11 @@ from lyapgraph.kit.results import (load_audit, load_baseline_metrics, load_build
                                    load_scaling, load_share, load_verify, read_params)
 
 p = read_params(paths.root() / params_file)
-builds = {s: load_build(paths.data(system_dir, s), p) for s in scenarios}
-verifies = {s: load_verify(paths.data(system_dir, s, "verify.json")) for s in scenarios}
-audits = {s: load_audit(paths.data(system_dir, s, "audit.json")) for s in scenarios}
+pv = read_params(paths.root() / verified_params)
+params_of = {**{name: p for name in scenarios}, verified: pv}
+builds = {s: load_build(paths.data(system_dir, s), params_of[s]) for s in params_of}
+verifies = {s: load_verify(paths.data(system_dir, s, "verify.json")) for s in params_of}
+audits = {s: load_audit(paths.data(system_dir, s, "audit.json")) for s in params_of}
 paper = load_results(paths.root() / results_file)["scenarios"]
 scaling = load_scaling(paths.data(scaling_file))
 s = p.system
@@ -67,12 +71,13 @@ def funnels(ax, name, runs):
             plots.plot_active(ax, s, tr)
         else:
             plots.plot_trajectory(ax, s, tr, color)
-    for q in p.scenarios[name].queries:
+    for q in params_of[name].scenarios[name].queries:
         plots.plot_points(ax, s, q.goal, q.starts)
     reached = sum(r.trajectory.reached for r in b.runs)
     sm = v.summary
-    ax.set_title(f"{name}: {len(g.nodes)} nodes, {reached}/{len(b.runs)} reached, "
-                 f"{sm.nodes_proved}/{sm.nodes} proved", fontsize=10)
+    ax.set_title(f"{name}: {len(g.nodes)} nodes, {reached}/{len(b.runs)} reached; proved: "
+                 f"{sm.nodes_proved}/{sm.nodes} nodes, {sm.edges_proved}/{sm.edges} edges, "
+                 f"{sm.queries_proved}/{sm.queries} queries", fontsize=9)
 
 
 # %%
@@ -82,6 +87,14 @@ funnels(axs[1], graph, 4)
 fig.suptitle("the inertial robot: funnels projected on the position plane (4-D balls as "
              "discs), paths and trajectories; the first one coloured by the node in control")
 fig.savefig(paths.systems("fig_robot.png"), dpi=110)
+
+# %%
+fig, ax = plt.subplots(figsize=(7, 7), layout="constrained")
+funnels(ax, verified, len(builds[verified].runs))
+fig.suptitle("the verified graph: every edge a hop proved by reach (node i's controller\n"
+             "carries node j's switching ball into its own), all queries' trajectories",
+             fontsize=10)
+fig.savefig(paths.systems("fig_robot_verified.png"), dpi=110)
 
 # %%
 g_build = builds[graph]
@@ -98,7 +111,7 @@ fig.savefig(paths.systems("fig_robot_time.png"), dpi=110)
 
 # %%
 rows = []
-for name in scenarios:
+for name in params_of:
     b, a, v = builds[name], audits[name].summary, verifies[name].summary
     rows.append({"name": name, "paper_nodes": tables.PAPER.get(name, {}).get("nodes"),
                  "nodes_2d": paper.get(name, {}).get("build", {}).get("nodes"),
@@ -106,10 +119,13 @@ for name in scenarios:
                  "path_nodes": [len(r.trajectory.path) for r in b.runs],
                  "reached": sum(r.trajectory.reached for r in b.runs), "queries": len(b.runs),
                  "collisions": sum(r.trajectory.collided for r in b.runs),
-                 "ball_pass": a.ball_pass, "nodes_proved": v.nodes_proved})
+                 "ball_pass": a.ball_pass, "nodes_proved": v.nodes_proved,
+                 "edges_proved": v.edges_proved, "edges": v.edges,
+                 "queries_proved": v.queries_proved})
 text = tables.dimension_table(rows, "The inertial robot (4-D) beside the paper's system "
-                              "(2-D): nodes, paths, queries, the audit and the proofs",
-                              "tab:robot")
+                              "(2-D): nodes, paths, queries, the audit and the proofs (nodes "
+                              "by their certificates; edges and queries by reach where "
+                              "containment does not prove them)", "tab:robot")
 paths.systems("robot.tex").write_text(text)
 print(text)
 
@@ -158,7 +174,13 @@ one = load_baseline_metrics(paths.data(system_dir, "baseline", "metrics.json"))
 # the top speed along an axis that the force alone reaches with the terrain's help: c v = u_max
 # + the drift's largest component (over a fine grid of the position plane)
 drift_max = np.abs(s.drift(s.coverage_grid(201)[:, :2])).max()
-all_runs = [r for b in builds.values() for r in b.runs]
+all_runs = [r for name in scenarios for r in builds[name].runs]
+vv = verifies[verified].summary
+vshare = load_share(paths.data(system_dir, verified, "share.json"))["goals"]
+reach_rows = [verifies[name].summary.stored for name in params_of]
+reach_edges = sum(r["edges_reach_proved"] for r in reach_rows)
+reach_tried = sum(r["edges_reach_tried"] for r in reach_rows)
+reach_secs = sum(r["reach_seconds"] for r in reach_rows)
 robot_row = next(r for r in scaling["nodes"] if r["name"] == "robot")   # the tree's proofs
 macros = {
     "RobDamping": f"{s.damping:g}",
@@ -173,8 +195,23 @@ macros = {
     "RobGraphNodes": str(len(builds[graph].graph.nodes)),
     "RobReached": f"{sum(r.trajectory.reached for r in all_runs)}/{len(all_runs)}",
     "RobCollisions": str(sum(r.trajectory.collided for r in all_runs)),
-    "RobNodesProved": str(sum(v.summary.nodes_proved for v in verifies.values())),
-    "RobNodes": str(sum(v.summary.nodes for v in verifies.values())),
+    "RobNodesProved": str(sum(verifies[n].summary.nodes_proved for n in scenarios)),
+    "RobNodes": str(sum(verifies[n].summary.nodes for n in scenarios)),
+    "RobEdgesProved": str(sum(verifies[n].summary.edges_proved for n in scenarios)),
+    "RobEdges": str(sum(verifies[n].summary.edges for n in scenarios)),
+    "RobQueriesProved": str(sum(verifies[n].summary.queries_proved for n in scenarios)),
+    "RobQueries": str(sum(verifies[n].summary.queries for n in scenarios)),
+    "RobReachEdges": f"{reach_edges}/{reach_tried}",
+    "RobReachSeconds": f"{reach_secs / max(reach_tried, 1):.1f}",
+    "RobReachBoxes": f"{p.verify.reach_boxes:,}",
+    "RobVerNodes": str(vv.nodes),
+    "RobVerEdges": f"{vv.edges_proved}/{vv.edges}",
+    "RobVerQueries": f"{vv.queries_proved}/{vv.queries}",
+    "RobVerReached": f"{sum(r.trajectory.reached for r in builds[verified].runs)}/"
+                     f"{len(builds[verified].runs)}",
+    "RobVerProved": f"{100 * vshare[0]['proved']['share']:.1f}\\%",
+    "RobVerProvedLow": f"{100 * vshare[0]['proved']['lower']:.1f}\\%",
+    "RobVerSimulated": f"{100 * vshare[0]['simulated']['share']:.1f}\\%",
     "RobProofSeconds": f"{vt.node_seconds_median:.1f}",
     "RobProofBoxes": f"{robot_row['boxes_median']:,.0f}",
     "RobSimulated": f"{100 * share['simulated']['share']:.1f}\\%",

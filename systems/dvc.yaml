@@ -66,6 +66,7 @@ stages:
       pendulum-rest_graph_verified: {name: rest_graph_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
       pendulum-rest_graph_obstacle_verified: {name: rest_graph_obstacle_verified, params: systems/params_verified.yaml, out: data/systems/pendulum}
       pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
+      robot-gpc_verified: {name: gpc_verified, params: systems/params_robot_verified.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -120,6 +121,7 @@ stages:
       robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_verified: {name: gpc_verified, params: systems/params_robot_verified.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -162,6 +164,7 @@ stages:
       robot-tpc_obstacle: {name: tpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_verified: {name: gpc_verified, params: systems/params_robot_verified.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -210,6 +213,7 @@ stages:
       pendulum_u6-rest_graph_verified: {name: rest_graph_verified, params: systems/params_u6_verified.yaml, out: data/systems/pendulum_u6}
       robot-gpc: {name: gpc, params: systems/params_robot.yaml, out: data/systems/robot}
       robot-gpc_obstacle: {name: gpc_obstacle, params: systems/params_robot.yaml, out: data/systems/robot}
+      robot-gpc_verified: {name: gpc_verified, params: systems/params_robot_verified.yaml, out: data/systems/robot}
     do:
       wdir: ..
       cmd: >-
@@ -235,6 +239,9 @@ stages:
             - share
             - execution
             - planner.edge_weight
+            - verify.trust
+            - verify.reach_boxes
+            - verify.min_width
       metrics:
         - ${item.out}/${item.name}/share.json:
             cache: false
@@ -500,12 +507,25 @@ stages:
       - data/systems/robot/gpc_obstacle/metrics.json
       - data/systems/robot/gpc_obstacle/verify.json
       - data/systems/robot/gpc_obstacle/audit.json
+      - data/systems/robot/gpc_verified/nodes
+      - data/systems/robot/gpc_verified/controller.json
+      - data/systems/robot/gpc_verified/trajectories.json
+      - data/systems/robot/gpc_verified/metrics.json
+      - data/systems/robot/gpc_verified/verify.json
+      - data/systems/robot/gpc_verified/audit.json
+      - data/systems/robot/gpc_verified/share.json
     params:
       - systems/params_robot.yaml:
           - system
           - scenarios
+          - verify.reach_boxes
+      - systems/params_robot_verified.yaml:
+          - verify.trust
+          - scenarios
     outs:
       - paper/systems/fig_robot.png:
+          cache: false
+      - paper/systems/fig_robot_verified.png:
           cache: false
       - paper/systems/fig_robot_time.png:
           cache: false

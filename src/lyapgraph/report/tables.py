@@ -512,17 +512,26 @@ def dimension_table(rows: Sequence[Mapping[str, Any]], caption: str, label: str)
     """A system's scenarios beside the paper's 2-D ones: per scenario (``rows``: name, the
     paper's 2-D count as the paper prints it and as our 2-D build has it, this system's
     nodes and path nodes, queries reached, collisions, the audit's ball share, nodes
-    proved)."""
+    proved, and where a row has them, edges and queries proved: ``edges_proved``, ``edges``,
+    ``queries_proved``)."""
     def opt(v: Any) -> str:
         return "--" if v is None else str(v)
+
+    def proved(r: Mapping[str, Any]) -> str:
+        out = f"{r['nodes_proved']}/{r['nodes']}"
+        if "edges_proved" in r:
+            out += f", {r['edges_proved']}/{r['edges']}, {r['queries_proved']}/{r['queries']}"
+        return out
     body = [[_scenario(r["name"]), opt(r.get("paper_nodes")), opt(r.get("nodes_2d")),
              str(r["nodes"]), ", ".join(str(k) for k in r["path_nodes"]) or "--",
              f"{r['reached']}/{r['queries']}", str(r["collisions"]),
-             f"{100 * r['ball_pass']:.1f}\\%", f"{r['nodes_proved']}/{r['nodes']}"]
+             f"{100 * r['ball_pass']:.1f}\\%", proved(r)]
             for r in rows]
+    last = "proved (nodes, edges, queries)" if any("edges_proved" in r for r in rows) \
+        else "proved"
     return _tabular(caption, label, ["scenario", "2-D (paper)", "2-D (ours)", "nodes",
                                      "path nodes", "reached", "collisions", "audit (ball)",
-                                     "proved"], body, "lrrrXrrrr", size="\\small",
+                                     last], body, "lrrrXrrrr", size="\\small",
                     width="\\linewidth")
 
 
