@@ -75,9 +75,9 @@ def funnels(ax, name, runs):
         plots.plot_points(ax, s, q.goal, q.starts)
     reached = sum(r.trajectory.reached for r in b.runs)
     sm = v.summary
-    ax.set_title(f"{name}: {len(g.nodes)} nodes, {reached}/{len(b.runs)} reached; proved: "
+    ax.set_title(f"{name}: {len(g.nodes)} nodes, {reached}/{len(b.runs)} reached\nproved: "
                  f"{sm.nodes_proved}/{sm.nodes} nodes, {sm.edges_proved}/{sm.edges} edges, "
-                 f"{sm.queries_proved}/{sm.queries} queries", fontsize=9)
+                 f"{sm.queries_proved}/{sm.queries} queries", fontsize=10)
 
 
 # %%
