@@ -326,7 +326,9 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     a query when its start lies in the first node's trusted set (:func:`trusted_of`), every
     hop is a proved edge, and its last hop is proved into the ball the executor
     ends in (the goal's own, :func:`lyapgraph.checks.verify.prove_goal_hop`, when the goal
-    node rests within switch_tol of the goal; :func:`query_rows`, :class:`LastHops`). Each
+    node rests within switch_tol of the goal; :func:`query_rows`, :class:`LastHops`). With
+    ``verify.reach_boxes`` > 0, the edges and first hops containment leaves are tried by
+    reach proofs (:func:`reach_edges`, :class:`FirstHops`). Each
     node's proof is kept in ``proof_dir`` under a key of everything it depends on
     (:func:`proof_keys`), so a rerun proves only what changed; ``reuse``: further folders of
     such proofs, read only."""
@@ -363,9 +365,10 @@ def reach_edges(graph: ControllerGraph, rows: Sequence[dict[str, Any]],
     its proved ellipsoid, or straight into its switching ball where its certificate is not
     proved, within the executor's budget (a hop that ends in node i's switching ball needs
     no proof of node j: the hop before it brought the state there). The rows get the
-    proof's fields (``by: reach``, its step bound, what it proved into), in place; ``progress(done, total)`` follows the nodes proved into.
-    -> the summary's reach counts: edges tried and proved by reach, the boxes run, the CPU
-    seconds (one core's, summed over nodes) and the wall seconds."""
+    proof's fields (``by: reach``, its step bound, what it proved into), in place;
+    ``progress(done, total)`` follows the nodes proved into. -> the summary's reach counts:
+    edges tried and proved by reach, the boxes run, the CPU seconds (one core's, summed
+    over nodes) and the wall seconds."""
     from ..checks.verify import node_funnel
     from ..checks.verify.reach import prove_hops
     tol = p.execution.switch_tol
