@@ -92,8 +92,8 @@ print(f"smoke: the tiny pendulum node is proved ({s['nodes_proved']}/{s['nodes']
       f"r_in {s['r_in_median']:.3f})")
 PY
 
-# the inertial robot (4-D): a tiny node trained and certified, its query reached and its
-# proof attempted in 4-D (the verifier's 4-D reach is measured in benchmarks/README.md)
+# the inertial robot (4-D): a tiny node trained and certified, its query reached, its proof
+# attempted in 4-D and its start's first hop tried by reach (benchmarks/README.md measures both)
 lyapgraph build line --params tests/tiny_robot.yaml --out robot_smoke
 lyapgraph verify robot_smoke --params tests/tiny_robot.yaml
 python - <<'PY' || missing=1
@@ -104,8 +104,12 @@ row = v["nodes"][0]
 if not (m["nodes"] >= 1 and m["queries"][0]["reached"] and len(m["queries"][0]["start"]) == 4
         and row["boxes"] > 0 and row["quadratic"]["stopped_by"]):
     sys.exit(f"smoke: the tiny robot node was not trained, certified and tried: {row}")
+hop = v["queries"][0].get("first_hop") or {}    # reach_boxes > 0: the start's run tried
+if hop.get("by") not in ("set", "reach") or (hop["proved"] and not hop["steps"] >= 0):
+    sys.exit(f"smoke: the tiny robot query's first hop was not tried by reach: {hop}")
 print(f"smoke: the tiny 4-D robot node reaches its goal; its proof: "
-      f"{'proved' if row['proved'] else row['quadratic']['stopped_by']} ({row['boxes']} boxes)")
+      f"{'proved' if row['proved'] else row['quadratic']['stopped_by']} ({row['boxes']} boxes); "
+      f"its first hop by {hop['by']}: {'proved' if hop['proved'] else hop.get('reason')}")
 PY
 
 # JupyterLab in a real (headless) browser: explore.py opens as a notebook and renders

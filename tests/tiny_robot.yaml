@@ -64,7 +64,7 @@ execution: {switch_tol: 0.3, max_steps_per_node: 5000}
 executor: {kind: serial, workers: 1, address: '', retries: 3}
 audit: {rollouts: 32, steps: 800, tol: 0.1, random_starts: 4, seed: 11, torch_threads: 1}
 verify: {min_width: 0.005, max_boxes: 20000, terminal_radius: 0.2, terminal_tries: 2, region_factor: 1.5, delta: 0.0,
-  robustness_steps: 3, step_boxes: 4000, workers: 1, trust: ellipsoid, cell_width: 0.05, reach_boxes: 0}
+  robustness_steps: 3, step_boxes: 4000, workers: 1, trust: ellipsoid, cell_width: 0.05, reach_boxes: 2000}
 sweep:
   eta_ub: [1.0, 2.0]
   rho_step: 0.3
