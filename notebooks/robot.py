@@ -123,9 +123,9 @@ for name in params_of:
                  "edges_proved": v.edges_proved, "edges": v.edges,
                  "queries_proved": v.queries_proved})
 text = tables.dimension_table(rows, "The inertial robot (4-D) beside the paper's system "
-                              "(2-D): nodes, paths, queries, the audit and the proofs (nodes "
-                              "by their certificates; edges and queries by reach where "
-                              "containment does not prove them)", "tab:robot")
+                              "(2-D): nodes, paths, queries, the audit and what is proved: "
+                              "nodes (by their certificates), edges and queries (by reach "
+                              "where containment does not prove them)", "tab:robot")
 paths.systems("robot.tex").write_text(text)
 print(text)
 

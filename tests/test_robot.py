@@ -266,7 +266,7 @@ def test_the_tables_and_the_time_series_draw_what_they_are_given():
     assert "& 37 & 34 & 51 & 9, 4 & 8/8 & 0 & 98.5\\% & 0/51" in t and "tab:x" in t
     t = tables.dimension_table([{**row, "edges_proved": 150, "edges": 156,
                                  "queries_proved": 7}], "caption", "tab:x")
-    assert "& 0/51, 150/156, 7/8" in t and "proved (nodes, edges, queries)" in t
+    assert "& 0/51, 150/156, 7/8" in t
     ctrl = [{"system": "robot (4-D)", "dim": 4, "boxes": 262751, "seconds": 0.6,
              "P_condition": 4.0}] * 2
     nodes = [{"name": "robot", "dim": 4, "boxes_median": 20450.0, "seconds_median": 12.3,

@@ -512,8 +512,9 @@ def dimension_table(rows: Sequence[Mapping[str, Any]], caption: str, label: str)
     """A system's scenarios beside the paper's 2-D ones: per scenario (``rows``: name, the
     paper's 2-D count as the paper prints it and as our 2-D build has it, this system's
     nodes and path nodes, queries reached, collisions, the audit's ball share, nodes
-    proved, and where a row has them, edges and queries proved: ``edges_proved``, ``edges``,
-    ``queries_proved``)."""
+    proved, and where a row has them, edges and queries proved in the same cell: nodes,
+    edges, queries, as ``edges_proved``, ``edges`` and ``queries_proved`` give them; the
+    caption says so)."""
     def opt(v: Any) -> str:
         return "--" if v is None else str(v)
 
@@ -527,11 +528,9 @@ def dimension_table(rows: Sequence[Mapping[str, Any]], caption: str, label: str)
              f"{r['reached']}/{r['queries']}", str(r["collisions"]),
              f"{100 * r['ball_pass']:.1f}\\%", proved(r)]
             for r in rows]
-    last = "proved (nodes, edges, queries)" if any("edges_proved" in r for r in rows) \
-        else "proved"
     return _tabular(caption, label, ["scenario", "2-D (paper)", "2-D (ours)", "nodes",
                                      "path nodes", "reached", "collisions", "audit (ball)",
-                                     last], body, "lrrrXrrrr", size="\\small",
+                                     "proved"], body, "lrrrXrrrr", size="\\small",
                     width="\\linewidth")
 
 
