@@ -530,7 +530,7 @@ def dimension_table(rows: Sequence[Mapping[str, Any]], caption: str, label: str)
             for r in rows]
     return _tabular(caption, label, ["scenario", "2-D (paper)", "2-D (ours)", "nodes",
                                      "path nodes", "reached", "collisions", "audit (ball)",
-                                     "proved"], body, "lrrrXrrrr", size="\\small",
+                                     "proved"], body, "lrrrXrrrr", size="\\footnotesize",
                     width="\\linewidth")
 
 
