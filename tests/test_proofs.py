@@ -148,6 +148,18 @@ def test_the_audit_rolls_out_from_the_proved_ellipse_and_finds_a_planted_one(ver
                           hop)["ellipsoid_pass"] == 0.0
 
 
+def _verified_fixture(tmp_path, trust):
+    """The gpc fixture copied into ``tmp_path`` -> (folder, its graph as built, the tiny
+    params with a verified region under ``trust``)."""
+    import dataclasses
+    p = read_params(TINY)
+    p = dataclasses.replace(p, planner=dataclasses.replace(p.planner, region="verified"),
+                            verify=dataclasses.replace(p.verify, trust=trust))
+    d = tmp_path / "gpc"
+    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
+    return d, load_controller(d, read_params(TINY)), p
+
+
 def _ellipse_graph(tmp_path):
     """The gpc fixture as a verified graph whose node 0 trusts a proved ellipse, long along
     x2, that holds node 2's switching ball (an edge no ball gives), saved beside its nodes;
@@ -155,12 +167,7 @@ def _ellipse_graph(tmp_path):
     import dataclasses
     from lyapgraph.kit.results import save_controller
     from lyapgraph.planning.planner import Ellipsoid
-    p = read_params(TINY)
-    p = dataclasses.replace(p, planner=dataclasses.replace(p.planner, region="verified"),
-                            verify=dataclasses.replace(p.verify, trust="ellipsoid"))
-    d = tmp_path / "gpc"
-    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
-    g = load_controller(d, read_params(TINY))
+    d, g, p = _verified_fixture(tmp_path, "ellipsoid")
     eq0 = g.equilibria[0]
     e = Ellipsoid(eq0, np.diag([1 / 0.6 ** 2, 1 / 4.6 ** 2]), 1.0)
     v = dataclasses.replace(g, region="verified", proved=[1.0] * len(g.nodes),
@@ -203,12 +210,7 @@ def test_a_controller_of_proved_hops_keeps_them_and_refuses_forged_ones(tmp_path
     edge, and hops under other params, on missing nodes or out of form are refused."""
     import dataclasses
     from lyapgraph.kit.results import save_controller
-    p = read_params(TINY)
-    p = dataclasses.replace(p, planner=dataclasses.replace(p.planner, region="verified"),
-                            verify=dataclasses.replace(p.verify, trust="reach"))
-    d = tmp_path / "gpc"
-    shutil.copytree(ROOT / "tests" / "fixtures" / "gpc", d)
-    g = load_controller(d, read_params(TINY))
+    d, g, p = _verified_fixture(tmp_path, "reach")
     radii = [float(r) for r in g.radii]
     v = dataclasses.replace(g, region="verified", proved=radii,
                             ellipsoids=[None] * len(g.nodes), handover=p.execution.switch_tol)

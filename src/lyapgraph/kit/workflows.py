@@ -356,6 +356,22 @@ def verify_build(graph: ControllerGraph, p: Params, scenario: str | None, proof_
     return VerifyResult(summary, nodes, edges, queries)
 
 
+def _reach_hops(graph: ControllerGraph, rows: Any, hops: Sequence[tuple], p: Params,
+                progress: Callable[[int, int], None] | None = None
+                ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """:func:`lyapgraph.checks.verify.reach.prove_hops` on a graph's hops (i, lo, hi) with
+    the params' settings: the target nodes' funnels, their rest points, the switching ball,
+    the executor's budget, the obstacles, the verifier's width, boxes and workers; ``rows``:
+    the target nodes' proof rows, indexed by node id."""
+    from ..checks.verify import node_funnel
+    from ..checks.verify.reach import prove_hops
+    funnels = {int(i): node_funnel(graph.nodes[int(i)], p.system, p.verify.delta)
+               for i, _, _ in hops}
+    return prove_hops(funnels, rows, graph.equilibria, p.execution.switch_tol, hops,
+                      p.execution.max_steps_per_node, graph.obstacles, p.verify.min_width,
+                      p.verify.reach_boxes, p.verify.workers, progress)
+
+
 def reach_edges(graph: ControllerGraph, rows: Sequence[dict[str, Any]],
                 nodes: Sequence[dict[str, Any]], edges: list[dict[str, Any]], p: Params,
                 progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
@@ -369,18 +385,12 @@ def reach_edges(graph: ControllerGraph, rows: Sequence[dict[str, Any]],
     ``progress(done, total)`` follows the nodes proved into. -> the summary's reach counts:
     edges tried and proved by reach, the boxes run, the CPU seconds (one core's, summed
     over nodes) and the wall seconds."""
-    from ..checks.verify import node_funnel
-    from ..checks.verify.reach import prove_hops
     tol = p.execution.switch_tol
     eq = graph.equilibria
     todo = [e for e in edges if not e["proved"]]
-    funnels = {e["to"]: node_funnel(graph.nodes[e["to"]], p.system, p.verify.delta)
-               for e in todo}
     hops = [(e["to"], eq[e["from"]] - tol, eq[e["from"]] + tol) for e in todo]
     t0 = time.perf_counter()
-    found, spent = prove_hops(funnels, rows, eq, tol, hops, p.execution.max_steps_per_node,
-                              graph.obstacles, p.verify.min_width, p.verify.reach_boxes,
-                              p.verify.workers, progress)
+    found, spent = _reach_hops(graph, rows, hops, p, progress)
     for e, r in zip(todo, found):
         e.update(r)
     return {"edges_reach_tried": len(todo),
@@ -402,15 +412,9 @@ class FirstHops:
         self.hops: dict[tuple[int, tuple[float, ...]], dict[str, Any]] = {}
 
     def __call__(self, k: int, start: tuple[float, ...]) -> dict[str, Any]:
-        from ..checks.verify import node_funnel
-        from ..checks.verify.reach import prove_hops
         if (k, start) not in self.hops:
-            p, x = self.p, np.asarray(start, dtype=np.float64)
-            f = node_funnel(self.graph.nodes[k], p.system, p.verify.delta)
-            (r,), _ = prove_hops({k: f}, self.rows, self.graph.equilibria,
-                                 p.execution.switch_tol, [(k, x, x)],
-                                 p.execution.max_steps_per_node, self.graph.obstacles,
-                                 p.verify.min_width, p.verify.reach_boxes)
+            x = np.asarray(start, dtype=np.float64)
+            (r,), _ = _reach_hops(self.graph, self.rows, [(k, x, x)], self.p)
             self.hops[(k, start)] = r
         return self.hops[(k, start)]
 
@@ -648,20 +652,14 @@ def _first_hops_by_run(graph: ControllerGraph, nodes: Sequence[dict[str, Any]],
     the first node's controller into its proved ellipsoid
     (:func:`lyapgraph.checks.verify.reach.prove_hops`, all states of a node in one task).
     Marks the proved ones in ``held``, in place. -> how many."""
-    from ..checks.verify import node_funnel
-    from ..checks.verify.reach import prove_hops
     if not end_proved:
         return 0
     todo = [k for k, pt in enumerate(paths[:len(xs)]) if pt is not None and not held[k]
             and all((a, b) in proved_edges for a, b in zip(pt, pt[1:]))]
     if not todo:
         return 0
-    firsts = sorted({paths[k][0] for k in todo})           # type: ignore[index]
-    funnels = {i: node_funnel(graph.nodes[i], p.system, p.verify.delta) for i in firsts}
     hops = [(paths[k][0], xs[k], xs[k]) for k in todo]    # type: ignore[index]
-    found, _ = prove_hops(funnels, nodes, graph.equilibria, p.execution.switch_tol, hops,
-                          p.execution.max_steps_per_node, graph.obstacles,
-                          p.verify.min_width, p.verify.reach_boxes, p.verify.workers)
+    found, _ = _reach_hops(graph, nodes, hops, p)
     for k, r in zip(todo, found):
         held[k] = bool(r["proved"])
     return sum(bool(r["proved"]) for r in found)
@@ -729,24 +727,16 @@ def hop_prover(p: Params, proof_dir: Path) -> HopProver:
     :func:`lyapgraph.checks.verify.reach.prove_hops`), every pair of one call at once on
     ``verify.workers`` processes. The target nodes' proofs are kept in ``proof_dir`` (the
     verify stage reads them back)."""
-    from ..checks.verify import node_funnel
-    from ..checks.verify.reach import prove_hops
-
     def prove(graph: ControllerGraph, pairs: Sequence[tuple[Any, int]]) -> list[bool]:
         if not pairs:
             return []
         targets = sorted({int(i) for _, i in pairs})
         rows, _ = prove_rows([graph.nodes[i] for i in targets],
                              [graph.keys[i] for i in targets], graph.obstacles, p, proof_dir)
-        by = dict(zip(targets, rows))
-        funnels = {i: node_funnel(graph.nodes[i], p.system, p.verify.delta) for i in targets}
         tol = p.execution.switch_tol
-        eq = graph.equilibria
         hops = [(int(i), np.asarray(n.equilibrium) - tol, np.asarray(n.equilibrium) + tol)
                 for n, i in pairs]
-        found, _ = prove_hops(funnels, by, eq, tol, hops, p.execution.max_steps_per_node,
-                              graph.obstacles, p.verify.min_width, p.verify.reach_boxes,
-                              p.verify.workers)
+        found, _ = _reach_hops(graph, dict(zip(targets, rows)), hops, p)
         return [bool(r["proved"]) for r in found]
     return prove
 
