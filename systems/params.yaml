@@ -24,6 +24,7 @@ node:
     max_distance: 6.0   # 2 eta_ub: a farther neighbour is no start (scratch)
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
     min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
+    lyapunov: scratch   # the fit's start: fresh weights ('nearest': the start node's net)
   env:
     episode_steps: 200  # ours (10 s of system time at dt 0.05)
     init_radius: 2.5    # ours: the policy is trained where most of its certificate lies
@@ -68,6 +69,12 @@ node:
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
     exclude_radius: 0.3   # ours: V and dV vanish at the equilibrium; below 0.3 the fit's first annuli fail
     restarts: 5         # ours: a fit takes ~2 s against PPO's ~15 s
+    refit: fresh        # ours: a restart fits anew ('counterexamples': the failed net, trained
+                        # on the radius search's violations; README, "Warm start")
+    refit_epochs: 10    # read with counterexamples
+    counterexamples: 200  # at most this many violating states a refit adds
+    ce_copies: 4        # jittered copies of each, std ce_jitter
+    ce_jitter: 0.02
     derivative: autograd  # ours: exact gradient ('finite_difference' = paper, h = fd_step)
     fd_step: 0.001      # paper
   roa:

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from lyapgraph.node.lyapunov import (certify_radius, fit_lyapunov, lie_derivative, lyapunov_check,
-                                sublevel_region)
+from lyapgraph.node.lyapunov import (certify_radius, counterexamples, fit_lyapunov,
+                                     fused_step, lie_derivative, lyapunov_check,
+                                     lyapunov_weights, sublevel_region, violations)
 
 
 def quad(P):
@@ -125,3 +126,92 @@ def test_written_out_fit_follows_the_plain_fit(tiny):
     _, plain = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4, make_step=plain_step)
     assert written[0] > 1e-3
     np.testing.assert_allclose(written[:2], plain[:2], rtol=1e-3)
+
+
+def _cubic_values():
+    """x' = -x (1 - |x|^2) with V = |x|^2: dV >= 0 exactly where |x| >= 1."""
+    flow = lambda x: -x * (1 - (x ** 2).sum(-1, keepdims=True))  # noqa: E731
+    return lyapunov_check(quad(np.eye(2)), flow)
+
+
+def test_violations_are_the_states_the_radius_search_would_find_wrong(roa):
+    """Every annulus up to eta_ub drawn as the radius search draws it: the violations are
+    exactly the drawn states with |x| >= 1 (the oracle), none inside the unit disc."""
+    values = _cubic_values()
+    bad = violations(values, np.zeros(2), roa, 0.01, np.random.default_rng(4))
+    r = np.linalg.norm(bad, axis=1)
+    assert len(bad) > 0 and (r >= 1.0 - 1e-9).all() and (r <= roa.eta_ub + 1e-9).all()
+    # the same draws, replayed: the violations are all of those outside the unit disc
+    rng, drawn, eta = np.random.default_rng(4), [], 0.0
+    from lyapgraph.systems import sample_shell
+    while eta < roa.eta_ub - 1e-12:
+        drawn.append(sample_shell(rng, np.zeros(2), max(eta, 0.01), eta + roa.d_eta,
+                                  roa.n_check, "area", 2))
+        eta += roa.d_eta
+    drawn = np.concatenate(drawn)
+    far = lambda x: x[np.abs(np.linalg.norm(x, axis=1) - 1.0) > 1e-4]  # noqa: E731
+    # (float32 rounding decides the states on the unit circle itself)
+    expected = far(drawn)[np.linalg.norm(far(drawn), axis=1) > 1.0]
+    assert far(bad).shape == expected.shape and np.allclose(far(bad), expected, atol=1e-12)
+    assert len(violations(lyapunov_check(quad(np.eye(2)), lambda x: -x), np.zeros(2), roa,
+                          0.01, np.random.default_rng(4))) == 0
+
+
+def test_counterexamples_are_capped_and_their_copies_stay_near(tiny, roa):
+    lc = dataclasses.replace(tiny.node.lyapunov, counterexamples=50, ce_copies=3,
+                             ce_jitter=0.01)
+    ce = counterexamples(_cubic_values(), np.zeros(2), roa, lc, np.random.default_rng(2))
+    assert ce.shape == (50 * 4, 2)
+    origins, copies = ce[:50], ce[50:].reshape(50, 3, 2)
+    assert (np.linalg.norm(origins, axis=1) >= 1.0 - 1e-9).all()
+    assert (np.abs(copies - origins[:, None]) < 6 * 0.01).all()
+    again = counterexamples(_cubic_values(), np.zeros(2), roa, lc, np.random.default_rng(2))
+    assert np.array_equal(ce, again)                     # determined by the generator
+
+
+@pytest.mark.parametrize("refit", ["fresh", "counterexamples"])
+def test_a_refit_trains_on_from_the_net_it_failed_with(tiny, refit):
+    """A node that no fit can pass (eta_lb = eta_ub) runs every restart. With refit
+    'counterexamples' each restart starts from the net before it and trains refit_epochs
+    over a training set that grows by its counterexamples; with 'fresh' each starts anew on
+    n_samples states. Either way the node is the same when made twice."""
+    from lyapgraph.node.ppo import PolicyController
+    from lyapgraph.node.synthesis import certify_node, train_policies
+    lc = dataclasses.replace(tiny.node.lyapunov, refit=refit, restarts=2, refit_epochs=3)
+    cfg = dataclasses.replace(tiny.node, lyapunov=lc,
+                              roa=dataclasses.replace(tiny.node.roa, eta_lb=tiny.node.roa.eta_ub))
+    (t,) = train_policies([(1.0, 1.0)], [3], tiny.system, cfg.env, cfg.ppo)
+    fits = []
+
+    def spy(V, lc_):
+        fits.append({"V": V, "start": lyapunov_weights(V), "epochs": lc_.epochs, "seen": 0})
+        # the first fit leaves its initial weights (a net wrong in places, so the radius
+        # search finds counterexamples); the others train
+        inner = fused_step(V, lc_) if len(fits) > 1 else (lambda x, xdot: 0.0)
+
+        def step(x, xdot):
+            fits[-1]["seen"] += len(x)
+            return inner(x, xdot)
+        return step
+
+    def made():
+        fits.clear()
+        return certify_node(np.array([1.0, 1.0]), t.policy, t.curve, tiny.system, cfg, 3,
+                            0.0, spy)
+    node = made()
+    assert not node.accepted and node.lyapunov_fits == 3 and len(fits) == 3
+    assert len(node.lyapunov_loss) == lc.epochs
+    sizes = [f["seen"] // f["epochs"] for f in fits]
+    for before, f in zip(fits, fits[1:]):
+        same = all(torch.equal(a, b) for a, b in
+                   zip(lyapunov_weights(before["V"]).values(), f["start"].values()))
+        assert same == (refit == "counterexamples")
+        assert f["epochs"] == (lc.refit_epochs if refit == "counterexamples" else lc.epochs)
+    if refit == "counterexamples":
+        assert sizes[0] == lc.n_samples and sizes[0] < sizes[1] <= sizes[2]
+    else:
+        assert sizes == [lc.n_samples] * 3
+    again = made()
+    assert again.radius == node.radius and np.array_equal(again.lyapunov_loss,
+                                                          node.lyapunov_loss)
+    assert isinstance(node.controller, PolicyController)

@@ -239,6 +239,24 @@ def test_a_controller_of_proved_hops_keeps_them_and_refuses_forged_ones(tmp_path
     forged(lambda c: None, "hops are kept only by", ellipsoid)
 
 
+def test_the_hop_prover_reports_its_node_proofs_and_hops_as_they_go(tmp_path):
+    """A verified build's hop prover (trust 'reach') reports the target nodes' proofs and
+    then the hops, each count rising to its total, and proves the same as without a report."""
+    import dataclasses
+    from lyapgraph.kit.workflows import hop_prover
+    d, g, p = _verified_fixture(tmp_path, "reach")
+    p = dataclasses.replace(p, verify=dataclasses.replace(p.verify, workers=1, reach_boxes=200))
+    pairs = [(g.nodes[j], i) for j, i in g.edges()[:3]]
+    seen = []
+    found = hop_prover(p, tmp_path / "proofs", lambda *a: seen.append(a))(g, pairs)
+    assert found == hop_prover(p, tmp_path / "proofs")(g, pairs)
+    targets = len({i for _, i in pairs})
+    for what, total in (("nodes", targets), ("hops", len(pairs))):
+        done = [k for w, k, n in seen if w == what and n == total]
+        assert done and done == sorted(done) and done[-1] == total, (what, seen)
+    assert [w for w, _, _ in seen] == sorted((w for w, _, _ in seen), reverse=True)
+
+
 # ------------------------------------------------------------- verify, budgets, digests
 
 @pytest.fixture(scope="module")

@@ -83,6 +83,7 @@ def test_the_key_holds_the_start_and_the_warm_params(tiny):
     assert k != node_key(c, tiny.system, cfg, 3, "b" * 16)
     assert k != node_key(c, tiny.system, cfg, 3)
     assert k != node_key(c, tiny.system, warm_cfg(tiny, min_timesteps=4096), 3, "a" * 16)
+    assert k != node_key(c, tiny.system, warm_cfg(tiny, lyapunov="nearest"), 3, "a" * 16)
     # a scratch node's key ignores the warm params (it does not read them)
     assert node_key(c, tiny.system, cfg, 3) == node_key(
         c, tiny.system, warm_cfg(tiny, total_timesteps=1), 3)
@@ -198,3 +199,43 @@ def test_a_warm_node_failing_the_builds_bar_is_replaced_by_the_cold_node(tiny, t
         scratch = node_key(c, tiny.system, tiny.node, node_seed(c, tiny.seed))
         assert node.warm is None and s.key(c) == scratch
         assert (tmp_path / scratch / "node.json").exists()
+
+
+def test_a_warm_fit_starts_from_the_start_nodes_lyapunov_net(tiny, tmp_path, serial):
+    """With ``warm.lyapunov: nearest`` the fit starts from the start node's net: with the
+    optimizer's step left out, the warm node's V at x is the start node's V at the same
+    offset from its own rest point; with 'scratch' it is not."""
+    nodes, _ = serial
+    first = next(iter(nodes))
+    cfg = warm_cfg(tiny, lyapunov="nearest")
+    s = Synthesizer(tiny.system, cfg, tiny.seed, tmp_path, ExecutorParams("serial", 1))
+    (nb,) = s([ROUNDS[0][0]])
+    c, seed = ROUNDS[1][0], node_seed(ROUNDS[1][0], tiny.seed)
+
+    def still(V, lc):
+        return lambda x, xdot: 0.0
+
+    def warm_V(start, cfg):
+        ((node, _),) = synthesize_nodes([c], tiny.system, cfg, [seed], fit_step=still,
+                                        starts=[start])
+        return node
+    x = np.random.default_rng(1).uniform(-1, 1, (64, 2))
+
+    def V(net, pts):
+        with torch.no_grad():
+            return net(torch.as_tensor(pts, dtype=torch.float32)).numpy()
+    node = warm_V(read_start(tmp_path / first, nb, lyapunov=True), cfg)
+    assert node.warm is not None and not node.warm.fallback
+    np.testing.assert_allclose(V(node.lyapunov, node.equilibrium + x),
+                               V(nb.lyapunov, nb.equilibrium + x), rtol=1e-5, atol=1e-6)
+    scratch = warm_V(read_start(tmp_path / first, nb), warm_cfg(tiny))
+    assert not np.allclose(V(scratch.lyapunov, scratch.equilibrium + x),
+                           V(nb.lyapunov, nb.equilibrium + x), atol=1e-3)
+
+
+def test_a_warm_build_fitting_from_its_neighbours_equals_on_the_process_pool(tiny, tmp_path):
+    cfg = warm_cfg(tiny, lyapunov="nearest")
+    serial = build(tiny, tmp_path / "serial", ExecutorParams("serial", 1), cfg)
+    assert build(tiny, tmp_path / "pool", ExecutorParams("process", 2), cfg) == serial
+    rows = list(serial[0].values())
+    assert all(r["warm"]["start"] for r in rows[1:])

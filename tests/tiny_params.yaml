@@ -13,7 +13,7 @@ system:
   dt: 0.01
 node:
   init: scratch
-  warm: {max_distance: 3.0, total_timesteps: 8192, min_timesteps: 2048}
+  warm: {max_distance: 3.0, total_timesteps: 8192, min_timesteps: 2048, lyapunov: scratch}
   env: {episode_steps: 200, init_radius: 1.0, state_weight: 0.01, control_weight: 0.01}
   ppo:
     total_timesteps: 32768
@@ -52,6 +52,11 @@ node:
     margin: 0.1
     exclude_radius: 0.05
     restarts: 2
+    refit: fresh
+    refit_epochs: 10
+    counterexamples: 200
+    ce_copies: 4
+    ce_jitter: 0.02
     derivative: autograd
     fd_step: 0.001
   roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, n_level: 32}

@@ -97,6 +97,16 @@ class LyapunovParams:
                                "V and dV both vanish", 0.0, 1e3)
     restarts: int = _f("extra fits (new seed) when a fit certifies eta <= eta_lb (ours; paper 0)",
                        0, 100)
+    refit: str = _f("what a restart fits: 'fresh', new states and initial weights, or "
+                    "'counterexamples', the net it failed with, trained on its states and the "
+                    "radius search's violations (ours)", choices=("fresh", "counterexamples"))
+    refit_epochs: int = _f("epochs of a counterexample refit (read with refit: counterexamples)",
+                           1, 10**5)
+    counterexamples: int = _f("at most this many violating states a refit adds (read with refit: "
+                              "counterexamples)", 1, 10**6)
+    ce_copies: int = _f("jittered copies of each counterexample added beside it", 0, 100)
+    ce_jitter: float = _f("standard deviation of a copy's offset from its counterexample",
+                          0.0, 1e3)
     derivative: str = _f("Lie derivative: exact 'autograd' gradient or the paper's "
                          "'finite_difference'", choices=("autograd", "finite_difference"))
     fd_step: float = _f("finite-difference step h (paper 1e-3)", 0.0, 1.0, open_lo=True)
@@ -133,8 +143,9 @@ class EquilibriumParams:
 class WarmParams:
     """The warm start (``node.init: nearest``): a node's PPO starts from the nearest accepted
     node of the build's earlier rounds, its policy and value net shifted onto the new center
-    (lyapgraph.node.synthesis.warm_model), and trains until the saturation stop; a warm node
-    that the certificate rejects is trained again from scratch (the fallback)."""
+    (lyapgraph.node.synthesis.warm_model), and trains until the saturation stop, its Lyapunov
+    fit starting from the start node's net with ``lyapunov: nearest``; a warm node that the
+    certificate rejects is trained again from scratch (the fallback)."""
 
     max_distance: float = _f("a neighbour farther than this from the new center is no start: "
                              "the node trains from scratch", 0.0, 1e6, open_lo=True)
@@ -142,6 +153,10 @@ class WarmParams:
                               1, 10**9)
     min_timesteps: int = _f("the saturation stop's floor for a warm node (a cold one's: "
                             "ppo.min_timesteps)", 0, 10**9)
+    lyapunov: str = _f("where a warm node's Lyapunov fit starts: 'scratch', fresh initial "
+                       "weights (as a cold node's), or 'nearest', the start node's Lyapunov net "
+                       "(a net of the offset from the rest point, so it moves with the node)",
+                       choices=("scratch", "nearest"))
 
 
 @dataclass(frozen=True)

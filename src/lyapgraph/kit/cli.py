@@ -140,11 +140,16 @@ def cmd_build(a: argparse.Namespace) -> int:
         clean_stale(out / BUILD_PROOFS)
         write_marker(out, "build")
         bar = _progress_bar(None, f"build {a.scenario}", "node", mininterval=1.0)
+        shown: dict[str, Any] = {}      # the postfix: the last round's counts, the proofs
+
+        def show(**kw: Any) -> None:
+            shown.update(kw)
+            bar.set_postfix(shown)
         try:
             b = build(p, a.scenario, out / "nodes", on_node=lambda n: bar.update(1),
-                      on_round=lambda g: bar.set_postfix(accepted=len(g.nodes),
-                                                         rejected=len(g.rejected)),
-                      proof_dir=out / BUILD_PROOFS)
+                      on_round=lambda g: show(accepted=len(g.nodes), rejected=len(g.rejected)),
+                      proof_dir=out / BUILD_PROOFS,
+                      on_proof=lambda what, done, total: show(**{what: f"{done}/{total}"}))
         finally:
             bar.close()
         save_build(b, out)

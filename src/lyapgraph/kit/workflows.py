@@ -207,22 +207,25 @@ def scenario_of(p: Params, name: str | None) -> Any:
 def build(p: Params, scenario: str, cache_dir: Path,
           on_node: Callable[[Node], None] | None = None,
           on_round: Callable[[ControllerGraph], None] | None = None,
-          proof_dir: Path | None = None) -> Build:
+          proof_dir: Path | None = None,
+          on_proof: Callable[[str, int, int], None] | None = None) -> Build:
     """Grow a scenario's tree or graph (nodes from the cache in ``cache_dir`` where they are
     there, synthesized into it where not), then run the scenario's queries on it. A
     scenario whose region is 'verified' proves every node as it comes (proofs kept in
     ``proof_dir``, as :func:`verify_build` keeps them) and trusts the proved balls.
 
-    ``on_node`` is called for every node a round needs, ``on_round`` after every round."""
+    ``on_node`` is called for every node a round needs, ``on_round`` after every round,
+    ``on_proof(what, done, total)`` as a verified build's proofs go ('nodes': the round's node
+    proofs, 'hops': its hop proofs under trust 'reach')."""
     sc = scenario_of(p, scenario)
     region = region_of(p, sc)
     prove = hops = None
     if region == "verified":
         if proof_dir is None:
             raise WorkflowError(f"scenario {sc.name}: a verified region needs a proof folder")
-        prove = node_prover(p, sc.obstacles, Path(proof_dir))
+        prove = node_prover(p, sc.obstacles, Path(proof_dir), on_proof)
         if p.verify.trust == "reach":
-            hops = hop_prover(p, Path(proof_dir))
+            hops = hop_prover(p, Path(proof_dir), on_proof)
     synth = Synthesizer(p.system, p.node, p.seed, cache_dir, p.executor, on_done=on_node,
                         bar=None if hops is not None else proof_bar(prove))
     t0 = time.perf_counter()
@@ -703,40 +706,53 @@ def proof_bar(prove: Callable[..., list[Trusted]] | None
     return lambda nodes, keys: [t.radius > 0 for t in prove(nodes, keys)]
 
 
-def node_prover(p: Params, obstacles: Sequence, proof_dir: Path) -> Callable[..., list[Trusted]]:
+def node_prover(p: Params, obstacles: Sequence, proof_dir: Path,
+                on_proof: Callable[[str, int, int], None] | None = None
+                ) -> Callable[..., list[Trusted]]:
     """What a verified region trusts: nodes, keys -> what is proved of each node
     (:func:`trusted_of` under ``verify.trust``; nothing when not proved, or when its step
     bound does not fit the executor's budget), the proofs kept in ``proof_dir``. Under
     trust 'reach', each node's sampled ball (cut by the obstacles, as a 'ball' region
-    trusts it): what of it is trusted is decided hop by hop (:func:`hop_prover`)."""
+    trusts it): what of it is trusted is decided hop by hop (:func:`hop_prover`).
+    ``on_proof('nodes', done, total)`` follows each call's proofs."""
     budget = p.execution.max_steps_per_node
 
     def prove(nodes: Sequence[Node], keys: Sequence[str]) -> list[Trusted]:
         if p.verify.trust == "reach":
             return [Trusted(trusted_radius(n, "ball", obstacles, p.system)) for n in nodes]
-        rows, _ = prove_rows(nodes, keys, obstacles, p, proof_dir)
+        rows, _ = prove_rows(nodes, keys, obstacles, p, proof_dir, _follow(on_proof, "nodes"))
         return [trusted_of({**r, "proved": hop_fits(r, budget)}, p.verify.trust) for r in rows]
     return prove
 
 
-def hop_prover(p: Params, proof_dir: Path) -> HopProver:
+def _follow(on_proof: Callable[[str, int, int], None] | None, what: str
+            ) -> Callable[[int, int], None] | None:
+    """``progress(done, total)`` for ``on_proof(what, done, total)`` (None for None)."""
+    return None if on_proof is None else lambda done, total: on_proof(what, done, total)
+
+
+def hop_prover(p: Params, proof_dir: Path,
+               on_proof: Callable[[str, int, int], None] | None = None) -> HopProver:
     """A verified region's hops under trust 'reach': graph, pairs (a node, an accepted node
     i) -> whether node i's controller carries the box about the node's switching ball into
     node i's switching ball within the executor's budget (into its proved ellipsoid, or
     straight into the ball where its certificate is not proved;
     :func:`lyapgraph.checks.verify.reach.prove_hops`), every pair of one call at once on
     ``verify.workers`` processes. The target nodes' proofs are kept in ``proof_dir`` (the
-    verify stage reads them back)."""
+    verify stage reads them back). ``on_proof(what, done, total)`` follows each call's
+    target proofs ('nodes') and hops ('hops')."""
     def prove(graph: ControllerGraph, pairs: Sequence[tuple[Any, int]]) -> list[bool]:
         if not pairs:
             return []
         targets = sorted({int(i) for _, i in pairs})
         rows, _ = prove_rows([graph.nodes[i] for i in targets],
-                             [graph.keys[i] for i in targets], graph.obstacles, p, proof_dir)
+                             [graph.keys[i] for i in targets], graph.obstacles, p, proof_dir,
+                             _follow(on_proof, "nodes"))
         tol = p.execution.switch_tol
         hops = [(int(i), np.asarray(n.equilibrium) - tol, np.asarray(n.equilibrium) + tol)
                 for n, i in pairs]
-        found, _ = _reach_hops(graph, dict(zip(targets, rows)), hops, p)
+        found, _ = _reach_hops(graph, dict(zip(targets, rows)), hops, p,
+                               _follow(on_proof, "hops"))
         return [bool(r["proved"]) for r in found]
     return prove
 

@@ -32,7 +32,7 @@ from ..core.store import (MARKER, StoreError, atomic_dir, clean_stale, marker_ki
                           read_json_object, write_json, write_marker)
 from ..systems import System
 from .batchppo import BATCHED_REVISION
-from .lyapunov import LyapunovNet
+from .lyapunov import LyapunovNet, lyapunov_weights
 from .nets import make_actor
 from .ppo import FUSED_REVISION, PolicyController, Start, TrainingCurve
 from .synthesis import REVISION, Node, Warm, node_seed, pack_size, synthesize_nodes
@@ -62,10 +62,16 @@ def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int
     node = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("init", "warm")}
     if cfg.equilibrium.aim == "shift":      # the re-aim every stored node was made with
         del node["equilibrium"]["aim"]
+    if cfg.lyapunov.refit == "fresh":       # the restarts every stored node was made with
+        for k in ("refit", "refit_epochs", "counterexamples", "ce_copies", "ce_jitter"):
+            del node["lyapunov"][k]
     parts: list[Any] = [[float(c) for c in center], system, {**node, "ppo": ppo}, seed, FORMAT,
                         REVISION]
     if start is not None:
-        parts += [{"start": start, "warm": dataclasses.asdict(cfg.warm)}]
+        warm = dataclasses.asdict(cfg.warm)
+        if warm["lyapunov"] == "scratch":   # the fit every warm node had before the choice
+            del warm["lyapunov"]
+        parts += [{"start": start, "warm": warm}]
     return digest(*parts)
 
 
@@ -228,10 +234,11 @@ def _warm(meta: dict, where: str) -> Warm:
                 w["fallback"])
 
 
-def read_start(folder: Path, node: Node) -> Start:
+def read_start(folder: Path, node: Node, lyapunov: bool = False) -> Start:
     """The warm start a node folder offers: its SB3 policy's weights, read from
     ``policy.zip``'s ``policy.pth`` as a plain tensor state dict (the archive's pickled
-    ``data`` entry is never read)."""
+    ``data`` entry is never read), and with ``lyapunov`` its Lyapunov net's weights (the
+    loaded node's)."""
     folder = Path(folder)
     try:
         with zipfile.ZipFile(io.BytesIO(read_bounded(folder / "policy.zip"))) as z:
@@ -240,7 +247,8 @@ def read_start(folder: Path, node: Node) -> Start:
         raise StoreError(f"{folder / 'policy.zip'}: not an SB3 model archive with "
                          f"policy.pth") from None
     return Start(folder.name, np.asarray(node.equilibrium, dtype=np.float64),
-                 _tensors(data, folder / "policy.zip"))
+                 _tensors(data, folder / "policy.zip"),
+                 lyapunov_weights(node.lyapunov) if lyapunov else None)
 
 
 Files = dict[str, bytes]
@@ -358,7 +366,8 @@ class Synthesizer:
             read: dict[str, Start] = {}       # a start several centers share is read once
             for c in todo:
                 if starts.get(c) is not None and starts[c][0] not in read:
-                    read[starts[c][0]] = read_start(self.cache_dir / starts[c][0], starts[c][1])
+                    read[starts[c][0]] = read_start(self.cache_dir / starts[c][0], starts[c][1],
+                                                    self.cfg.warm.lyapunov == "nearest")
             self._run(todo, [None if starts.get(c) is None else read[starts[c][0]]
                              for c in todo])
             self.computed += len(todo)

@@ -147,17 +147,22 @@ implementation of the same fit, e.g. the benchmark's plain PyTorch reference)"""
 
 
 def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: LyapunovParams,
-                 seed: int, make_step: StepFactory | None = None
+                 seed: int, make_step: StepFactory | None = None,
+                 init: dict[str, torch.Tensor] | None = None
                  ) -> tuple[LyapunovNet, np.ndarray]:
     """Train V on states x (N, n) with closed-loop velocities xdot (N, n).
 
     Returns the net and the mean risk of each epoch, (epochs,). Deterministic for a seed.
     Each epoch visits the states in a fresh random order, in minibatches of ``cfg.batch_size``,
-    each one step of ``make_step(V, cfg)`` (default :func:`fused_step`).
+    each one step of ``make_step(V, cfg)`` (default :func:`fused_step`). ``init``: the
+    weights the fit starts from (a neighbour's net, ``V.net``'s state dict), else the seed's
+    initial weights.
     """
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     V = LyapunovNet(cfg.hidden, equilibrium)
+    if init is not None:
+        V.net.load_state_dict(init)
     X = torch.as_tensor(x, dtype=torch.float32)
     Xd = torch.as_tensor(xdot, dtype=torch.float32)
     step = (make_step or fused_step)(V, cfg)
@@ -227,6 +232,43 @@ def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
                 break
         eta = r_out
     return float(eta)
+
+
+def violations(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+               center: np.ndarray, cfg: RoAParams, exclude_radius: float,
+               rng: np.random.Generator) -> np.ndarray:
+    """The states at which V <= 0 or dV >= 0 among ``cfg.n_check`` drawn in each annulus up
+    to eta_ub, as :func:`certify_radius` draws them (outside the excluded ball). -> (K, n)"""
+    bad, eta = [], 0.0
+    while eta < cfg.eta_ub - 1e-12:
+        r_out = min(eta + cfg.d_eta, cfg.eta_ub)
+        r_in = max(eta, exclude_radius)
+        if r_out > r_in:
+            x = sample_shell(rng, center, r_in, r_out, cfg.n_check, "area", len(center))
+            v, dv = values(x)
+            bad.append(x[(v <= 0) | (dv >= 0)])
+        eta = r_out
+    return np.concatenate(bad) if bad else np.zeros((0, len(center)))
+
+
+def counterexamples(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                    center: np.ndarray, roa: RoAParams, cfg: LyapunovParams,
+                    rng: np.random.Generator) -> np.ndarray:
+    """What a counterexample refit adds to its training set: up to ``cfg.counterexamples``
+    of the states where the net is wrong (:func:`violations`, a random choice of them where
+    there are more), each with ``cfg.ce_copies`` copies moved by normal offsets of standard
+    deviation ``cfg.ce_jitter`` (the violations come in small patches). -> (K, n)"""
+    bad = violations(values, center, roa, cfg.exclude_radius, rng)
+    bad = bad[rng.permutation(len(bad))[:cfg.counterexamples]]
+    copies = bad[:, None] + rng.normal(0.0, cfg.ce_jitter, (len(bad), cfg.ce_copies,
+                                                            bad.shape[1]))
+    return np.concatenate([bad, copies.reshape(-1, bad.shape[1])])
+
+
+def lyapunov_weights(V: LyapunovNet) -> dict[str, torch.Tensor]:
+    """A Lyapunov net's weights, a fit's starting point (:func:`fit_lyapunov`'s ``init``;
+    the equilibrium buffer left out: the net is a function of the offset from it)."""
+    return {k: v.detach().clone() for k, v in V.net.state_dict().items()}
 
 
 @dataclass(frozen=True)

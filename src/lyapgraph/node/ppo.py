@@ -103,11 +103,13 @@ def actor_from_model(model: "PPO", arch: Sequence[int], activation: str) -> nn.S
 class Start:
     """Where a warm node's PPO starts (``node.init: nearest``): the neighbour node's cache key,
     the point its controller rests at, and its SB3 policy's weights (policy and value nets and
-    log std, as ``policy.zip`` holds them)."""
+    log std, as ``policy.zip`` holds them), and where its Lyapunov fit starts
+    (``warm.lyapunov: nearest``: the neighbour's Lyapunov net's weights, else None)."""
 
     key: str
     equilibrium: np.ndarray
     weights: dict[str, torch.Tensor] = field(repr=False)
+    lyapunov: dict[str, torch.Tensor] | None = field(default=None, repr=False)
 
 
 def warm_model(model: "PPO", start: Start, target: np.ndarray, system: System) -> None:

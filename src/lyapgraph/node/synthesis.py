@@ -22,8 +22,8 @@ import numpy as np
 
 from ..core.params import EnvParams, EquilibriumParams, NodeParams, PPOParams, WarmParams
 from ..systems import System
-from .lyapunov import (LyapunovNet, StepFactory, certify_radius, fit_lyapunov, lyapunov_check,
-                       sublevel_region)
+from .lyapunov import (LyapunovNet, StepFactory, certify_radius, counterexamples, fit_lyapunov,
+                       lyapunov_check, lyapunov_weights, sublevel_region)
 from .ppo import (PolicyController, Start, TrainingCurve, actor_from_model, actor_into_model,
                   train_policy)
 
@@ -315,8 +315,10 @@ def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
                                  [starts[i] for i in idx] if warm else None)
         out = {}
         for i, t in zip(idx, trained):
+            start = starts[i] if warm else None
             node = certify_node(np.asarray(centers[i], dtype=np.float64), t.policy, t.curve,
-                                system, cfg, seeds[i], t.seconds, fit_step)
+                                system, cfg, seeds[i], t.seconds, fit_step,
+                                None if start is None else start.lyapunov)
             actor_into_model(node.controller.actor, t.model)
             out[i] = (node, t.model)
         return out
@@ -339,9 +341,12 @@ def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
 
 def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
                  system: System, cfg: NodeParams, seed: int, ppo_seconds: float,
-                 fit_step: StepFactory | None = None) -> Node:
+                 fit_step: StepFactory | None = None,
+                 init: dict[str, Any] | None = None) -> Node:
     """Algorithm 1 after PPO: the equilibrium, the Lyapunov fit (with restarts), the radius
-    search and the sublevel set of a trained policy."""
+    search and the sublevel set of a trained policy. ``init``: the Lyapunov net every fit
+    starts from (a warm start's, :attr:`lyapgraph.node.ppo.Start.lyapunov`), else each
+    fit's seed draws its own."""
     secs: dict[str, float] = {"ppo": ppo_seconds}
     t0 = time.perf_counter()
     policy, eq, speed, shift = aim_policy(policy, c, system, cfg.equilibrium)
@@ -351,22 +356,34 @@ def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
     vel = closed_loop_velocity(policy, system)
     secs["lyapunov"] = secs["radius"] = 0.0
     best: tuple[float, Any, Any, Any] | None = None
+    xs = V_k = values_k = None
+    chain = np.zeros(0)          # the risk of every epoch that made V_k (refits continue it)
     for attempt in range(1 + lc.restarts):
         # A fit is one draw of the training set and the initial weights; a fit that fails near
-        # the equilibrium says nothing about the policy, so a rejected node gets fresh draws.
+        # the equilibrium says nothing about the policy, so a rejected node gets fresh draws,
+        # or (refit: counterexamples) the net it failed with is trained on, with the states
+        # at which the radius search finds it wrong added to its training set.
         s = seed + attempt
         t0 = time.perf_counter()
         rng = np.random.default_rng(s)
-        xs = system.sample_ball(rng, eq, lc.exclude_radius, lc.sample_radius, lc.n_samples,
-                                lc.sampling)
-        V_k, losses_k = fit_lyapunov(xs, vel(xs), eq, lc, s, fit_step)
+        if lc.refit == "counterexamples" and V_k is not None:
+            xs = np.concatenate([xs, counterexamples(values_k, eq, cfg.roa, lc,
+                                                     np.random.default_rng([s, 1]))])
+            V_k, losses_k = fit_lyapunov(xs, vel(xs), eq,
+                                         dataclasses.replace(lc, epochs=lc.refit_epochs), s,
+                                         fit_step, lyapunov_weights(V_k))
+            chain = np.concatenate([chain, losses_k])
+        else:
+            xs = system.sample_ball(rng, eq, lc.exclude_radius, lc.sample_radius,
+                                    lc.n_samples, lc.sampling)
+            V_k, chain = fit_lyapunov(xs, vel(xs), eq, lc, s, fit_step, init)
         secs["lyapunov"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         values_k = lyapunov_check(V_k, vel, lc.derivative, lc.fd_step)
         eta_k = certify_radius(values_k, eq, cfg.roa, lc.exclude_radius, rng)
         secs["radius"] += time.perf_counter() - t0
         if best is None or eta_k > best[0]:
-            best = (eta_k, V_k, losses_k, values_k)
+            best = (eta_k, V_k, chain[-lc.epochs:], values_k)
         if eta_k > cfg.roa.eta_lb or speed > cfg.equilibrium.tol:
             break
     assert best is not None

@@ -1,0 +1,88 @@
+"""How often one Lyapunov fit certifies a fixed policy, under variants of the fit.
+
+    python benchmarks/fit_rates.py PARAMS NODES_DIR SEEDS VARIANT[,VARIANT...] OUT.json
+
+The policies are the warm attempts of a build (NODES_DIR, built with PARAMS): those of its
+first six fallback centers and of its first four kept warm nodes, trained again from their
+stored starts (as ``benchmarks/warm_attempts.py`` does) and re-aimed. Each policy is fitted
+SEEDS times under each variant of ``node.lyapunov`` (a fresh draw of states and initial
+weights per seed, as a build's restarts are) and each fit goes through the radius search;
+a fit succeeds when it certifies eta > eta_lb. OUT.json holds, per variant, the successes
+of each policy and the two groups' rates (benchmarks/README.md, "Why warm nodes fall
+back")."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lyapgraph.kit.results import read_params
+from lyapgraph.node.cache import load_node, read_start
+from lyapgraph.node.lyapunov import certify_radius, fit_lyapunov, lyapunov_check
+from lyapgraph.node.synthesis import aim_policy, closed_loop_velocity, train_policies, warm_ppo
+
+VARIANTS = {"as_built": {}, "margin_0.03": {"margin": 0.03}, "margin_0.3": {"margin": 0.3},
+            "margin_1": {"margin": 1.0}, "epochs_60": {"epochs": 60},
+            "samples_6000_epochs_15": {"n_samples": 6000, "epochs": 15},
+            "exclude_0.3": {"exclude_radius": 0.3}, "exclude_0.4": {"exclude_radius": 0.4}}
+
+
+def main(params: str, nodes_dir: str, seeds: str, variants: str, out: str) -> None:
+    torch.set_num_threads(1)
+    names = variants.split(",")
+    if any(v not in VARIANTS for v in names):
+        raise SystemExit(f"VARIANT: one of {', '.join(VARIANTS)}")
+    p = read_params(params)
+    cfg = p.node
+    root = Path(nodes_dir)
+    fallback, kept = [], []
+    for f in sorted(root.glob("*/node.json")):
+        m = json.loads(f.read_text())
+        if m.get("warm"):
+            (fallback if m["warm"]["fallback"] else kept).append(m)
+    todo = fallback[:6] + kept[:4]
+    starts = [read_start(root / m["warm"]["start"],
+                         load_node(root / m["warm"]["start"], p.system, cfg)) for m in todo]
+    trained = train_policies([m["center"] for m in todo], [m["seed"] for m in todo], p.system,
+                             cfg.env, warm_ppo(cfg.ppo, cfg.warm), starts=starts)
+    policies = [aim_policy(t.policy, np.asarray(m["center"], dtype=np.float64), p.system,
+                           cfg.equilibrium)[:2] for m, t in zip(todo, trained)]
+    result = {"params": params, "nodes": nodes_dir, "seeds": int(seeds),
+              "groups": ["fallback"] * min(6, len(fallback)) + ["warm"] * min(4, len(kept)),
+              "variants": {}}
+    for name in names:
+        lc = dataclasses.replace(cfg.lyapunov, **VARIANTS[name])
+        t0 = time.perf_counter()
+        wins = []
+        for policy, eq in policies:
+            vel = closed_loop_velocity(policy, p.system)
+            won = 0
+            for s in range(int(seeds)):
+                rng = np.random.default_rng(1000 + s)
+                xs = p.system.sample_ball(rng, eq, lc.exclude_radius, lc.sample_radius,
+                                          lc.n_samples, lc.sampling)
+                V, _ = fit_lyapunov(xs, vel(xs), eq, lc, 1000 + s)
+                eta = certify_radius(lyapunov_check(V, vel, lc.derivative, lc.fd_step), eq,
+                                     cfg.roa, lc.exclude_radius, rng)
+                won += eta > cfg.roa.eta_lb
+            wins.append(won)
+        g = np.asarray(result["groups"])
+        w = np.asarray(wins, dtype=float) / int(seeds)
+        result["variants"][name] = {
+            "successes": wins, "fallback_rate": float(w[g == "fallback"].mean()),
+            "warm_rate": float(w[g == "warm"].mean()),
+            "seconds_a_fit": (time.perf_counter() - t0) / (len(wins) * int(seeds))}
+        print(name, json.dumps(result["variants"][name]), flush=True)
+    Path(out).write_text(json.dumps(result, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 6:
+        raise SystemExit(__doc__)
+    main(*sys.argv[1:])

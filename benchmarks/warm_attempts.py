@@ -1,0 +1,87 @@
+"""A build's warm attempts trained again from their stored starts, under a variant.
+
+    python benchmarks/warm_attempts.py PARAMS NODES_DIR WHICH VARIANT OUT.json
+
+NODES_DIR is a build's node cache (``data/systems/robot/gpc/nodes``) and PARAMS the params
+file it was built with. WHICH picks its warm-started centers: ``fallback`` (the warm attempt
+the certificate rejected, so the node is the cold one) or ``warm`` (the warm node it kept).
+Each center's warm attempt is trained again from the node it started from, with its own seed,
+all of them as one batched stack (a member's result does not depend on its stack), and
+certified as a build certifies it. VARIANT: ``as_built`` (the params' warm start, which gives
+back what the build got), ``long`` (the warm budget with no early stop: the saturation
+stop's floor raised to ``node.warm.total_timesteps``), ``lyapunov`` (``node.warm.lyapunov:
+nearest``: each fit starts from the start node's Lyapunov net) or ``refit``
+(``node.lyapunov.refit: counterexamples``: a restart trains the net it failed with on the
+radius search's counterexamples). OUT.json holds per center
+its stored radius, the attempt's radius, acceptance, fits and seconds, and the totals
+(benchmarks/README.md, "Why warm nodes fall back")."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lyapgraph.kit.results import read_params
+from lyapgraph.node.cache import load_node, read_start
+from lyapgraph.node.synthesis import certify_node, train_policies, warm_ppo
+
+VARIANTS = ("as_built", "long", "lyapunov", "refit")
+
+
+def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> None:
+    if which not in ("fallback", "warm") or variant not in VARIANTS:
+        raise SystemExit(f"WHICH: fallback or warm; VARIANT: one of {', '.join(VARIANTS)}")
+    torch.set_num_threads(1)
+    p = read_params(params)
+    cfg = p.node
+    if variant == "lyapunov":
+        cfg = dataclasses.replace(cfg, warm=dataclasses.replace(cfg.warm, lyapunov="nearest"))
+    if variant == "refit":
+        cfg = dataclasses.replace(cfg, lyapunov=dataclasses.replace(cfg.lyapunov,
+                                                                    refit="counterexamples"))
+    root = Path(nodes_dir)
+    todo = []
+    for f in sorted(root.glob("*/node.json")):
+        m = json.loads(f.read_text())
+        if m.get("warm") and m["warm"]["fallback"] == (which == "fallback"):
+            todo.append((f.parent.name, m))
+    starts = []
+    for _, m in todo:
+        folder = root / m["warm"]["start"]
+        starts.append(read_start(folder, load_node(folder, p.system, cfg),
+                                 cfg.warm.lyapunov == "nearest"))
+    ppo = warm_ppo(cfg.ppo, cfg.warm)
+    if variant == "long":
+        ppo = dataclasses.replace(ppo, min_timesteps=cfg.warm.total_timesteps)
+    t0 = time.perf_counter()
+    trained = train_policies([m["center"] for _, m in todo], [m["seed"] for _, m in todo],
+                             p.system, cfg.env, ppo, starts=starts)
+    rows = []
+    for (name, m), t, s in zip(todo, trained, starts):
+        n = certify_node(np.asarray(m["center"], dtype=np.float64), t.policy, t.curve,
+                         p.system, cfg, m["seed"], t.seconds, init=s.lyapunov)
+        rows.append({"node": name, "stored_radius": m["radius"], "radius": n.radius,
+                     "accepted": n.accepted, "fits": n.lyapunov_fits,
+                     "timesteps": int(t.curve.timesteps[-1]), "seconds": n.seconds})
+        print(json.dumps({k: rows[-1][k] for k in ("node", "radius", "accepted", "fits")}),
+              flush=True)
+    summary = {"params": params, "nodes": nodes_dir, "which": which, "variant": variant,
+               "centers": len(rows), "accepted": sum(r["accepted"] for r in rows),
+               "stored_accepted": sum(r["stored_radius"] > cfg.roa.eta_lb for r in rows),
+               "fits": sum(r["fits"] for r in rows),
+               "lyapunov_seconds": sum(r["seconds"]["lyapunov"] for r in rows),
+               "wall_seconds": time.perf_counter() - t0}
+    print(json.dumps(summary), flush=True)
+    Path(out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 6:
+        raise SystemExit(__doc__)
+    main(*sys.argv[1:])
