@@ -23,9 +23,9 @@ import numpy as np
 import torch
 
 from lyapgraph.kit.results import read_params
-from lyapgraph.node.cache import load_node, read_start
 from lyapgraph.node.lyapunov import certify_radius, fit_lyapunov, lyapunov_check
-from lyapgraph.node.synthesis import aim_policy, closed_loop_velocity, train_policies, warm_ppo
+from lyapgraph.node.synthesis import aim_policy, closed_loop_velocity, warm_ppo
+from warm_attempts import replay, warm_nodes     # this folder's replay of warm attempts
 
 VARIANTS = {"as_built": {}, "margin_0.03": {"margin": 0.03}, "margin_0.3": {"margin": 0.3},
             "margin_1": {"margin": 1.0}, "epochs_60": {"epochs": 60},
@@ -41,16 +41,9 @@ def main(params: str, nodes_dir: str, seeds: str, variants: str, out: str) -> No
     p = read_params(params)
     cfg = p.node
     root = Path(nodes_dir)
-    fallback, kept = [], []
-    for f in sorted(root.glob("*/node.json")):
-        m = json.loads(f.read_text())
-        if m.get("warm"):
-            (fallback if m["warm"]["fallback"] else kept).append(m)
-    todo = fallback[:6] + kept[:4]
-    starts = [read_start(root / m["warm"]["start"],
-                         load_node(root / m["warm"]["start"], p.system, cfg)) for m in todo]
-    trained = train_policies([m["center"] for m in todo], [m["seed"] for m in todo], p.system,
-                             cfg.env, warm_ppo(cfg.ppo, cfg.warm), starts=starts)
+    fallback, kept = warm_nodes(root)
+    todo = [m for _, m in fallback[:6] + kept[:4]]
+    _, trained = replay(p, cfg, root, todo, warm_ppo(cfg.ppo, cfg.warm))
     policies = [aim_policy(t.policy, np.asarray(m["center"], dtype=np.float64), p.system,
                            cfg.equilibrium)[:2] for m, t in zip(todo, trained)]
     result = {"params": params, "nodes": nodes_dir, "seeds": int(seeds),

@@ -34,6 +34,31 @@ from lyapgraph.node.synthesis import certify_node, train_policies, warm_ppo
 VARIANTS = ("as_built", "long", "lyapunov", "refit")
 
 
+def warm_nodes(root: Path) -> tuple[list[tuple[str, dict]], list[tuple[str, dict]]]:
+    """A node cache's warm-started nodes, (folder name, node.json), in folder order: those
+    that fell back and those kept."""
+    fallback, kept = [], []
+    for f in sorted(root.glob("*/node.json")):
+        m = json.loads(f.read_text())
+        if m.get("warm"):
+            (fallback if m["warm"]["fallback"] else kept).append((f.parent.name, m))
+    return fallback, kept
+
+
+def replay(p, cfg, root: Path, metas: list[dict], ppo) -> tuple[list, list]:
+    """The warm attempts of these nodes trained again from their stored starts (with the
+    start's Lyapunov net where ``cfg.warm.lyapunov`` is 'nearest'), as one batched stack.
+    -> (starts, trained policies)"""
+    starts = []
+    for m in metas:
+        folder = root / m["warm"]["start"]
+        starts.append(read_start(folder, load_node(folder, p.system, cfg),
+                                 cfg.warm.lyapunov == "nearest"))
+    trained = train_policies([m["center"] for m in metas], [m["seed"] for m in metas],
+                             p.system, cfg.env, ppo, starts=starts)
+    return starts, trained
+
+
 def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> None:
     if which not in ("fallback", "warm") or variant not in VARIANTS:
         raise SystemExit(f"WHICH: fallback or warm; VARIANT: one of {', '.join(VARIANTS)}")
@@ -46,22 +71,13 @@ def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> Non
         cfg = dataclasses.replace(cfg, lyapunov=dataclasses.replace(cfg.lyapunov,
                                                                     refit="counterexamples"))
     root = Path(nodes_dir)
-    todo = []
-    for f in sorted(root.glob("*/node.json")):
-        m = json.loads(f.read_text())
-        if m.get("warm") and m["warm"]["fallback"] == (which == "fallback"):
-            todo.append((f.parent.name, m))
-    starts = []
-    for _, m in todo:
-        folder = root / m["warm"]["start"]
-        starts.append(read_start(folder, load_node(folder, p.system, cfg),
-                                 cfg.warm.lyapunov == "nearest"))
+    fallback, kept = warm_nodes(root)
+    todo = fallback if which == "fallback" else kept
     ppo = warm_ppo(cfg.ppo, cfg.warm)
     if variant == "long":
         ppo = dataclasses.replace(ppo, min_timesteps=cfg.warm.total_timesteps)
     t0 = time.perf_counter()
-    trained = train_policies([m["center"] for _, m in todo], [m["seed"] for _, m in todo],
-                             p.system, cfg.env, ppo, starts=starts)
+    starts, trained = replay(p, cfg, root, [m for _, m in todo], ppo)
     rows = []
     for (name, m), t, s in zip(todo, trained, starts):
         n = certify_node(np.asarray(m["center"], dtype=np.float64), t.policy, t.curve,

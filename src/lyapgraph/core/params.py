@@ -112,6 +112,10 @@ class LyapunovParams:
     fd_step: float = _f("finite-difference step h (paper 1e-3)", 0.0, 1.0, open_lo=True)
 
 
+REFIT_KEYS = ("refit", "refit_epochs", "counterexamples", "ce_copies", "ce_jitter")
+"""The keys of :class:`LyapunovParams` a restart reads only with ``refit: counterexamples``."""
+
+
 @dataclass(frozen=True)
 class RoAParams:
     """Radius search (Algorithm 1) and region choice."""

@@ -27,7 +27,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from ..core.params import MAX_SEED, ExecutorParams, NodeParams, digest, show
+from ..core.params import MAX_SEED, REFIT_KEYS, ExecutorParams, NodeParams, digest, show
 from ..core.store import (MARKER, StoreError, atomic_dir, clean_stale, marker_kind, read_bounded,
                           read_json_object, write_json, write_marker)
 from ..systems import System
@@ -63,7 +63,7 @@ def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int
     if cfg.equilibrium.aim == "shift":      # the re-aim every stored node was made with
         del node["equilibrium"]["aim"]
     if cfg.lyapunov.refit == "fresh":       # the restarts every stored node was made with
-        for k in ("refit", "refit_epochs", "counterexamples", "ce_copies", "ce_jitter"):
+        for k in REFIT_KEYS:
             del node["lyapunov"][k]
     parts: list[Any] = [[float(c) for c in center], system, {**node, "ppo": ppo}, seed, FORMAT,
                         REVISION]

@@ -214,6 +214,20 @@ def lyapunov_check(V: Callable[[torch.Tensor], torch.Tensor],
     return values
 
 
+def _annuli(center: np.ndarray, cfg: RoAParams, exclude_radius: float,
+            rng: np.random.Generator):
+    """The radius search's annuli [r, r + d_eta] up to eta_ub, in order: (r_out, the
+    ``cfg.n_check`` states drawn in it outside the excluded ball, None where the ball holds
+    it all)."""
+    eta = 0.0
+    while eta < cfg.eta_ub - 1e-12:
+        r_out = min(eta + cfg.d_eta, cfg.eta_ub)
+        r_in = max(eta, exclude_radius)
+        yield r_out, (sample_shell(rng, center, r_in, r_out, cfg.n_check, "area", len(center))
+                      if r_out > r_in else None)
+        eta = r_out
+
+
 def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                    center: np.ndarray, cfg: RoAParams, exclude_radius: float,
                    rng: np.random.Generator) -> float:
@@ -222,12 +236,9 @@ def certify_radius(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     a spherical shell in n dimensions, :func:`lyapgraph.systems.sample_shell`) has V > 0 and
     dV < 0. Returns 0 when the first annulus already fails."""
     eta = 0.0
-    while eta < cfg.eta_ub - 1e-12:
-        r_out = min(eta + cfg.d_eta, cfg.eta_ub)
-        r_in = max(eta, exclude_radius)
-        if r_out > r_in:
-            v, dv = values(sample_shell(rng, center, r_in, r_out, cfg.n_check, "area",
-                                         len(center)))
+    for r_out, x in _annuli(center, cfg, exclude_radius, rng):
+        if x is not None:
+            v, dv = values(x)
             if not (np.all(v > 0) and np.all(dv < 0)):
                 break
         eta = r_out
@@ -239,15 +250,11 @@ def violations(values: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                rng: np.random.Generator) -> np.ndarray:
     """The states at which V <= 0 or dV >= 0 among ``cfg.n_check`` drawn in each annulus up
     to eta_ub, as :func:`certify_radius` draws them (outside the excluded ball). -> (K, n)"""
-    bad, eta = [], 0.0
-    while eta < cfg.eta_ub - 1e-12:
-        r_out = min(eta + cfg.d_eta, cfg.eta_ub)
-        r_in = max(eta, exclude_radius)
-        if r_out > r_in:
-            x = sample_shell(rng, center, r_in, r_out, cfg.n_check, "area", len(center))
+    bad = []
+    for _, x in _annuli(center, cfg, exclude_radius, rng):
+        if x is not None:
             v, dv = values(x)
             bad.append(x[(v <= 0) | (dv >= 0)])
-        eta = r_out
     return np.concatenate(bad) if bad else np.zeros((0, len(center)))
 
 

@@ -315,10 +315,9 @@ def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
                                  [starts[i] for i in idx] if warm else None)
         out = {}
         for i, t in zip(idx, trained):
-            start = starts[i] if warm else None
             node = certify_node(np.asarray(centers[i], dtype=np.float64), t.policy, t.curve,
                                 system, cfg, seeds[i], t.seconds, fit_step,
-                                None if start is None else start.lyapunov)
+                                starts[i].lyapunov if warm else None)
             actor_into_model(node.controller.actor, t.model)
             out[i] = (node, t.model)
         return out
