@@ -7,9 +7,10 @@ first six fallback centers and of its first four kept warm nodes, trained again 
 stored starts (as ``benchmarks/warm_attempts.py`` does) and re-aimed. Each policy is fitted
 SEEDS times under each variant of ``node.lyapunov`` (a fresh draw of states and initial
 weights per seed, as a build's restarts are) and each fit goes through the radius search;
-a fit succeeds when it certifies eta > eta_lb. OUT.json holds, per variant, the successes
-of each policy and the two groups' rates (benchmarks/README.md, "Why warm nodes fall
-back")."""
+a fit succeeds when it certifies eta > eta_lb, and it has collapsed when |V| < 1e-6 at every
+training state (the output stuck below GELU's knee, where no gradient brings it back).
+OUT.json holds, per variant, the successes and collapses of each policy and the two groups'
+rates (benchmarks/README.md, "Why warm nodes fall back")."""
 
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ from warm_attempts import replay, warm_nodes     # this folder's replay of warm 
 VARIANTS = {"as_built": {}, "margin_0.03": {"margin": 0.03}, "margin_0.3": {"margin": 0.3},
             "margin_1": {"margin": 1.0}, "epochs_60": {"epochs": 60},
             "samples_6000_epochs_15": {"n_samples": 6000, "epochs": 15},
-            "exclude_0.3": {"exclude_radius": 0.3}, "exclude_0.4": {"exclude_radius": 0.4}}
+            "exclude_0.3": {"exclude_radius": 0.3}, "exclude_0.4": {"exclude_radius": 0.4},
+            "lr_0.003": {"learning_rate": 0.003}, "lr_0.001": {"learning_rate": 0.001}}
 
 
 def main(params: str, nodes_dir: str, seeds: str, variants: str, out: str) -> None:
@@ -52,10 +54,10 @@ def main(params: str, nodes_dir: str, seeds: str, variants: str, out: str) -> No
     for name in names:
         lc = dataclasses.replace(cfg.lyapunov, **VARIANTS[name])
         t0 = time.perf_counter()
-        wins = []
+        wins, dead = [], []
         for policy, eq in policies:
             vel = closed_loop_velocity(policy, p.system)
-            won = 0
+            won = died = 0
             for s in range(int(seeds)):
                 rng = np.random.default_rng(1000 + s)
                 xs = p.system.sample_ball(rng, eq, lc.exclude_radius, lc.sample_radius,
@@ -64,11 +66,14 @@ def main(params: str, nodes_dir: str, seeds: str, variants: str, out: str) -> No
                 eta = certify_radius(lyapunov_check(V, vel, lc.derivative, lc.fd_step), eq,
                                      cfg.roa, lc.exclude_radius, rng)
                 won += eta > cfg.roa.eta_lb
+                with torch.no_grad():
+                    died += bool(V(torch.as_tensor(xs, dtype=torch.float32)).abs().max() < 1e-6)
             wins.append(won)
+            dead.append(died)
         g = np.asarray(result["groups"])
         w = np.asarray(wins, dtype=float) / int(seeds)
         result["variants"][name] = {
-            "successes": wins, "fallback_rate": float(w[g == "fallback"].mean()),
+            "successes": wins, "collapsed": dead, "fallback_rate": float(w[g == "fallback"].mean()),
             "warm_rate": float(w[g == "warm"].mean()),
             "seconds_a_fit": (time.perf_counter() - t0) / (len(wins) * int(seeds))}
         print(name, json.dumps(result["variants"][name]), flush=True)

@@ -127,6 +127,38 @@ def test_a_planted_push_is_not_proved_and_the_clean_loop_is():
     assert good.proved.all(), good.reason
 
 
+def test_a_start_holding_a_counterexample_is_refused_early_and_nothing_proved_changes():
+    """A start box at the speed box's edge whose states head out (the oracle: sampled runs
+    leave the box) is refused either way; with its failing boxes' centres run as points it
+    is refused after far fewer boxes than its budget, with a point's reason. A start that
+    is proved (the clean loop's, and the far side of the planted push) stays proved when
+    every failed box's centre is checked from the first round."""
+    s = robot(gaussians=FLAT)
+    f = _pd_funnel(s, 0.0)
+    q, level = _target(f)
+    rim = np.array([[4.85, 0.0, 1.9, 0.0]])
+    first, inside = _runs(f, q, level, _sampled(rim - 0.1, rim + 0.1, 20,
+                                                np.random.default_rng(3)), 3000)
+    assert not inside.all()                               # some of its states leave the box
+    lo, hi = rim - 0.1, rim + 0.1
+    slow = R.prove_reach(f, lo, hi, _ell(q, level), 3000, max_boxes=4000, falsify_after=None)
+    fast = R.prove_reach(f, lo, hi, _ell(q, level), 3000, max_boxes=4000, falsify_after=100)
+    assert not slow.proved[0] and not fast.proved[0]
+    assert fast.boxes < slow.boxes / 4, (fast.boxes, slow.boxes)
+    assert fast.reason.startswith("a state of the start fails"), fast.reason
+    c = np.array([[0.8, 0.0, 0.0, 0.0], [0.8, 0.15, 0.0, 0.0], [-0.8, 0.0, 0.0, 0.0]])
+    good = R.prove_reach(f, c - 0.02, c + 0.02, _ell(q, level), 3000, max_boxes=4000,
+                         falsify_after=0)
+    assert good.proved.all(), good.reason
+    clean = _pd_funnel(s, 0.0, half=0.2)
+    qc, lc = _target(clean)
+    faulty = _pd_funnel(s, 400.0, half=0.2)
+    qf = V.Quadratic(qc.P, qc.eq, faulty)
+    both = R.prove_reach(faulty, c - 0.02, c + 0.02, _ell(qf, lc), 3000, max_boxes=300,
+                         falsify_after=0)
+    assert both.proved.tolist() == [False, False, True], both.reason
+
+
 def test_a_start_that_leaves_the_box_or_meets_an_obstacle_is_not_proved():
     """A body at the speed box's edge heading out leaves it before the controller stops it,
     and a start box inside an obstacle's disc meets it at step 0: neither is proved."""

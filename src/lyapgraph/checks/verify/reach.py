@@ -37,6 +37,9 @@ GROWTH = 6.0        # a run fails once its image's widest side is this many time
                     # (or the target's diameter, where that is wider): the accumulated error
                     # then grows faster than the loop contracts, and halves of it fare better
 CHUNK = 1024        # start boxes carried at once
+FALSIFY_AFTER = 2000  # a start that has run this many boxes has the centres of its failing
+                      # boxes run as points: one that fails ends the start (no split of a box
+                      # around it can be proved), instead of the rest of its budget
 
 
 @dataclass(frozen=True)
@@ -137,13 +140,20 @@ REASONS = {1: "the mean-value form grew past the box at the smallest width",
 
 def prove_reach(f: Funnel, lo: np.ndarray, hi: np.ndarray, target: Target, horizon: int,
                 obstacles: Sequence = (), min_width: float = 0.005,
-                max_boxes: int = 20_000) -> Reach:
+                max_boxes: int = 20_000, falsify_after: int | None = FALSIFY_AFTER) -> Reach:
     """Whether every run from each start box (M, n) under the funnel's controller enters
     the target (:class:`Target`) within ``horizon`` Euler steps, the way in the state box
     and off the obstacles (the module's argument). Failed boxes are split (:func:`split`,
     against the state box's widths) until proved, until a failed box has a side below
     ``min_width`` (its start is left), or until a start's boxes number ``max_boxes`` (it is
-    left; the others go on)."""
+    left; the others go on).
+
+    Once a start has run ``falsify_after`` boxes (None: never), the centre of each of its
+    failed boxes is also run as a point (a validated run of a box of zero width): a centre
+    whose run fails leaves the start at once, since every box around it would fail as it
+    does. A hop that holds a real counterexample (a state at the rim that leaves the box) is
+    then refused after a few thousand boxes instead of its whole budget; what is proved does
+    not change."""
     system = f.system
     M = len(lo)
     proved = np.ones(M, dtype=bool)
@@ -175,6 +185,10 @@ def prove_reach(f: Funnel, lo: np.ndarray, hi: np.ndarray, target: Target, horiz
         if stuck.any():
             proved[owner[stuck]] = False
             reason = reason or REASONS[int(why[stuck][0])]
+        if falsify_after is not None:
+            reason = _falsify(f, qlo, qhi, owner, bad & ~stuck & proved[owner]
+                              & (spent[owner] >= falsify_after), proved, target, horizon,
+                              obstacles, reason)
         redo = bad & ~stuck & proved[owner]
         if not redo.any():
             break
@@ -182,6 +196,27 @@ def prove_reach(f: Funnel, lo: np.ndarray, hi: np.ndarray, target: Target, horiz
         owner = np.tile(owner[redo], len(qlo) // int(redo.sum()))
     steps[~proved] = -1
     return Reach(proved, steps, int(spent.sum()), reason)
+
+
+def _falsify(f: Funnel, lo: np.ndarray, hi: np.ndarray, owner: np.ndarray, which: np.ndarray,
+             proved: np.ndarray, target: Target, horizon: int, obstacles: Sequence,
+             reason: str) -> str:
+    """The centres of the failed boxes ``which`` run as points: the starts (``owner``) of
+    those whose runs fail are marked not proved, in place. -> the reason, the first point's
+    where there was none yet."""
+    idx = np.flatnonzero(which)
+    for s0 in range(0, len(idx), CHUNK):
+        part = idx[s0:s0 + CHUNK]
+        part = part[proved[owner[part]]]          # a start already left needs no more
+        if not len(part):
+            continue
+        mid = 0.5 * (lo[part] + hi[part])
+        entered, why = carry(f, mid, mid, target, horizon, obstacles)
+        failed = entered < 0
+        if failed.any():
+            proved[owner[part[failed]]] = False
+            reason = reason or "a state of the start fails: " + REASONS[int(why[failed][0])]
+    return reason
 
 
 def target_of(row: dict, funnel: Funnel, switch_at: np.ndarray, switch_tol: float
