@@ -70,8 +70,9 @@ node:
     margin: 0.1         # ours: rules out V = 0 (0 = paper's plain risk)
     exclude_radius: 0.2   # ours: V and dV vanish at the equilibrium
     restarts: 5         # ours: a fit takes ~2 s against PPO's ~15 s
-    refit: fresh        # ours: a restart fits anew ('counterexamples': the failed net, trained
-                        # on the radius search's violations; README, "Warm start")
+    refit: counterexamples  # ours: a restart trains the failed net on the radius search's
+                        # violations; the robot's fits fail near the excluded ball ('fresh':
+                        # fit anew; benchmarks/README.md, "Why warm nodes fall back")
     refit_epochs: 10    # read with counterexamples
     counterexamples: 200  # at most this many violating states a refit adds
     ce_copies: 4        # jittered copies of each, std ce_jitter
