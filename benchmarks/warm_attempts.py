@@ -12,7 +12,8 @@ back what the build got), ``long`` (the warm budget with no early stop: the satu
 stop's floor raised to ``node.warm.total_timesteps``), ``lyapunov`` (``node.warm.lyapunov:
 nearest``: each fit starts from the start node's Lyapunov net) or ``refit``
 (``node.lyapunov.refit: counterexamples``: a restart trains the net it failed with on the
-radius search's counterexamples). OUT.json holds per center
+radius search's counterexamples) or ``restarts_17`` (18 fresh fits instead of the params' 6:
+what the fits alone can do for a center before a cold PPO run). OUT.json holds per center
 its stored radius, the attempt's radius, acceptance, fits and seconds, and the totals
 (benchmarks/README.md, "Why warm nodes fall back")."""
 
@@ -31,7 +32,7 @@ from lyapgraph.kit.results import read_params
 from lyapgraph.node.cache import load_node, read_start
 from lyapgraph.node.synthesis import certify_node, train_policies, warm_ppo
 
-VARIANTS = ("as_built", "long", "lyapunov", "refit")
+VARIANTS = ("as_built", "long", "lyapunov", "refit", "restarts_17")
 
 
 def warm_nodes(root: Path) -> tuple[list[tuple[str, dict]], list[tuple[str, dict]]]:
@@ -70,6 +71,8 @@ def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> Non
     if variant == "refit":
         cfg = dataclasses.replace(cfg, lyapunov=dataclasses.replace(cfg.lyapunov,
                                                                     refit="counterexamples"))
+    if variant == "restarts_17":
+        cfg = dataclasses.replace(cfg, lyapunov=dataclasses.replace(cfg.lyapunov, restarts=17))
     root = Path(nodes_dir)
     fallback, kept = warm_nodes(root)
     todo = fallback if which == "fallback" else kept
