@@ -25,8 +25,8 @@ import torch
 
 from lyapgraph.kit.results import read_params
 from lyapgraph.node.lyapunov import certify_radius, fit_lyapunov, lyapunov_check
-from lyapgraph.node.synthesis import aim_policy, closed_loop_velocity, warm_ppo
-from warm_attempts import replay, warm_nodes     # this folder's replay of warm attempts
+from lyapgraph.node.synthesis import closed_loop_velocity, warm_ppo
+from warm_attempts import aimed, replay, warm_nodes     # this folder's replay of warm attempts
 
 VARIANTS = {"as_built": {}, "margin_0.03": {"margin": 0.03}, "margin_0.3": {"margin": 0.3},
             "margin_1": {"margin": 1.0}, "epochs_60": {"epochs": 60},
@@ -46,8 +46,7 @@ def main(params: str, nodes_dir: str, seeds: str, variants: str, out: str) -> No
     fallback, kept = warm_nodes(root)
     todo = [m for _, m in fallback[:6] + kept[:4]]
     _, trained = replay(p, cfg, root, todo, warm_ppo(cfg.ppo, cfg.warm))
-    policies = [aim_policy(t.policy, np.asarray(m["center"], dtype=np.float64), p.system,
-                           cfg.equilibrium)[:2] for m, t in zip(todo, trained)]
+    policies = aimed(p, cfg, todo, trained)
     result = {"params": params, "nodes": nodes_dir, "seeds": int(seeds),
               "groups": ["fallback"] * min(6, len(fallback)) + ["warm"] * min(4, len(kept)),
               "variants": {}}

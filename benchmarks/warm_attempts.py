@@ -30,7 +30,7 @@ import torch
 
 from lyapgraph.kit.results import read_params
 from lyapgraph.node.cache import load_node, read_start
-from lyapgraph.node.synthesis import certify_node, train_policies, warm_ppo
+from lyapgraph.node.synthesis import aim_policy, certify_node, train_policies, warm_ppo
 
 VARIANTS = ("as_built", "long", "lyapunov", "refit", "restarts_17")
 
@@ -58,6 +58,13 @@ def replay(p, cfg, root: Path, metas: list[dict], ppo) -> tuple[list, list]:
     trained = train_policies([m["center"] for m in metas], [m["seed"] for m in metas],
                              p.system, cfg.env, ppo, starts=starts)
     return starts, trained
+
+
+def aimed(p, cfg, metas: list[dict], trained: list) -> list[tuple]:
+    """Each replayed policy re-aimed at its node's center, as a build re-aims it before the
+    fit (:func:`lyapgraph.node.synthesis.aim_policy`). -> [(controller, rest point)]"""
+    return [aim_policy(t.policy, np.asarray(m["center"], dtype=np.float64), p.system,
+                       cfg.equilibrium)[:2] for m, t in zip(metas, trained)]
 
 
 def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> None:

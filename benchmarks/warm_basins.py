@@ -27,8 +27,8 @@ import torch
 from lyapgraph.checks.audit import rollout_region
 from lyapgraph.kit.results import read_params
 from lyapgraph.node.cache import load_node
-from lyapgraph.node.synthesis import aim_policy, warm_ppo
-from warm_attempts import replay, warm_nodes     # this folder's replay of warm attempts
+from lyapgraph.node.synthesis import warm_ppo
+from warm_attempts import aimed, replay, warm_nodes     # this folder's replay of warm attempts
 
 RADII = (1.0, 1.6, 2.5)
 
@@ -63,11 +63,11 @@ def main(params: str, nodes_dir: str, which: str, out: str) -> None:
     cfg, system, root = p.node, p.system, Path(nodes_dir)
     fallback, kept = warm_nodes(root)
     todo = fallback if which == "fallback" else kept
-    _, trained = replay(p, cfg, root, [m for _, m in todo], warm_ppo(cfg.ppo, cfg.warm))
+    metas = [m for _, m in todo]
+    _, trained = replay(p, cfg, root, metas, warm_ppo(cfg.ppo, cfg.warm))
     rows = []
-    for (name, m), t in zip(todo, trained):
+    for (name, m), (policy, eq) in zip(todo, aimed(p, cfg, metas, trained)):
         c = np.asarray(m["center"], dtype=np.float64)
-        policy, eq, _, _ = aim_policy(t.policy, c, system, cfg.equilibrium)
         stored = load_node(root / name, system, cfg)
         row = {"node": name, "center": c.tolist(),
                "holding": system.rest_control(c[None])[0].tolist(),

@@ -137,8 +137,8 @@ def test_a_start_holding_a_counterexample_is_refused_early_and_nothing_proved_ch
     f = _pd_funnel(s, 0.0)
     q, level = _target(f)
     rim = np.array([[4.85, 0.0, 1.9, 0.0]])
-    first, inside = _runs(f, q, level, _sampled(rim - 0.1, rim + 0.1, 20,
-                                                np.random.default_rng(3)), 3000)
+    _, inside = _runs(f, q, level, _sampled(rim - 0.1, rim + 0.1, 20,
+                                            np.random.default_rng(3)), 3000)
     assert not inside.all()                               # some of its states leave the box
     lo, hi = rim - 0.1, rim + 0.1
     slow = R.prove_reach(f, lo, hi, _ell(q, level), 3000, max_boxes=4000, falsify_after=None)
