@@ -173,3 +173,48 @@ def test_the_single_policys_proved_share_is_the_area_of_what_is_trusted():
     assert trusted_share(row, "ellipsoid", eq, box) == pytest.approx(3 * math.pi / 100,
                                                                      abs=1e-3)
     assert trusted_share(dict(row, proved=False), "ellipsoid", eq, box) == 0.0
+
+
+def test_the_simulated_share_is_the_same_on_two_workers(params):
+    """The simulated runs go one planned path a task to the executor's workers: the shares
+    of two workers are those of one, for the same samples."""
+    import dataclasses
+    g = three()
+    verify = {"nodes": [{"proved": True, "r_in": 2.5}] * 3,
+              "edges": [{"from": a, "to": b, "proved": True} for a, b in g.edges()],
+              "queries": [{"goal": [2.0, 0.0], "last_hop": {"proved": True}}]}
+    serial = dataclasses.replace(params, executor=dataclasses.replace(
+        params.executor, kind="serial", workers=1))
+    pooled = dataclasses.replace(params, executor=dataclasses.replace(
+        params.executor, kind="process", workers=2))
+    one = box_shares(g, verify, (2.0, 0.0), serial, 2000, 300, seed=7)
+    two = box_shares(g, verify, (2.0, 0.0), pooled, 2000, 300, seed=7)
+    assert one == two and 0 < one["simulated"]["hits"] < 300
+
+
+def test_a_first_hop_is_run_once_for_all_goals(params, monkeypatch):
+    """The states whose planned path is proved but for its first hop run that hop by
+    validated run; the same state and first node under a second goal reads the first run's
+    answer (a hop's proof does not depend on the goal)."""
+    from lyapgraph.kit import workflows
+    ran = []
+
+    def fake_reach(graph, rows, hops, p, progress=None):
+        ran.extend((i, tuple(lo)) for i, lo, _ in hops)
+        return [{"proved": bool(lo[0] > 0)} for _, lo, _ in hops], []
+
+    monkeypatch.setattr(workflows, "_reach_hops", fake_reach)
+    xs = np.array([[1.0, 0.0], [-1.0, 0.5], [2.0, 1.0]])
+    paths = [(0, 1), (0, 1), None]
+    known: dict = {}
+    held = [False] * 3
+    args = (None, [], paths, xs)
+    assert workflows._first_hops_by_run(*args, held, {(0, 1)}, True, params, known) == 1
+    assert held == [True, False, False] and len(ran) == 2
+    held2 = [False] * 3
+    assert workflows._first_hops_by_run(*args, held2, {(0, 1)}, True, params, known) == 1
+    assert held2 == held and len(ran) == 2                # nothing run again
+    other = [(1, 0), (0, 1), None]                        # a new first node: run once more
+    workflows._first_hops_by_run(None, [], other, xs, [False] * 3, {(0, 1), (1, 0)}, True,
+                                 params, known)
+    assert ran[2:] == [(1, (1.0, 0.0))]

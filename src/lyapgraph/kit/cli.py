@@ -293,11 +293,12 @@ def cmd_share(a: argparse.Namespace) -> int:
                              f"(its goals: {[list(k) for k in graph.goals]})")
     recover(out)
     rows = []
+    first_hops: dict = {}            # a state's first hop is run once for all the goals
     for g in goals:
         with _task_bar(f"share {name} -> {list(g)}", "state") as progress:
             rows.append(box_shares(graph, verify, g, p, p.share.proved_samples,
                                    p.share.simulated_samples, p.share.seed,
-                                   p.share.confidence, progress))
+                                   p.share.confidence, progress, first_hops))
     save_shares({"scenario": name, "goals": rows}, out)
     for r in rows:
         print(f"{name} -> {r['goal']}: proved {100 * r['proved']['share']:.1f}% "

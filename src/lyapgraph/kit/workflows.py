@@ -22,6 +22,7 @@ import numpy as np
 from ..checks.audit import AuditResult, audit
 from ..core.params import (ExecutionParams, NodeParams, Params, check_point_free, digest,
                            region_of, show)
+from ..core.pool import run_ordered
 from ..node.cache import Synthesizer
 from ..node.synthesis import Node, node_seed
 from ..planning.execute import Trajectory, simulate
@@ -575,7 +576,8 @@ class Share:
 def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[float],
                p: Params, proved_samples: int, simulated_samples: int, seed: int,
                confidence: float = 0.95,
-               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+               progress: Callable[[int, int], None] | None = None,
+               first_hops: dict[tuple[int, bytes], bool] | None = None) -> dict[str, Any]:
     """The share of the box from which the graph brings the state to ``goal``:
 
     - proved: uniform states whose planned path (:func:`plan`) is proved as a query is
@@ -591,8 +593,14 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     ``verify``: verify.json's object for this build (its nodes, edges and queries rows).
     Each share comes with Hoeffding's bound at ``confidence`` (:class:`Share`);
     ``proved_not_reached`` counts the simulated states that are proved and yet not brought
-    to the goal (a false proof; 0 whenever the proofs are sound)."""
-    from ..planning.execute import reached_many
+    to the goal (a false proof; 0 whenever the proofs are sound).
+
+    ``first_hops``: the first hops already proved or refused by run, (node, the state's
+    bytes) -> proved, read and extended in place, so that the shares of several goals over
+    the same samples run each state's first hop once (a hop's proof does not depend on the
+    goal). The simulated runs are grouped by planned path, one task a path on the
+    executor's workers (``audit.torch_threads`` threads each); the result does not depend on
+    their number."""
     s = p.system
     g = tuple(float(v) for v in goal)
     ends = [q["last_hop"] for q in verify["queries"]
@@ -626,16 +634,21 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
     by_run = 0
     if p.verify.reach_boxes:      # the rest of the proved paths: each state's own first hop
         by_run = _first_hops_by_run(graph, nodes, paths, xs[:proved_samples], held,
-                                    proved_edges, end_proved, p)
+                                    proved_edges, end_proved, p,
+                                    {} if first_hops is None else first_hops)
     proved = sum(held[:proved_samples])
     reached = np.zeros(simulated_samples, dtype=bool)
     groups: dict[tuple[int, ...], list[int]] = {}
     for k, pt in enumerate(paths[:simulated_samples]):
         if pt is not None:
             groups.setdefault(pt, []).append(k)
-    for pt, idx in groups.items():
-        reached[idx] = reached_many(pt, graph.nodes, xs[idx], g, s, p.execution,
-                                    graph.obstacles)
+    workers = 1 if p.executor.kind == "serial" else p.executor.workers
+    runs = run_ordered(_reached_task, [(pt, xs[idx]) for pt, idx in groups.items()], workers,
+                       initializer=_reached_init,
+                       initargs=(graph.nodes, g, s, p.execution, graph.obstacles,
+                                 p.audit.torch_threads))
+    for idx, ok in zip(groups.values(), runs):
+        reached[idx] = ok
     # a proved state whose run fails would be a false proof: counted, never expected
     failed = int(sum(h and not r for h, r in zip(held[:simulated_samples], reached)))
     return {"goal": list(g), "seed": seed, "goal_hop_proved": end_proved,
@@ -646,26 +659,50 @@ def box_shares(graph: ControllerGraph, verify: dict[str, Any], goal: Sequence[fl
             "simulated": Share(simulated_samples, int(reached.sum()), confidence).row()}
 
 
+_REACHED: dict[str, Any] = {}
+
+
+def _reached_init(nodes: Sequence[Node], goal: tuple[float, ...], system: System,
+                  ex: ExecutionParams, obstacles: Sequence[Any], threads: int) -> None:
+    import torch
+    torch.set_num_threads(threads)
+    _REACHED.update(nodes=nodes, goal=goal, system=system, ex=ex, obstacles=obstacles)
+
+
+def _reached_task(task: tuple[tuple[int, ...], np.ndarray]) -> np.ndarray:
+    """One planned path's simulated runs (:func:`reached_many`), in a worker."""
+    from ..planning.execute import reached_many
+    path, starts = task
+    st = _REACHED
+    return reached_many(path, st["nodes"], starts, st["goal"], st["system"], st["ex"],
+                        st["obstacles"])
+
+
 def _first_hops_by_run(graph: ControllerGraph, nodes: Sequence[dict[str, Any]],
                        paths: Sequence[tuple[int, ...] | None], xs: np.ndarray,
                        held: list[bool], proved_edges: set[tuple[int, int]],
-                       end_proved: bool, p: Params) -> int:
+                       end_proved: bool, p: Params,
+                       known: dict[tuple[int, bytes], bool]) -> int:
     """The sampled states ``xs`` whose planned path is proved but for its first hop (the
     state lies outside the first node's trusted set): each state's own validated run under
     the first node's controller into its proved ellipsoid
     (:func:`lyapgraph.checks.verify.reach.prove_hops`, all states of a node in one task).
-    Marks the proved ones in ``held``, in place. -> how many."""
+    Marks the proved ones in ``held``, in place; ``known``: (first node, the state's bytes)
+    -> proved, of hops already run (read, and extended with this call's). -> how many."""
     if not end_proved:
         return 0
     todo = [k for k, pt in enumerate(paths[:len(xs)]) if pt is not None and not held[k]
             and all((a, b) in proved_edges for a, b in zip(pt, pt[1:]))]
-    if not todo:
-        return 0
-    hops = [(paths[k][0], xs[k], xs[k]) for k in todo]    # type: ignore[index]
-    found, _ = _reach_hops(graph, nodes, hops, p)
-    for k, r in zip(todo, found):
-        held[k] = bool(r["proved"])
-    return sum(bool(r["proved"]) for r in found)
+    keys = {k: (int(paths[k][0]), xs[k].tobytes()) for k in todo}   # type: ignore[index]
+    new = list(dict.fromkeys(keys[k] for k in todo if keys[k] not in known))
+    if new:
+        xb = [np.frombuffer(b, dtype=np.float64).copy() for _, b in new]
+        hops = [(i, x, x) for (i, _), x in zip(new, xb)]
+        found, _ = _reach_hops(graph, nodes, hops, p)
+        known.update((key, bool(r["proved"])) for key, r in zip(new, found))
+    for k in todo:
+        held[k] = known[keys[k]]
+    return sum(held[k] for k in todo)
 
 
 def hop_fits(row: dict[str, Any], budget: int) -> bool:
