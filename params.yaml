@@ -22,6 +22,7 @@ node:
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
     min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
     lyapunov: scratch   # the fit's start: fresh weights ('nearest': the start node's net)
+    restarts: 2         # ours: a warm attempt's extra fits before it falls back (as lyapunov)
   env:
     episode_steps: 600  # ours (6 s of system time)
     init_radius: 2.3    # ours: >= eta_ub, so the policy is trained where it will be certified

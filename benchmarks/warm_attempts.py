@@ -12,7 +12,8 @@ back what the build got), ``long`` (the warm budget with no early stop: the satu
 stop's floor raised to ``node.warm.total_timesteps``), ``lyapunov`` (``node.warm.lyapunov:
 nearest``: each fit starts from the start node's Lyapunov net) or ``refit``
 (``node.lyapunov.refit: counterexamples``: a restart trains the net it failed with on the
-radius search's counterexamples) or ``restarts_17`` (18 fresh fits instead of the params' 6:
+radius search's counterexamples) or ``restarts_11``, ``restarts_17`` (``node.warm.restarts``
+11 or 17: 12 or 18 fits instead of the params' 6, fresh or refits as ``lyapunov.refit`` says:
 what the fits alone can do for a center before a cold PPO run). OUT.json holds per center
 its stored radius, the attempt's radius, acceptance, fits and seconds, and the totals
 (benchmarks/README.md, "Why warm nodes fall back")."""
@@ -32,7 +33,7 @@ from lyapgraph.kit.results import read_params
 from lyapgraph.node.cache import load_node, read_start
 from lyapgraph.node.synthesis import aim_policy, certify_node, train_policies, warm_ppo
 
-VARIANTS = ("as_built", "long", "lyapunov", "refit", "restarts_17")
+VARIANTS = ("as_built", "long", "lyapunov", "refit", "restarts_11", "restarts_17")
 
 
 def warm_nodes(root: Path) -> tuple[list[tuple[str, dict]], list[tuple[str, dict]]]:
@@ -78,8 +79,9 @@ def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> Non
     if variant == "refit":
         cfg = dataclasses.replace(cfg, lyapunov=dataclasses.replace(cfg.lyapunov,
                                                                     refit="counterexamples"))
-    if variant == "restarts_17":
-        cfg = dataclasses.replace(cfg, lyapunov=dataclasses.replace(cfg.lyapunov, restarts=17))
+    if variant.startswith("restarts_"):    # the warm attempt's fits, as node.warm.restarts
+        cfg = dataclasses.replace(cfg, warm=dataclasses.replace(
+            cfg.warm, restarts=int(variant.split("_")[1])))
     root = Path(nodes_dir)
     fallback, kept = warm_nodes(root)
     todo = fallback if which == "fallback" else kept
@@ -91,7 +93,8 @@ def main(params: str, nodes_dir: str, which: str, variant: str, out: str) -> Non
     rows = []
     for (name, m), t, s in zip(todo, trained, starts):
         n = certify_node(np.asarray(m["center"], dtype=np.float64), t.policy, t.curve,
-                         p.system, cfg, m["seed"], t.seconds, init=s.lyapunov)
+                         p.system, cfg, m["seed"], t.seconds, init=s.lyapunov,
+                         restarts=cfg.warm.restarts)
         rows.append({"node": name, "stored_radius": m["radius"], "radius": n.radius,
                      "accepted": n.accepted, "fits": n.lyapunov_fits,
                      "timesteps": int(t.curve.timesteps[-1]), "seconds": n.seconds})

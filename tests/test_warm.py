@@ -84,6 +84,11 @@ def test_the_key_holds_the_start_and_the_warm_params(tiny):
     assert k != node_key(c, tiny.system, cfg, 3)
     assert k != node_key(c, tiny.system, warm_cfg(tiny, min_timesteps=4096), 3, "a" * 16)
     assert k != node_key(c, tiny.system, warm_cfg(tiny, lyapunov="nearest"), 3, "a" * 16)
+    # a warm attempt's restarts key only where they differ from a cold node's (the keys of
+    # the warm nodes stored before they were a choice)
+    same = tiny.node.lyapunov.restarts
+    assert k == node_key(c, tiny.system, warm_cfg(tiny, restarts=same), 3, "a" * 16)
+    assert k != node_key(c, tiny.system, warm_cfg(tiny, restarts=same + 3), 3, "a" * 16)
     # a scratch node's key ignores the warm params (it does not read them)
     assert node_key(c, tiny.system, cfg, 3) == node_key(
         c, tiny.system, warm_cfg(tiny, total_timesteps=1), 3)
@@ -177,6 +182,37 @@ def test_a_rejected_warm_node_falls_back_to_the_cold_node(tiny, tmp_path, serial
     from lyapgraph.node.cache import save_node
     save_node(warm, None, tmp_path / "saved")
     assert load_node(tmp_path / "saved", tiny.system, cfg).warm == warm.warm
+
+
+def test_a_warm_attempt_takes_its_own_restarts_before_it_falls_back(tiny, tmp_path, serial,
+                                                                     monkeypatch):
+    """With no fit able to pass (eta_lb = eta_ub), the warm attempt fits 1 + warm.restarts
+    times and its cold fallback 1 + lyapunov.restarts times."""
+    from lyapgraph.node import synthesis
+    calls = []
+    real = synthesis.certify_node
+
+    def spy(*args, **kw):
+        node = real(*args, **kw)
+        calls.append((args[-1] if len(args) > 9 else kw.get("restarts"), node.lyapunov_fits))
+        return node
+    monkeypatch.setattr(synthesis, "certify_node", spy)
+    cfg = warm_cfg(tiny, restarts=4)
+    cfg = dataclasses.replace(
+        cfg, lyapunov=dataclasses.replace(cfg.lyapunov, restarts=1),
+        roa=dataclasses.replace(cfg.roa, eta_lb=cfg.roa.eta_ub))
+    nodes, _ = serial
+    first = next(iter(nodes))
+    folder = tmp_path / "src"
+    s = Synthesizer(tiny.system, tiny.node, tiny.seed, folder, ExecutorParams("serial", 1))
+    (nb,) = s([ROUNDS[0][0]])
+    start = read_start(folder / first, nb)
+    c = ROUNDS[1][0]
+    calls.clear()
+    ((node, _),) = synthesize_nodes([c], tiny.system, cfg, [node_seed(c, tiny.seed)],
+                                    starts=[start])
+    assert node.warm is not None and node.warm.fallback and not node.accepted
+    assert calls == [(4, 5), (None, 2)]
 
 
 def test_a_warm_node_failing_the_builds_bar_is_replaced_by_the_cold_node(tiny, tmp_path,

@@ -6,7 +6,7 @@ system: {name: pendulum, mass: 0.15, length: 0.5, damping: 0.1, gravity: 9.81, u
   omega_bound: 12.0, omega_unit: 4.0, dt: 0.05, rest_margin: 0.05}
 node:
   init: scratch
-  warm: {max_distance: 3.0, total_timesteps: 8192, min_timesteps: 2048, lyapunov: scratch}
+  warm: {max_distance: 3.0, total_timesteps: 8192, min_timesteps: 2048, lyapunov: scratch, restarts: 5}
   env: {episode_steps: 100, init_radius: 1.0, state_weight: 0.01, control_weight: 0.01}
   ppo:
     total_timesteps: 32768

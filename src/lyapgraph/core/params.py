@@ -161,6 +161,9 @@ class WarmParams:
                        "weights (as a cold node's), or 'nearest', the start node's Lyapunov net "
                        "(a net of the offset from the rest point, so it moves with the node)",
                        choices=("scratch", "nearest"))
+    restarts: int = _f("the extra Lyapunov fits a warm attempt may take before it falls back "
+                       "to a cold node (a cold node's: lyapunov.restarts; a fit costs a few "
+                       "seconds, the fallback a whole cold training)", 0, 1000)
 
 
 @dataclass(frozen=True)

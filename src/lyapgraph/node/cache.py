@@ -49,7 +49,9 @@ def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int
     the key always meant); 'fused' and 'batched' round and draw differently and key their own
     nodes, with their revisions (``ppo.FUSED_REVISION``, ``batchppo.BATCHED_REVISION``). The
     stack size is not in the key: a batched node does not depend on its stack. ``start``: the
-    key of the node a warm node starts from; then the warm params are in the key too. A node
+    key of the node a warm node starts from; then the warm params are in the key too (less
+    a Lyapunov start 'scratch' and restarts equal to ``lyapunov.restarts``, which every warm
+    node had before those were choices). A node
     trained from scratch has the same key whatever ``init`` says (it is the same node), and
     ``equilibrium.aim: shift`` (the re-aim every node had before there was a choice) is left
     out of the key as well."""
@@ -71,6 +73,8 @@ def node_key(center: Sequence[float], system: System, cfg: NodeParams, seed: int
         warm = dataclasses.asdict(cfg.warm)
         if warm["lyapunov"] == "scratch":   # the fit every warm node had before the choice
             del warm["lyapunov"]
+        if warm["restarts"] == cfg.lyapunov.restarts:   # as every warm node before the key
+            del warm["restarts"]
         parts += [{"start": start, "warm": warm}]
     return digest(*parts)
 

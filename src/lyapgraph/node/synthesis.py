@@ -317,7 +317,8 @@ def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
         for i, t in zip(idx, trained):
             node = certify_node(np.asarray(centers[i], dtype=np.float64), t.policy, t.curve,
                                 system, cfg, seeds[i], t.seconds, fit_step,
-                                starts[i].lyapunov if warm else None)
+                                starts[i].lyapunov if warm else None,
+                                cfg.warm.restarts if warm else None)
             actor_into_model(node.controller.actor, t.model)
             out[i] = (node, t.model)
         return out
@@ -341,11 +342,12 @@ def _synthesize_pack(centers: list, seeds: list, starts: list, system: System,
 def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
                  system: System, cfg: NodeParams, seed: int, ppo_seconds: float,
                  fit_step: StepFactory | None = None,
-                 init: dict[str, Any] | None = None) -> Node:
+                 init: dict[str, Any] | None = None, restarts: int | None = None) -> Node:
     """Algorithm 1 after PPO: the equilibrium, the Lyapunov fit (with restarts), the radius
     search and the sublevel set of a trained policy. ``init``: the Lyapunov net every fit
     starts from (a warm start's, :attr:`lyapgraph.node.ppo.Start.lyapunov`), else each
-    fit's seed draws its own."""
+    fit's seed draws its own. ``restarts``: the extra fits a rejected fit may take (a warm
+    attempt's ``node.warm.restarts``), else ``lyapunov.restarts``."""
     secs: dict[str, float] = {"ppo": ppo_seconds}
     t0 = time.perf_counter()
     policy, eq, speed, shift = aim_policy(policy, c, system, cfg.equilibrium)
@@ -357,7 +359,7 @@ def certify_node(c: np.ndarray, policy: PolicyController, curve: TrainingCurve,
     best: tuple[float, Any, Any, Any] | None = None
     xs = V_k = values_k = None
     chain = np.zeros(0)          # the risk of every epoch that made V_k (refits continue it)
-    for attempt in range(1 + lc.restarts):
+    for attempt in range(1 + (lc.restarts if restarts is None else restarts)):
         # A fit is one draw of the training set and the initial weights; a fit that fails near
         # the equilibrium says nothing about the policy, so a rejected node gets fresh draws,
         # or (refit: counterexamples) the net it failed with is trained on, with the states
