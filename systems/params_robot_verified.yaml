@@ -26,7 +26,7 @@ node:
     total_timesteps: 98304  # a warm node's budget (6 rollouts); a rejected one retrains cold
     min_timesteps: 32768    # the saturation stop's floor for a warm node (2 rollouts)
     lyapunov: scratch   # the fit's start: fresh weights ('nearest': the start node's net)
-    restarts: 5         # ours: a warm attempt's extra fits before it falls back (as lyapunov)
+    restarts: 11        # ours: 12 fits before a warm attempt falls back (benchmarks/README.md)
   env:
     episode_steps: 200  # ours (10 s of system time at dt 0.05: crossing a ball takes ~4 s)
     init_radius: 2.0    # ours: = eta_ub, so the policy is trained where it will be certified
