@@ -213,6 +213,19 @@ def test_a_warm_attempt_takes_its_own_restarts_before_it_falls_back(tiny, tmp_pa
                                     starts=[start])
     assert node.warm is not None and node.warm.fallback and not node.accepted
     assert calls == [(4, 5), (None, 2)]
+    # the store holds a kept warm node to the warm attempt's count, any other to the cold one
+    from lyapgraph.core.store import StoreError
+    from lyapgraph.node.cache import save_node
+    kept = dataclasses.replace(node, warm=dataclasses.replace(node.warm, fallback=False),
+                               lyapunov_fits=5)
+    save_node(kept, None, tmp_path / "kept")
+    assert load_node(tmp_path / "kept", tiny.system, cfg).lyapunov_fits == 5
+    with pytest.raises(StoreError, match="lyapunov_fits must be 1 to 2"):
+        load_node(tmp_path / "kept", tiny.system, dataclasses.replace(
+            cfg, warm=dataclasses.replace(cfg.warm, restarts=1)))
+    save_node(dataclasses.replace(node, lyapunov_fits=5), None, tmp_path / "fallback")
+    with pytest.raises(StoreError, match="lyapunov_fits must be 1 to 2"):
+        load_node(tmp_path / "fallback", tiny.system, cfg)
 
 
 def test_a_warm_node_failing_the_builds_bar_is_replaced_by_the_cold_node(tiny, tmp_path,

@@ -192,9 +192,13 @@ def load_node(folder: Path, system: System, cfg: NodeParams) -> Node:
     secs = dict(secs)
     fits = secs.pop("lyapunov_fits", meta.get("lyapunov_fits", 1))
     seconds = {str(k): _number(secs, k, where, 0.0) for k in secs}
-    if isinstance(fits, bool) or not isinstance(fits, (int, float)) or not (
-            1 <= fits <= 1 + cfg.lyapunov.restarts):
-        raise StoreError(f"{where}: lyapunov_fits must be 1 to {1 + cfg.lyapunov.restarts}")
+    # a kept warm node fitted as a warm attempt does (node.warm.restarts), any other as a
+    # cold node (a fallback is its cold twin)
+    w = meta.get("warm")
+    kept_warm = isinstance(w, dict) and w.get("fallback") is False
+    most = 1 + (cfg.warm.restarts if kept_warm else cfg.lyapunov.restarts)
+    if isinstance(fits, bool) or not isinstance(fits, (int, float)) or not 1 <= fits <= most:
+        raise StoreError(f"{where}: lyapunov_fits must be 1 to {most}")
     cv = meta.get("curve")
     if not isinstance(cv, dict) or not isinstance(cv.get("stopped_early"), bool):
         raise StoreError(f"{where}: curve must hold the training curves and stopped_early")
