@@ -145,3 +145,88 @@ def test_a_verification_loads_back_typed(tiny, tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(d))
     with pytest.raises(StoreError, match=r"queries\[0\].path: expected a list of node ids"):
         load_verify(tmp_path / "bad.json")
+
+
+def _regions(s, system, tol):
+    """Each start set of one node's NodeStarts with the region its runs must stay in and
+    its steps, for rollout_region (the one-node reference)."""
+    from lyapgraph.checks.audit import _V
+    eq = s.node.equilibrium
+    every = lambda x: np.ones(len(x), bool)
+    sub = lambda x: (_V(s.node, x) < s.node.level + 1e-6) | (
+        np.linalg.norm(x - eq, axis=1) < tol)
+    ball = lambda x: np.linalg.norm(x - eq, axis=1) <= s.radius + 1e-9
+    e = s.ellipsoid
+
+    def ell(x):
+        d = x - e.center
+        return np.einsum("mi,ij,mj->m", d, e.P, d) <= e.level * (1 + 1e-9)
+    box = lambda x: np.all((x >= system.lo - 1e-9) & (x <= system.hi + 1e-9), axis=1)
+    return ([(s.sub, sub, s.steps), (s.ball, ball, s.steps), (s.ell, ell, s.long_steps),
+             (s.cells, box, s.long_steps)] + [(x, every, s.steps) for x in s.edges])
+
+
+def _lockstep_equals_each_node_alone(nodes, params, steps, hop):
+    from lyapgraph.checks.audit import draw_starts, rollout_nodes, rollout_region
+    from lyapgraph.planning.planner import Ellipsoid
+    cfg = dataclasses.replace(params.audit, rollouts=30, steps=steps)
+    system, tol = params.system, cfg.tol
+    rng = np.random.default_rng(4)
+    draws = []
+    for k, n in enumerate(nodes):           # sets of different sizes, one ellipsoid, edges
+        ell = Ellipsoid(n.equilibrium, np.diag([4.0, 1.0]), 1.0) if k == 1 else None
+        edges = [system.sample_ball(rng, n.equilibrium + 0.3, 0.0, 0.05, 5 + k)
+                 for _ in range(k)]
+        draws.append(draw_starts(n, 1.0 + 0.2 * k, system, cfg, rng, ell, hop, None, edges))
+    got = rollout_nodes(draws, system, tol)
+    for s, (ok, entered) in zip(draws, got):
+        want = [rollout_region(s.node, x, system, n_steps, tol, inside)
+                for x, inside, n_steps in _regions(s, system, tol) if len(x)]
+        np.testing.assert_array_equal(ok, np.concatenate([w[0] for w in want]))
+        np.testing.assert_array_equal(entered, np.concatenate([w[1] for w in want]))
+    return draws, got
+
+
+def test_nodes_run_in_lockstep_as_each_runs_alone(params):
+    """Three analytic nodes (their controllers called node by node), start sets of unequal
+    sizes, an ellipsoid run longer than the rest (the hop budget), edges into two of them:
+    every run's pass and first arrival are those of the node's own run of that set; the
+    false claim (a node attracted elsewhere) still fails."""
+    nodes = [fake_node(c, radius=1.6) for c in ([-1.0, 0.0], [0.0, 0.5], [1.0, 0.0])]
+    nodes[2].controller.c = np.array([1.0, 0.8])
+    draws, got = _lockstep_equals_each_node_alone(nodes, params, 600, 900)
+    assert got[0][0].all() and got[1][0].all()
+    assert not got[2][0][:len(draws[2].sub) + len(draws[2].ball)].any()
+
+
+def test_stacked_nets_are_each_nodes_nets(params):
+    """Nodes with PPO actors and Lyapunov nets of one shape (random weights) are evaluated
+    as one stack: each member's controls and V are its own node's (to float32 rounding),
+    and a short lockstep run equals each node's own run; a node of another shape is
+    evaluated node by node beside them."""
+    import torch
+    from lyapgraph.checks.audit import NodeStack, _V
+    from lyapgraph.node.lyapunov import LyapunovNet
+    from lyapgraph.node.nets import make_actor
+    from lyapgraph.node.ppo import PolicyController
+    torch.manual_seed(0)
+
+    def net_node(c, arch):
+        n = fake_node(c, radius=1.0)
+        V = LyapunovNet((16, 16), n.equilibrium)
+        return dataclasses.replace(n, controller=PolicyController(
+            make_actor(2, arch, "leaky_relu", 2), params.system), lyapunov=V,
+            level=float(V(torch.as_tensor(n.equilibrium[None] + 0.5,
+                                          dtype=torch.float32)).detach()))
+    nodes = [net_node(c, [32, 32]) for c in ([-1.0, 0.0], [0.0, 0.5], [1.0, 0.0])]
+    stack = NodeStack(nodes, params.system)
+    assert stack.pi is not None and stack.v is not None
+    x = np.random.default_rng(1).uniform(-2, 2, (3, 50, 2))
+    u, v = stack.control(x), stack.V(x)
+    for c, n in enumerate(nodes):
+        np.testing.assert_allclose(u[c], n.controller(x[c]), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(v[c], _V(n, x[c]), rtol=1e-5, atol=1e-6)
+    _lockstep_equals_each_node_alone(nodes, params, 40, 60)
+    mixed = nodes[:2] + [net_node([1.0, 0.0], [16])]
+    assert NodeStack(mixed, params.system).pi is None
+    _lockstep_equals_each_node_alone(mixed, params, 40, 60)

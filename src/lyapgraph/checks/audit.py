@@ -51,7 +51,8 @@ def rollout_region(node: Node, starts: np.ndarray, system: System, steps: int, t
                    inside: Any) -> tuple[np.ndarray, np.ndarray]:
     """From each start, the node's closed loop: bool (batch,) whether it stays ``inside`` and
     converges, and (batch,) the step it first came within ``tol`` of the equilibrium (-1:
-    never)."""
+    never). One node and one region, step by step: the plain form of what
+    :func:`rollout_nodes` does for many nodes and regions at once (the tests' reference)."""
     x = starts.copy()
     stayed = np.ones(len(x), dtype=bool)
     entered = np.where(np.linalg.norm(x - node.equilibrium, axis=1) < tol, 0, -1)
@@ -104,69 +105,207 @@ def sample_cells(rng: np.random.Generator, cells: Any, n: int) -> np.ndarray:
     return lo + rng.random(lo.shape) * (hi - lo)
 
 
+NODES_PER_TASK = 8
+"""Nodes audited together in one task: their rollouts step in lockstep, their nets as one
+stack (a fixed number, so a result does not depend on the number of workers)."""
+
+_SUB, _BALL, _ELL, _CELLS, _EDGE, _PAD = range(6)
+
+
+@dataclass
+class NodeStarts:
+    """One node's share of the audit: its start sets drawn (the sublevel set's, the ball's,
+    the trusted ellipsoid's, the trusted cells', the edges' into it, each possibly empty),
+    how many steps each runs, and the regions its checks read."""
+
+    node: Node
+    radius: float
+    ellipsoid: Ellipsoid | None
+    sub: np.ndarray
+    ball: np.ndarray
+    ell: np.ndarray
+    cells: np.ndarray
+    edges: list[np.ndarray]
+    steps: int
+    long_steps: int
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(states, kind of each, steps of each), the sublevel set's first."""
+        parts = [(self.sub, _SUB, self.steps), (self.ball, _BALL, self.steps),
+                 (self.ell, _ELL, self.long_steps), (self.cells, _CELLS, self.long_steps)] + [
+            (e, _EDGE, self.steps) for e in self.edges]
+        x = np.vstack([p for p, _, _ in parts])
+        kind = np.concatenate([np.full(len(p), k) for p, k, _ in parts])
+        steps = np.concatenate([np.full(len(p), n) for p, _, n in parts])
+        return x, kind, steps
+
+
+def draw_starts(node: Node, radius: float, system: System, cfg: AuditParams,
+                rng: np.random.Generator, ellipsoid: Ellipsoid | None = None,
+                hop_steps: int = 0, cells: Any = None,
+                edges: Sequence[np.ndarray] = ()) -> NodeStarts:
+    """A node's start sets, drawn in a fixed order (the ball's, the sublevel set's
+    candidates, the ellipsoid's, then the cells', so each draw does not depend on the ones
+    after it): ``cfg.rollouts`` states uniform in the trusted ball of ``radius``, in the
+    sublevel set {V < c} within the certified ball (by rejection from that ball), in the
+    trusted ``ellipsoid`` and in the proved ``cells`` where given. The ball's, the sublevel
+    set's and the ``edges``' start sets run ``cfg.steps``; the ellipsoid's and the cells' run
+    max(cfg.steps, ``hop_steps``): what is trusted of a proved set is that its runs end in
+    the switching ball within the executor's budget a hop (``execution.max_steps_per_node``),
+    and from its rim that takes longer than from the ball's."""
+    n = system.state_dim
+    none = np.zeros((0, n))
+    eq = node.equilibrium
+    ball = system.sample_ball(rng, eq, 0.0, radius, cfg.rollouts) if radius > 0 else none
+    sub = none
+    if node.radius > 0 and np.isfinite(node.level):
+        cand = system.sample_ball(rng, eq, 0.0, node.radius, 8 * cfg.rollouts)
+        sub = cand[_V(node, cand) < node.level][:cfg.rollouts]
+    ell = sample_ellipsoid(rng, ellipsoid, cfg.rollouts) if ellipsoid is not None else none
+    xc = sample_cells(rng, cells, cfg.rollouts) if cells is not None and cells.mask.any() \
+        else none
+    return NodeStarts(node, radius, ellipsoid, sub, ball, ell, xc,
+                      [np.asarray(e, dtype=np.float64) for e in edges], cfg.steps,
+                      max(cfg.steps, hop_steps))
+
+
+class NodeStack:
+    """Several nodes' controllers and Lyapunov nets evaluated at once on (C, R, n) states,
+    member c by node c: one batched matmul a layer where the nodes' nets share a shape
+    (every node of a build), else node by node."""
+
+    def __init__(self, nodes: Sequence[Node], system: System) -> None:
+        from ..node.lyapunov import LyapunovNet
+        from ..node.nets import linear_layers, stack_layers
+        from ..node.ppo import PolicyController
+        self.nodes, self.system = list(nodes), system
+        self.pi = stack_layers([linear_layers(n.controller.actor) for n in nodes]) \
+            if all(isinstance(n.controller, PolicyController) for n in nodes) else None
+        self.v = None
+        if all(isinstance(n.lyapunov, LyapunovNet) for n in nodes):
+            self.v = stack_layers([linear_layers(n.lyapunov.net) for n in nodes])
+            self.v_eq = torch.stack([n.lyapunov.equilibrium for n in nodes])[:, None, :]
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """(C, R, n) states -> (C, R, m) controls, each node's controller on its rows."""
+        from ..node.nets import stacked_forward
+        if self.pi is None:
+            return np.stack([n.controller(x[c]) for c, n in enumerate(self.nodes)])
+        C, R, n = x.shape
+        obs = torch.as_tensor(self.system.normalize(x.reshape(C * R, n)),
+                              dtype=torch.float32).reshape(C, R, n)
+        with torch.no_grad():
+            a = stacked_forward(obs, self.pi).numpy()
+        return self.system.control(a.reshape(C * R, -1)).reshape(C, R, -1)
+
+    def V(self, x: np.ndarray) -> np.ndarray:
+        """(C, S, n) states -> (C, S) values, each node's V on its rows."""
+        from ..node.nets import stacked_forward
+        if self.v is None:
+            return np.stack([_V(n, x[c]) for c, n in enumerate(self.nodes)])
+        with torch.no_grad():
+            e = torch.as_tensor(x, dtype=torch.float32) - self.v_eq
+            return stacked_forward(e, self.v)[..., 0].numpy()
+
+
+def rollout_nodes(starts: Sequence[NodeStarts], system: System, tol: float
+                  ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every start set of several nodes run in lockstep, each state under its own node's
+    controller for its own number of steps (then held), as :func:`rollout_region` runs one
+    node's: per node, bool (rows,) whether each run stayed in its region and ended within
+    ``tol`` of the node's equilibrium, and (rows,) the step it first came within ``tol``
+    (-1: never), rows in :meth:`NodeStarts.rows` order. A run's region: the sublevel set
+    {V < c} (or the ``tol`` ball), the trusted ball, the trusted ellipsoid, the box (the
+    cells' runs); an edge's runs need only converge."""
+    parts = [s.rows() for s in starts]
+    C, n = len(starts), system.state_dim
+    R = max(1, max(len(k) for _, k, _ in parts))
+    eq = np.stack([s.node.equilibrium for s in starts])[:, None, :]
+    x = np.repeat(eq, R, axis=1)                 # padding rows rest at the equilibrium
+    kind = np.full((C, R), _PAD)
+    steps = np.zeros((C, R), dtype=int)
+    for c, (xs, k, st) in enumerate(parts):
+        x[c, :len(k)], kind[c, :len(k)], steps[c, :len(k)] = xs, k, st
+    S = max(len(s.sub) for s in starts)
+    level = np.array([s.node.level for s in starts])[:, None]
+    radius = np.array([s.radius for s in starts])[:, None]
+    P = np.zeros((C, n, n))
+    center = np.zeros((C, 1, n))
+    ell_level = np.zeros((C, 1))
+    for c, s in enumerate(starts):
+        if s.ellipsoid is not None:
+            P[c], center[c, 0], ell_level[c, 0] = s.ellipsoid.P, s.ellipsoid.center, \
+                s.ellipsoid.level
+    stack = NodeStack([s.node for s in starts], system)
+
+    def inside(x: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        ok = np.ones((C, R), dtype=bool)
+        if S:
+            ok[:, :S] = np.where(kind[:, :S] == _SUB,
+                                 (stack.V(x[:, :S]) < level + 1e-6) | (dist[:, :S] < tol), True)
+        ok &= np.where(kind == _BALL, dist <= radius + 1e-9, True)
+        if (kind == _ELL).any():
+            d = x - center
+            q = np.einsum("cri,cij,crj->cr", d, P, d)
+            ok &= np.where(kind == _ELL, q <= ell_level * (1 + 1e-9), True)
+        if (kind == _CELLS).any():
+            in_box = np.all((x >= system.lo - 1e-9) & (x <= system.hi + 1e-9), axis=-1)
+            ok &= np.where(kind == _CELLS, in_box, True)
+        return ok
+
+    dist = np.linalg.norm(x - eq, axis=-1)
+    stayed = np.ones((C, R), dtype=bool)
+    entered = np.where(dist < tol, 0, -1)
+    for k in range(int(steps.max())):
+        live = steps > k
+        nxt = system.step(x.reshape(C * R, n), stack.control(x).reshape(C * R, -1))
+        x = nxt.reshape(C, R, n) if live.all() else np.where(live[..., None],
+                                                             nxt.reshape(C, R, n), x)
+        dist = np.linalg.norm(x - eq, axis=-1)
+        stayed &= inside(x, dist) | ~live
+        entered[(entered < 0) & (dist < tol) & live] = k + 1
+    ok = stayed & (dist < tol)
+    return [(ok[c, :len(k)], entered[c, :len(k)]) for c, (_, k, _) in enumerate(parts)]
+
+
+def node_row(s: NodeStarts, ok: np.ndarray, entered: np.ndarray, dt: float
+             ) -> tuple[dict[str, Any], list[float]]:
+    """A node's audit row (pass shares of its ball, sublevel set and, where trusted, its
+    ellipsoid and cells) and the pass share of each edge into it, from its runs."""
+    out: dict[str, Any] = {"radius": s.radius, "sublevel_radius": s.node.sublevel_radius}
+    cuts = np.cumsum([len(s.sub), len(s.ball), len(s.ell), len(s.cells)]
+                     + [len(e) for e in s.edges])
+    sub, ball, ell, cells, *edges = np.split(ok, cuts)[:4 + len(s.edges)]
+    ball_entered = entered[cuts[0]:cuts[1]]
+    if len(ell):
+        out["ellipsoid_pass"] = float(ell.mean())
+        out["ellipsoid_passed"], out["ellipsoid_samples"] = int(ell.sum()), int(len(ell))
+    if len(cells):
+        out["cells_pass"] = float(cells.mean())
+        out["cells_passed"], out["cells_samples"] = int(cells.sum()), int(len(cells))
+    if len(ball):
+        out["ball_pass"] = float(ball.mean())
+        out["ball_passed"], out["ball_samples"] = int(ball.sum()), int(len(ball))
+        # seconds to come within tol of the equilibrium, for the audit figure (-1: never)
+        out["ball_seconds"] = [round(float(k) * dt, 4) if k >= 0 else -1.0
+                               for k in ball_entered]
+    if len(sub):
+        out["sublevel_pass"] = float(sub.mean())
+        out["sublevel_passed"] = int(sub.sum())
+        out["sublevel_samples"] = int(len(sub))
+    return out, [float(e.mean()) for e in edges]
+
+
 def audit_node(node: Node, radius: float, system: System, cfg: AuditParams,
                rng: np.random.Generator, ellipsoid: Ellipsoid | None = None,
                hop_steps: int = 0, cells: Any = None) -> dict[str, Any]:
     """Pass shares for the trusted ball of ``radius``, for the sublevel set and, where
     given, for the trusted ``ellipsoid`` and the trusted ``cells`` (a proved cell set: its
     runs must reach the switching ball within max(cfg.steps, ``hop_steps``) without
-    leaving the box; drawn last, so the other draws do not depend on it).
-
-    The sets of starts are drawn first (ball, sublevel candidates, then the ellipsoid's, so
-    the first two do not depend on the third); the ball's and the sublevel set's are
-    simulated as one batch for ``cfg.steps``, each checked against its own region, the
-    ellipsoid's for max(cfg.steps, ``hop_steps``): what is trusted of a proved ellipse is
-    that its runs end in the switching ball within the executor's budget a hop
-    (``execution.max_steps_per_node``), which the proof's step bound fits, and from its rim
-    that takes longer than from the ball's."""
-    eq = node.equilibrium
-    out: dict[str, Any] = {"radius": radius, "sublevel_radius": node.sublevel_radius}
-    ball = system.sample_ball(rng, eq, 0.0, radius, cfg.rollouts) if radius > 0 \
-        else np.zeros((0, system.state_dim))
-    sub = np.zeros((0, system.state_dim))
-    # The sublevel set {V < c} within the certified ball, sampled by rejection from the ball.
-    if node.radius > 0 and np.isfinite(node.level):
-        cand = system.sample_ball(rng, eq, 0.0, node.radius, 8 * cfg.rollouts)
-        sub = cand[_V(node, cand) < node.level][:cfg.rollouts]
-    ell = sample_ellipsoid(rng, ellipsoid, cfg.rollouts) if ellipsoid is not None \
-        else np.zeros((0, system.state_dim))
-    nb, ns = len(ball), len(sub)
-
-    def inside(x: np.ndarray) -> np.ndarray:
-        in_ball = np.linalg.norm(x[:nb] - eq, axis=1) <= radius + 1e-9
-        in_sub = (_V(node, x[nb:]) < node.level + 1e-6) | (
-            np.linalg.norm(x[nb:] - eq, axis=1) < cfg.tol)
-        return np.concatenate([in_ball, in_sub])
-
-    def in_ellipsoid(x: np.ndarray) -> np.ndarray:
-        d = x - ellipsoid.center
-        return np.einsum("mi,ij,mj->m", d, ellipsoid.P, d) <= ellipsoid.level * (1 + 1e-9)
-
-    if len(ell):
-        ok_e, _ = rollout_region(node, ell, system, max(cfg.steps, hop_steps), cfg.tol,
-                                 in_ellipsoid)
-        out["ellipsoid_pass"] = float(ok_e.mean())
-        out["ellipsoid_passed"], out["ellipsoid_samples"] = int(ok_e.sum()), int(len(ell))
-    if cells is not None and cells.mask.any():
-        xc = sample_cells(rng, cells, cfg.rollouts)
-        in_box = lambda x: np.all((x >= system.lo - 1e-9) & (x <= system.hi + 1e-9), axis=1)
-        ok_c, _ = rollout_region(node, xc, system, max(cfg.steps, hop_steps), cfg.tol, in_box)
-        out["cells_pass"] = float(ok_c.mean())
-        out["cells_passed"], out["cells_samples"] = int(ok_c.sum()), int(len(xc))
-    if nb + ns:
-        ok, entered = rollout_region(node, np.vstack([ball, sub]), system, cfg.steps,
-                                     cfg.tol, inside)
-        if nb:
-            out["ball_pass"] = float(ok[:nb].mean())
-            out["ball_passed"], out["ball_samples"] = int(ok[:nb].sum()), int(nb)
-            # seconds to come within tol of the equilibrium, for the audit figure (-1: never)
-            out["ball_seconds"] = [round(float(k) * system.dt, 4) if k >= 0 else -1.0
-                                   for k in entered[:nb]]
-        if ns:
-            out["sublevel_pass"] = float(ok[nb:].mean())
-            out["sublevel_passed"] = int(ok[nb:].sum())
-            out["sublevel_samples"] = int(ns)
-    return out
+    leaving the box): one node's :func:`draw_starts`, run by :func:`rollout_nodes`."""
+    s = draw_starts(node, radius, system, cfg, rng, ellipsoid, hop_steps, cells)
+    ((ok, entered),) = rollout_nodes([s], system, cfg.tol)
+    return node_row(s, ok, entered, system.dt)[0]
 
 
 def edge_starts(graph: ControllerGraph, switch_tol: float, rng: np.random.Generator
@@ -175,14 +314,6 @@ def edge_starts(graph: ControllerGraph, switch_tol: float, rng: np.random.Genera
     eq = graph.equilibria
     return [(j, i, graph.system.sample_ball(rng, eq[j], 0.0, switch_tol, 16))
             for j, i in graph.edges()]
-
-
-def audit_edges_into(node: Node, starts: Sequence[np.ndarray], system: System,
-                     cfg: AuditParams) -> list[float]:
-    """Pass share of each start set under ``node``'s controller (one batch for all of them)."""
-    ok, _ = rollout_region(node, np.vstack(starts), system, cfg.steps, cfg.tol,
-                           lambda x: np.ones(len(x), bool))
-    return [float(part.mean()) for part in np.split(ok, len(starts))]
 
 
 def execution_pairs(graph: ControllerGraph, scenario: Scenario, cfg: AuditParams,
@@ -226,15 +357,15 @@ def _init(nodes: Sequence[Node], system: System, ex: ExecutionParams, cfg: Audit
 def _task(task: tuple) -> Any:
     kind, *args = task
     st = _STATE
-    if kind == "node":
-        i, radius, ellipsoid, cells = args
+    if kind == "nodes":
         # each node has its own stream: the result does not depend on the number of workers
-        rng = np.random.default_rng([st["cfg"].seed, 0, i])
-        return audit_node(st["nodes"][i], radius, st["system"], st["cfg"], rng, ellipsoid,
-                          st["ex"].max_steps_per_node, cells)
-    if kind == "edges":
-        i, starts = args
-        return audit_edges_into(st["nodes"][i], starts, st["system"], st["cfg"])
+        draws = [draw_starts(st["nodes"][i], radius, st["system"], st["cfg"],
+                             np.random.default_rng([st["cfg"].seed, 0, i]), ellipsoid,
+                             st["ex"].max_steps_per_node, cells, edges)
+                 for i, radius, ellipsoid, cells, edges in args[0]]
+        runs = rollout_nodes(draws, st["system"], st["cfg"].tol)
+        return [node_row(s, ok, entered, st["system"].dt) for s, (ok, entered) in
+                zip(draws, runs)]
     path, start, goal = args
     return audit_run(st["nodes"], path, start, goal, st["system"], st["ex"], st["obstacles"])
 
@@ -250,9 +381,10 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
           workers: int = 1) -> AuditResult:
     """The whole audit of one built controller.
 
-    Its parts (each node, the edges into each node, each execution) are independent tasks run
-    on ``workers`` local processes of ``audit.torch_threads`` torch threads each; all random
-    draws are made per task or up front, so the result does not depend on ``workers``.
+    Its parts (the nodes, :data:`NODES_PER_TASK` at a time with the edges into them, run in
+    lockstep by :func:`rollout_nodes`; each execution) are independent tasks run on
+    ``workers`` local processes of ``audit.torch_threads`` torch threads each; all random
+    draws are made per node or up front, so the result does not depend on ``workers``.
     ``progress(done, total)`` is called as each task finishes."""
     edges = edge_starts(graph, ex.switch_tol, np.random.default_rng([cfg.seed, 1])) \
         if graph.kind == "graph" else []
@@ -270,16 +402,21 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
         runs.append(row)
     ells = list(graph.ellipsoids) + [None] * (len(graph.nodes) - len(graph.ellipsoids))
     cells = list(graph.cells) + [None] * (len(graph.nodes) - len(graph.cells))
-    tasks = ([("node", i, float(r), e, c)
-              for i, (r, e, c) in enumerate(zip(graph.radii, ells, cells))]
-             + [("edges", i, [edges[k][2] for k in ks]) for i, ks in into.items()] + run_tasks)
+    per_node = [(i, float(r), e, c, [edges[k][2] for k in into.get(i, [])])
+                for i, (r, e, c) in enumerate(zip(graph.radii, ells, cells))]
+    tasks = [("nodes", per_node[lo:lo + NODES_PER_TASK])
+             for lo in range(0, len(per_node), NODES_PER_TASK)] + run_tasks
     results = iter(_run_tasks(tasks, (graph.nodes, system, ex, cfg, graph.obstacles,
                                        cfg.torch_threads),
                               workers, progress))
-    nodes = [{"id": i, **next(results)} for i in range(len(graph.nodes))]
+    node_rows: list[dict[str, Any]] = []
     passed: dict[int, float] = {}
-    for i, ks in into.items():
-        passed.update(zip(ks, next(results)))
+    for _ in range(0, len(per_node), NODES_PER_TASK):
+        for row, shares in next(results):
+            i = len(node_rows)
+            node_rows.append({"id": i, **row})
+            passed.update(zip(into.get(i, []), shares))
+    nodes = node_rows
     edge_rows = [{"from": j, "to": i, "pass": passed[k]} for k, (j, i, _) in enumerate(edges)]
     for row in runs:
         if "error" not in row:

@@ -74,6 +74,37 @@ def mlp_forward(x: torch.Tensor, layers: Layers) -> torch.Tensor:
     return x
 
 
+def stack_layers(mlps: Sequence[Layers]) -> Layers | None:
+    """Several MLPs of one shape and activations as one stack for :func:`stacked_forward`:
+    [(W' (C, in, out), b (C, 1, out), activation)], or None where their shapes or activations
+    differ."""
+    first = mlps[0]
+    if any(len(m) != len(first) or any(
+            W.shape != W0.shape or b.shape != b0.shape or not _same_activation(a, a0)
+            for (W, b, a), (W0, b0, a0) in zip(m, first)) for m in mlps):
+        return None
+    return [(torch.stack([m[j][0].detach().t() for m in mlps]),
+             torch.stack([m[j][1].detach() for m in mlps])[:, None, :], first[j][2])
+            for j in range(len(first))]
+
+
+def _same_activation(a: Any, b: Any) -> bool:
+    if isinstance(a, functools.partial) and isinstance(b, functools.partial):
+        return a.func is b.func and a.keywords == b.keywords
+    return a is b
+
+
+def stacked_forward(x: torch.Tensor, layers: Layers) -> torch.Tensor:
+    """C MLPs on C batches at once: (C, batch, in) -> (C, batch, out), member c by MLP c
+    (:func:`stack_layers`), one batched matmul a layer; a member's rows are
+    :func:`mlp_forward`'s up to the kernels' rounding (equal on the machines we checked)."""
+    for Wt, b, act in layers:
+        x = torch.baddbmm(b, x, Wt)
+        if act is not None:
+            x = act(x)
+    return x
+
+
 def numpy_activation(fn: Any) -> Callable[[np.ndarray], np.ndarray]:
     """The numpy form of one of :func:`activation_fn`'s activations (float32 stays float32)."""
     if isinstance(fn, functools.partial) and fn.func is F.leaky_relu:
