@@ -211,22 +211,20 @@ class NodeStack:
 def rollout_nodes(starts: Sequence[NodeStarts], system: System, tol: float
                   ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Every start set of several nodes run in lockstep, each state under its own node's
-    controller for its own number of steps (then held), as :func:`rollout_region` runs one
-    node's: per node, bool (rows,) whether each run stayed in its region and ended within
-    ``tol`` of the node's equilibrium, and (rows,) the step it first came within ``tol``
-    (-1: never), rows in :meth:`NodeStarts.rows` order. A run's region: the sublevel set
-    {V < c} (or the ``tol`` ball), the trusted ball, the trusted ellipsoid, the box (the
-    cells' runs); an edge's runs need only converge."""
+    controller for its own number of steps, as :func:`rollout_region` runs one node's: per
+    node, bool (rows,) whether each run stayed in its region and ended within ``tol`` of the
+    node's equilibrium, and (rows,) the step it first came within ``tol`` (-1: never), rows
+    in :meth:`NodeStarts.rows` order. A run's region: the sublevel set {V < c} (or the
+    ``tol`` ball), the trusted ball, the trusted ellipsoid, the box (the cells' runs); an
+    edge's runs need only converge. The states are held as (nodes, rows, n), each node's
+    rows padded to the longest; runs that have taken their steps leave it (the longer runs
+    go on alone)."""
     parts = [s.rows() for s in starts]
     C, n = len(starts), system.state_dim
-    R = max(1, max(len(k) for _, k, _ in parts))
+    sizes = [len(k) for _, k, _ in parts]
+    ok_out = [np.zeros(m, dtype=bool) for m in sizes]
+    entered_out = [np.full(m, -1) for m in sizes]
     eq = np.stack([s.node.equilibrium for s in starts])[:, None, :]
-    x = np.repeat(eq, R, axis=1)                 # padding rows rest at the equilibrium
-    kind = np.full((C, R), _PAD)
-    steps = np.zeros((C, R), dtype=int)
-    for c, (xs, k, st) in enumerate(parts):
-        x[c, :len(k)], kind[c, :len(k)], steps[c, :len(k)] = xs, k, st
-    S = max(len(s.sub) for s in starts)
     level = np.array([s.node.level for s in starts])[:, None]
     radius = np.array([s.radius for s in starts])[:, None]
     P = np.zeros((C, n, n))
@@ -238,8 +236,31 @@ def rollout_nodes(starts: Sequence[NodeStarts], system: System, tol: float
                 s.ellipsoid.level
     stack = NodeStack([s.node for s in starts], system)
 
-    def inside(x: np.ndarray, dist: np.ndarray) -> np.ndarray:
-        ok = np.ones((C, R), dtype=bool)
+    # the rows still running: per node, their indices into its parts (in order, the
+    # sublevel set's first), and their states, kinds, steps, stays and first arrivals
+    rows = [np.arange(m) for m in sizes]
+    x0 = [xs for xs, _, _ in parts]
+    x = kind = steps = stayed = entered = dist = np.zeros(0)
+
+    def pack(keep: list[np.ndarray], x_now: list[np.ndarray], st_now: list[np.ndarray],
+             en_now: list[np.ndarray]) -> None:
+        nonlocal x, kind, steps, stayed, entered, dist, rows
+        R = max(1, max(len(r) for r in keep))
+        x = np.repeat(eq, R, axis=1)             # padding rows rest at the equilibrium
+        kind = np.full((C, R), _PAD)
+        steps = np.zeros((C, R), dtype=int)
+        stayed = np.ones((C, R), dtype=bool)
+        entered = np.full((C, R), -1)
+        for c, r in enumerate(keep):
+            m = len(r)
+            x[c, :m], kind[c, :m], steps[c, :m] = x_now[c], parts[c][1][r], parts[c][2][r]
+            stayed[c, :m], entered[c, :m] = st_now[c], en_now[c]
+        rows = keep
+        dist = np.linalg.norm(x - eq, axis=-1)
+
+    def inside() -> np.ndarray:
+        ok = np.ones(kind.shape, dtype=bool)
+        S = int((kind == _SUB).sum(axis=1).max())
         if S:
             ok[:, :S] = np.where(kind[:, :S] == _SUB,
                                  (stack.V(x[:, :S]) < level + 1e-6) | (dist[:, :S] < tol), True)
@@ -253,19 +274,34 @@ def rollout_nodes(starts: Sequence[NodeStarts], system: System, tol: float
             ok &= np.where(kind == _CELLS, in_box, True)
         return ok
 
-    dist = np.linalg.norm(x - eq, axis=-1)
-    stayed = np.ones((C, R), dtype=bool)
-    entered = np.where(dist < tol, 0, -1)
-    for k in range(int(steps.max())):
-        live = steps > k
-        nxt = system.step(x.reshape(C * R, n), stack.control(x).reshape(C * R, -1))
-        x = nxt.reshape(C, R, n) if live.all() else np.where(live[..., None],
-                                                             nxt.reshape(C, R, n), x)
-        dist = np.linalg.norm(x - eq, axis=-1)
-        stayed &= inside(x, dist) | ~live
-        entered[(entered < 0) & (dist < tol) & live] = k + 1
-    ok = stayed & (dist < tol)
-    return [(ok[c, :len(k)], entered[c, :len(k)]) for c, (_, k, _) in enumerate(parts)]
+    pack(rows, x0, [np.ones(m, dtype=bool) for m in sizes],
+         [np.full(m, -1) for m in sizes])
+    entered[dist < tol] = 0
+    k = 0
+    for limit in [0] + sorted({int(v) for _, _, st in parts for v in st if v > 0}):
+        while k < limit:                         # every row in the pack runs to the limit
+            R = x.shape[1]
+            x = system.step(x.reshape(C * R, n), stack.control(x).reshape(C * R, -1)
+                            ).reshape(C, R, n)
+            dist = np.linalg.norm(x - eq, axis=-1)
+            stayed &= inside()
+            entered[(entered < 0) & (dist < tol)] = k + 1
+            k += 1
+        done = (steps == limit) & (kind != _PAD)
+        for c in range(C):
+            m = len(rows[c])
+            d = done[c, :m]
+            ok_out[c][rows[c][d]] = stayed[c, :m][d] & (dist[c, :m][d] < tol)
+            entered_out[c][rows[c][d]] = entered[c, :m][d]
+        left = [~done[c, :len(rows[c])] for c in range(C)]
+        if not any(l.any() for l in left):
+            break
+        if any(not l.all() for l in left):
+            pack([rows[c][left[c]] for c in range(C)],
+                 [x[c, :len(rows[c])][left[c]] for c in range(C)],
+                 [stayed[c, :len(rows[c])][left[c]] for c in range(C)],
+                 [entered[c, :len(rows[c])][left[c]] for c in range(C)])
+    return list(zip(ok_out, entered_out))
 
 
 def node_row(s: NodeStarts, ok: np.ndarray, entered: np.ndarray, dt: float
