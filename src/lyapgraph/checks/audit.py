@@ -239,7 +239,6 @@ def rollout_nodes(starts: Sequence[NodeStarts], system: System, tol: float
     # the rows still running: per node, their indices into its parts (in order, the
     # sublevel set's first), and their states, kinds, steps, stays and first arrivals
     rows = [np.arange(m) for m in sizes]
-    x0 = [xs for xs, _, _ in parts]
     x = kind = steps = stayed = entered = dist = np.zeros(0)
 
     def pack(keep: list[np.ndarray], x_now: list[np.ndarray], st_now: list[np.ndarray],
@@ -274,7 +273,7 @@ def rollout_nodes(starts: Sequence[NodeStarts], system: System, tol: float
             ok &= np.where(kind == _CELLS, in_box, True)
         return ok
 
-    pack(rows, x0, [np.ones(m, dtype=bool) for m in sizes],
+    pack(rows, [xs for xs, _, _ in parts], [np.ones(m, dtype=bool) for m in sizes],
          [np.full(m, -1) for m in sizes])
     entered[dist < tol] = 0
     k = 0
@@ -445,14 +444,12 @@ def audit(graph: ControllerGraph, scenario: Scenario, system: System, ex: Execut
     results = iter(_run_tasks(tasks, (graph.nodes, system, ex, cfg, graph.obstacles,
                                        cfg.torch_threads),
                               workers, progress))
-    node_rows: list[dict[str, Any]] = []
+    nodes: list[dict[str, Any]] = []
     passed: dict[int, float] = {}
     for _ in range(0, len(per_node), NODES_PER_TASK):
         for row, shares in next(results):
-            i = len(node_rows)
-            node_rows.append({"id": i, **row})
-            passed.update(zip(into.get(i, []), shares))
-    nodes = node_rows
+            passed.update(zip(into.get(len(nodes), []), shares))
+            nodes.append({"id": len(nodes), **row})
     edge_rows = [{"from": j, "to": i, "pass": passed[k]} for k, (j, i, _) in enumerate(edges)]
     for row in runs:
         if "error" not in row:

@@ -694,12 +694,10 @@ def _first_hops_by_run(graph: ControllerGraph, nodes: Sequence[dict[str, Any]],
     todo = [k for k, pt in enumerate(paths[:len(xs)]) if pt is not None and not held[k]
             and all((a, b) in proved_edges for a, b in zip(pt, pt[1:]))]
     keys = {k: (int(paths[k][0]), xs[k].tobytes()) for k in todo}   # type: ignore[index]
-    new = list(dict.fromkeys(keys[k] for k in todo if keys[k] not in known))
+    new = {keys[k]: xs[k] for k in todo if keys[k] not in known}
     if new:
-        xb = [np.frombuffer(b, dtype=np.float64).copy() for _, b in new]
-        hops = [(i, x, x) for (i, _), x in zip(new, xb)]
-        found, _ = _reach_hops(graph, nodes, hops, p)
-        known.update((key, bool(r["proved"])) for key, r in zip(new, found))
+        found, _ = _reach_hops(graph, nodes, [(i, x, x) for (i, _), x in new.items()], p)
+        known.update(zip(new, (bool(r["proved"]) for r in found)))
     for k in todo:
         held[k] = known[keys[k]]
     return sum(held[k] for k in todo)
