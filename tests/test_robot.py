@@ -251,6 +251,54 @@ def test_a_fault_planted_in_a_4d_funnel_is_found():
     assert abs(cx[0] - 0.3) < 0.05 + 0.05 and bad.counterexample["derivative"] >= 0
 
 
+class _Refined:
+    """A quadratic certificate without its exact border level: the search refines the boxes
+    along D's faces to find it, as for a neural certificate."""
+
+    def __init__(self, q):
+        self._q = q
+
+    def __getattr__(self, name):
+        if name == "border_level":
+            raise AttributeError(name)
+        return getattr(self._q, name)
+
+
+def test_the_exact_border_proves_a_4d_ellipsoid_with_fewer_boxes_and_finds_a_planted_fault():
+    """The PD funnel's quadratic on flat terrain in D = [+- 0.25]^4: the level at which its
+    ellipsoid touches D, known exactly, is proved with a fraction of the boxes that refining
+    D's faces takes, at least as high, and the proved band holds on sampled states (inside
+    D, W falling along the flow and along each Euler step). With the tent planted at p1 = 0.3
+    inside a wider D the level stays below the fault (its failing boxes set it)."""
+    from lyapgraph.checks import verify as V
+    from lyapgraph.core.params import VerifyParams
+    s = robot(gaussians=FLAT)
+    cfg = VerifyParams(min_width=2e-3, max_boxes=400_000, terminal_radius=0.05,
+                       terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
+                       step_boxes=0, workers=1, trust="ball", cell_width=0.05)
+    q = V.quadratic_of(_pd_funnel(s, 0.0), np.zeros(4))
+    g0 = V.quadratic_terminal(q, np.zeros(4), 0.1)
+    exact = V.prove_top(q, g0, 0.25, (), cfg, measure=False)
+    refined = V.prove_top(_Refined(q), g0, 0.25, (), cfg, measure=False)
+    assert exact.proved and refined.proved and exact.reason == "the border of D"
+    assert exact.zc == pytest.approx(q.border_level(-0.25 * np.ones(4), 0.25 * np.ones(4)))
+    assert refined.zc <= exact.zc and exact.boxes * 3 < refined.boxes
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-0.25, 0.25, (200_000, 4))
+    w, dw = q.at(x)
+    band = (w >= g0) & (w < exact.zc)
+    assert band.sum() > 1000 and np.all(dw[band] < 0)
+    step = x[band] + s.dt * V.closed_loop(q.loop, x[band])
+    assert np.all(q.at(step)[0] < w[band])
+    inside = 0.25 * (1 - 1e-9) * np.eye(4)                 # D's faces: W there >= the level
+    assert np.all(q.at(np.concatenate([inside, -inside]))[0] >= exact.zc)
+    faulty = V.Quadratic(q.P, q.eq, _pd_funnel(s, 400.0))
+    bad = V.prove_top(faulty, g0, 0.5, (), cfg, measure=False)
+    tent = q.at(np.array([[0.3, 0.0, 0.0, 0.0]]))[0][0]
+    assert bad.reason in ("a counterexample", "an undecided decrease"), bad.reason
+    assert not bad.proved or bad.zc < tent
+
+
 def test_the_tables_and_the_time_series_draw_what_they_are_given():
     """The counts beside the paper's 2-D ones and the scaling table hold their rows' numbers;
     the time series draws the speed box's edges for the coordinates it is asked to."""

@@ -366,6 +366,35 @@ def test_the_quadratic_of_a_linear_loop_is_proved_up_to_the_box_and_refused_abov
     assert with_ob.proved and 0.55 < with_ob.r_in < 0.6
 
 
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_a_quadratics_border_level_is_where_its_ellipsoid_first_touches_the_box(n):
+    """For random W = e^T P e and boxes D about (and once beside) eq: every sampled point of
+    {W < g} lies in D for g = border_level, and the ellipsoid's farthest point along the
+    tightest axis (x* + g P^-1 e_i / sqrt(g P^-1_ii), the exact maximiser) lies on D's face
+    with W = g: a level any higher leaves D."""
+    rng = np.random.default_rng(n)
+    for trial in range(20):
+        M = rng.normal(size=(n, n))
+        P = M @ M.T + 0.1 * np.eye(n)
+        eq = rng.uniform(-1, 1, n)
+        lo, hi = eq - rng.uniform(0.05, 1.0, n), eq + rng.uniform(0.05, 1.0, n)
+        q = V.Quadratic(P, eq, None)
+        g = q.border_level(lo, hi)
+        L = np.linalg.cholesky(np.linalg.inv(P))          # W(eq + sqrt(g) L u) = g |u|^2
+        u = rng.normal(size=(20_000, n))
+        u *= (rng.uniform(size=(20_000, 1)) ** (1 / n)) / np.linalg.norm(u, axis=1,
+                                                                          keepdims=True)
+        x = eq + math.sqrt(g) * u @ L.T
+        assert np.all((x > lo) & (x < hi))
+        Pi = np.linalg.inv(P)
+        d = np.minimum(eq - lo, hi - eq)
+        i = int(np.argmin(d * d / np.diag(Pi)))
+        top = eq + math.sqrt(g) * Pi[:, i] / math.sqrt(Pi[i, i])
+        assert (top - eq) @ P @ (top - eq) == pytest.approx(g, rel=1e-9)
+        assert top[i] == pytest.approx(eq[i] + d[i], abs=1e-9)
+    assert V.Quadratic(P, hi + 0.1, None).border_level(lo, hi) == 0.0   # eq outside D
+
+
 def test_the_quadratic_euler_step_is_proved_not_assumed():
     """x' = -3x at dt = 1 maps x to -2x: W = |x|^2 / 6 grows though grad W . F < 0, and
     only the dt^2 F^T P F term says so."""

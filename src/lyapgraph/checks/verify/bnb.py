@@ -26,7 +26,17 @@ from .certificates import flow_bound
 Certificate = Any
 """A :class:`~.certificates.Funnel` (the neural V, valued by z) or a
 :class:`~.certificates.Quadratic` (W): ``eq``, ``system``, ``loop``, ``bounds(lo, hi)``,
-``decreases(lo, hi)``, ``decrease_step(lo, hi)`` and ``at(x)``."""
+``decreases(lo, hi)``, ``decrease_step(lo, hi)`` and ``at(x)``; a certificate whose sets are
+convex may also give ``border_level(D_lo, D_hi)`` (:func:`exact_border`)."""
+
+
+def exact_border(f: Certificate, D_lo: np.ndarray, D_hi: np.ndarray) -> float | None:
+    """The least level at which the certificate's set about eq reaches the border of D,
+    where the certificate knows it exactly (a quadratic's ellipsoids, :meth:`~.certificates.
+    Quadratic.border_level`), else None. Below it the set lies inside D whatever the boxes
+    say, so a search need not refine the boxes along D's faces to find that level."""
+    level = getattr(f, "border_level", None)
+    return None if level is None else level(D_lo, D_hi)
 
 Leaves = tuple[np.ndarray, ...]
 """lo, hi (N, n), kind code, value lower and upper bound, step change upper bound (decrease
@@ -116,11 +126,14 @@ def narrow(lo: np.ndarray, hi: np.ndarray, min_width: float) -> np.ndarray:
 
 
 def at_border(system: System, lo: np.ndarray, hi: np.ndarray, D_lo: np.ndarray,
-              D_hi: np.ndarray, obstacles: Sequence) -> np.ndarray:
-    """(N,) bool: the box touches the border of D or meets an obstacle (a disc in the drawn
-    plane: the box's projection there comes within its radius of its centre)."""
-    edge = np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1)
-    return edge | meets_obstacles(system, lo, hi, obstacles)
+              D_hi: np.ndarray, obstacles: Sequence, border: bool = True) -> np.ndarray:
+    """(N,) bool: the box touches the border of D (when ``border``: False where the level
+    is known to keep the set inside D, :func:`exact_border`) or meets an obstacle (a disc in
+    the drawn plane: the box's projection there comes within its radius of its centre)."""
+    obstacle = meets_obstacles(system, lo, hi, obstacles)
+    if not border:
+        return obstacle
+    return np.any((lo <= D_lo + 1e-12) | (hi >= D_hi - 1e-12), axis=1) | obstacle
 
 
 def meets_obstacles(system: System, lo: np.ndarray, hi: np.ndarray,
@@ -283,7 +296,8 @@ def prove_band(f: Certificate, zc: float, zc0: float, radius: float, obstacles: 
     zeq, _ = f.at(f.eq[None])
     if not zeq[0] < zc0:
         return refused(zc, zc0, 0, f"z(eq) = {zeq[0]:.3g} >= zc0")
-    pr = _band_search(f, zc, zc0, D_lo, D_hi, obstacles, cfg)
+    exact = exact_border(f, D_lo, D_hi)
+    pr = _band_search(f, zc, zc0, D_lo, D_hi, obstacles, cfg, exact is None or zc > exact)
     if not pr.proved:
         return pr
     return _concluded(f, pr, radius, cfg, D_hi - D_lo, keep_leaves=keep_leaves,
@@ -291,10 +305,11 @@ def prove_band(f: Certificate, zc: float, zc0: float, radius: float, obstacles: 
 
 
 def _band_search(f: Certificate, zc: float, zc0: float, D_lo: np.ndarray, D_hi: np.ndarray,
-                 obstacles: Sequence, cfg: VerifyParams) -> Proof:
+                 obstacles: Sequence, cfg: VerifyParams, border: bool = True) -> Proof:
     """:func:`prove_band`'s branch and bound over D = [D_lo, D_hi], from its initial grid:
     each round decides what it can (:func:`_band_round`), stops at a counterexample or a box
     that stays undecided at the smallest width (:func:`_band_refusal`) and splits the rest.
+    ``border``: D's border is checked (False: zc is known to keep the set inside D).
     -> the proof with its leaves, not yet counted or measured, or why it failed."""
     scale = D_hi - D_lo
     lo, hi = initial_grid(D_lo, D_hi)
@@ -304,7 +319,7 @@ def _band_search(f: Certificate, zc: float, zc0: float, D_lo: np.ndarray, D_hi: 
         boxes += len(lo)
         if boxes > cfg.max_boxes:
             return refused(zc, zc0, boxes, "box budget spent")
-        leaf, tl, th, bad = _band_round(f, lo, hi, zc, zc0, D_lo, D_hi, obstacles)
+        leaf, tl, th, bad = _band_round(f, lo, hi, zc, zc0, D_lo, D_hi, obstacles, border)
         leaves.append(leaf)
         if not len(tl):
             break
@@ -317,7 +332,7 @@ def _band_search(f: Certificate, zc: float, zc0: float, D_lo: np.ndarray, D_hi: 
 
 
 def _band_round(f: Certificate, lo: np.ndarray, hi: np.ndarray, zc: float, zc0: float,
-                D_lo: np.ndarray, D_hi: np.ndarray, obstacles: Sequence
+                D_lo: np.ndarray, D_hi: np.ndarray, obstacles: Sequence, border: bool = True
                 ) -> tuple[Leaves, np.ndarray, np.ndarray, np.ndarray]:
     """One round of :func:`prove_band` over the boxes lo, hi (N, n): a box is done when
     z >= zc on it (OUT), z < zc0 on it away from the border and obstacles (TERMINAL), or it
@@ -325,7 +340,7 @@ def _band_round(f: Certificate, lo: np.ndarray, hi: np.ndarray, zc: float, zc0: 
     boxes left (lo, hi) and which of those lie in the band (the rest meet the border of D
     or an obstacle)."""
     zl, zu = f.bounds(lo, hi)
-    edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles)
+    edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles, border)
     out = zl >= zc
     term = (zu < zc0) & ~edge
     band = ~out & ~term & ~edge
@@ -446,10 +461,13 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence,
     at the final level. When ``cfg.max_boxes`` is spent the level drops below every box still
     open. -> the proof (measured) or why no band above zc0 exists."""
     D_lo, D_hi = region(f, radius)
-    level = float(f.at(border_points(D_lo, D_hi))[0].min())     # no set above it stays in D
+    exact = exact_border(f, D_lo, D_hi)
+    # no set above this level stays in D: the exact one where the certificate knows it (the
+    # boxes along D's faces then need no refining), else the least value on D's border points
+    level = exact if exact is not None else float(f.at(border_points(D_lo, D_hi))[0].min())
     if not f.at(f.eq[None])[0][0] < zc0 < level:
         return refused(level, zc0, 0, "no level above the terminal box")
-    pr = _top_search(f, zc0, level, D_lo, D_hi, obstacles, cfg)
+    pr = _top_search(f, zc0, level, D_lo, D_hi, obstacles, cfg, exact is None)
     if not pr.proved:
         return pr
     return _concluded(f, pr, radius, cfg, D_hi - D_lo, keep_leaves=keep_leaves,
@@ -457,13 +475,16 @@ def prove_top(f: Certificate, zc0: float, radius: float, obstacles: Sequence,
 
 
 def _top_search(f: Certificate, zc0: float, level: float, D_lo: np.ndarray,
-                D_hi: np.ndarray, obstacles: Sequence, cfg: VerifyParams) -> Proof:
+                D_hi: np.ndarray, obstacles: Sequence, cfg: VerifyParams,
+                border: bool = True) -> Proof:
     """:func:`prove_top`'s branch and bound over D = [D_lo, D_hi], from the top level
     ``level`` the border of D allows: each round lowers the level to what stops it (the box
     budget, :func:`_spent_level`; a counterexample, :func:`_counterexample_level`; a box
     undecided at the smallest width, :func:`_undecided_level`), keeps the boxes it decides
     and splits the rest. -> the proof at the final level with its leaves (not yet counted
-    or measured; its reason says what set the level), or why the level fell to zc0."""
+    or measured; its reason says what set the level), or why the level fell to zc0.
+    ``border``: boxes along D's border are refined (False: ``level`` is at most
+    :func:`exact_border`, so the set stays inside D however those boxes' bounds fall)."""
     scale = D_hi - D_lo
     lo, hi = initial_grid(D_lo, D_hi)
     kept: list[Leaves] = []
@@ -471,7 +492,7 @@ def _top_search(f: Certificate, zc0: float, level: float, D_lo: np.ndarray,
     while len(lo):
         boxes += len(lo)
         zl, zu = f.bounds(lo, hi)
-        edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles)
+        edge = at_border(f.system, lo, hi, D_lo, D_hi, obstacles, border)
         term = (zu < zc0) & ~edge
         if boxes > cfg.max_boxes:
             level, stop = _spent_level(zl, term, level, stop)

@@ -239,6 +239,16 @@ class Quadratic:
         w = np.linalg.eigvalsh(self.P)
         return float(w[0]), float(w[-1])
 
+    def border_level(self, D_lo: np.ndarray, D_hi: np.ndarray) -> float:
+        """The least level g at which the ellipsoid {W < g} reaches the border of the box
+        D = [D_lo, D_hi] (n,): its half-extent along axis i is sqrt(g (P^-1)_ii), so it stays
+        inside D while g < d_i^2 / (P^-1)_ii for every i, d_i the distance from eq to D's
+        nearer face along i (0 when eq lies outside D). Rounded down by a relative 1e-9,
+        far above float64's error on a well-conditioned P."""
+        d = np.maximum(np.minimum(self.eq - D_lo, D_hi - self.eq), 0.0)
+        reach = np.diag(np.linalg.inv(self.P))
+        return float((d * d / reach).min()) * (1 - 1e-9)
+
     def bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """W over boxes: the upper bound at the worst corner (W is convex; interval
         arithmetic above :data:`CORNERS_UP_TO` dimensions), the lower bound by interval

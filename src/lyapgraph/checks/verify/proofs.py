@@ -265,7 +265,7 @@ def inscribed_in_cells(cells: CellSet, x: np.ndarray) -> float:
 
 # ------------------------------------------------------------------------ nodes of a build
 
-REVISION = 6   # part of every stored proof's key: bump when a proof's arithmetic or its
+REVISION = 7   # part of every stored proof's key: bump when a proof's arithmetic or its
                # row changes (CHANGELOG.md lists the revisions)
 
 
