@@ -77,3 +77,29 @@ def test_run_ordered_hands_over_each_result_as_it_comes(workers):
     seen = []
     out = run_ordered(_square, list(range(7)), workers, each=lambda k, r: seen.append((k, r)))
     assert out == [k * k for k in range(7)] and seen == list(enumerate(out))
+
+
+def _pid(_: int) -> int:
+    import os
+    return os.getpid()
+
+
+def _fail(x: int) -> int:
+    if x == 3:
+        raise ValueError("a planted failure")
+    return x
+
+
+def test_run_ordered_keeps_its_pool_for_the_next_call_and_drops_a_failed_one():
+    """Two calls with two workers run on the same spawned processes (a stage's proofs and
+    hops, a share's goals: no second spawn); a task that fails shuts its pool down, and the
+    next call gets fresh workers that work."""
+    from lyapgraph.core.pool import run_ordered
+    first = set(run_ordered(_pid, list(range(8)), 2))
+    second = set(run_ordered(_pid, list(range(8)), 2))
+    assert len(first | second) <= 2                  # the same two processes both times
+    with pytest.raises(ValueError, match="planted"):
+        run_ordered(_fail, list(range(8)), 2)
+    third = set(run_ordered(_pid, list(range(8)), 2))
+    assert not third & (first | second)
+    assert run_ordered(_square, [1, 2, 3], 2) == [1, 4, 9]

@@ -128,6 +128,34 @@ def test_written_out_fit_follows_the_plain_fit(tiny):
     np.testing.assert_allclose(written[:2], plain[:2], rtol=1e-3)
 
 
+@pytest.mark.parametrize("hidden", [(100, 100), (8, 6, 4)])
+def test_the_compiled_fit_is_the_step_by_step_fit_float_for_float(tiny, hidden):
+    """The default fit runs whole epochs compiled (TorchScript); a fit through fused_step one
+    call a step, and risk_gradient's compiled arithmetic against the same function run as
+    Python, give every float the same: the compiled path changes the speed, not the net."""
+    from lyapgraph.node import lyapunov as LY
+    kernel, epoch = LY._compiled()
+    assert isinstance(kernel, torch.jit.ScriptFunction)      # the fast path is really taken
+    assert isinstance(epoch, torch.jit.ScriptFunction)
+    cfg = dataclasses.replace(tiny.node.lyapunov, hidden=hidden, epochs=3, n_samples=300,
+                              margin=0.1, derivative="autograd")
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1.5, 1.5, (300, 2))
+    xd = -x + 0.3 * np.sin(3 * x[:, ::-1])
+    V, compiled = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4)
+    W, stepwise = fit_lyapunov(x, xd, np.array([0.1, -0.1]), cfg, seed=4, make_step=fused_step)
+    np.testing.assert_array_equal(compiled, stepwise)
+    for a, b in zip(V.state_dict().values(), W.state_dict().values()):
+        assert torch.equal(a, b)
+    xs = torch.as_tensor(x[:32], dtype=torch.float32)
+    xds = torch.as_tensor(xd[:32], dtype=torch.float32)
+    lin = [m for m in V.net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        args = (xs - V.equilibrium, xds, [m.weight for m in lin], [m.bias for m in lin], 0.1)
+        (l1, g1), (l2, g2) = kernel(*args), LY._risk_terms(*args)
+    assert torch.equal(l1, l2) and all(torch.equal(a, b) for a, b in zip(g1, g2))
+
+
 def _cubic_values():
     """x' = -x (1 - |x|^2) with V = |x|^2: dV >= 0 exactly where |x| >= 1."""
     flow = lambda x: -x * (1 - (x ** 2).sum(-1, keepdims=True))  # noqa: E731

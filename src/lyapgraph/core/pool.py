@@ -4,6 +4,21 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Sequence
 
+_POOLS: dict[int, Any] = {}
+"""spawned pools without an initializer, by their number of workers: kept for the process's
+later calls (a stage proves its nodes, then its hops; a share runs one pool per goal), since
+spawning one costs seconds of imports in every worker"""
+
+
+def _shared_pool(workers: int) -> Any:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = _POOLS[workers] = cf.ProcessPoolExecutor(
+            workers, mp_context=mp.get_context("spawn"))
+    return pool
+
 
 def run_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
                 progress: Callable[[int, int], None] | None = None,
@@ -13,12 +28,16 @@ def run_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
     set up by ``initializer(*initargs)``, which also runs here when serial); results in task
     order, whatever order they finish in. ``progress(done, total)`` follows; ``each(k, r)``
     receives every result as it comes (so a caller keeps what is finished if the run is
-    interrupted)."""
-    pool = None
+    interrupted). A pool without an initializer stays up for the next call with as many
+    workers (:data:`_POOLS`); one whose run fails or is interrupted is shut down."""
+    pool, shared = None, False
     if workers <= 1 or len(tasks) <= 1:
         if initializer is not None:
             initializer(*initargs)
         results: Iterable[Any] = map(fn, tasks)
+    elif initializer is None:
+        pool, shared = _shared_pool(workers), True
+        results = pool.map(fn, tasks)
     else:
         import concurrent.futures as cf
         import multiprocessing as mp
@@ -26,6 +45,7 @@ def run_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
                                       initializer=initializer, initargs=initargs)
         results = pool.map(fn, tasks)
     out = []
+    done = False
     try:
         for k, r in enumerate(results):
             out.append(r)
@@ -33,7 +53,10 @@ def run_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
                 each(k, r)
             if progress:
                 progress(k + 1, len(tasks))
+        done = True
     finally:
-        if pool is not None:
+        if pool is not None and not (shared and done):
             pool.shutdown(cancel_futures=True)
+            if shared:
+                _POOLS.pop(workers, None)
     return out

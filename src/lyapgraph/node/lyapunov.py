@@ -16,9 +16,11 @@ asks for the paper's forward differences with step h.
 
 from __future__ import annotations
 
+import functools
 import math
+import warnings
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, List, Tuple
 
 import numpy as np
 import torch
@@ -75,8 +77,104 @@ def lyapunov_risk(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, cfg: Lyap
     return (torch.relu(cfg.margin * e2 - v) + torch.relu(dv + cfg.margin * e2)).mean() + v0 ** 2
 
 
-_INV_SQRT2 = 1 / math.sqrt(2)
-_INV_SQRT_2PI = 1 / math.sqrt(2 * math.pi)
+def _risk_terms(e: torch.Tensor, xdot: torch.Tensor, Ws: List[torch.Tensor],
+                bs: List[torch.Tensor], margin: float
+                ) -> Tuple[torch.Tensor, List[torch.Tensor]]:
+    """:func:`risk_gradient`'s arithmetic on the offsets e = x - x_eq (B, n), for the layers'
+    weights Ws and biases bs (ReLU hidden layers, an exact GELU output): -> (loss, [dW, db
+    per layer]). Written for TorchScript (:func:`_compiled`); the same ops run uncompiled."""
+    B = e.shape[0]
+    a = torch.cat([e, e.new_zeros(1, e.shape[1])])        # (B + 1, n): the last row is x_eq
+    t = xdot                                              # the tangent, (B, n)
+    ins: List[torch.Tensor] = []
+    tans: List[torch.Tensor] = []
+    masks: List[torch.Tensor] = []
+    last = len(Ws) - 1
+    for k in range(last):                                 # ReLU layers
+        z = torch.addmm(bs[k], a, Ws[k].t())
+        mask = z > 0
+        ins.append(a)
+        tans.append(t)
+        masks.append(mask)
+        a = torch.relu(z)
+        t = torch.mm(t, Ws[k].t()).mul_(mask[:B])
+    W = Ws[last]
+    z = torch.addmm(bs[last], a, W.t())                   # (B + 1, 1)
+    phi = torch.exp(-0.5 * z * z) * 0.3989422804014327   # 1 / sqrt(2 pi) (TorchScript takes
+    cdf = 0.5 * (1 + torch.erf(z * 0.7071067811865475))  # no float globals), 1 / sqrt(2)
+    v = z * cdf                                           # GELU
+    d1 = cdf + z * phi                                    # GELU'
+    t3 = torch.mm(t, W.t())                               # (B, 1)
+    dv = d1[:B] * t3
+    e2 = margin * (e * e).sum(1, keepdim=True)
+    r1 = e2 - v[:B]
+    r2 = dv + e2
+    v0 = v[B]
+    loss = (torch.relu(r1) + torch.relu(r2)).mean() + v0[0] * v0[0]
+    gv = torch.cat([(r1 > 0).to(z.dtype) * (-1.0 / B), 2 * v0[None]])   # d loss / d V
+    gdv = (r2 > 0).to(z.dtype) * (1.0 / B)                              # d loss / d dV
+    gz = gv * d1
+    gz[:B] += gdv * (phi[:B] * (2 - z[:B] * z[:B])) * t3                  # GELU'' path
+    gt = gdv * d1[:B]                                                    # d loss / d t3
+    grads: List[torch.Tensor] = [torch.mm(gz.t(), a) + torch.mm(gt.t(), t), gz.sum(0)]
+    ga = torch.mm(gz, W)
+    gt = torch.mm(gt, W)
+    for k in range(last - 1, -1, -1):
+        gz = ga.mul_(masks[k])
+        gt = gt.mul_(masks[k][:B])
+        grads.insert(0, gz.sum(0))
+        grads.insert(0, torch.mm(gz.t(), ins[k]) + torch.mm(gt.t(), tans[k]))
+        if k > 0:
+            ga = torch.mm(gz, Ws[k])
+            gt = torch.mm(gt, Ws[k])
+    return loss, grads
+
+
+def _fit_epoch(X: torch.Tensor, Xd: torch.Tensor, perm: torch.Tensor, batch: int,
+               eq: torch.Tensor, Ws: List[torch.Tensor], bs: List[torch.Tensor],
+               params: List[torch.Tensor], m: List[torch.Tensor], v2: List[torch.Tensor],
+               steps: List[torch.Tensor], lr: float, margin: float) -> float:
+    """One epoch of :func:`fit_lyapunov` with the exact Lie derivative: the minibatches of
+    ``perm`` in order, each one :func:`_risk_terms` gradient and one fused Adam step, exactly
+    as :func:`fused_step` takes them one call at a time. -> the epoch's mean risk."""
+    total = 0.0
+    N = X.shape[0]
+    for start in range(0, N, batch):
+        idx = perm[start:start + batch]
+        loss, grads = _risk_terms(X[idx] - eq, Xd[idx], Ws, bs, margin)
+        for s in steps:
+            s += 1
+        torch._fused_adam_(params, grads, m, v2, [], steps, lr=lr, beta1=0.9, beta2=0.999,
+                           weight_decay=0.0, eps=1e-8, amsgrad=False, maximize=False)
+        total += loss.item() * idx.shape[0]
+    return total / N
+
+
+@functools.cache
+def _compiled() -> tuple[Callable, Callable]:
+    """(:func:`_risk_terms`, :func:`_fit_epoch`) compiled by TorchScript once a process.
+    A fit is some 3,000 steps of a few dozen small tensor ops, so Python's dispatch of each
+    op is most of its time; compiled, the same ops run in the same order on the same
+    kernels (every float is the same, ``tests/test_lyapunov.py``) in about half the time.
+    TorchScript is deprecated in favour of torch.compile, which fuses and so rounds
+    differently; a torch without it runs the functions as Python."""
+    script = getattr(getattr(torch, "jit", None), "script", None)
+    if script is None:
+        return _risk_terms, _fit_epoch
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return script(_risk_terms), script(_fit_epoch)
+
+
+def _layers(V: LyapunovNet) -> tuple[list[nn.Linear], list[nn.Module]]:
+    """V's linear layers and its activations, checked to be what :func:`risk_gradient`
+    covers (ReLU hidden layers, an exact GELU output)."""
+    lin = [m for m in V.net if isinstance(m, nn.Linear)]
+    acts = [m for m in V.net if not isinstance(m, nn.Linear)]
+    if (any(not isinstance(m, nn.ReLU) for m in acts[:-1]) or not isinstance(acts[-1], nn.GELU)
+            or acts[-1].approximate != "none"):
+        raise ValueError("risk_gradient covers ReLU hidden layers and an exact GELU output")
+    return lin, acts
 
 
 def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: float
@@ -89,53 +187,13 @@ def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: f
     then needs GELU'' = phi (2 - z^2) and the tangents' own matrix products. The equilibrium
     row (e = 0, for the V(x_eq)^2 term) rides along as one more row of the batch. Equal to
     autograd's double backward up to float32 rounding (``tests/test_lyapunov.py``), without
-    building autograd's graph of small nodes at every step.
+    building autograd's graph of small nodes at every step (:func:`_risk_terms`, compiled).
     """
-    lin = [m for m in V.net if isinstance(m, nn.Linear)]
-    acts = [m for m in V.net if not isinstance(m, nn.Linear)]
-    if (any(not isinstance(m, nn.ReLU) for m in acts[:-1]) or not isinstance(acts[-1], nn.GELU)
-            or acts[-1].approximate != "none"):
-        raise ValueError("risk_gradient covers ReLU hidden layers and an exact GELU output")
-    B = len(x)
+    lin, _ = _layers(V)
+    kernel, _ = _compiled()
     with torch.no_grad():
-        e = x - V.equilibrium
-        a = torch.cat([e, e.new_zeros(1, e.shape[1])])        # (B + 1, n): the last row is x_eq
-        t = xdot                                              # the tangent, (B, n)
-        cache = []
-        for layer in lin[:-1]:                                # ReLU layers
-            z = torch.addmm(layer.bias, a, layer.weight.t())
-            mask = z > 0
-            cache.append((a, t, mask))
-            a = torch.relu(z)
-            t = torch.mm(t, layer.weight.t()).mul_(mask[:B])
-        head = lin[-1]
-        z = torch.addmm(head.bias, a, head.weight.t())        # (B + 1, 1)
-        phi = torch.exp(-0.5 * z * z) * _INV_SQRT_2PI
-        cdf = 0.5 * (1 + torch.erf(z * _INV_SQRT2))
-        v = z * cdf                                           # GELU
-        d1 = cdf + z * phi                                    # GELU'
-        t3 = torch.mm(t, head.weight.t())                     # (B, 1)
-        dv = d1[:B] * t3
-        e2 = margin * (e * e).sum(1, keepdim=True)
-        r1, r2 = e2 - v[:B], dv + e2
-        v0 = v[B]
-        loss = (torch.relu(r1) + torch.relu(r2)).mean() + v0[0] * v0[0]
-        gv = torch.cat([(r1 > 0).to(z.dtype) * (-1.0 / B), 2 * v0[None]])   # d loss / d V
-        gdv = (r2 > 0).to(z.dtype) * (1.0 / B)                              # d loss / d dV
-        gz = gv * d1
-        gz[:B] += gdv * (phi[:B] * (2 - z[:B] * z[:B])) * t3                  # GELU'' path
-        gt = gdv * d1[:B]                                                    # d loss / d t3
-        grads = [torch.mm(gz.t(), a) + torch.mm(gt.t(), t), gz.sum(0)]
-        ga, gt = torch.mm(gz, head.weight), torch.mm(gt, head.weight)
-        for k in range(len(lin) - 2, -1, -1):
-            a_in, t_in, mask = cache[k]
-            gz = ga.mul_(mask)
-            gt = gt.mul_(mask[:B])
-            W = lin[k].weight
-            grads[:0] = [torch.mm(gz.t(), a_in) + torch.mm(gt.t(), t_in), gz.sum(0)]
-            if k:
-                ga, gt = torch.mm(gz, W), torch.mm(gt, W)
-    return loss, grads
+        return kernel(x - V.equilibrium, xdot, [m.weight for m in lin], [m.bias for m in lin],
+                      float(margin))
 
 
 Step = Callable[[torch.Tensor, torch.Tensor], float]
@@ -165,8 +223,24 @@ def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: 
         V.net.load_state_dict(init)
     X = torch.as_tensor(x, dtype=torch.float32)
     Xd = torch.as_tensor(xdot, dtype=torch.float32)
-    step = (make_step or fused_step)(V, cfg)
     losses = np.zeros(cfg.epochs)
+    if make_step is None and cfg.derivative == "autograd":
+        # the library's step, a whole epoch at a time (:func:`_fit_epoch`, compiled)
+        lin, _ = _layers(V)
+        _, epoch_fn = _compiled()
+        params = list(V.parameters())
+        m = [torch.zeros_like(p) for p in params]
+        v2 = [torch.zeros_like(p) for p in params]
+        steps = [torch.zeros(()) for _ in params]
+        Ws, bs = [t.weight for t in lin], [t.bias for t in lin]
+        with torch.no_grad():
+            for epoch in range(cfg.epochs):
+                perm = torch.randperm(len(X), generator=gen)
+                losses[epoch] = epoch_fn(X, Xd, perm, cfg.batch_size, V.equilibrium, Ws, bs,
+                                         params, m, v2, steps, cfg.learning_rate,
+                                         float(cfg.margin))
+        return V.eval(), losses
+    step = (make_step or fused_step)(V, cfg)
     for epoch in range(cfg.epochs):
         perm = torch.randperm(len(X), generator=gen)
         total = 0.0
