@@ -226,16 +226,21 @@ def _pd_funnel(s: InertialRobot, depth: float, half: float = 0.05):
     return V.Funnel(z, policy, np.zeros(4), s)
 
 
+def _verify_cfg(step_boxes: int):
+    """The verifier's options for the analytic 4-D funnels (one terminal box [x_eq +- 0.05])."""
+    from lyapgraph.core.params import VerifyParams
+    return VerifyParams(min_width=2e-3, max_boxes=400_000, terminal_radius=0.05,
+                        terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
+                        step_boxes=step_boxes, workers=1, trust="ball", cell_width=0.05)
+
+
 def test_a_fault_planted_in_a_4d_funnel_is_found():
     """The quadratic certificate of a PD funnel on flat terrain is proved on the band through
     p1 = 0.35 without the fault, and refuted with a counterexample on the planted tent (where
     the force pushes the body away) with it: the branch and bound splits 4-D boxes."""
     from lyapgraph.checks import verify as V
-    from lyapgraph.core.params import VerifyParams
     s = robot(gaussians=FLAT)
-    cfg = VerifyParams(min_width=2e-3, max_boxes=400_000, terminal_radius=0.05,
-                       terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
-                       step_boxes=4000, workers=1, trust="ball", cell_width=0.05)
+    cfg = _verify_cfg(step_boxes=4000)
     clean = V.quadratic_of(_pd_funnel(s, 0.0), np.zeros(4))
     g0 = V.quadratic_terminal(clean, np.zeros(4), 0.2)
     g = float(clean.P[0, 0]) * 0.35 ** 2
@@ -271,11 +276,8 @@ def test_the_exact_border_proves_a_4d_ellipsoid_with_fewer_boxes_and_finds_a_pla
     D, W falling along the flow and along each Euler step). With the tent planted at p1 = 0.3
     inside a wider D the level stays below the fault (its failing boxes set it)."""
     from lyapgraph.checks import verify as V
-    from lyapgraph.core.params import VerifyParams
     s = robot(gaussians=FLAT)
-    cfg = VerifyParams(min_width=2e-3, max_boxes=400_000, terminal_radius=0.05,
-                       terminal_tries=1, region_factor=1.5, delta=0.0, robustness_steps=0,
-                       step_boxes=0, workers=1, trust="ball", cell_width=0.05)
+    cfg = _verify_cfg(step_boxes=0)
     q = V.quadratic_of(_pd_funnel(s, 0.0), np.zeros(4))
     g0 = V.quadratic_terminal(q, np.zeros(4), 0.1)
     exact = V.prove_top(q, g0, 0.25, (), cfg, measure=False)
