@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 from typing import Any, Callable, Iterable, Sequence
 
 _POOLS: dict[int, Any] = {}
@@ -15,9 +16,18 @@ def _shared_pool(workers: int) -> Any:
     import multiprocessing as mp
     pool = _POOLS.get(workers)
     if pool is None:
+        if not _POOLS:
+            atexit.register(_close_pools)
         pool = _POOLS[workers] = cf.ProcessPoolExecutor(
             workers, mp_context=mp.get_context("spawn"))
     return pool
+
+
+def _close_pools() -> None:
+    """The kept pools shut down at exit, before the interpreter tears its modules down (a
+    pool collected after that fails in its own weakref callback)."""
+    while _POOLS:
+        _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
 
 
 def run_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
