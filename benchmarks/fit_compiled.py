@@ -30,21 +30,15 @@ PARAMS = {"paper": "params.yaml", "pendulum": "systems/params.yaml",
 
 def python_step(V: LY.LyapunovNet, cfg) -> LY.Step:
     """:func:`lyapgraph.node.lyapunov.fused_step` with the gradient run as Python."""
-    lin, _ = LY._layers(V)
+    lin = LY._layers(V)
     params = list(V.parameters())
-    m = [torch.zeros_like(p) for p in params]
-    v2 = [torch.zeros_like(p) for p in params]
-    steps = [torch.zeros(()) for _ in params]
+    m, v2, steps = LY._adam_state(params)
 
     def step(x: torch.Tensor, xdot: torch.Tensor) -> float:
         with torch.no_grad():
             loss, grads = LY._risk_terms(x - V.equilibrium, xdot, [t.weight for t in lin],
                                          [t.bias for t in lin], float(cfg.margin))
-            for s in steps:
-                s += 1
-            torch._fused_adam_(params, grads, m, v2, [], steps, lr=cfg.learning_rate,
-                               beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
-                               amsgrad=False, maximize=False)
+            LY._adam_update(params, grads, m, v2, steps, cfg.learning_rate)
         return float(loss)
     return step
 

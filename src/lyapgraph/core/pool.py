@@ -11,15 +11,21 @@ later calls (a stage proves its nodes, then its hops; a share runs one pool per 
 spawning one costs seconds of imports in every worker"""
 
 
-def _shared_pool(workers: int) -> Any:
+def _spawn(workers: int, initializer: Callable[..., None] | None = None,
+           initargs: tuple = ()) -> Any:
+    """A local pool of ``workers`` spawned processes, each set up by ``initializer``."""
     import concurrent.futures as cf
     import multiprocessing as mp
+    return cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                  initializer=initializer, initargs=initargs)
+
+
+def _shared_pool(workers: int) -> Any:
     pool = _POOLS.get(workers)
     if pool is None:
         if not _POOLS:
             atexit.register(_close_pools)
-        pool = _POOLS[workers] = cf.ProcessPoolExecutor(
-            workers, mp_context=mp.get_context("spawn"))
+        pool = _POOLS[workers] = _spawn(workers)
     return pool
 
 
@@ -49,10 +55,7 @@ def run_ordered(fn: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
         pool, shared = _shared_pool(workers), True
         results = pool.map(fn, tasks)
     else:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-        pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                      initializer=initializer, initargs=initargs)
+        pool = _spawn(workers, initializer, initargs)
         results = pool.map(fn, tasks)
     out = []
     done = False

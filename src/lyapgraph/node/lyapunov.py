@@ -130,6 +130,24 @@ def _risk_terms(e: torch.Tensor, xdot: torch.Tensor, Ws: List[torch.Tensor],
     return loss, grads
 
 
+def _adam_update(params: List[torch.Tensor], grads: List[torch.Tensor],
+                 m: List[torch.Tensor], v2: List[torch.Tensor], steps: List[torch.Tensor],
+                 lr: float) -> None:
+    """One Adam step on all parameters at once, PyTorch's fused kernel (it rounds as
+    ``torch.optim.Adam(fused=True)``); ``m``, ``v2``, ``steps``: its state
+    (:func:`_adam_state`). Called under ``torch.no_grad()``."""
+    for s in steps:
+        s += 1
+    torch._fused_adam_(params, grads, m, v2, [], steps, lr=lr, beta1=0.9, beta2=0.999,
+                       weight_decay=0.0, eps=1e-8, amsgrad=False, maximize=False)
+
+
+def _adam_state(params: list[torch.Tensor]) -> tuple[list[torch.Tensor], ...]:
+    """A fresh Adam state for ``params``: the two moments and the step counts."""
+    return ([torch.zeros_like(p) for p in params], [torch.zeros_like(p) for p in params],
+            [torch.zeros(()) for _ in params])
+
+
 def _fit_epoch(X: torch.Tensor, Xd: torch.Tensor, perm: torch.Tensor, batch: int,
                eq: torch.Tensor, Ws: List[torch.Tensor], bs: List[torch.Tensor],
                params: List[torch.Tensor], m: List[torch.Tensor], v2: List[torch.Tensor],
@@ -142,10 +160,7 @@ def _fit_epoch(X: torch.Tensor, Xd: torch.Tensor, perm: torch.Tensor, batch: int
     for start in range(0, N, batch):
         idx = perm[start:start + batch]
         loss, grads = _risk_terms(X[idx] - eq, Xd[idx], Ws, bs, margin)
-        for s in steps:
-            s += 1
-        torch._fused_adam_(params, grads, m, v2, [], steps, lr=lr, beta1=0.9, beta2=0.999,
-                           weight_decay=0.0, eps=1e-8, amsgrad=False, maximize=False)
+        _adam_update(params, grads, m, v2, steps, lr)
         total += loss.item() * idx.shape[0]
     return total / N
 
@@ -166,15 +181,15 @@ def _compiled() -> tuple[Callable, Callable]:
         return script(_risk_terms), script(_fit_epoch)
 
 
-def _layers(V: LyapunovNet) -> tuple[list[nn.Linear], list[nn.Module]]:
-    """V's linear layers and its activations, checked to be what :func:`risk_gradient`
-    covers (ReLU hidden layers, an exact GELU output)."""
+def _layers(V: LyapunovNet) -> list[nn.Linear]:
+    """V's linear layers, its activations checked to be what :func:`risk_gradient` covers
+    (ReLU hidden layers, an exact GELU output)."""
     lin = [m for m in V.net if isinstance(m, nn.Linear)]
     acts = [m for m in V.net if not isinstance(m, nn.Linear)]
     if (any(not isinstance(m, nn.ReLU) for m in acts[:-1]) or not isinstance(acts[-1], nn.GELU)
             or acts[-1].approximate != "none"):
         raise ValueError("risk_gradient covers ReLU hidden layers and an exact GELU output")
-    return lin, acts
+    return lin
 
 
 def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: float
@@ -189,7 +204,7 @@ def risk_gradient(V: LyapunovNet, x: torch.Tensor, xdot: torch.Tensor, margin: f
     autograd's double backward up to float32 rounding (``tests/test_lyapunov.py``), without
     building autograd's graph of small nodes at every step (:func:`_risk_terms`, compiled).
     """
-    lin, _ = _layers(V)
+    lin = _layers(V)
     kernel, _ = _compiled()
     with torch.no_grad():
         return kernel(x - V.equilibrium, xdot, [m.weight for m in lin], [m.bias for m in lin],
@@ -226,12 +241,10 @@ def fit_lyapunov(x: np.ndarray, xdot: np.ndarray, equilibrium: np.ndarray, cfg: 
     losses = np.zeros(cfg.epochs)
     if make_step is None and cfg.derivative == "autograd":
         # the library's step, a whole epoch at a time (:func:`_fit_epoch`, compiled)
-        lin, _ = _layers(V)
+        lin = _layers(V)
         _, epoch_fn = _compiled()
         params = list(V.parameters())
-        m = [torch.zeros_like(p) for p in params]
-        v2 = [torch.zeros_like(p) for p in params]
-        steps = [torch.zeros(()) for _ in params]
+        m, v2, steps = _adam_state(params)
         Ws, bs = [t.weight for t in lin], [t.bias for t in lin]
         with torch.no_grad():
             for epoch in range(cfg.epochs):
@@ -256,9 +269,7 @@ def fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
     gradient (finite differences go through autograd), and Adam is PyTorch's fused kernel on
     all parameters at once (it rounds as ``torch.optim.Adam(fused=True)``)."""
     params = list(V.parameters())
-    m = [torch.zeros_like(p) for p in params]
-    v2 = [torch.zeros_like(p) for p in params]
-    steps = [torch.zeros(()) for _ in params]
+    m, v2, steps = _adam_state(params)
 
     def step(x: torch.Tensor, xdot: torch.Tensor) -> float:
         if cfg.derivative == "autograd":
@@ -266,12 +277,8 @@ def fused_step(V: LyapunovNet, cfg: LyapunovParams) -> Step:
         else:
             loss = lyapunov_risk(V, x, xdot, cfg)
             grads = list(torch.autograd.grad(loss, params))
-        for s in steps:
-            s += 1
         with torch.no_grad():
-            torch._fused_adam_(params, grads, m, v2, [], steps, lr=cfg.learning_rate,
-                               beta1=0.9, beta2=0.999, weight_decay=0.0, eps=1e-8,
-                               amsgrad=False, maximize=False)
+            _adam_update(params, grads, m, v2, steps, cfg.learning_rate)
         return float(loss)
     return step
 
