@@ -102,6 +102,7 @@ planner:
   coverage_grid: 101
   coverage_rim: 0.25    # ours: the 0.25 about an obstacle no admissible ball reaches does not count
   stall_samples: 5000
+  plateau_rounds: 0     # ours: stop after this many rounds adding no coverage (0 = paper: never)
   edge_weight: distance
   bridge_nodes: 8       # ours: a goal the core does not reach, or a start whose nodes miss its goal (docs/design.md)
   region: ball          # paper ('sublevel': the sampled sublevel ball; 'verified': proved balls)

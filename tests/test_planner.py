@@ -595,3 +595,33 @@ def test_a_tree_of_proved_hops_takes_a_parent_only_through_a_proved_hop(make_nod
             assert all(refused(np.array(c), i) for c, i in asked
                        if np.allclose(c, r["center"]))
     assert any(r["reason"] == "no proved hop to a holder" for r in g.rejected)
+
+
+def test_a_graph_stops_once_its_rounds_add_no_coverage(make_node, tiny):
+    """Nodes in the top-right quadrant are rejected, so the grid points near its corner lie in
+    no admissible ball and full coverage never comes. Without a plateau rule the graph packs
+    the covered box with nodes until its draws stall; with ``plateau_rounds`` it stops after
+    that many rounds in a row whose nodes covered nothing new: the same draws up to there, so
+    its nodes are the first of the other graph's. A ball graph's later rounds may still add a
+    little (small balls fill the gaps between big ones), which is why the paper's params keep
+    the rule off."""
+    quadrant = lambda c: c[0] > 2.5 and c[1] > 2.5                  # noqa: E731
+    planner = dataclasses.replace(tiny.planner, max_nodes=300, max_samples=50000,
+                                  stall_samples=3000, coverage_grid=41, graph_batch=3)
+    sc = Scenario("g", "graph", 3, (), ())
+    runs = {}
+    for rounds in (0, 2):
+        seen = []
+        g = grow(sc, SYSTEM, "ball", dataclasses.replace(planner, plateau_rounds=rounds),
+                 fake_synth(make_node, reject=quadrant), np.random.default_rng(0),
+                 on_round=lambda g: seen.append((len(g.nodes), coverage(g, 41))))
+        runs[rounds] = g, seen
+    (full, seen_full), (flat, seen) = runs[0], runs[2]
+    assert full.info["stopped_by"] == "stall" and flat.info["stopped_by"] == "plateau"
+    assert coverage(full, 41) < 1.0
+    assert len(flat.nodes) < len(full.nodes)
+    np.testing.assert_array_equal(flat.centers, full.centers[:len(flat.nodes)])
+    assert seen == seen_full[:len(seen)]
+    grew = [c for (n, c), (m, _) in zip(seen[1:], seen) if n > m]   # rounds that admitted
+    assert grew[-1] == grew[-2] == grew[-3] and grew[-3] > grew[-4]   # the last two added none
+    assert coverage(full, 41) - 0.02 < coverage(flat, 41) <= coverage(full, 41)

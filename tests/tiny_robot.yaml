@@ -64,7 +64,8 @@ node:
   roa: {eta_ub: 1.0, eta_lb: 0.6, d_eta: 0.05, n_check: 300, n_level: 32}
   equilibrium: {settle_steps: 1000, tol: 0.001, aim_tol: 0.01, aim_iterations: 6, aim: shift}
 planner: {rho: 0.55, max_samples: 3000, max_nodes: 6, tree_batch: 2, graph_batch: 2, round_stall: 500, coverage_grid: 21,
-  coverage_rim: 0.0, stall_samples: 500, edge_weight: distance, bridge_nodes: 4, region: ball}
+  coverage_rim: 0.0, stall_samples: 500, edge_weight: distance, bridge_nodes: 4, region: ball,
+  plateau_rounds: 0}
 execution: {switch_tol: 0.3, max_steps_per_node: 5000}
 executor: {kind: serial, workers: 1, address: '', retries: 3}
 audit: {rollouts: 32, steps: 800, tol: 0.1, random_starts: 4, seed: 11, torch_threads: 1}

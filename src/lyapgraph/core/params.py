@@ -209,6 +209,9 @@ class PlannerParams:
                            "graph's core reaches", 0, 10**4)
     region: str = _f("region the planner trusts: the paper's 'ball', the sampled 'sublevel' "
                      "ball, or the formally 'verified' ball", choices=REGIONS)
+    plateau_rounds: int = _f("graph: stop after this many rounds in a row whose admitted "
+                             "nodes covered no new grid point (0: never; the paper's rule)",
+                             0, 10**6, default=0)
 
 
 @dataclass(frozen=True)

@@ -501,7 +501,11 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
 
     Rounds as in :func:`grow_tree`; the first node needs no R_k, every later one does. The
     graph stops at full grid coverage, after ``stall_samples`` draws in a row found no valid
-    candidate, or when the budget is spent. ``prove`` and ``handover``: as for
+    candidate, when the budget is spent, or (``planner.plateau_rounds`` > 0) once that many
+    rounds in a row admitted nodes that covered no new grid point: where some of the rest
+    set can be covered by no node (states at the box's edge that leave it under any
+    control), full coverage never comes, and a region that already holds the rest is
+    otherwise packed with nodes at spacing rho that add nothing to it. ``prove`` and ``handover``: as for
     :func:`grow_tree`. A verified region's proved balls are small beside the box's rim and
     the obstacle, so the valid candidates (in R_k, rho from every center) may be slivers
     that uniform draws over the box seldom hit, or empty where a ball is hardly larger than
@@ -513,6 +517,7 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
     draws = CandidateStream(rng, planner, prove, key_of)
     done = False
     inside = region == "verified"
+    covered, flat = 0.0, 0      # coverage so far; rounds in a row whose nodes added none
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=len(graph.nodes) > 0, stop_on_stall=True)
         if not candidates and inside and graph.nodes:
@@ -522,17 +527,25 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
                 graph, max(planner.stall_samples - planner.round_stall, 0), _blocked(graph))
         if not candidates:
             break
+        before = len(graph.nodes)
         for node, _, r in draws.synthesize(graph, candidates, synth):
             _accept(graph, node, None, key_of, r)
         if on_round:
             on_round(graph)
-        done = coverage(graph, planner.coverage_grid, planner.coverage_rim) >= 1.0
+        now = coverage(graph, planner.coverage_grid, planner.coverage_rim)
+        if len(graph.nodes) > before:
+            flat = flat + 1 if now <= covered else 0
+        covered, done = now, now >= 1.0
+        if planner.plateau_rounds and flat >= planner.plateau_rounds:
+            break
         if draws.stall >= planner.stall_samples and not inside:
             break
     covered = coverage(graph, planner.coverage_grid, planner.coverage_rim)
+    plateau = bool(planner.plateau_rounds) and flat >= planner.plateau_rounds
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized, coverage=covered,
-                      stopped_by=("full coverage" if covered >= 1 else "stall"
-                                  if draws.stall >= planner.stall_samples else "budget"))
+                      stopped_by=("full coverage" if covered >= 1 else "plateau" if plateau
+                                  else "stall" if draws.stall >= planner.stall_samples
+                                  else "budget"))
     for q in scenario.queries:
         add_goal(graph, q.goal, synth, key_of, prove, planner, rng)
     for q in scenario.queries:
