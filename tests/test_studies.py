@@ -31,6 +31,8 @@ def test_spread_is_mean_and_range_over_the_replicates():
     assert s["nodes"] == {"mean": 23.0, "min": 20.0, "max": 26.0, "values": [20.0, 26.0, 23.0]}
     assert s["path_nodes"]["values"] == [5.0, 5.0, 7.0]
     assert s["rejected"]["max"] == 1.0
+    # a node keeps its synthesis seconds through the cache; a build's wall is not the method's
+    assert s["synthesis_seconds"]["mean"] == 20.0 and "build_seconds" not in s
 
 
 def test_spread_table_shows_the_range_beside_the_paper():

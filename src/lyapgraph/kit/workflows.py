@@ -180,8 +180,10 @@ def replicate(p: Params, scenario: str, k: int) -> Params:
 
 
 SPREAD_KEYS = ("nodes", "path_nodes", "edges", "coverage", "rejected", "reward_start",
-               "reward_end", "goal_error_max", "build_seconds", "synthesis_seconds")
-"""The metrics a seed spread summarizes (path_nodes: the mean over a build's queries)."""
+               "reward_end", "goal_error_max", "synthesis_seconds")
+"""The metrics a seed spread summarizes (path_nodes: the mean over a build's queries). A
+build's wall seconds are not among them: a build rerun from its node cache spends seconds
+loading what it once trained, while each node keeps its synthesis seconds."""
 
 
 def spread(metrics: Sequence[dict[str, Any]]) -> dict[str, Any]:
