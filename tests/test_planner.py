@@ -569,7 +569,9 @@ def test_a_graph_of_proved_hops_keeps_only_the_proved_edges_and_asks_each_pair_o
     g.edges()
     assert len(hp.asked) == n_calls                  # nothing new: nothing asked
     assert len(g.nodes) > 10
-    far = int(np.argmax(np.linalg.norm(g.centers - [4.0, 4.0], axis=1)))
+    import networkx as nx
+    linked = sorted(nx.ancestors(g.digraph(), g.goals[(4.0, 4.0)]))   # nodes with a path
+    far = linked[int(np.argmax(np.linalg.norm(g.centers[linked] - [4.0, 4.0], axis=1)))]
     path = plan(g, g.equilibria[far], [4.0, 4.0])
     assert len(path) > 2 and all(e in set(edges) for e in zip(path, path[1:]))
     # a graph with hops but no prover: pairs not asked are not edges
@@ -625,3 +627,32 @@ def test_a_graph_stops_once_its_rounds_add_no_coverage(make_node, tiny):
     grew = [c for (n, c), (m, _) in zip(seen[1:], seen) if n > m]   # rounds that admitted
     assert grew[-1] == grew[-2] == grew[-3] and grew[-3] > grew[-4]   # the last two added none
     assert coverage(full, 41) - 0.02 < coverage(flat, 41) <= coverage(full, 41)
+
+
+def test_a_start_outside_every_region_gets_a_node_near_it(make_node, tiny):
+    """A corner start in no node's ball: candidates are drawn within 2 rho of it (rho / 2
+    from every center and rejected point) until a node holds it, and then joined to the
+    goal as an island start is; a rejected candidate blocks its neighbourhood."""
+    from lyapgraph.planning.planner import bridge_start
+    planner = dataclasses.replace(tiny.planner, rho=1.1, graph_batch=1, stall_samples=2000,
+                                  bridge_nodes=8)
+    nodes = [make_node([0.0, 0.0], 3.0), make_node([1.5, 0.0], 3.0)]
+    g = graph_of(nodes, goals={(0.0, 0.0): 0})
+    start = (3.6, 3.2)
+    with pytest.raises(PlanError, match="outside the covered region"):
+        plan(g, start, (0.0, 0.0))
+    first = []
+
+    def reject_first(c):                  # the first candidate fails; later ones do not
+        first.append(tuple(c)) if not first else None
+        return tuple(c) == first[0]
+    key = lambda c: "%.6f,%.6f" % tuple(c)                                  # noqa: E731
+    bridge_start(g, start, (0.0, 0.0), fake_synth(make_node, radius=2.0, reject=reject_first),
+                 None, key, planner, np.random.default_rng(0))
+    path = plan(g, start, (0.0, 0.0))
+    assert path[-1] == 0 and path[0] >= 2
+    assert 1 < g.info["bridge_syntheses"] <= planner.bridge_nodes
+    assert len(g.rejected) == 1
+    new = g.centers[2:]
+    assert (np.linalg.norm(new - start, axis=1) < 2 * planner.rho).any()
+    assert (np.linalg.norm(new - g.rejected[0]["center"], axis=1) >= planner.rho / 2).all()

@@ -611,20 +611,31 @@ def _inside_balls(graph: ControllerGraph, pool: Sequence[int], planner: PlannerP
     node holds the candidate's switching ball, and at least ``spacing``
     (default rho / 2) from every center, every other candidate and every ``blocked`` point (at
     most ``planner.stall_samples`` draws)."""
-    pool = list(pool)
-    if not pool:
+    eq, r = graph.equilibria, graph.radii
+    balls = [(eq[k], r[k] - graph.handover) for k in pool]
+    return _draw_in(graph, balls, planner, rng, count, spacing, blocked)
+
+
+def _draw_in(graph: ControllerGraph, balls: Sequence[tuple[np.ndarray, float]],
+             planner: PlannerParams, rng: np.random.Generator, count: int,
+             spacing: float | None = None, blocked: np.ndarray | None = None
+             ) -> list[np.ndarray]:
+    """Up to ``count`` candidates, each drawn from the rest set inside a ball (center,
+    radius) drawn from ``balls`` (one of radius <= 0 holds none: its draw is spent), at least
+    ``spacing`` (default rho / 2) from every center, every other candidate and every
+    ``blocked`` point (at most ``planner.stall_samples`` draws)."""
+    if not balls:
         return []
     spacing = planner.rho / 2 if spacing is None else spacing
     blocked = np.zeros((0, graph.dim)) if blocked is None else blocked
-    eq, r = graph.equilibria, graph.radii
     batch: list[np.ndarray] = []
     for _ in range(planner.stall_samples):
         if len(batch) >= count:
             break
-        k = pool[int(rng.integers(len(pool)))]
-        if r[k] <= graph.handover:
+        c, radius = balls[int(rng.integers(len(balls)))]
+        if radius <= 0:
             continue
-        x = graph.system.sample_centre_in(rng, eq[k], r[k] - graph.handover)
+        x = graph.system.sample_centre_in(rng, c, radius)
         pts = np.vstack([graph.centers] + batch)
         if candidate_ok(x, pts, blocked, spacing, graph.system, graph.obstacles):
             batch.append(x[None])
@@ -642,52 +653,59 @@ def bridge_goal(graph: ControllerGraph, goal: int, synth: Synth, prove: Prove | 
     the nodes that lead to it, none reached from the core) and at least rho / 2 from every
     center, are synthesized (and proved, for a verified region) and admitted as ordinary
     nodes, until the core reaches the goal or ``bridge_nodes`` syntheses are spent."""
-    def island() -> list[int]:
+    def draw(count: int) -> list[np.ndarray]:
         reach = _core_reach(graph)
         if goal in reach:
             return []
-        return sorted((nx.ancestors(graph.digraph(), goal) | {goal}) - reach)
-    _bridge(graph, island, synth, prove, key_of, planner, rng)
+        island = sorted((nx.ancestors(graph.digraph(), goal) | {goal}) - reach)
+        return _inside_balls(graph, island, planner, rng, count)
+    _bridge(graph, draw, synth, prove, key_of, planner)
 
 
 def bridge_start(graph: ControllerGraph, start: Sequence[float], goal: Sequence[float],
                  synth: Synth, prove: Prove | None, key_of: KeyOf, planner: PlannerParams,
                  rng: np.random.Generator) -> None:
-    """A query's start that lies in the graph's balls but from whose nodes no path leads to
-    the goal's node gets bridge nodes, as :func:`bridge_goal` gives a goal's island. It
-    happens where an obstacle splits the box: the draws stall with the balls on one side of
-    it leading only among themselves. Rounds of candidates drawn in the trusted balls of the
-    start's island (the nodes whose balls hold the start and every node they lead to) are
-    synthesized and admitted until the goal is reached from the start or ``bridge_nodes``
-    syntheses are spent. A start outside every ball, or one that already has a path, draws
-    nothing (and takes nothing from ``rng``)."""
+    """A query's start gets bridge nodes where the graph has no path from it to the goal's
+    node, within one budget of ``planner.bridge_nodes`` syntheses (rounds of
+    ``planner.graph_batch``, synthesized, proved for a verified region, and admitted as
+    ordinary nodes).
+
+    A start outside every trusted region first gets candidates drawn from the rest set within
+    2 rho of it (2 rho > eta_ub, so every center whose largest ball could hold the start) and
+    rho / 2 from every center and rejected candidate, until a node holds it. It happens at
+    the box's corners: a graph that stops at its coverage of the rest set, or whose draws
+    stall, may leave a corner start in no node's region. A start that lies in the graph's
+    regions but from whose nodes no path leads to the goal gets candidates drawn in the
+    trusted balls of its island (the nodes whose regions hold it and every node they lead
+    to), as :func:`bridge_goal` gives a goal's island: it happens where an obstacle splits
+    the box, with the balls on one side leading only among themselves. A start that already
+    has a path draws nothing (and takes nothing from ``rng``)."""
     target = graph.goals.get(tuple(float(v) for v in goal))
     if target is None:
         return
+    x = np.asarray(start, dtype=np.float64)
 
-    def island() -> list[int]:
+    def draw(count: int) -> list[np.ndarray]:
+        holders = [int(h) for h in graph.containing(x)]
+        if not holders:
+            return _draw_in(graph, [(x, 2 * planner.rho)], planner, rng, count,
+                            blocked=_blocked(graph))
         dg = graph.digraph()
-        holders = [int(h) for h in graph.containing(start)]
         reach = set(holders).union(*(nx.descendants(dg, h) for h in holders))
-        return [] if not holders or target in reach else sorted(reach)
-    _bridge(graph, island, synth, prove, key_of, planner, rng)
+        return [] if target in reach else _inside_balls(graph, sorted(reach), planner, rng,
+                                                        count)
+    _bridge(graph, draw, synth, prove, key_of, planner)
 
 
-def _bridge(graph: ControllerGraph, island: Callable[[], list[int]], synth: Synth,
-            prove: Prove | None, key_of: KeyOf, planner: PlannerParams,
-            rng: np.random.Generator) -> None:
-    """Rounds of up to ``planner.graph_batch`` bridge candidates, each drawn in the trusted
-    ball of a node of ``island()`` (the nodes to bridge from; empty once no bridge is needed),
-    synthesized (and proved, for a verified region) and admitted as ordinary nodes, until
-    ``island()`` is empty, no candidate fits, or ``planner.bridge_nodes`` syntheses are
-    spent; the syntheses are counted in ``graph.info["bridge_syntheses"]``."""
+def _bridge(graph: ControllerGraph, draw: Callable[[int], list[np.ndarray]], synth: Synth,
+            prove: Prove | None, key_of: KeyOf, planner: PlannerParams) -> None:
+    """Rounds of up to ``planner.graph_batch`` bridge candidates from ``draw(count)`` (empty
+    once no bridge is needed or none fits), synthesized (and proved, for a verified region)
+    and admitted as ordinary nodes, until ``draw`` gives none or ``planner.bridge_nodes``
+    syntheses are spent; the syntheses are counted in ``graph.info["bridge_syntheses"]``."""
     spent = 0
     while spent < planner.bridge_nodes:
-        pool = island()
-        if not pool:
-            break
-        batch = _inside_balls(graph, pool, planner, rng,
-                              min(planner.graph_batch, planner.bridge_nodes - spent))
+        batch = draw(min(planner.graph_batch, planner.bridge_nodes - spent))
         if not batch:
             break
         nodes = synth(batch)
