@@ -501,18 +501,20 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
 
     Rounds as in :func:`grow_tree`; the first node needs no R_k, every later one does. The
     graph stops at full grid coverage, after ``stall_samples`` draws in a row found no valid
-    candidate, when the budget is spent, or (``planner.plateau_rounds`` > 0) once that many
-    rounds in a row admitted nodes that covered no new grid point: where some of the rest
-    set can be covered by no node (states at the box's edge that leave it under any
-    control), full coverage never comes, and a region that already holds the rest is
-    otherwise packed with nodes at spacing rho that add nothing to it. ``prove`` and ``handover``: as for
+    candidate, or when the budget is spent. ``prove`` and ``handover``: as for
     :func:`grow_tree`. A verified region's proved balls are small beside the box's rim and
     the obstacle, so the valid candidates (in R_k, rho from every center) may be slivers
     that uniform draws over the box seldom hit, or empty where a ball is hardly larger than
     rho: there a stalled round is followed by one drawn inside the trusted balls at rho / 2
     (the rejected points blocked), as a tree's and a goal's bridge nodes are, after which the
     ordinary draws get ``planner.round_stall`` tries before the next such round; the graph
-    stops when that finds none either."""
+    stops when that finds none either.
+
+    With ``planner.plateau_rounds`` > 0 the graph also stops once that many rounds in a row
+    admitted nodes that covered no new grid point (rounds that admit none do not count):
+    where some of the rest set lies in no node's region (states at the box's edge that
+    leave it under any control), full coverage never comes, and regions that already hold
+    the rest are otherwise packed with nodes rho apart that add nothing to them."""
     graph = _empty("graph", scenario, system, region, handover, hop_prover)
     draws = CandidateStream(rng, planner, prove, key_of)
     done = False
