@@ -73,6 +73,8 @@ BAD_PARAMS = [
     ("node.ppo.vf_arch", [16], "node.ppo.vf_arch: update 'fused' runs both nets as one stack"),
     ("planner.round_stall", 10 ** 6, "planner.round_stall: must be <= stall_samples"),
     ("executor.retries", -1, "executor.retries: must be >= 0"),
+    ("planner.plateau_rounds", -1, "planner.plateau_rounds: must be >= 0"),
+    ("planner.plateau_rounds", 1.5, "planner.plateau_rounds: expected an integer"),
     ("scenarios.tpc_obstacle.obstacles", [{"center": [2.5, 0], "radius": 0.3,
                                            "clearance": 0.6}],
      "clearance: the paper requires alpha > eta_ub/2 + r_obs"),
