@@ -520,6 +520,7 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
     done = False
     inside = region == "verified"
     covered, flat = 0.0, 0      # coverage so far; rounds in a row whose nodes added none
+    plateau = False
     while not done and draws.open():
         candidates = draws.round(graph, need_rk=len(graph.nodes) > 0, stop_on_stall=True)
         if not candidates and inside and graph.nodes:
@@ -538,12 +539,9 @@ def grow_graph(scenario: Scenario, system: System, region: str, planner: Planner
         if len(graph.nodes) > before:
             flat = flat + 1 if now <= covered else 0
         covered, done = now, now >= 1.0
-        if planner.plateau_rounds and flat >= planner.plateau_rounds:
+        plateau = 0 < planner.plateau_rounds <= flat
+        if plateau or (draws.stall >= planner.stall_samples and not inside):
             break
-        if draws.stall >= planner.stall_samples and not inside:
-            break
-    covered = coverage(graph, planner.coverage_grid, planner.coverage_rim)
-    plateau = bool(planner.plateau_rounds) and flat >= planner.plateau_rounds
     graph.info.update(draws=draws.draws, synthesized=draws.synthesized, coverage=covered,
                       stopped_by=("full coverage" if covered >= 1 else "plateau" if plateau
                                   else "stall" if draws.stall >= planner.stall_samples
